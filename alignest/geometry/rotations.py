@@ -1,0 +1,280 @@
+"""Rotation matrices in Shuster's convention (Shuster & Lopes 1994, eqs 11, 12, 16).
+
+Shuster writes the antisymmetric matrix of a vector as
+
+    [[v]] = [[0, v3, -v2], [-v3, 0, v1], [v2, -v1, 0]]            (eq 12)
+
+which is the **negative** of the usual cross-product matrix ``[v x]``
+(``[v x] w = v x w``): ``[[v]] w = w x v``. The two are given separate names here,
+:func:`shuster_skew` and :func:`cross_matrix`, so that nobody mixes them.
+
+A rotation by angle ``theta`` about the unit axis ``n`` is (eq 11)
+
+    S = cos(theta) I + (1 - cos(theta)) n n^T + sin(theta) [[n]]
+      = exp([[theta n]])
+
+an *attitude* (passive) matrix: it maps components in the old frame to components
+in the frame rotated by ``theta`` about ``n``. To first order
+``S = I + [[theta]]`` (eq 16). The rotation vector ``theta = theta n`` is the
+parameter used throughout alignest; :func:`rotation_matrix_derivatives` gives its
+exact first and second derivatives at any finite ``theta``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._validation import as_finite_array
+from ..errors import InputError
+
+__all__ = [
+    "shuster_skew",
+    "cross_matrix",
+    "rotation_matrix",
+    "rotation_matrix_from_axis_angle",
+    "infinitesimal_rotation",
+    "rotation_matrix_derivatives",
+    "rotation_vector_from_matrix",
+    "is_rotation_matrix",
+]
+
+_E = np.eye(3)
+# [[e_i]] for i = 1, 2, 3: the generators of eq 12, shape (3, 3, 3), index i first.
+_SHUSTER_GENERATORS = np.array(
+    [
+        [[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]],
+        [[0.0, 0.0, -1.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]],
+        [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]],
+    ]
+)
+
+
+def shuster_skew(v) -> np.ndarray:
+    """Shuster's antisymmetric matrix ``[[v]]`` (eq 12), the negative of ``[v x]``.
+
+    Parameters
+    ----------
+    v : array_like, shape (..., 3)
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        ``[[0, v3, -v2], [-v3, 0, v1], [v2, -v1, 0]]``, so ``[[v]] w = w x v``.
+    """
+    v = as_finite_array(v, "v", last_dim=3)
+    return np.einsum("...i,ijk->...jk", v, _SHUSTER_GENERATORS)
+
+
+def cross_matrix(v) -> np.ndarray:
+    """The usual cross-product matrix ``[v x]`` with ``[v x] w = v x w``.
+
+    Equal to ``-shuster_skew(v)``. Provided so that code that needs the usual
+    convention says so by name.
+    """
+    return -shuster_skew(v)
+
+
+def _series_coefficients(n_terms: int = 12):
+    """Taylor coefficients in s = a^2 of A(s) = sin(a)/a and B(s) = (1-cos a)/a^2."""
+    a = np.array([(-1.0) ** k / math.factorial(2 * k + 1) for k in range(n_terms)])
+    b = np.array([(-1.0) ** k / math.factorial(2 * k + 2) for k in range(n_terms)])
+    return a, b
+
+
+_A_SERIES, _B_SERIES = _series_coefficients()
+_SERIES_LIMIT = 0.25  # use the series for s = |theta|^2 below this (|theta| < 0.5 rad)
+
+
+def _poly(coeffs, s, deriv: int):
+    """Evaluate the ``deriv``-th s-derivative of sum_k coeffs[k] s^k."""
+    c = np.polynomial.polynomial.polyder(coeffs, deriv) if deriv else coeffs
+    return np.polynomial.polynomial.polyval(s, c)
+
+
+def _rodrigues_functions(s, order: int):
+    """A, B and their s-derivatives up to ``order`` as arrays of shape s.shape.
+
+    ``R = I + A K + B K^2`` with ``K = [[theta]]``, ``s = |theta|^2``,
+    ``A = sin a / a``, ``B = (1 - cos a) / a^2``.
+    """
+    s = np.asarray(s, dtype=float)
+    small = s < _SERIES_LIMIT
+    out = []
+    a = np.sqrt(np.where(small, 1.0, s))
+    sin, cos = np.sin(a), np.cos(a)
+    # closed forms (valid away from 0) for A, A_s, A_ss, B, B_s, B_ss
+    closed = {
+        ("A", 0): sin / a,
+        ("B", 0): (1.0 - cos) / a**2,
+        ("A", 1): (a * cos - sin) / (2.0 * a**3),
+        ("B", 1): (a * sin - 2.0 * (1.0 - cos)) / (2.0 * a**4),
+        ("A", 2): (3.0 * sin - 3.0 * a * cos - a**2 * sin) / (4.0 * a**5),
+        ("B", 2): (a**2 * cos - 5.0 * a * sin + 8.0 * (1.0 - cos)) / (4.0 * a**6),
+    }
+    for d in range(order + 1):
+        for key, series in (("A", _A_SERIES), ("B", _B_SERIES)):
+            out.append(np.where(small, _poly(series, s, d), closed[(key, d)]))
+    return out  # [A, B, A_s, B_s, A_ss, B_ss][: 2 * (order + 1)]
+
+
+def rotation_matrix(theta) -> np.ndarray:
+    """Rotation matrix of a rotation vector (eq 11), ``exp([[theta]])``.
+
+    Parameters
+    ----------
+    theta : array_like, shape (..., 3)
+        Rotation vector ``theta * n`` in radians.
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        ``cos(t) I + (1 - cos(t)) n n^T + sin(t) [[n]]`` with ``t = |theta|``;
+        ``I + [[theta]]`` to first order (eq 16).
+    """
+    theta = as_finite_array(theta, "theta", last_dim=3)
+    k = shuster_skew(theta)
+    s = np.sum(theta * theta, axis=-1)
+    a_fun, b_fun = _rodrigues_functions(s, 0)
+    return _E + a_fun[..., None, None] * k + b_fun[..., None, None] * (k @ k)
+
+
+def rotation_matrix_from_axis_angle(axis, angle) -> np.ndarray:
+    """Eq 11 from an axis and an angle.
+
+    Parameters
+    ----------
+    axis : array_like, shape (..., 3)
+        Rotation axis; normalised here (a zero axis raises).
+    angle : array_like, shape (...)
+        Rotation angle in radians.
+    """
+    axis = as_finite_array(axis, "axis", last_dim=3)
+    norm = np.linalg.norm(axis, axis=-1)
+    if np.any(norm == 0.0):
+        raise InputError("axis must be non-zero")
+    angle = as_finite_array(angle, "angle")
+    n = axis / norm[..., None]
+    c = np.cos(angle)[..., None, None]
+    s = np.sin(angle)[..., None, None]
+    return c * _E + (1.0 - c) * n[..., :, None] * n[..., None, :] + s * shuster_skew(n)
+
+
+def infinitesimal_rotation(theta) -> np.ndarray:
+    """The first-order rotation matrix ``I + [[theta]]`` (eq 16)."""
+    return _E + shuster_skew(theta)
+
+
+def rotation_matrix_derivatives(theta, *, second: bool = False):
+    """Exact derivatives of ``R(theta) = exp([[theta]])`` with respect to ``theta``.
+
+    With ``K = [[theta]]``, ``K_i = [[e_i]]``, ``s = |theta|^2`` and
+    ``R = I + A(s) K + B(s) K^2`` (Rodrigues), the derivatives are
+
+    ``dR/dtheta_i = 2 A' theta_i K + A K_i + 2 B' theta_i K^2 + B (K_i K + K K_i)``
+
+    and the second derivatives follow by differentiating once more. ``A``, ``B`` and
+    their s-derivatives use Taylor series for ``|theta| < 0.5`` rad, so the result
+    is accurate to rounding at every angle, including zero, where
+    ``dR/dtheta_i = [[e_i]]``.
+
+    Parameters
+    ----------
+    theta : array_like, shape (..., 3)
+        Rotation vector in radians.
+    second : bool
+        Also return the second derivatives.
+
+    Returns
+    -------
+    r : ndarray, shape (..., 3, 3)
+    dr : ndarray, shape (..., 3, 3, 3)
+        ``dr[..., i, :, :] = dR/dtheta_i``.
+    d2r : ndarray, shape (..., 3, 3, 3, 3), only if ``second``
+        ``d2r[..., i, j, :, :] = d2R/dtheta_i dtheta_j``.
+    """
+    theta = as_finite_array(theta, "theta", last_dim=3)
+    k = shuster_skew(theta)
+    kk = k @ k
+    s = np.sum(theta * theta, axis=-1)
+    fa, fb, fa1, fb1, *rest = _rodrigues_functions(s, 2 if second else 1)
+    gen = _SHUSTER_GENERATORS  # (3, 3, 3)
+    # K_i K + K K_i, shape (..., 3, 3, 3)
+    anti = np.einsum("iab,...bc->...iac", gen, k) + np.einsum("...ab,ibc->...iac", k, gen)
+    ex = (Ellipsis, None, None)
+    r = _E + fa[ex] * k + fb[ex] * kk
+    dr = (
+        2.0 * fa1[..., None, None, None] * theta[..., :, None, None] * k[..., None, :, :]
+        + fa[..., None, None, None] * gen
+        + 2.0 * fb1[..., None, None, None] * theta[..., :, None, None] * kk[..., None, :, :]
+        + fb[..., None, None, None] * anti
+    )
+    if not second:
+        return r, dr
+    fa2, fb2 = rest
+    t = theta
+    delta = np.eye(3)
+    e4 = (Ellipsis, None, None, None, None)
+    # scalar coefficient fields, shape (..., 3, 3)
+    ca = 2.0 * fa1[..., None, None] * delta + 4.0 * fa2[..., None, None] * t[..., :, None] * t[
+        ..., None, :
+    ]
+    cb = 2.0 * fb1[..., None, None] * delta + 4.0 * fb2[..., None, None] * t[..., :, None] * t[
+        ..., None, :
+    ]
+    gg = np.einsum("iab,jbc->ijac", gen, gen)
+    d2r = (
+        ca[..., :, :, None, None] * k[..., None, None, :, :]
+        + 2.0 * fa1[e4] * (t[..., :, None, None, None] * gen[None, :, :, :])
+        + 2.0 * fa1[e4] * (t[..., None, :, None, None] * gen[:, None, :, :])
+        + cb[..., :, :, None, None] * kk[..., None, None, :, :]
+        + 2.0 * fb1[e4] * t[..., :, None, None, None] * anti[..., None, :, :, :]
+        + 2.0 * fb1[e4] * t[..., None, :, None, None] * anti[..., :, None, :, :]
+        + fb[e4] * (gg + np.swapaxes(gg, 0, 1))
+    )
+    return r, dr, d2r
+
+
+def rotation_vector_from_matrix(r) -> np.ndarray:
+    """Rotation vector ``theta`` with ``rotation_matrix(theta) = r`` (|theta| <= pi).
+
+    Parameters
+    ----------
+    r : array_like, shape (..., 3, 3)
+        Proper orthogonal matrices.
+    """
+    r = as_finite_array(r, "r")
+    if r.shape[-2:] != (3, 3):
+        raise InputError(f"r must have shape (..., 3, 3), got {r.shape}")
+    # [[theta]] antisymmetric part: R - R^T = 2 sin(t) [[n]]
+    v = 0.5 * np.stack(
+        [r[..., 1, 2] - r[..., 2, 1], r[..., 2, 0] - r[..., 0, 2], r[..., 0, 1] - r[..., 1, 0]],
+        axis=-1,
+    )
+    cos_t = np.clip(0.5 * (np.trace(r, axis1=-2, axis2=-1) - 1.0), -1.0, 1.0)
+    sin_t = np.linalg.norm(v, axis=-1)
+    t = np.arctan2(sin_t, cos_t)
+    scale = np.where(sin_t > 1e-12, t / np.where(sin_t > 1e-12, sin_t, 1.0), 1.0 + t**2 / 6.0)
+    theta = v * scale[..., None]
+    near_pi = cos_t < -0.99
+    if np.any(near_pi):
+        # axis from the symmetric part: R + I - 2cos... use (R + R^T)/2 - cos I = (1-cos) n n^T
+        m = 0.5 * (r + np.swapaxes(r, -1, -2)) - cos_t[..., None, None] * np.eye(3)
+        idx = np.argmax(np.diagonal(m, axis1=-2, axis2=-1), axis=-1)
+        col = np.take_along_axis(m, idx[..., None, None].repeat(3, axis=-1), axis=-2)[..., 0, :]
+        n = col / np.linalg.norm(col, axis=-1, keepdims=True)
+        sign = np.sign(np.sum(n * v, axis=-1))
+        sign = np.where(sign == 0, 1.0, sign)
+        theta = np.where(near_pi[..., None], n * (sign * t)[..., None], theta)
+    return theta
+
+
+def is_rotation_matrix(r, *, atol: float = 1e-9) -> bool:
+    """Whether every matrix in ``r`` is proper orthogonal to within ``atol``."""
+    r = np.asarray(r, dtype=float)
+    if r.shape[-2:] != (3, 3) or not np.all(np.isfinite(r)):
+        return False
+    eye = np.eye(3)
+    ortho = np.abs(np.swapaxes(r, -1, -2) @ r - eye).max() <= atol
+    return bool(ortho and np.all(np.linalg.det(r) > 0.0))

@@ -1,0 +1,350 @@
+"""Stateless transforms with exact Jacobians, and their composition (Chain).
+
+A :class:`Transform` maps an input point ``x`` (shape ``(..., n_in)``) and its own
+parameters ``p`` (shape ``(..., n_p)``) to an output ``y`` (shape ``(..., n_out)``)
+and returns, in one :class:`Evaluation`, the Jacobians
+
+* ``dy_dx``  shape ``(..., n_out, n_in)``
+* ``dy_dp``  shape ``(..., n_out, n_p)``
+
+and, when asked and supported, the second derivatives ``d2y_dx2``
+``(..., n_out, n_in, n_in)``, ``d2y_dxdp`` ``(..., n_out, n_in, n_p)`` and
+``d2y_dp2`` ``(..., n_out, n_p, n_p)`` needed by the Newton method
+(Eichstädt 2016, eqs 39 and 49). Leading axes of ``x`` and ``p`` broadcast
+against each other (experiments, frames, stars).
+
+A :class:`Chain` composes transforms by the chain rule (Eichstädt eqs 40-45):
+with ``u = f(x, p_f)`` and ``y = g(u, p_g)``,
+
+    dy/dx = G_u F_x,     dy/d(p_f, p_g) = [G_u F_p, G_p]
+
+and for the second derivatives
+
+    d2y/dp_f2 = G_uu[F_p, F_p] + G_u F_pp,  d2y/dp_f dp_g = G_up^T F_p, ...
+
+Inside a chain every stage's parameters carry a qualified name
+``"stage.local"``; the chain's public parameter names are the stages' plain
+names (``theta1``, ``a10``, ``p5``...), optionally renamed per stage. Two stages
+whose parameters have the same public name *share* that parameter (JunoCam's
+optical centre p6, p7 enters both the pinhole and the radial distortion); its
+derivative is the sum of the stages' derivatives.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from .._validation import as_finite_array
+from ..errors import InputError
+
+__all__ = ["Evaluation", "Transform", "Stage", "Chain"]
+
+OnInvalid = Literal["raise", "mask"]
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Output of :meth:`Transform.evaluate`.
+
+    Attributes
+    ----------
+    y : ndarray, shape (..., n_out)
+        Output point.
+    dy_dx : ndarray, shape (..., n_out, n_in) or None
+        Jacobian with respect to the input.
+    dy_dp : ndarray, shape (..., n_out, n_p) or None
+        Jacobian with respect to the transform's parameters.
+    d2y_dx2 : ndarray, shape (..., n_out, n_in, n_in) or None
+    d2y_dxdp : ndarray, shape (..., n_out, n_in, n_p) or None
+    d2y_dp2 : ndarray, shape (..., n_out, n_p, n_p) or None
+        Second derivatives, present when ``second=True`` was asked.
+    valid : ndarray of bool, shape (...) or None
+        With ``on_invalid="mask"``: which rows are defined (invalid rows are NaN).
+        ``None`` means every row is valid.
+    """
+
+    y: np.ndarray
+    dy_dx: np.ndarray | None = None
+    dy_dp: np.ndarray | None = None
+    d2y_dx2: np.ndarray | None = None
+    d2y_dxdp: np.ndarray | None = None
+    d2y_dp2: np.ndarray | None = None
+    valid: np.ndarray | None = None
+
+
+class Transform:
+    """Base class of the stateless transforms.
+
+    Subclasses set ``n_in``, ``n_out``, ``param_names`` (the plain paper names of
+    their parameters, in order) and ``supports_second`` and implement
+    :meth:`_evaluate`. Configuration that is not estimated (a reference attitude,
+    the number of TDI steps...) is given to the constructor; parameters are never
+    stored.
+    """
+
+    n_in: int
+    n_out: int
+    param_names: tuple[str, ...] = ()
+    supports_second: bool = False
+    #: short stage name used to qualify parameter names inside a Chain
+    default_name: str = "transform"
+
+    @property
+    def n_params(self) -> int:
+        return len(self.param_names)
+
+    # -- public API -------------------------------------------------------------------
+    def evaluate(
+        self,
+        x,
+        p=None,
+        *,
+        jacobians: bool = True,
+        second: bool = False,
+        on_invalid: OnInvalid = "raise",
+    ) -> Evaluation:
+        """Evaluate the transform and its derivatives.
+
+        Parameters
+        ----------
+        x : array_like, shape (..., n_in)
+            Input points.
+        p : array_like, shape (..., n_params), optional
+            Parameter values (default all zero), broadcast against ``x``.
+        jacobians : bool
+            Compute ``dy_dx`` and ``dy_dp``.
+        second : bool
+            Also compute second derivatives; raises if the transform has none.
+        on_invalid : {"raise", "mask"}
+            Points outside the transform's domain raise an error naming them, or
+            are returned as NaN with ``valid`` False.
+        """
+        x = as_finite_array(x, "x", last_dim=self.n_in)
+        p = self._check_params(p)
+        if second and not self.supports_second:
+            raise InputError(f"{type(self).__name__} does not provide second derivatives")
+        if on_invalid not in ("raise", "mask"):
+            raise InputError(f"on_invalid must be 'raise' or 'mask', got {on_invalid!r}")
+        return self._evaluate(x, p, jacobians or second, second, on_invalid)
+
+    def __call__(self, x, p=None) -> np.ndarray:
+        """Output only: ``evaluate(x, p, jacobians=False).y``."""
+        return self.evaluate(x, p, jacobians=False).y
+
+    def _check_params(self, p) -> np.ndarray:
+        if p is None:
+            return np.zeros(self.n_params)
+        return as_finite_array(p, "p", last_dim=self.n_params) if self.n_params else np.zeros(0)
+
+    # -- to implement -----------------------------------------------------------------
+    def _evaluate(
+        self, x: np.ndarray, p: np.ndarray, jacobians: bool, second: bool, on_invalid: OnInvalid
+    ) -> Evaluation:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(params={list(self.param_names)})"
+
+
+@dataclass(frozen=True)
+class Stage:
+    """A transform placed in a :class:`Chain`.
+
+    Attributes
+    ----------
+    transform : Transform
+    name : str
+        Stage name, unique in the chain; qualifies parameter names
+        (``"rotation.theta1"``).
+    rename : mapping of str to str
+        Public names for some of the transform's parameters (plain name -> public
+        name). Unmapped parameters keep their plain names.
+    """
+
+    transform: Transform
+    name: str
+    rename: Mapping[str, str] = field(default_factory=dict)
+
+    @property
+    def public_names(self) -> tuple[str, ...]:
+        return tuple(self.rename.get(n, n) for n in self.transform.param_names)
+
+
+def _broadcast_lead(*shapes: tuple[int, ...]) -> tuple[int, ...]:
+    return np.broadcast_shapes(*shapes)
+
+
+class Chain(Transform):
+    """Composition of transforms, first stage applied first (chain rule, Eichstädt eqs 40-49).
+
+    Parameters
+    ----------
+    stages : sequence of Transform, (name, Transform) or Stage
+        The transforms in order of application. Unnamed stages are named by their
+        ``default_name``, with a numeric suffix if needed for uniqueness.
+    rename : mapping of str to mapping, optional
+        ``{stage_name: {plain_name: public_name}}``, applied to stages given as plain
+        transforms or tuples.
+
+    Notes
+    -----
+    ``param_names`` are the public names, in order of first appearance;
+    ``qualified_names`` the per-stage names ``"stage.param"``. A public name that
+    appears in several stages is one shared parameter.
+    """
+
+    default_name = "chain"
+
+    def __init__(self, stages: Sequence, rename: Mapping[str, Mapping[str, str]] | None = None):
+        rename = dict(rename or {})
+        built: list[Stage] = []
+        used: set[str] = set()
+        for item in stages:
+            if isinstance(item, Stage):
+                st = item
+            elif isinstance(item, tuple):
+                name, tr = item
+                st = Stage(tr, name, rename.get(name, {}))
+            elif isinstance(item, Transform):
+                base = item.default_name
+                name, k = base, 2
+                while name in used:
+                    name, k = f"{base}{k}", k + 1
+                st = Stage(item, name, rename.get(name, {}))
+            else:
+                raise InputError(f"a chain stage must be a Transform, got {item!r}")
+            if st.name in used:
+                raise InputError(f"duplicate stage name {st.name!r} in chain")
+            unknown = set(st.rename) - set(st.transform.param_names)
+            if unknown:
+                raise InputError(
+                    f"stage {st.name!r}: cannot rename unknown parameter(s) {sorted(unknown)}"
+                )
+            used.add(st.name)
+            built.append(st)
+        if not built:
+            raise InputError("a chain needs at least one stage")
+        for a, b in zip(built[:-1], built[1:], strict=False):
+            if a.transform.n_out != b.transform.n_in:
+                raise InputError(
+                    f"stage {a.name!r} outputs {a.transform.n_out} values but stage "
+                    f"{b.name!r} takes {b.transform.n_in}"
+                )
+        self.stages: tuple[Stage, ...] = tuple(built)
+        self.n_in = built[0].transform.n_in
+        self.n_out = built[-1].transform.n_out
+        self.qualified_names = tuple(
+            f"{st.name}.{n}" for st in built for n in st.transform.param_names
+        )
+        public: list[str] = []
+        for st in built:
+            for n in st.public_names:
+                if n not in public:
+                    public.append(n)
+        self.param_names = tuple(public)
+        # qualified -> public index map (M: n_q x n_pub, 0/1)
+        self._q_to_pub = np.array(
+            [public.index(n) for st in built for n in st.public_names], dtype=int
+        )
+        self._shared = len(self._q_to_pub) != len(public)
+        offsets = np.cumsum([0] + [st.transform.n_params for st in built])
+        self._slices = tuple(slice(int(a), int(b)) for a, b in zip(offsets[:-1], offsets[1:],
+                                                                    strict=True))
+        self.supports_second = all(st.transform.supports_second for st in built)
+
+    # ------------------------------------------------------------------------------------
+    def stage(self, name: str) -> Stage:
+        """The stage called ``name``."""
+        for st in self.stages:
+            if st.name == name:
+                return st
+        raise InputError(f"no stage {name!r} in chain (stages: {[s.name for s in self.stages]})")
+
+    def public_name(self, qualified: str) -> str:
+        """Public name of a qualified ``"stage.param"`` name."""
+        try:
+            k = self.qualified_names.index(qualified)
+        except ValueError:
+            raise InputError(f"no parameter {qualified!r} in chain") from None
+        return self.param_names[self._q_to_pub[k]]
+
+    def _stage_params(self, p: np.ndarray) -> list[np.ndarray]:
+        q = p[..., self._q_to_pub] if self._shared else p
+        return [q[..., sl] for sl in self._slices]
+
+    def _evaluate(self, x, p, jacobians, second, on_invalid):
+        stage_p = self._stage_params(p)
+        n_q = len(self.qualified_names)
+        y = x
+        jx = jp = hxx = hxp = hpp = None
+        valid = None
+        for k, (st, pk) in enumerate(zip(self.stages, stage_p, strict=True)):
+            ev = st.transform._evaluate(y, pk, jacobians, second, on_invalid)
+            if ev.valid is not None:
+                valid = ev.valid if valid is None else (valid & ev.valid)
+            if not jacobians:
+                y = ev.y
+                continue
+            sl = self._slices[k]
+            gx, gp = ev.dy_dx, ev.dy_dp
+            if k == 0:
+                lead = ev.y.shape[:-1]
+                jx = np.broadcast_to(gx, lead + gx.shape[-2:])
+                jp = np.zeros(lead + (st.transform.n_out, n_q))
+                jp[..., sl] = gp
+                if second:
+                    hxx = np.broadcast_to(ev.d2y_dx2, lead + ev.d2y_dx2.shape[-3:])
+                    hxp = np.zeros(lead + (st.transform.n_out, self.n_in, n_q))
+                    hxp[..., sl] = ev.d2y_dxdp
+                    hpp = np.zeros(lead + (st.transform.n_out, n_q, n_q))
+                    hpp[..., sl, sl] = ev.d2y_dp2
+            else:
+                lead = _broadcast_lead(gx.shape[:-2], jx.shape[:-2])
+                if second:
+                    guu, gup, gpp = ev.d2y_dx2, ev.d2y_dxdp, ev.d2y_dp2
+                    # y = g(u, q); u has derivatives (jx, jp, hxx, hxp, hpp)
+                    n_o = st.transform.n_out
+                    new_hxx = np.einsum("...ou,...uab->...oab", gx, hxx) + np.einsum(
+                        "...ouv,...ua,...vb->...oab", guu, jx, jx
+                    )
+                    new_hxp = np.einsum("...ou,...uaq->...oaq", gx, hxp) + np.einsum(
+                        "...ouv,...ua,...vq->...oaq", guu, jx, jp
+                    )
+                    new_hpp = np.einsum("...ou,...uqr->...oqr", gx, hpp) + np.einsum(
+                        "...ouv,...uq,...vr->...oqr", guu, jp, jp
+                    )
+                    new_hxp = np.broadcast_to(new_hxp, lead + (n_o, self.n_in, n_q)).copy()
+                    new_hpp = np.broadcast_to(new_hpp, lead + (n_o, n_q, n_q)).copy()
+                    # cross terms with this stage's own parameters
+                    new_hxp[..., sl] += np.einsum("...oup,...ua->...oap", gup, jx)
+                    cross = np.einsum("...oup,...uq->...oqp", gup, jp)
+                    new_hpp[..., :, sl] += cross
+                    new_hpp[..., sl, :] += np.swapaxes(cross, -1, -2)
+                    new_hpp[..., sl, sl] += gpp
+                    hxx, hxp, hpp = new_hxx, new_hxp, new_hpp
+                new_jp = gx @ jp
+                new_jp = np.broadcast_to(new_jp, lead + (st.transform.n_out, n_q)).copy()
+                new_jp[..., sl] += gp
+                jx = gx @ jx
+                jp = new_jp
+            y = ev.y
+        if not jacobians:
+            return Evaluation(y=y, valid=valid)
+        if self._shared:
+            n_pub = len(self.param_names)
+            m = np.zeros((n_q, n_pub))
+            m[np.arange(n_q), self._q_to_pub] = 1.0
+            jp = jp @ m
+            if second:
+                hxp = hxp @ m
+                hpp = np.einsum("qa,...oqr,rb->...oab", m, hpp, m)
+        return Evaluation(y=y, dy_dx=jx, dy_dp=jp, d2y_dx2=hxx, d2y_dxdp=hxp, d2y_dp2=hpp,
+                          valid=valid)
+
+    def __repr__(self) -> str:
+        inner = ", ".join(f"{s.name}={type(s.transform).__name__}" for s in self.stages)
+        return f"Chain({inner})"
