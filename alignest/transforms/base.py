@@ -189,6 +189,9 @@ class Chain(Transform):
     rename : mapping of str to mapping, optional
         ``{stage_name: {plain_name: public_name}}``, applied to stages given as plain
         transforms or tuples.
+    param_order : sequence of str, optional
+        Order of the public parameters (a permutation of the default order of
+        first appearance).
 
     Notes
     -----
@@ -199,7 +202,8 @@ class Chain(Transform):
 
     default_name = "chain"
 
-    def __init__(self, stages: Sequence, rename: Mapping[str, Mapping[str, str]] | None = None):
+    def __init__(self, stages: Sequence, rename: Mapping[str, Mapping[str, str]] | None = None,
+                 param_order: Sequence[str] | None = None):
         rename = dict(rename or {})
         built: list[Stage] = []
         used: set[str] = set()
@@ -245,12 +249,21 @@ class Chain(Transform):
             for n in st.public_names:
                 if n not in public:
                     public.append(n)
+        if param_order is not None:
+            if sorted(param_order) != sorted(public) or len(set(param_order)) != len(public):
+                raise InputError(
+                    f"param_order {list(param_order)} must be a permutation of {public}"
+                )
+            public = list(param_order)
         self.param_names = tuple(public)
         # qualified -> public index map (M: n_q x n_pub, 0/1)
         self._q_to_pub = np.array(
             [public.index(n) for st in built for n in st.public_names], dtype=int
         )
-        self._shared = len(self._q_to_pub) != len(public)
+        # True when the qualified and public vectors differ (sharing or reordering)
+        self._shared = len(self._q_to_pub) != len(public) or bool(
+            np.any(self._q_to_pub != np.arange(len(public)))
+        )
         offsets = np.cumsum([0] + [st.transform.n_params for st in built])
         self._slices = tuple(slice(int(a), int(b)) for a, b in zip(offsets[:-1], offsets[1:],
                                                                     strict=True))

@@ -1,0 +1,342 @@
+"""Observability report: which parameter combinations a data set cannot determine.
+
+Shuster & Lopes (1994) show that rotations and polynomial distortion overlap
+(eq 20): with the ``full`` coefficient set, ``theta1`` acts like ``b00 + a11 + b02``,
+``theta2`` like ``-(a00 + a20 + b11)`` and ``theta3`` like ``a01 - b10``, so the
+information matrix of a calibration is singular and the individual estimates are
+meaningless. This module makes that lesson a tool.
+
+Given the whitened measurement Jacobian ``J`` (rows: scalar measurements divided
+by their sigma; columns: free parameters), the report computes
+
+* the information matrix ``F = J^T J`` and, after **column scaling** (each column
+  of ``J`` divided by its norm, so that ``F`` has unit diagonal), its singular
+  values, rank and condition number;
+* the null space (directions ``d`` with ``J d = 0``), written in parameter names, in
+  reduced row-echelon form pivoted on the rotation parameters (pivot coefficient
+  1; coefficients in the parameters' own units);
+* per-parameter standard deviations from the pseudo-inverse of ``F`` (``None`` for a
+  parameter the data cannot determine: one that takes part in a null direction),
+  the correlation matrix, and each parameter's **variance inflation**
+  ``sigma(others free) / sigma(others known) = sqrt((F^+)_ii F_ii)``;
+* near-null directions: the weakest singular directions of the scaled matrix.
+
+**Rank tolerance.** A singular value ``lambda_i`` of the column-scaled information
+matrix counts as zero when ``lambda_i <= tolerance * lambda_max``; the default
+``tolerance = 1e-12`` (i.e. 1e-6 on the singular values of the scaled Jacobian).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._validation import as_finite_array
+from ..errors import InputError
+
+__all__ = ["ObservabilityReport", "observability_report", "format_combination",
+           "DEFAULT_TOLERANCE"]
+
+DEFAULT_TOLERANCE = 1e-12
+ROTATION_NAMES = ("theta1", "theta2", "theta3")
+
+
+def format_combination(comb: dict[str, float], digits: int = 6) -> str:
+    """``{"theta1": 1, "b00": -1}`` -> ``"theta1 - b00"``."""
+    parts = []
+    for i, (name, c) in enumerate(comb.items()):
+        mag = abs(c)
+        coef = "" if np.isclose(mag, 1.0, rtol=0, atol=10 ** -digits) else f"{mag:.{digits}g}*"
+        sign = "-" if c < 0 else "+"
+        if i == 0:
+            parts.append(("-" if c < 0 else "") + coef + name)
+        else:
+            parts.append(f"{sign} {coef}{name}")
+    return " ".join(parts)
+
+
+def _rref(z: np.ndarray, order: Sequence[int], tol: float) -> np.ndarray:
+    """Reduced row-echelon form of ``z`` (rows), pivoting columns in ``order``."""
+    z = z.copy()
+    r = 0
+    for col in order:
+        if r >= z.shape[0]:
+            break
+        piv = r + int(np.argmax(np.abs(z[r:, col])))
+        scale = np.max(np.abs(z[r:])) if z[r:].size else 0.0
+        if abs(z[piv, col]) <= tol * max(scale, 1e-300):
+            continue
+        z[[r, piv]] = z[[piv, r]]
+        z[r] /= z[r, col]
+        for i in range(z.shape[0]):
+            if i != r:
+                z[i] -= z[i, col] * z[r]
+        r += 1
+    return z[:r]
+
+
+@dataclass(frozen=True)
+class NearNullDirection:
+    """A weakly determined direction.
+
+    Attributes
+    ----------
+    ratio : float
+        Its singular value of the column-scaled information matrix over the largest.
+    combination : dict of str to float
+        The direction in the parameters' own units, scaled so that its largest
+        (column-scaled) component has coefficient 1.
+    """
+
+    ratio: float
+    combination: dict
+
+
+@dataclass(frozen=True)
+class ObservabilityReport:
+    """What a measurement geometry determines. See the module docstring.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Parameter names (columns of the Jacobian).
+    n_measurements : int
+        Scalar measurements (rows of the Jacobian).
+    n_parameters : int
+    rank : int
+    tolerance : float
+        Relative singular-value threshold on the scaled information matrix.
+    singular_values : ndarray
+        Singular values of the column-scaled information matrix, descending.
+    condition_number : float or None
+        ``lambda_max / lambda_min`` of the scaled information matrix; ``None`` when
+        singular.
+    information : ndarray, shape (n, n)
+        Unscaled information matrix ``J^T J``.
+    covariance : ndarray, shape (n, n)
+        Pseudo-inverse of the information matrix (NaN in rows and columns of
+        undeterminable parameters).
+    sigma : dict of str to float or None
+    correlation : ndarray, shape (n, n)
+        NaN where a parameter is undeterminable.
+    variance_inflation : dict of str to float or None
+    null_space : list of dict
+        ``{name: coefficient}`` combinations the data cannot determine.
+    near_null_space : list of NearNullDirection
+        Weak directions with ratio below ``near_tolerance`` (always at least the
+        weakest direction of a full-rank problem).
+    messages : list of str
+        The findings in words.
+    """
+
+    names: tuple[str, ...]
+    n_measurements: int
+    n_parameters: int
+    rank: int
+    tolerance: float
+    singular_values: np.ndarray
+    condition_number: float | None
+    information: np.ndarray
+    covariance: np.ndarray
+    sigma: dict
+    correlation: np.ndarray
+    variance_inflation: dict
+    null_space: list
+    near_null_space: list
+    messages: list = field(default_factory=list)
+
+    @property
+    def full_rank(self) -> bool:
+        return self.rank == self.n_parameters
+
+    def largest_correlations(self, n: int = 5) -> list[tuple[str, str, float]]:
+        """The ``n`` largest ``|rho|`` between distinct determinable parameters."""
+        out = []
+        k = len(self.names)
+        for i in range(k):
+            for j in range(i + 1, k):
+                rho = self.correlation[i, j]
+                if np.isfinite(rho):
+                    out.append((self.names[i], self.names[j], float(rho)))
+        out.sort(key=lambda t: -abs(t[2]))
+        return out[:n]
+
+    def to_json(self) -> dict:
+        """The JSON object printed by ``alignest observability --json``.
+
+        Keys: ``rank``, ``n_parameters``, ``condition_number``, ``null_space``,
+        ``sigma``, ``correlation``, ``tolerance``, plus ``n_measurements``,
+        ``names``, ``variance_inflation``, ``near_null_space`` and ``messages``.
+        """
+        corr = [[None if not np.isfinite(v) else float(v) for v in row]
+                for row in self.correlation]
+        return {
+            "rank": int(self.rank),
+            "n_parameters": int(self.n_parameters),
+            "n_measurements": int(self.n_measurements),
+            "condition_number": self.condition_number,
+            "tolerance": self.tolerance,
+            "names": list(self.names),
+            "null_space": [{"combination": dict(c)} for c in self.null_space],
+            "sigma": dict(self.sigma),
+            "correlation": {"names": list(self.names), "matrix": corr},
+            "variance_inflation": dict(self.variance_inflation),
+            "near_null_space": [{"ratio": d.ratio, "combination": dict(d.combination)}
+                                for d in self.near_null_space],
+            "messages": list(self.messages),
+        }
+
+    def format(self, title: str = "") -> str:
+        """A human-readable report."""
+        lines = [title] if title else []
+        lines.append(f"parameters: {self.n_parameters}   scalar measurements: "
+                     f"{self.n_measurements}   rank: {self.rank}")
+        cn = "singular" if self.condition_number is None else f"{self.condition_number:.4g}"
+        lines.append(f"condition number (column-scaled information matrix): {cn}")
+        for m in self.messages:
+            lines.append(f"  * {m}")
+        if self.null_space:
+            lines.append("null space (undeterminable combinations, own units):")
+            for c in self.null_space:
+                lines.append(f"    {format_combination(c)}")
+        if self.near_null_space:
+            lines.append("weakest directions (scaled singular value ratio):")
+            for d in self.near_null_space:
+                lines.append(f"    {d.ratio:.3g}: {format_combination(d.combination, 3)}")
+        lines.append(f"{'parameter':>10} {'sigma':>12} {'inflation':>10}")
+        for n in self.names:
+            s, v = self.sigma[n], self.variance_inflation[n]
+            lines.append(f"{n:>10} {('-' if s is None else f'{s:.4g}'):>12} "
+                         f"{('inf' if v is None else f'{v:.3f}'):>10}")
+        top = self.largest_correlations(5)
+        if top:
+            lines.append("largest correlations:")
+            for a, b, r in top:
+                lines.append(f"    {a:>8} ~ {b:<8} {r:+.4f}")
+        return "\n".join(lines)
+
+
+def observability_report(
+    jacobian,
+    names: Sequence[str],
+    *,
+    sigma=None,
+    rotation_names: Sequence[str] = ROTATION_NAMES,
+    tolerance: float = DEFAULT_TOLERANCE,
+    near_tolerance: float = 1e-6,
+) -> ObservabilityReport:
+    """Observability of ``names`` from a measurement Jacobian.
+
+    Parameters
+    ----------
+    jacobian : array_like, shape (m, n) or (n_rows, n_out, n)
+        Jacobian of the measurements with respect to the parameters.
+    names : sequence of str
+        Parameter names (length n).
+    sigma : float or array_like, optional
+        1-sigma of each scalar measurement (shape broadcastable to the rows of
+        ``jacobian`` without its last axis); default: ``jacobian`` is already
+        whitened.
+    rotation_names : sequence of str
+        Parameters to pivot on first when writing the null space.
+    tolerance : float
+        Rank threshold on the scaled information matrix's singular values.
+    near_tolerance : float
+        Ratio below which a full-rank direction is reported as near-null.
+    """
+    j = as_finite_array(jacobian, "jacobian")
+    names = tuple(names)
+    if j.shape[-1] != len(names):
+        raise InputError(f"jacobian has {j.shape[-1]} columns but {len(names)} names")
+    if sigma is not None:
+        s = as_finite_array(sigma, "sigma")
+        if np.any(s <= 0):
+            raise InputError("sigma must be > 0")
+        j = j / np.broadcast_to(s, j.shape[:-1])[..., None]
+    j = j.reshape(-1, j.shape[-1])
+    m, n = j.shape
+    col = np.linalg.norm(j, axis=0)
+    dead = col == 0.0
+    col_safe = np.where(dead, 1.0, col)
+    js = j / col_safe
+    _, sv, vt = np.linalg.svd(js, full_matrices=m < n)
+    lam = np.zeros(n)
+    lam[: len(sv)] = sv**2
+    lam_max = lam[0] if n and lam[0] > 0 else 1.0
+    rank = int(np.sum(lam > tolerance * lam_max))
+    v_r = vt[:rank].T  # scaled coordinates
+    v_null = vt[rank:].T
+    inv_lam = 1.0 / lam[:rank]
+    cov_s = (v_r * inv_lam) @ v_r.T
+    determinable = np.ones(n, dtype=bool)
+    if v_null.size:
+        determinable = np.linalg.norm(v_null, axis=1) < 1e-6
+    determinable &= ~dead
+    d = 1.0 / col_safe
+    cov = cov_s * np.outer(d, d)
+    cov[~determinable, :] = np.nan
+    cov[:, ~determinable] = np.nan
+    sig = {nm: (float(np.sqrt(cov[i, i])) if determinable[i] else None)
+           for i, nm in enumerate(names)}
+    infl = {nm: (float(np.sqrt(cov_s[i, i])) if determinable[i] else None)
+            for i, nm in enumerate(names)}
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dd = np.sqrt(np.diag(cov))
+        corr = cov / np.outer(dd, dd)
+    # null space in own units, RREF pivoted on rotations first
+    null: list[dict] = []
+    if v_null.size:
+        n_own = (v_null * d[:, None]).T  # (r, n)
+        first = [i for i, nm in enumerate(names) if nm in rotation_names]
+        order = first + [i for i in range(n) if i not in first]
+        z = _rref(n_own, order, 1e-9)
+        for row in z:
+            big = np.max(np.abs(row))
+            comb = {}
+            for i in order:
+                if abs(row[i]) > 1e-9 * big:
+                    # 10 significant digits: the rank tolerance leaves no more
+                    comb[names[i]] = float(f"{row[i]:.10g}")
+            null.append(comb)
+    near: list[NearNullDirection] = []
+    if rank == n and n:
+        for k in range(n - 1, -1, -1):
+            ratio = float(lam[k] / lam_max)
+            if ratio >= near_tolerance and near:
+                break
+            vec = vt[k]
+            piv = int(np.argmax(np.abs(vec)))
+            own = vec * d / (vec[piv] * d[piv])
+            comb = {names[i]: float(own[i]) for i in np.argsort(-np.abs(vec))
+                    if abs(vec[i]) > 1e-3 * abs(vec[piv])}
+            near.append(NearNullDirection(ratio, comb))
+            if ratio >= near_tolerance:
+                break
+    cond = float(lam[0] / lam[n - 1]) if rank == n and n else None
+    msgs: list[str] = []
+    if m < n:
+        msgs.append(f"only {m} scalar measurements for {n} parameters: at most {m} "
+                    "combinations can be determined, whatever the geometry")
+    if dead.any():
+        msgs.append("no measurement depends on " + ", ".join(
+            nm for nm, dd_ in zip(names, dead, strict=True) if dd_))
+    if rank < n:
+        msgs.append(f"the data cannot determine {n - rank} combination(s) of the parameters, "
+                    "so the individual estimates of the parameters in them would be "
+                    "meaningless. Moving the parameters along any of these directions "
+                    "changes no measurement: " + "; ".join(f"({format_combination(c)})"
+                                                           for c in null))
+    else:
+        msgs.append("every parameter is determined (full rank)")
+        weak = [d_ for d_ in near if d_.ratio < near_tolerance]
+        for d_ in weak:
+            msgs.append(f"nearly unobservable (ratio {d_.ratio:.2g}): "
+                        f"{format_combination(d_.combination, 3)}")
+    return ObservabilityReport(
+        names=names, n_measurements=m, n_parameters=n, rank=rank, tolerance=tolerance,
+        singular_values=lam, condition_number=cond, information=j.T @ j, covariance=cov,
+        sigma=sig, correlation=corr, variance_inflation=infl, null_space=null,
+        near_null_space=near, messages=msgs,
+    )

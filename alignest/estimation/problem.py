@@ -1,0 +1,295 @@
+"""The weighted least-squares measurement problem every estimator solves.
+
+Shuster & Lopes (1994, "The measurement model") write each measurement as
+
+    z_{k,l} = h(x_{k,l}; lambda_k) + v_{k,l}                       (eqs 51, 53)
+
+for star ``l`` of frame ``k``, with parameters that are **global** (alignment,
+distortion) or **frame-specific** (attitude). A :class:`MeasurementProblem`
+holds the rows of all frames in flat arrays (``frame[i]`` says which frame row
+``i`` belongs to), the model (any :class:`~alignest.transforms.base.Transform`,
+evaluated on all rows at once), the :class:`~alignest.params.Layout`, the
+measurement noise, and the frame priors. It gives the estimators:
+
+* whitened residuals ``r = L^-1 (z - h)`` with ``L L^T`` the measurement
+  covariance (``L = sigma I`` for isotropic noise);
+* whitened Jacobians of ``h`` with respect to the free global parameters ``g`` and
+  the free frame parameters ``f_k`` (``J_full @ T_global``, ``J_full @ T_frame``);
+* optionally the second-order term ``sum_o r_o d2h_o/dp dq`` for the Newton method
+  (Eichstädt 2016, eq 39).
+
+Conventions: the Gauss-Newton normal equations are ``(J^T J) delta = J^T r``;
+chi-square is ``sum r^2`` plus the prior terms; the scalar measurement count is
+``n_rows * n_out``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._validation import as_finite_array
+from ..errors import InputError
+from ..params import Layout
+from ..transforms.base import Transform
+
+__all__ = ["MeasurementProblem", "Linearization"]
+
+
+@dataclass(frozen=True)
+class Linearization:
+    """Whitened residuals and Jacobians of a set of rows.
+
+    Attributes
+    ----------
+    rows : ndarray of int, shape (n,)
+        Row indices into the problem.
+    r : ndarray, shape (n, n_out)
+        Whitened residuals ``L^-1 (z - h)``.
+    jg : ndarray, shape (n, n_out, n_free_global)
+        Whitened ``dh/dg``.
+    jf : ndarray, shape (n, n_out, n_free_frame)
+        Whitened ``dh/df_k`` for the row's own frame ``k``.
+    sgg, sgf, sff : ndarray or None
+        With ``second=True``: ``sum_o r_o d2h_o/...`` per row, shapes
+        (n, n_g, n_g), (n, n_g, n_f), (n, n_f, n_f) (whitened).
+    """
+
+    rows: np.ndarray
+    r: np.ndarray
+    jg: np.ndarray
+    jf: np.ndarray
+    sgg: np.ndarray | None = None
+    sgf: np.ndarray | None = None
+    sff: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class MeasurementProblem:
+    """Rows of measurements, a model, a layout and the noise.
+
+    Parameters
+    ----------
+    model : Transform
+        Maps an input row (``n_in``) and the full parameter vector (``layout``
+        order, which must equal ``model.param_names``) to a predicted measurement
+        (``n_out``). Per-row configuration (e.g. a subframe index) lives in the
+        model and broadcasts over rows.
+    layout : Layout
+        Parameters; its names must equal ``model.param_names``.
+    inputs : array_like, shape (n_rows, n_in)
+        Model inputs (catalog unit vectors, a priori focal-plane points...).
+    measurements : array_like, shape (n_rows, n_out)
+        Measured points.
+    frame : array_like of int, shape (n_rows,), optional
+        Frame index ``0 .. n_frames - 1`` of each row (default all 0).
+    n_frames : int, optional
+        Number of frames (default ``max(frame) + 1``).
+    sigma : float or array_like, shape (n_rows,) or (n_rows, n_out), optional
+        1-sigma measurement noise, isotropic per row or per axis (default 1).
+    covariance : array_like, shape (n_rows, n_out, n_out), optional
+        Full per-row covariance (instead of ``sigma``).
+    frame_prior_mean : array_like, shape (n_frames, n_free_frame), optional
+        A priori frame-parameter values (eq 41: the attitude estimate ``A*_k``
+        corresponds to zero correction).
+    frame_prior_cov : array_like, shape (n_free_frame, n_free_frame) or
+        (n_frames, n_free_frame, n_free_frame), optional
+        Their covariance (eq 41, ``P_xi,k``).
+    row_labels : sequence of str, optional
+        Names of the rows (e.g. star identifiers) used in messages.
+    """
+
+    model: Transform
+    layout: Layout
+    inputs: np.ndarray
+    measurements: np.ndarray
+    frame: np.ndarray | None = None
+    n_frames: int | None = None
+    sigma: np.ndarray | float | None = None
+    covariance: np.ndarray | None = None
+    frame_prior_mean: np.ndarray | None = None
+    frame_prior_cov: np.ndarray | None = None
+    row_labels: tuple[str, ...] | None = None
+    _whiten: np.ndarray = field(init=False, repr=False)
+    _frame_starts: np.ndarray = field(init=False, repr=False)
+    _frame_order: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        model, layout = self.model, self.layout
+        if tuple(layout.names) != tuple(model.param_names):
+            raise InputError(
+                f"layout parameters {list(layout.names)} do not match the model's "
+                f"{list(model.param_names)}"
+            )
+        x = as_finite_array(self.inputs, "inputs", last_dim=model.n_in)
+        z = as_finite_array(self.measurements, "measurements", last_dim=model.n_out)
+        if x.ndim != 2 or z.ndim != 2 or len(x) != len(z):
+            raise InputError(
+                f"inputs {x.shape} and measurements {z.shape} must be 2-D with one row each"
+            )
+        n = len(x)
+        fr = np.zeros(n, dtype=int) if self.frame is None else np.asarray(self.frame)
+        if fr.shape != (n,) or not np.issubdtype(fr.dtype, np.integer):
+            raise InputError(f"frame must be an integer array of shape ({n},), got {fr!r}")
+        if n and fr.min() < 0:
+            raise InputError("frame indices must be >= 0")
+        k = int(self.n_frames) if self.n_frames is not None else (int(fr.max()) + 1 if n else 1)
+        if n and fr.max() >= k:
+            raise InputError(f"frame index {int(fr.max())} >= n_frames = {k}")
+        if layout.n_frames is not None and layout.n_frames != k and np.ndim(layout.offset) == 2:
+            raise InputError(
+                f"layout has per-frame values for {layout.n_frames} frames, problem has {k}"
+            )
+        object.__setattr__(self, "inputs", x)
+        object.__setattr__(self, "measurements", z)
+        object.__setattr__(self, "frame", fr.astype(int))
+        object.__setattr__(self, "n_frames", k)
+        m = model.n_out
+        if self.covariance is not None:
+            cov = as_finite_array(self.covariance, "covariance")
+            if cov.shape != (n, m, m):
+                raise InputError(f"covariance must have shape ({n}, {m}, {m}), got {cov.shape}")
+            try:
+                chol = np.linalg.cholesky(cov)
+            except np.linalg.LinAlgError:
+                raise InputError("a measurement covariance is not positive definite") from None
+            whiten = np.linalg.inv(chol)
+        else:
+            sig = np.asarray(1.0 if self.sigma is None else
+                             as_finite_array(self.sigma, "sigma"), dtype=float)
+            if sig.ndim == 0:
+                sig = np.full((n, m), float(sig))
+            elif sig.shape == (n,):
+                sig = np.repeat(sig[:, None], m, axis=1)
+            elif sig.shape != (n, m):
+                raise InputError(f"sigma must be a scalar or have shape ({n},) or ({n}, {m}), "
+                                 f"got {sig.shape}")
+            if np.any(sig <= 0):
+                i = int(np.argwhere(sig <= 0)[0][0])
+                raise InputError(f"sigma must be > 0; row {self._label(i)} has {sig[i].tolist()}")
+            whiten = 1.0 / sig  # diagonal whitening, shape (n, m)
+        object.__setattr__(self, "_whiten", whiten)
+        nf = layout.n_free_frame
+        if self.frame_prior_mean is not None:
+            pm = as_finite_array(self.frame_prior_mean, "frame_prior_mean")
+            if pm.shape != (k, nf):
+                raise InputError(f"frame_prior_mean must have shape ({k}, {nf}), got {pm.shape}")
+            object.__setattr__(self, "frame_prior_mean", pm)
+        if self.frame_prior_cov is not None:
+            pc = as_finite_array(self.frame_prior_cov, "frame_prior_cov")
+            if pc.shape == (nf, nf):
+                pc = np.broadcast_to(pc, (k, nf, nf))
+            if pc.shape != (k, nf, nf):
+                raise InputError(f"frame_prior_cov must have shape ({nf}, {nf}) or "
+                                 f"({k}, {nf}, {nf}), got {pc.shape}")
+            object.__setattr__(self, "frame_prior_cov", pc)
+            if self.frame_prior_mean is None:
+                object.__setattr__(self, "frame_prior_mean", layout.initial_frame(k))
+        order = np.argsort(self.frame, kind="stable")
+        starts = np.searchsorted(self.frame[order], np.arange(k + 1))
+        object.__setattr__(self, "_frame_order", order)
+        object.__setattr__(self, "_frame_starts", starts)
+
+    # ------------------------------------------------------------------------------
+    def _label(self, i: int) -> str:
+        if self.row_labels is not None:
+            return f"{i} ({self.row_labels[i]})"
+        return str(i)
+
+    @property
+    def n_rows(self) -> int:
+        return len(self.inputs)
+
+    @property
+    def n_measurements(self) -> int:
+        """Scalar measurement count ``n_rows * n_out``."""
+        return self.n_rows * self.model.n_out
+
+    @property
+    def n_free(self) -> int:
+        """Free global plus all frames' free frame parameters."""
+        return self.layout.n_free_global + self.n_frames * self.layout.n_free_frame
+
+    def frame_rows(self, k: int) -> np.ndarray:
+        """Row indices of frame ``k`` (in their original order)."""
+        s = self._frame_starts
+        return np.sort(self._frame_order[s[k]:s[k + 1]])
+
+    def frame_counts(self) -> np.ndarray:
+        """Rows per frame, shape (n_frames,)."""
+        return np.diff(self._frame_starts)
+
+    def full_params(self, g=None, f=None, rows=None) -> np.ndarray:
+        """Full parameter vector of each row, shape (n_rows_selected, n_full)."""
+        rows = np.arange(self.n_rows) if rows is None else np.asarray(rows)
+        lay = self.layout
+        g = lay.initial_global() if g is None else np.asarray(g, dtype=float)
+        if lay.n_free_frame == 0 and np.ndim(lay.offset) == 1:
+            full = lay.full(g)
+            return np.broadcast_to(full, (len(rows), lay.n_full))
+        if f is None:
+            f = lay.initial_frame(self.n_frames)
+        full = lay.full(g, f)  # (n_frames, n_full)
+        return full[self.frame[rows]]
+
+    def _apply_whiten(self, a: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """L^-1 applied along the output axis (axis 1) of ``a`` (n, n_out, ...)."""
+        w = self._whiten[rows]
+        if w.ndim == 2:  # diagonal
+            return a * w.reshape(w.shape + (1,) * (a.ndim - 2))
+        return np.einsum("nij,nj...->ni...", w, a)
+
+    def predict(self, g=None, f=None, rows=None) -> np.ndarray:
+        """Model prediction ``h`` for the rows, shape (n, n_out)."""
+        rows = np.arange(self.n_rows) if rows is None else np.asarray(rows)
+        p = self.full_params(g, f, rows)
+        return self._model_for(rows).evaluate(self.inputs[rows], p, jacobians=False).y
+
+    def _model_for(self, rows: np.ndarray) -> Transform:
+        """The model restricted to ``rows`` (models with per-row configuration
+        implement ``select_rows``)."""
+        if len(rows) == self.n_rows and np.array_equal(rows, np.arange(self.n_rows)):
+            return self.model
+        sel = getattr(self.model, "select_rows", None)
+        return sel(rows) if sel is not None else self.model
+
+    def residuals(self, g=None, f=None, rows=None, *, whitened: bool = True) -> np.ndarray:
+        """``z - h`` (whitened by default), shape (n, n_out)."""
+        rows = np.arange(self.n_rows) if rows is None else np.asarray(rows)
+        res = self.measurements[rows] - self.predict(g, f, rows)
+        return self._apply_whiten(res, rows) if whitened else res
+
+    def linearize(self, g=None, f=None, rows=None, *, second: bool = False) -> Linearization:
+        """Whitened residuals and Jacobians for ``rows`` (default all)."""
+        rows = np.arange(self.n_rows) if rows is None else np.asarray(rows)
+        p = self.full_params(g, f, rows)
+        ev = self._model_for(rows).evaluate(self.inputs[rows], p, second=second)
+        r = self._apply_whiten(self.measurements[rows] - ev.y, rows)
+        jw = self._apply_whiten(ev.dy_dp, rows)
+        jg, jf = self.layout.split_jacobian(jw)
+        if not second:
+            return Linearization(rows, r, jg, jf)
+        hw = self._apply_whiten(ev.d2y_dp2, rows)  # (n, n_out, n_full, n_full)
+        s_full = np.einsum("no,nopq->npq", r, hw)
+        tg, tf = self.layout.T_global, self.layout.T_frame
+        sgg = tg.T @ s_full @ tg
+        sgf = tg.T @ s_full @ tf
+        sff = tf.T @ s_full @ tf
+        return Linearization(rows, r, jg, jf, sgg, sgf, sff)
+
+    def prior_chi2(self, g, f=None) -> float:
+        """Prior contribution to chi-square (global Param priors and frame priors)."""
+        lay = self.layout
+        idx, mean, sig = lay.priors()
+        out = float(np.sum(((np.asarray(g)[idx] - mean) / sig) ** 2)) if len(idx) else 0.0
+        if f is not None and self.frame_prior_mean is not None and self.frame_prior_cov is not None:
+            d = np.asarray(f) - self.frame_prior_mean
+            out += float(np.einsum("ki,kij,kj->", d, np.linalg.inv(self.frame_prior_cov), d))
+        return out
+
+    def chi2(self, g=None, f=None) -> float:
+        """Whitened sum of squares plus the prior terms."""
+        r = self.residuals(g, f)
+        return float(np.sum(r * r)) + self.prior_chi2(
+            self.layout.initial_global() if g is None else g, f)
