@@ -80,6 +80,8 @@ def unit_to_focal(
     jac[..., 1, 1] = inv
     jac[..., 0, 2] = -xy[..., 0] * inv
     jac[..., 1, 2] = -xy[..., 1] * inv
+    if not np.all(valid):
+        jac[~valid] = np.nan
     return xy, jac, valid
 
 

@@ -109,9 +109,11 @@ def infinitesimal_rotation_coefficients(theta, order: int) -> dict[str, np.ndarr
 
     with the same binomial convention and ``-1`` on ``a10`` and ``b01`` as in
     :func:`rotation_distortion_coefficients`, and ``a00 = -theta2``,
-    ``b00 = theta1``. Only the leading power of the angles is kept, so these are
-    not the exact coefficients of any rotation; for ``i + j <= 2`` they reduce to
-    eq 20 to first order.
+    ``b00 = theta1``. These are the leading terms of eq 17 evaluated at the
+    *first-order* matrix of eq 16; for a true rotation the second-order terms of
+    ``R`` contribute at the same power of the angles to the coefficients with
+    ``i + j >= 2``, so only the first-order terms (``i + j <= 2``, eq 20) are exact
+    consequences of a rotation.
 
     Parameters
     ----------
