@@ -1,0 +1,1 @@
+"""Instrument configurations: transforms assembled into measurement models, no new maths."""

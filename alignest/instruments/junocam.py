@@ -1,0 +1,476 @@
+"""JunoCam star-swath camera model as a Chain of transforms (Eichstädt 2016, section 3).
+
+The model maps a catalog direction ``v`` (unit vector, J2000) of a star recorded
+in subframe ``s`` to its blip position in the assembled swath image:
+
+    v --B1--> --B2(p1)--> --B3(p2)--> --B4(p3)--> --B5(s p4)-->   camera vector
+      --U6(p5, p6, p7)-->  --U7(p6, p7, K1, K2)-->  --TDI(w)-->  --swath(s)-->  pixel
+
+i.e. camera vector ``c = B5(s p4) R0 v`` with ``R0 = B4 B3 B2 B1``, CCD position
+``U7(U6(c))`` plus the TDI shift, then the swath mapping.
+
+========  =========================================  ==============================
+stage     transform                                  paper
+========  =========================================  ==============================
+``B1``    :class:`LinearMap` (configuration)         eqs 50-52
+``B2``    ``ElementaryRotation("z", "p1")``          eqs 53-59
+``B3``    ``ElementaryRotation("y", "p2")``          eqs 60-65 (printed sign layout)
+``B4``    ``ElementaryRotation("x", "p3")``          eqs 66-71
+``B5``    :class:`SubframeRotation` (``s p4``)       eqs 72-77 (eq 77 corrected)
+``U6``    :class:`Pinhole`                           eqs 78-86 (eq 86 corrected)
+``U7``    :class:`RadialDistortion`                  eqs 87-97, section 3.8
+``TDI``   :class:`TDIShift`                          eqs 98-100
+``swath`` :class:`SwathMapping`                      Appendix A header
+========  =========================================  ==============================
+
+Public parameter names (Brown-Conrady, ``k2=True``): ``p1, p2, p3`` (rad),
+``p4`` (rad per subframe), ``p5`` (px), ``p6, p7`` (px; shared by U6 and U7),
+``K1`` (px^-2), ``K2`` (px^-4).
+
+Swath geometry
+--------------
+Coordinates follow Eichstädt's Appendix A: pixel positions in px, origin at the
+lower-left corner, x to the right, y upward; CCD lines and subframes are counted
+bottom-up, subframe 0 first ("in the geometrical order of the swath from bottom
+to top", section 4.1.1). JunoCam's CCD is 1648 px wide; the red filter's readout
+region starts at CCD line 306 and each framelet is 128 lines high. The swath
+assembles the framelets of subframes ``s = 0 .. 39`` on top of each other (a
+1648 x 5120 px image for 40 subframes):
+
+* swath x = CCD x;
+* swath y = 128 s + (CCD y after the TDI shift - 306).
+
+So CCD line 306 of subframe ``s`` is swath line ``128 s`` and subframe ``s`` fills
+swath lines ``128 s`` to ``128 s + 127``; conversely a swath position belongs to
+subframe ``floor(swath_y / 128)`` (:func:`subframe_of`). Between subframes the
+spacecraft spins by ``p4`` (about -0.0778 rad) about the camera x axis, which
+is why B5 rotates by ``s p4``. With ``w`` TDI steps a star's blip centroid lies
+``(w - 1) / 2`` lines (39.5 for 80 steps) below the position that U6 and U7
+predict for the start of the exposure (eq 98). Readout start, framelet height,
+number of subframes and TDI steps are configuration (:class:`JunoCamConfig`):
+other filters use other readout regions.
+
+Per-point configuration
+-----------------------
+The subframe index ``s`` is given to :func:`junocam_chain` as an integer array
+that broadcasts against the leading axes of the input directions: for ``v`` of
+shape ``(n_stars, 3)`` give ``subframe`` of shape ``(n_stars,)``. The chain is
+cheap to build, so a new star list means a new chain.
+
+Inverse map
+-----------
+:func:`swath_to_direction` maps swath pixels back to unit J2000 directions:
+inverse swath mapping and TDI shift, Newton iteration on the radius for U7
+(stopping when ``|r f(r) - rho| <= tol``, default ``tol = 1e-10`` px, which is
+exactly the pixel residual ``|U7(u) - w|`` of the distortion stage), the inverse
+pinhole and the transposed rotations and ``B1^-1``. Non-convergence raises
+:class:`~alignest.errors.ConvergenceError` (or gives NaN rows with
+``on_invalid="mask"``); the raw point is never returned.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from .._validation import as_finite_array
+from ..errors import ConvergenceError, InputError
+from ..transforms._perpoint import as_subframe_index, lead_shape
+from ..transforms.base import Chain
+from ..transforms.detector import SwathMapping, TDIShift
+from ..transforms.elementary import ElementaryRotation, SubframeRotation, elementary_matrix
+from ..transforms.linear import LinearMap
+from ..transforms.pinhole import Pinhole
+from ..transforms.radial import RadialDistortion
+
+__all__ = [
+    "JunoCamConfig",
+    "junocam_chain",
+    "reference_rotation",
+    "parameter_vector",
+    "subframe_of",
+    "SwathInversion",
+    "invert_swath",
+    "swath_to_direction",
+    "DEFAULT_INVERSE_TOL_PX",
+]
+
+#: default tolerance of the iterative undistortion in :func:`swath_to_direction`, px
+DEFAULT_INVERSE_TOL_PX = 1e-10
+
+OnInvalid = Literal["raise", "mask"]
+
+
+def _positive_int(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise InputError(f"JunoCamConfig.{name} must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class JunoCamConfig:
+    """Configuration (not estimated) of the JunoCam swath model.
+
+    Attributes
+    ----------
+    readout_start_line : float
+        First CCD line of the filter's readout region, px (306 for red).
+    framelet_lines : int
+        Lines per framelet (128).
+    subframes : int
+        Number of subframes in the swath (40); subframe indices are ``0 .. subframes-1``.
+    tdi_steps : int
+        TDI steps ``w`` (80).
+    width_px : int
+        CCD and swath width, px (1648).
+    distortion : {"brown", "taylor"}
+        Radial distortion form of U7.
+    k2 : bool
+        Brown-Conrady: include ``K2`` (r^4) besides ``K1`` (r^2).
+    taylor_powers : tuple of int
+        Taylor form: the powers ``i >= 1`` with coefficients ``p8_i``.
+    """
+
+    readout_start_line: float = 306.0
+    framelet_lines: int = 128
+    subframes: int = 40
+    tdi_steps: int = 80
+    width_px: int = 1648
+    distortion: Literal["brown", "taylor"] = "brown"
+    k2: bool = True
+    taylor_powers: tuple[int, ...] = (2, 4)
+
+    def __post_init__(self):
+        if not np.isfinite(float(self.readout_start_line)):
+            raise InputError(
+                f"JunoCamConfig.readout_start_line must be finite, got {self.readout_start_line!r}"
+            )
+        for name in ("framelet_lines", "subframes", "tdi_steps", "width_px"):
+            _positive_int(getattr(self, name), name)
+        if self.distortion not in ("brown", "taylor"):
+            raise InputError(
+                f"JunoCamConfig.distortion must be 'brown' or 'taylor', got {self.distortion!r}"
+            )
+        object.__setattr__(self, "taylor_powers", tuple(self.taylor_powers))
+        self.radial()  # validates the powers
+
+    @property
+    def swath_height_px(self) -> int:
+        """Height of the assembled swath, ``subframes * framelet_lines`` px."""
+        return self.subframes * self.framelet_lines
+
+    def radial(self) -> RadialDistortion:
+        """The U7 transform this configuration asks for."""
+        if self.distortion == "brown":
+            return RadialDistortion.brown(k2=self.k2)
+        return RadialDistortion.taylor(self.taylor_powers)
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        """Public parameter names of :func:`junocam_chain` for this configuration."""
+        return ("p1", "p2", "p3", "p4", "p5", "p6", "p7") + self.radial().coefficient_names
+
+
+def _b1(B1) -> np.ndarray:
+    if B1 is None:
+        return np.eye(3)
+    m = as_finite_array(B1, "B1")
+    if m.shape != (3, 3):
+        raise InputError(f"B1 must be a 3x3 matrix, got shape {m.shape}")
+    return m
+
+
+def junocam_chain(config: JunoCamConfig | None = None, subframe=0, B1=None) -> Chain:
+    """The JunoCam model B1 -> B2 -> B3 -> B4 -> B5 -> U6 -> U7 -> TDI -> swath.
+
+    Parameters
+    ----------
+    config : JunoCamConfig, optional
+        Default ``JunoCamConfig()`` (red readout region, Brown K1 and K2).
+    subframe : array_like of int
+        Subframe index ``s`` of each point, broadcasting against the leading axes
+        of the input directions (shape ``(n_stars,)`` for ``(n_stars, 3)``).
+    B1 : array_like, shape (3, 3), optional
+        Initial J2000 -> camera(subframe 0) transformation (eq 50), default
+        identity. Need not be orthonormal.
+
+    Returns
+    -------
+    Chain
+        Input: J2000 direction (3,). Output: swath pixel (2,), px. Public parameters
+        ``config.param_names``, e.g. ``p1, p2, p3, p4, p5, p6, p7, K1, K2``.
+    """
+    config = JunoCamConfig() if config is None else config
+    stages = [
+        ("B1", LinearMap(_b1(B1))),
+        ("B2", ElementaryRotation("z", "p1")),
+        ("B3", ElementaryRotation("y", "p2")),
+        ("B4", ElementaryRotation("x", "p3")),
+        ("B5", SubframeRotation(subframe, "p4", n_subframes=config.subframes)),
+        ("U6", Pinhole()),
+        ("U7", config.radial()),
+        ("TDI", TDIShift(config.tdi_steps)),
+        ("swath", SwathMapping(config.readout_start_line, config.framelet_lines, subframe,
+                               n_subframes=config.subframes)),
+    ]
+    return Chain(stages)
+
+
+def parameter_vector(values: Mapping[str, float] | Sequence[float] | np.ndarray,
+                     config: JunoCamConfig | None = None) -> np.ndarray:
+    """Parameter vector in chain order from a ``{name: value}`` mapping or an array.
+
+    Parameters
+    ----------
+    values : mapping of str to float, or array_like of shape (..., n_params)
+        A mapping must give exactly ``config.param_names``.
+    config : JunoCamConfig, optional
+
+    Returns
+    -------
+    ndarray, shape (..., n_params)
+    """
+    config = JunoCamConfig() if config is None else config
+    names = config.param_names
+    if isinstance(values, Mapping):
+        missing = [n for n in names if n not in values]
+        unknown = [n for n in values if n not in names]
+        if missing or unknown:
+            raise InputError(
+                f"JunoCam parameters: missing {missing}, unknown {unknown} "
+                f"(expected {list(names)})"
+            )
+        return as_finite_array([values[n] for n in names], "parameters")
+    return as_finite_array(values, "parameters", last_dim=len(names))
+
+
+def reference_rotation(p, B1=None) -> np.ndarray:
+    """``R0 = B4(p3) B3(p2) B2(p1) B1``, J2000 -> camera frame of subframe 0.
+
+    Parameters
+    ----------
+    p : array_like, shape (..., >= 3)
+        Parameter vector; only ``p1, p2, p3`` (the first three entries, rad) are used.
+    B1 : array_like, shape (3, 3), optional
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+    """
+    p = as_finite_array(p, "p")
+    if p.ndim == 0 or p.shape[-1] < 3:
+        raise InputError(f"p must hold at least p1, p2, p3 in its last axis, got shape {p.shape}")
+    b2 = elementary_matrix("z", p[..., 0])
+    b3 = elementary_matrix("y", p[..., 1])
+    b4 = elementary_matrix("x", p[..., 2])
+    return b4 @ b3 @ b2 @ _b1(B1)
+
+
+def subframe_of(swath_y, framelet_lines: int = 128, n_subframes: int | None = None
+                ) -> np.ndarray:
+    """Subframe of a swath line: ``floor(swath_y / framelet_lines)``.
+
+    Parameters
+    ----------
+    swath_y : array_like
+        Swath y coordinate, px (bottom-up).
+    framelet_lines : int
+        Lines per framelet (128).
+    n_subframes : int, optional
+        If given, the result must be below it.
+
+    Returns
+    -------
+    ndarray of int64
+
+    Raises
+    ------
+    InputError
+        For non-finite ``swath_y``, ``swath_y < 0``, or a subframe ``>= n_subframes``.
+    """
+    y = as_finite_array(swath_y, "swath_y")
+    if isinstance(framelet_lines, bool) or not isinstance(framelet_lines, int | np.integer) \
+            or framelet_lines < 1:
+        raise InputError(f"framelet_lines must be an integer >= 1, got {framelet_lines!r}")
+    s = np.floor(y / framelet_lines).astype(np.int64)
+    if np.any(s < 0):
+        bad = tuple(int(i) for i in np.argwhere(s < 0)[0])
+        raise InputError(f"swath_y entry {bad} = {float(y[bad])!r} is below the swath (y < 0)")
+    return as_subframe_index(s, "subframe of swath_y", n_subframes=n_subframes)
+
+
+@dataclass(frozen=True)
+class SwathInversion:
+    """Result of :func:`invert_swath`.
+
+    Attributes
+    ----------
+    directions : ndarray, shape (..., 3)
+        Unit J2000 directions (NaN where not converged, with ``on_invalid="mask"``).
+    subframe : ndarray of int, shape (...)
+        Subframe index used for each point.
+    undistorted : ndarray, shape (..., 2)
+        CCD position before distortion (the output of U6), px.
+    residual_px : ndarray, shape (...)
+        Final ``|U7(undistorted) - distorted|``, px (as the radial residual).
+    iterations : ndarray of int, shape (...)
+        Newton iterations used per point.
+    converged : ndarray of bool, shape (...)
+        ``residual_px <= tol`` with a locally invertible distortion.
+    tol : float
+        Tolerance used, px.
+    """
+
+    directions: np.ndarray
+    subframe: np.ndarray
+    undistorted: np.ndarray
+    residual_px: np.ndarray
+    iterations: np.ndarray
+    converged: np.ndarray
+    tol: float
+
+
+def _undistort(radial: RadialDistortion, w: np.ndarray, c: np.ndarray, k: np.ndarray,
+               tol: float, max_iter: int):
+    """Newton on the radius: solve ``r f(r) = rho`` with ``rho = |w - c|``."""
+    dw = w - c
+    rho = np.sqrt(np.sum(dw * dw, axis=-1))
+    r = rho.copy()
+    iterations = np.zeros(rho.shape, dtype=np.int64)
+    f, fp = radial.radial_factor(r, k)
+    phi = r * f - rho
+    dphi = f + r * fp
+    done = np.abs(phi) <= tol
+    bad = ~done & ~(dphi > 0.0)
+    for _ in range(max_iter):
+        active = ~done & ~bad
+        if not np.any(active):
+            break
+        step = np.where(active, phi / np.where(active, dphi, 1.0), 0.0)
+        r_new = r - step
+        r_new = np.where(r_new <= 0.0, 0.5 * r, r_new)  # stay on r > 0
+        r = np.where(active, r_new, r)
+        iterations += active
+        f, fp = radial.radial_factor(r, k)
+        phi = r * f - rho
+        dphi = f + r * fp
+        done = done | (active & (np.abs(phi) <= tol))
+        bad = bad | (~done & ~(dphi > 0.0))
+    # one polishing Newton step for the converged points (kept only where it helps):
+    # Newton converges quadratically, so this takes the residual to round-off level
+    ok = done & (dphi > 0.0)
+    r_pol = np.where(ok, r - phi / np.where(ok, dphi, 1.0), r)
+    f_pol, fp_pol = radial.radial_factor(r_pol, k)
+    phi_pol = r_pol * f_pol - rho
+    better = ok & (np.abs(phi_pol) < np.abs(phi)) & (r_pol > 0.0)
+    r = np.where(better, r_pol, r)
+    phi = np.where(better, phi_pol, phi)
+    dphi = np.where(better, f_pol + r_pol * fp_pol, dphi)
+    converged = done & (dphi > 0.0) & (np.abs(phi) <= tol)
+    scale = np.where(rho > 0.0, r / np.where(rho > 0.0, rho, 1.0), 1.0)
+    u = c + dw * scale[..., None]
+    return u, np.abs(phi), iterations, converged
+
+
+def invert_swath(swath_xy, params, config: JunoCamConfig | None = None, B1=None, *,
+                 subframe=None, tol: float = DEFAULT_INVERSE_TOL_PX, max_iter: int = 50,
+                 on_invalid: OnInvalid = "raise") -> SwathInversion:
+    """Inverse of :func:`junocam_chain`: swath pixels -> unit J2000 directions, with diagnostics.
+
+    Parameters
+    ----------
+    swath_xy : array_like, shape (..., 2)
+        Swath positions, px.
+    params : mapping or array_like of shape (..., n_params)
+        Model parameters (names or chain order, see :func:`parameter_vector`).
+    config : JunoCamConfig, optional
+    B1 : array_like, shape (3, 3), optional
+        Must be invertible.
+    subframe : array_like of int, optional
+        Subframe of each point; default ``subframe_of(swath_y)``.
+    tol : float
+        Stop the undistortion when ``|r f(r) - rho| <= tol`` px (default 1e-10 px).
+    max_iter : int
+        Newton iterations allowed per point.
+    on_invalid : {"raise", "mask"}
+        Non-converged points raise :class:`ConvergenceError` naming the first one,
+        or become NaN rows with ``converged`` False.
+
+    Returns
+    -------
+    SwathInversion
+    """
+    config = JunoCamConfig() if config is None else config
+    if on_invalid not in ("raise", "mask"):
+        raise InputError(f"on_invalid must be 'raise' or 'mask', got {on_invalid!r}")
+    if not (np.isfinite(tol) and tol > 0):
+        raise InputError(f"tol must be a positive number of px, got {tol!r}")
+    if isinstance(max_iter, bool) or not isinstance(max_iter, int | np.integer) or max_iter < 1:
+        raise InputError(f"max_iter must be an integer >= 1, got {max_iter!r}")
+    xy = as_finite_array(swath_xy, "swath_xy", last_dim=2)
+    p = parameter_vector(params, config)
+    b1 = _b1(B1)
+    if abs(np.linalg.det(b1)) < 1e-12 * max(1.0, float(np.max(np.abs(b1)))) ** 3:
+        raise InputError("B1 is singular: the inverse map needs an invertible B1")
+    if subframe is None:
+        s = subframe_of(xy[..., 1], config.framelet_lines, config.subframes)
+    else:
+        s = as_subframe_index(subframe, n_subframes=config.subframes)
+    lead = lead_shape("swath_to_direction", xy.shape[:-1], p.shape[:-1], s.shape)
+    xy = np.broadcast_to(xy, lead + (2,))
+    p = np.broadcast_to(p, lead + (p.shape[-1],))
+    s = np.broadcast_to(s, lead)
+    p5 = p[..., 4]
+    if np.any(p5 == 0.0):
+        raise InputError("p5 = 0: the pinhole scale must be non-zero for the inverse map")
+    # swath -> CCD (after TDI) -> CCD (before TDI): inverse of SwathMapping and TDIShift
+    ccd = xy.copy()
+    ccd[..., 1] += config.readout_start_line - config.framelet_lines * s
+    ccd[..., 1] -= TDIShift(config.tdi_steps).shift
+    # inverse of U7 (Newton on the radius)
+    radial = config.radial()
+    c = p[..., 5:7]
+    u, residual, iterations, converged = _undistort(radial, ccd, c, p[..., 7:], tol, max_iter)
+    if not np.all(converged) and on_invalid == "raise":
+        idx = tuple(int(i) for i in np.argwhere(~converged)[0])
+        raise ConvergenceError(
+            f"swath_to_direction: undistortion (U7, Newton on the radius) did not reach "
+            f"{tol:g} px for point {idx} at swath {xy[idx].tolist()} (residual "
+            f"{float(residual[idx]):.3g} px after {int(iterations[idx])} iterations; "
+            f"{int(np.count_nonzero(~converged))} point(s) failed): the distortion is not "
+            "invertible there"
+        )
+    # inverse of U6 with z = -1: U6 = p5 (X, Y) + (p6, p7)
+    cam = np.empty(lead + (3,))
+    cam[..., :2] = (u - c) / p5[..., None]
+    cam[..., 2] = -1.0
+    # camera(s) -> camera(0) -> J2000: B5^T, then R0^-1 = B1^-1 B2^T B3^T B4^T
+    b5 = elementary_matrix("x", s * p[..., 3])
+    rot = elementary_matrix("x", p[..., 2]) @ elementary_matrix("y", p[..., 1]) \
+        @ elementary_matrix("z", p[..., 0])  # B4 B3 B2, orthonormal
+    w = np.einsum("...ji,...j->...i", rot, np.einsum("...ji,...j->...i", b5, cam))
+    v = np.linalg.solve(b1, w[..., None])[..., 0]
+    v = v / np.linalg.norm(v, axis=-1, keepdims=True)
+    if not np.all(converged):
+        v = np.where(converged[..., None], v, np.nan)
+        u = np.where(converged[..., None], u, np.nan)
+    return SwathInversion(directions=v, subframe=np.array(s), undistorted=u,
+                          residual_px=residual, iterations=iterations, converged=converged,
+                          tol=float(tol))
+
+
+def swath_to_direction(swath_xy, params, config: JunoCamConfig | None = None, B1=None, *,
+                       subframe=None, tol: float = DEFAULT_INVERSE_TOL_PX, max_iter: int = 50,
+                       on_invalid: OnInvalid = "raise") -> np.ndarray:
+    """Unit J2000 directions of swath pixels (the inverse of :func:`junocam_chain`).
+
+    Same arguments as :func:`invert_swath`; returns only ``directions``, shape
+    ``(..., 3)``. The undistortion stops at ``|U7(u) - w| <= tol`` px (default
+    1e-10 px); non-convergence raises :class:`ConvergenceError` (or NaN rows with
+    ``on_invalid="mask"``).
+    """
+    return invert_swath(swath_xy, params, config, B1, subframe=subframe, tol=tol,
+                        max_iter=max_iter, on_invalid=on_invalid).directions
