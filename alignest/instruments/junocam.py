@@ -46,9 +46,9 @@ subframe ``floor(swath_y / 128)`` (:func:`subframe_of`). Between subframes the
 spacecraft spins by ``p4`` (about -0.0778 rad) about the camera x axis, which
 is why B5 rotates by ``s p4``. With ``w`` TDI steps a star's blip centroid lies
 ``(w - 1) / 2`` lines (39.5 for 80 steps) below the position that U6 and U7
-predict for the start of the exposure (eq 98). Readout start, framelet height,
-number of subframes and TDI steps are configuration (:class:`JunoCamConfig`):
-other filters use other readout regions.
+predict (eq 98). Readout start, framelet height, number of subframes and TDI
+steps are configuration (:class:`JunoCamConfig`): other filters use other
+readout regions.
 
 Per-point configuration
 -----------------------
