@@ -8,7 +8,7 @@ ambiguous).
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 from .._validation import check_order
 
@@ -17,7 +17,7 @@ __all__ = ["exponents", "coefficient_names", "parse_coefficient_name", "MAX_ORDE
 MAX_ORDER = 9
 
 
-@lru_cache(maxsize=None)
+@cache
 def _exponents(order: int) -> tuple[tuple[int, int], ...]:
     return tuple((d - j, j) for d in range(order + 1) for j in range(d + 1))
 
