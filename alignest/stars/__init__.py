@@ -3,7 +3,8 @@
 * :mod:`alignest.stars.catalog` -- :class:`Catalog` (positions, proper motion,
   epochs, aberration, identifiers);
 * :mod:`alignest.stars.readers` -- Hipparcos (default), BSC5 and CSV readers and
-  :func:`load_catalog`.
+  :func:`load_catalog`;
+* :mod:`alignest.stars.starlist` -- :class:`StarList`, the one star-list CSV schema.
 """
 
 from .catalog import (
@@ -17,6 +18,7 @@ from .catalog import (
     unit_to_radec,
 )
 from .readers import load_catalog, read_bsc5, read_csv_catalog, read_hipparcos
+from .starlist import StarList, read_starlist, write_starlist
 
 __all__ = [
     "Catalog",
@@ -31,4 +33,7 @@ __all__ = [
     "read_bsc5",
     "read_csv_catalog",
     "read_hipparcos",
+    "StarList",
+    "read_starlist",
+    "write_starlist",
 ]
