@@ -4,7 +4,9 @@
   epochs, aberration, identifiers);
 * :mod:`alignest.stars.readers` -- Hipparcos (default), BSC5 and CSV readers and
   :func:`load_catalog`;
-* :mod:`alignest.stars.starlist` -- :class:`StarList`, the one star-list CSV schema.
+* :mod:`alignest.stars.starlist` -- :class:`StarList`, the one star-list CSV schema;
+* :mod:`alignest.stars.identify` -- nearest-prediction matching with an ambiguity
+  ratio, star-list identification and catalog cross-identification.
 """
 
 from .catalog import (
@@ -16,6 +18,14 @@ from .catalog import (
     propagate_unit_vectors,
     radec_to_unit,
     unit_to_radec,
+)
+from .identify import (
+    DEFAULT_AMBIGUITY_RATIO,
+    CrossMatch,
+    MatchResult,
+    cross_match,
+    identify_starlist,
+    match_points,
 )
 from .readers import load_catalog, read_bsc5, read_csv_catalog, read_hipparcos
 from .starlist import StarList, read_starlist, write_starlist
@@ -36,4 +46,10 @@ __all__ = [
     "StarList",
     "read_starlist",
     "write_starlist",
+    "DEFAULT_AMBIGUITY_RATIO",
+    "CrossMatch",
+    "MatchResult",
+    "cross_match",
+    "identify_starlist",
+    "match_points",
 ]
