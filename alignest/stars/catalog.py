@@ -17,8 +17,9 @@ the direction at ``t`` is ``p(t) = p0 + (t - t0) * (mu_a* e_alpha + mu_d e_delta
 renormalised (linear motion in the tangent plane at the catalog epoch).
 Parallax and radial velocity are ignored: the unit vectors are barycentric
 (BCRS/ICRS) directions, and perspective acceleration, which needs the radial
-velocity, is neglected (below 1 mas over 10 yr for all but a handful of nearby
-high-velocity stars).
+velocity, is neglected (it grows as t**2 and matters only for nearby stars with
+large proper motion and radial velocity: 0.34 arcsec for Barnard's star between
+J1991.25 and 2014.1).
 
 Stellar aberration
 ------------------
