@@ -53,6 +53,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import as_finite_array
 from ..errors import InputError
@@ -60,6 +61,7 @@ from ..errors import InputError
 __all__ = [
     "Catalog",
     "julian_year",
+    "EpochLike",
     "normalize_identifier",
     "radec_to_unit",
     "unit_to_radec",
@@ -85,13 +87,16 @@ SPEED_OF_LIGHT_KM_S = 299792.458
 ARCSEC_PER_RAD = 180.0 * 3600.0 / np.pi
 MAS_PER_RAD = ARCSEC_PER_RAD * 1000.0
 
+EpochLike = float | str | _dt.date
+"""A Julian year (float), a string ('J2000.0', '2014-02-07') or a date/datetime."""
+
 _J2000_DATETIME = _dt.datetime(2000, 1, 1, 12, 0, 0)
 _JEPOCH_RE = re.compile(r"^\s*[Jj]\s*([0-9]+(?:\.[0-9]*)?)\s*$")
 _ID_RE = re.compile(r"^\s*([A-Za-z]{1,16})[\s_]*([0-9]+(?:-[0-9]+)*)\s*$")
 
 
 # ----------------------------------------------------------------------------- epochs
-def julian_year(date) -> float:
+def julian_year(date: EpochLike) -> float:
     """Return an epoch as a Julian year (``J2000.0 = 2000.0 = JD 2451545.0``).
 
     Parameters
@@ -187,7 +192,7 @@ def normalize_identifier(identifier: str) -> str:
 
 
 # -------------------------------------------------------------------------- geometry
-def radec_to_unit(ra, dec) -> np.ndarray:
+def radec_to_unit(ra: ArrayLike, dec: ArrayLike) -> np.ndarray:
     """Unit vectors ``(cos d cos a, cos d sin a, sin d)`` from angles in radians.
 
     Parameters
@@ -205,7 +210,7 @@ def radec_to_unit(ra, dec) -> np.ndarray:
     return np.stack(np.broadcast_arrays(cd * np.cos(ra), cd * np.sin(ra), np.sin(dec)), -1)
 
 
-def unit_to_radec(u) -> tuple[np.ndarray, np.ndarray]:
+def unit_to_radec(u: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Right ascension in [0, 2 pi) and declination (rad) of vectors ``(..., 3)``.
 
     The vectors need not be normalised.
@@ -217,7 +222,7 @@ def unit_to_radec(u) -> tuple[np.ndarray, np.ndarray]:
     return ra, dec
 
 
-def angular_separation(u, v) -> np.ndarray:
+def angular_separation(u: ArrayLike, v: ArrayLike) -> np.ndarray:
     """Angle (rad) between direction vectors, accurate at all separations.
 
     Parameters
@@ -237,7 +242,8 @@ def angular_separation(u, v) -> np.ndarray:
     return np.arctan2(cross, dot)
 
 
-def propagate_unit_vectors(ra, dec, pm_ra_cosdec, pm_dec, dt_yr) -> np.ndarray:
+def propagate_unit_vectors(ra: ArrayLike, dec: ArrayLike, pm_ra_cosdec: ArrayLike,
+                           pm_dec: ArrayLike, dt_yr: ArrayLike) -> np.ndarray:
     """Unit vectors moved by their proper motion over ``dt_yr`` years.
 
     ``p(t) = p0 + dt * (pm_ra_cosdec * e_alpha + pm_dec * e_delta)``, renormalised
@@ -270,7 +276,7 @@ def propagate_unit_vectors(ra, dec, pm_ra_cosdec, pm_dec, dt_yr) -> np.ndarray:
     return p / np.linalg.norm(p, axis=-1, keepdims=True)
 
 
-def aberrate(u, velocity_km_s) -> np.ndarray:
+def aberrate(u: ArrayLike, velocity_km_s: ArrayLike) -> np.ndarray:
     """Apply relativistic stellar aberration for an observer velocity.
 
     ``u' = (u / gamma + (1 + (u . beta) / (1 + 1 / gamma)) beta) / (1 + u . beta)``
@@ -440,7 +446,7 @@ class Catalog:
         except InputError:
             return False
 
-    def subset(self, indices) -> Catalog:
+    def subset(self, indices: ArrayLike) -> Catalog:
         """A new catalog with the rows ``indices`` (int array or boolean mask)."""
         idx = np.asarray(indices)
         if idx.dtype == bool:
@@ -451,7 +457,9 @@ class Catalog:
         return Catalog(self.ids[idx], self.ra[idx], self.dec[idx], self.mag[idx],
                        self.pm_ra_cosdec[idx], self.pm_dec[idx], self.epoch, self.name)
 
-    def unit_vectors(self, epoch=None, velocity_km_s=None, *, indices=None) -> np.ndarray:
+    def unit_vectors(self, epoch: EpochLike | None = None,
+                     velocity_km_s: ArrayLike | None = None, *,
+                     indices: ArrayLike | None = None) -> np.ndarray:
         """ICRS unit vectors, propagated to ``epoch`` and optionally aberrated.
 
         Parameters
@@ -480,11 +488,13 @@ class Catalog:
             u = aberrate(u, velocity_km_s)
         return u
 
-    def radec(self, epoch=None, velocity_km_s=None, *, indices=None):
+    def radec(self, epoch: EpochLike | None = None, velocity_km_s: ArrayLike | None = None,
+              *, indices: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Right ascension and declination (rad) at ``epoch``; see :meth:`unit_vectors`."""
         return unit_to_radec(self.unit_vectors(epoch, velocity_km_s, indices=indices))
 
-    def cone(self, direction, radius_rad: float, *, epoch=None, velocity_km_s=None,
+    def cone(self, direction: ArrayLike, radius_rad: float, *, epoch: EpochLike | None = None,
+             velocity_km_s: ArrayLike | None = None,
              mag_limit: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Stars within ``radius_rad`` of a direction, nearest first.
 

@@ -29,11 +29,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
 from .._validation import as_finite_array
 from ..errors import InputError
-from .catalog import ARCSEC_PER_RAD, Catalog, julian_year
+from .catalog import ARCSEC_PER_RAD, Catalog, EpochLike, julian_year
 from .starlist import StarList
 
 __all__ = [
@@ -183,15 +184,15 @@ def _classify(i1, d1, d2, active, radius, ratio, one_to_one):
 
 
 def match_points(
-    blips,
-    predictions,
+    blips: ArrayLike,
+    predictions: ArrayLike,
     radius: float,
     *,
     ratio: float = DEFAULT_AMBIGUITY_RATIO,
     one_to_one: bool = True,
-    skip=None,
-    blip_groups=None,
-    prediction_groups=None,
+    skip: ArrayLike | None = None,
+    blip_groups: Sequence | None = None,
+    prediction_groups: Sequence | None = None,
 ) -> MatchResult:
     """Match blips to the nearest predicted position within ``radius``.
 
@@ -242,12 +243,12 @@ def match_points(
 
 def identify_starlist(
     starlist: StarList,
-    predicted_xy,
+    predicted_xy: ArrayLike,
     predicted_ids: Sequence[str],
     radius: float,
     *,
     ratio: float = DEFAULT_AMBIGUITY_RATIO,
-    predicted_frames=None,
+    predicted_frames: Sequence | None = None,
     one_to_one: bool = True,
 ) -> tuple[StarList, MatchResult]:
     """Identify the unidentified blips of a star list from predicted positions.
@@ -347,8 +348,8 @@ def cross_match(
     target: Catalog,
     radius_rad: float,
     *,
-    epoch=2000.0,
-    source_indices=None,
+    epoch: EpochLike = 2000.0,
+    source_indices: ArrayLike | None = None,
     ratio: float = DEFAULT_AMBIGUITY_RATIO,
     one_to_one: bool = True,
 ) -> CrossMatch:

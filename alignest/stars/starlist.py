@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import InputError
 from ._csvio import csv_records, number, read_header
@@ -141,11 +142,16 @@ class StarList:
                 i = int(np.argmax(bad))
                 raise InputError(f"{self.where(i)}: sigma must be finite and > 0, got {sigma[i]}")
             set_(self, "sigma", _ro(sigma))
-        frame = np.zeros(n, dtype=object) if self.frame is None else np.asarray(self.frame)
+        frame = (np.zeros(n, dtype=object) if self.frame is None
+                 else np.asarray(self.frame, dtype=object))
         if frame.shape != (n,):
             raise InputError(f"frame must have shape ({n},), got {frame.shape}")
         labels = np.empty(n, dtype=object)
         for i, f in enumerate(frame.tolist()):
+            if isinstance(f, np.integer):
+                f = int(f)
+            elif isinstance(f, np.str_):
+                f = str(f)
             if isinstance(f, bool) or not isinstance(f, int | str):
                 raise InputError(f"{self.where(i)}: frame must be an int or a str, got {f!r}")
             if isinstance(f, str) and not f.strip():
@@ -192,7 +198,7 @@ class StarList:
             return f"star list line {int(self.line_numbers[i])}"
         return f"star list row {i}" + (f" of {self.path}" if self.path is not None else "")
 
-    def subset(self, indices) -> StarList:
+    def subset(self, indices: ArrayLike) -> StarList:
         """A new star list with rows ``indices`` (int array or boolean mask)."""
         idx = np.asarray(indices)
         return StarList(
@@ -203,7 +209,7 @@ class StarList:
             line_numbers=None if self.line_numbers is None else self.line_numbers[idx],
         )
 
-    def with_stars(self, star) -> StarList:
+    def with_stars(self, star: ArrayLike) -> StarList:
         """A copy with the ``star`` column replaced (e.g. after identification)."""
         return StarList(x=self.x, y=self.y, star=star, sigma=self.sigma, frame=self.frame,
                         note=self.note, extra=self.extra, path=self.path,

@@ -86,6 +86,16 @@ def test_in_memory_validation():
         sl.x[0] = 3.0
 
 
+def test_frame_labels_keep_their_type():
+    sl = StarList(x=[1.0, 2.0, 3.0], y=[0.0, 0.0, 0.0], frame=[0, "A", np.int64(2)])
+    assert sl.frame.tolist() == [0, "A", 2]
+    assert [type(f) for f in sl.frame] == [int, str, int]
+    with pytest.raises(InputError, match="star list row 0: frame must be an int or a str"):
+        StarList(x=[1.0], y=[0.0], frame=[1.5])
+    with pytest.raises(InputError, match="star list row 0: frame label is empty"):
+        StarList(x=[1.0], y=[0.0], frame=[" "])
+
+
 def test_write_rejects_line_breaks(tmp_path):
     sl = StarList(x=[1.0], y=[2.0], note=["a\nb"])
     with pytest.raises(InputError, match="star list row 0: note contains a line break"):
