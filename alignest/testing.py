@@ -8,7 +8,13 @@ the tolerance.
 
 The relative error of a block ``A`` against its numerical estimate ``N`` is
 ``max|A - N| / max(max|N|, floor)``: errors are measured against the size of
-the block, so that structurally zero entries do not divide by zero.
+the block, so that structurally zero entries do not divide by zero. For the
+second-derivative blocks the floor is at least ``1e-5`` times the size of the
+first-derivative block they are differenced from: the differences of analytic
+Jacobians carry a rounding error of about ``eps |J| / h`` (~1e-12 |J|), so a
+second-derivative block that is essentially zero (a rotation near the identity at
+the centre of the field) is checked to ``rtol * 1e-5 |J|`` absolute, 1e-11 |J| at
+the default tolerance.
 """
 
 from __future__ import annotations
@@ -144,9 +150,14 @@ def check_jacobian(
         n_dxx = numerical_jacobian(lambda xx: transform.evaluate(xx, pb).dy_dx, xb, step_x)
         n_dxp = numerical_jacobian(lambda pp: transform.evaluate(xb, pp).dy_dx, pb, step_p)
         n_dpp = numerical_jacobian(lambda pp: transform.evaluate(xb, pp).dy_dp, pb, step_p)
-        errors["d2y_dx2"] = _rel(np.broadcast_to(ev.d2y_dx2, n_dxx.shape), n_dxx, floor)
-        errors["d2y_dxdp"] = _rel(np.broadcast_to(ev.d2y_dxdp, n_dxp.shape), n_dxp, floor)
-        errors["d2y_dp2"] = _rel(np.broadcast_to(ev.d2y_dp2, n_dpp.shape), n_dpp, floor)
+        jx = float(np.max(np.abs(ev.dy_dx))) if np.size(ev.dy_dx) else 0.0
+        jp = float(np.max(np.abs(ev.dy_dp))) if np.size(ev.dy_dp) else 0.0
+        errors["d2y_dx2"] = _rel(np.broadcast_to(ev.d2y_dx2, n_dxx.shape), n_dxx,
+                                 max(floor, 1e-5 * jx))
+        errors["d2y_dxdp"] = _rel(np.broadcast_to(ev.d2y_dxdp, n_dxp.shape), n_dxp,
+                                  max(floor, 1e-5 * min(jx, jp) if jp else 1e-5 * jx))
+        errors["d2y_dp2"] = _rel(np.broadcast_to(ev.d2y_dp2, n_dpp.shape), n_dpp,
+                                 max(floor, 1e-5 * jp))
     worst = max(errors.values())
     return JacobianCheck(errors=errors, worst=worst, rtol=rtol)
 
