@@ -17,8 +17,13 @@ measurements are the whitened rows of the frame, linearised as in eq 53,
     L^-1 z_k = L^-1 h(g, f_k) + v,    v ~ N(0, I),
     H_k = L^-1 [dh/dg  dh/df_k]                                  (eqs 55-60)
 
-so filterpy sees ``R = I`` and the pseudo-measurement ``r + H x_lin`` (``r`` the
-whitened residual at the linearisation point ``x_lin``).
+so filterpy sees ``R = I`` and the pseudo-measurement ``z = r + H x_lin`` (``r``
+the whitened residual at the linearisation point ``x_lin``). A frame with more
+scalar measurements ``m`` than states ``n`` is first compressed by a thin QR
+factorisation ``H = Q H'``: filterpy updates with ``H'`` (n x n), ``Q^T z`` and
+``R = I_n``, which carry the same information ``H^T H`` and ``H^T z`` (so the
+same posterior) at the cost ``O(m n^2)`` instead of the ``O(m^3)`` inverse of the
+m x m innovation covariance.
 
 Frame-specific parameters (augment, update, marginalise)
 --------------------------------------------------------
@@ -297,12 +302,15 @@ def _run_pass(problem: MeasurementProblem, pri: _Priors, qs: np.ndarray | None, 
         if len(rows):
             x_lin = np.concatenate([lin_g[k], lin_f[k]]) if fixed else \
                 np.concatenate([x_g, f_work[k]])
-            eye_m = np.eye(len(rows) * problem.model.n_out)
+            eye_m = np.eye(min(len(rows) * problem.model.n_out, n))
             for it in range(1, max_update_iterations + 1):
                 f_work[k] = x_lin[ng:]
                 lin = problem.linearize(x_lin[:ng], f_work, rows)
                 h = np.concatenate([lin.jg, lin.jf], axis=2).reshape(-1, n)
                 z = lin.r.reshape(-1) + h @ x_lin
+                if len(z) > n:  # exact compression to n rows: same H^T H and H^T z
+                    q, h = np.linalg.qr(h)
+                    z = q.T @ z
                 x, p = fk.update(x0, p0, z, eye_m, h)  # filterpy, Joseph form
                 its[k] = it
                 if fixed or not iterated:

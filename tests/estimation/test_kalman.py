@@ -236,9 +236,11 @@ def test_state_dimension_stays_small(frame_linear, monkeypatch):
     solve_kalman(prob, iterated=False)
     counts = prob.frame_counts()
     assert len(shapes) == k
+    n = ng + nf
     for (xs, ps, hs, rs), c in zip(shapes, counts, strict=True):
-        assert xs == (ng + nf,) and ps == (ng + nf, ng + nf)
-        assert hs == (2 * c, ng + nf) and rs == (2 * c, 2 * c)
+        assert xs == (n,) and ps == (n, n)
+        # 2 c scalar measurements compressed to n equivalent rows (QR)
+        assert 2 * c > n and hs == (n, n) and rs == (n, n)
 
 
 def test_empty_frame_keeps_its_prior(frame_linear):
@@ -518,3 +520,4 @@ def test_docs_example_runs():
     assert blocks, "docs/estimators-kalman.md has no python example"
     for code in blocks:
         exec(compile(code, str(doc), "exec"), {})
+
