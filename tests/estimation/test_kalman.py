@@ -8,7 +8,9 @@ elimination of the frame blocks gives the same solution as this dense solve).
 from __future__ import annotations
 
 import dataclasses
+import json
 import re
+import runpy
 from pathlib import Path
 
 import filterpy.kalman
@@ -521,3 +523,13 @@ def test_docs_example_runs():
     for code in blocks:
         exec(compile(code, str(doc), "exec"), {})
 
+
+def test_benchmark_runs_and_ends_with_json(capsys):
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_kalman.py"
+    bench = runpy.run_path(str(path), run_name="bench_kalman")
+    out = bench["main"](["--frames", "3", "6", "--stars", "15", "--order", "2", "--json"])
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert last == out
+    assert set(last) == {"benchmark", "K", "ours_per_frame_s", "full_state_per_frame_s", "ratio"}
+    assert last["benchmark"] == "kalman" and last["K"] == [3, 6]
+    assert all(t > 0 for t in last["ours_per_frame_s"] + last["full_state_per_frame_s"])
