@@ -91,6 +91,7 @@ from dataclasses import dataclass
 
 import filterpy.kalman as fk
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import as_finite_array
 from ..errors import InputError
@@ -101,7 +102,7 @@ __all__ = ["KalmanGlobalEstimator", "solve_kalman"]
 
 #: A process-noise specification: variance for every global parameter, per-parameter
 #: variances (array of shape (n_g,) or mapping name -> variance) or a full matrix.
-ProcessNoise = float | np.ndarray | Mapping[str, float]
+ProcessNoise = float | ArrayLike | Mapping[str, float]
 
 
 # -- priors and process noise ---------------------------------------------------------------
@@ -419,7 +420,8 @@ class KalmanGlobalEstimator:
         _check_positive(self.update_tol, "update_tol")
         _check_positive(self.pass_tol, "pass_tol")
 
-    def solve(self, problem: MeasurementProblem, *, frame_times=None) -> EstimationResult:
+    def solve(self, problem: MeasurementProblem, *,
+              frame_times: ArrayLike | None = None) -> EstimationResult:
         """Filter the problem's frames in order and return the estimate.
 
         Parameters
@@ -509,7 +511,7 @@ class KalmanGlobalEstimator:
         )
 
 
-def solve_kalman(problem: MeasurementProblem, *, frame_times=None,
+def solve_kalman(problem: MeasurementProblem, *, frame_times: ArrayLike | None = None,
                  **options) -> EstimationResult:
     """Kalman-filter estimate of ``problem`` (functional form of :class:`KalmanGlobalEstimator`).
 

@@ -165,7 +165,8 @@ def test_global_filter_equals_batch_on_linear_problem(global_linear, iterated):
     assert res.status == ("converged" if iterated else "linear") and res.converged
     # chi2 and dof of the result match the batch objective at the same point
     assert res.chi2 == pytest.approx(prob.chi2(g_ref), rel=1e-9)
-    assert res.dof == prob.n_measurements + prob.layout.n_free_global - prob.layout.n_free_global
+    ng = prob.layout.n_free_global
+    assert res.dof == prob.n_measurements + ng - ng  # measurements + priors - unknowns
 
 
 def test_global_filter_is_sequential_not_one_shot(global_linear):
