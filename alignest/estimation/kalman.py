@@ -487,9 +487,6 @@ class KalmanGlobalEstimator:
             converged, status = True, "linear"
             message = ("one EKF pass, each frame linearised once at the prediction "
                        "(exact for a linear model)")
-        ng = lay.n_free_global
-        g = cur.g[-1] if ng else np.zeros(0)
-        cov_g = cur.pg[-1] if ng else np.zeros((0, 0))
         extra = {
             "variant": variant,
             "passes": passes,
@@ -503,7 +500,7 @@ class KalmanGlobalEstimator:
             "process_noise": qs is not None,
         }
         return build_result(
-            problem, method="kalman", g=g, cov_g=cov_g,
+            problem, method="kalman", g=cur.g[-1], cov_g=cur.pg[-1],
             f=cur.f_smooth if lay.n_free_frame else None,
             cov_f=cur.pff_smooth if lay.n_free_frame else None,
             iterations=passes, converged=converged, status=status, message=message,
