@@ -49,6 +49,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import as_finite_array
 from ..errors import AlignestError, InputError
@@ -95,6 +96,11 @@ class Step:
 
     group: int
     frames: tuple[int, ...]
+
+
+#: a schedule item: a group (index or label) using the step's own frame,
+#: ``(group, frames)``, or a Step
+ScheduleItem = int | str | tuple | Step
 
 
 def alternating_schedule(n_frames: int, n_groups: int = 2) -> tuple[Step, ...]:
@@ -372,7 +378,7 @@ def _resolve_schedule(schedule, n_frames: int, labels: tuple[str, ...]) -> tuple
 def estimate_alternating(
     problem: MeasurementProblem,
     groups: Sequence[GroupSpec] | Mapping[str, GroupSpec] = GROUP_WORDS,
-    schedule: Sequence | None = None,
+    schedule: Sequence[ScheduleItem] | None = None,
     *,
     solver: Solver | None = None,
     solver_options: Mapping | None = None,
@@ -523,7 +529,12 @@ def _covariance_matrix(r, name: str = "R") -> np.ndarray:
     return r
 
 
-def random_walk_covariance(n_calibrations, R, *, initial_covariance=0.0) -> np.ndarray:
+def random_walk_covariance(
+    n_calibrations: ArrayLike,
+    R: ArrayLike,
+    *,
+    initial_covariance: ArrayLike = 0.0,
+) -> np.ndarray:
     """Covariance of the estimate made at calibration ``n`` for two fully redundant parameters.
 
     The model of eq 61, ``z_k = theta + a + v_k`` with ``v_k`` white, covariance
@@ -610,12 +621,12 @@ class RandomWalkSimulation:
 def simulate_random_walk(
     rng: np.random.Generator,
     n_calibrations: int,
-    R,
+    R: ArrayLike,
     n_trials: int = 1000,
     *,
-    theta_true=0.0,
-    a_true=0.0,
-    a_apriori=None,
+    theta_true: ArrayLike = 0.0,
+    a_true: ArrayLike = 0.0,
+    a_apriori: ArrayLike | None = None,
 ) -> RandomWalkSimulation:
     """Monte Carlo of eqs 61-63: alternate estimation of two fully redundant parameters.
 

@@ -52,6 +52,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import as_finite_array
 from ..errors import ConvergenceError, InputError, InsufficientDataError, UnobservableError
@@ -115,7 +116,7 @@ class AttitudeSolution:
 
 
 # -- quaternions ----------------------------------------------------------------------------
-def attitude_from_quaternion(q) -> np.ndarray:
+def attitude_from_quaternion(q: ArrayLike) -> np.ndarray:
     """Attitude matrix of a quaternion, ``(q4^2 - |q|^2) I + 2 q q^T + 2 q4 [[q]]``.
 
     Parameters
@@ -140,7 +141,7 @@ def attitude_from_quaternion(q) -> np.ndarray:
             + 2.0 * s[..., None, None] * shuster_skew(v))
 
 
-def quaternion_from_attitude(a) -> np.ndarray:
+def quaternion_from_attitude(a: ArrayLike) -> np.ndarray:
     """Quaternion ``(q1, q2, q3, q4)`` (``q4 >= 0``) of attitude matrices (Shepperd's method).
 
     Parameters
@@ -174,7 +175,7 @@ def quaternion_from_attitude(a) -> np.ndarray:
     return np.where(q[..., 3:4] < 0.0, -q, q)
 
 
-def attitude_error(estimate, truth) -> np.ndarray:
+def attitude_error(estimate: ArrayLike, truth: ArrayLike) -> np.ndarray:
     """Error vector ``xi`` with ``estimate = exp([[xi]]) truth`` (eq 41), radians (..., 3)."""
     e = as_finite_array(estimate, "estimate")
     t = as_finite_array(truth, "truth")
@@ -343,7 +344,12 @@ def _quest(b, a):
     return attitude_from_quaternion(q) @ flip
 
 
-def attitude_covariance(observed, *, weights=None, sigma=None) -> np.ndarray:
+def attitude_covariance(
+    observed: ArrayLike,
+    *,
+    weights: ArrayLike | None = None,
+    sigma: ArrayLike | None = None,
+) -> np.ndarray:
     """QUEST measurement-model covariance ``[sum_i sigma_i^-2 (I - W_i W_i^T)]^-1`` (rad^2).
 
     Parameters
@@ -372,11 +378,11 @@ def attitude_covariance(observed, *, weights=None, sigma=None) -> np.ndarray:
 
 
 def solve_wahba(
-    reference,
-    observed,
+    reference: ArrayLike,
+    observed: ArrayLike,
     *,
-    weights=None,
-    sigma=None,
+    weights: ArrayLike | None = None,
+    sigma: ArrayLike | None = None,
     method: WahbaMethod = "svd",
     collinearity_tol: float = DEFAULT_COLLINEARITY_TOL,
 ) -> AttitudeSolution:
@@ -432,7 +438,12 @@ def solve_wahba(
     return AttitudeSolution(att, cov, quaternion_from_attitude(att), loss, method, v.shape[-2])
 
 
-def three_star_attitude(reference, observed, *, tol: float = 1e-9) -> np.ndarray:
+def three_star_attitude(
+    reference: ArrayLike,
+    observed: ArrayLike,
+    *,
+    tol: float = 1e-9,
+) -> np.ndarray:
     """Attitude from exactly three stars (Eichstädt 2016, Introduction).
 
     ``M = A_E B_E^-1`` with the camera-frame vectors of the three stars as the

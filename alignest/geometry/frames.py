@@ -59,6 +59,7 @@ radians; direction vectors are dimensionless.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import as_finite_array
 from ..errors import InputError
@@ -125,7 +126,7 @@ def _t(m: np.ndarray) -> np.ndarray:
 
 
 # -- eqs 31, 32, 34: the three frames ------------------------------------------------------
-def body_vector(attitude, v) -> np.ndarray:
+def body_vector(attitude: ArrayLike, v: ArrayLike) -> np.ndarray:
     """Body-frame direction ``W = A V`` (eq 31, noise-free part).
 
     Parameters
@@ -143,7 +144,7 @@ def body_vector(attitude, v) -> np.ndarray:
     return _mv(_matrix(attitude, "attitude"), _vector(v, "v"))
 
 
-def sensor_vector(alignment, w) -> np.ndarray:
+def sensor_vector(alignment: ArrayLike, w: ArrayLike) -> np.ndarray:
     """Sensor-frame direction ``U = S^T W`` (eq 34a, the inverse of eq 32).
 
     Parameters
@@ -156,7 +157,7 @@ def sensor_vector(alignment, w) -> np.ndarray:
     return _mv(_t(_matrix(alignment, "alignment")), _vector(w, "w"))
 
 
-def body_vector_from_sensor(alignment, u) -> np.ndarray:
+def body_vector_from_sensor(alignment: ArrayLike, u: ArrayLike) -> np.ndarray:
     """Body-frame direction ``W = S U`` (eq 32).
 
     Parameters
@@ -170,7 +171,7 @@ def body_vector_from_sensor(alignment, u) -> np.ndarray:
 
 
 # -- eqs 33, 35, 36, 38: body- and instrument-referenced misalignment ----------------------
-def alignment_from_body_misalignment(m_body, alignment_apriori) -> np.ndarray:
+def alignment_from_body_misalignment(m_body: ArrayLike, alignment_apriori: ArrayLike) -> np.ndarray:
     """Alignment from the body-referenced misalignment, ``S = M^B S^o`` (eq 33).
 
     Parameters
@@ -183,12 +184,15 @@ def alignment_from_body_misalignment(m_body, alignment_apriori) -> np.ndarray:
     return _matrix(m_body, "m_body") @ _matrix(alignment_apriori, "alignment_apriori")
 
 
-def body_misalignment(alignment, alignment_apriori) -> np.ndarray:
+def body_misalignment(alignment: ArrayLike, alignment_apriori: ArrayLike) -> np.ndarray:
     """Body-referenced misalignment ``M^B = S S^oT`` (eq 33 solved for ``M^B``)."""
     return _matrix(alignment, "alignment") @ _t(_matrix(alignment_apriori, "alignment_apriori"))
 
 
-def alignment_from_instrument_misalignment(m_instrument, alignment_apriori) -> np.ndarray:
+def alignment_from_instrument_misalignment(
+    m_instrument: ArrayLike,
+    alignment_apriori: ArrayLike,
+) -> np.ndarray:
     """Alignment from the instrument-referenced misalignment, ``S = S^o M^I`` (eq 35).
 
     Parameters
@@ -202,24 +206,33 @@ def alignment_from_instrument_misalignment(m_instrument, alignment_apriori) -> n
                                                                       "m_instrument")
 
 
-def instrument_misalignment(alignment, alignment_apriori) -> np.ndarray:
+def instrument_misalignment(alignment: ArrayLike, alignment_apriori: ArrayLike) -> np.ndarray:
     """Instrument-referenced misalignment ``M^I = S^oT S`` (eq 35 solved for ``M^I``)."""
     return _t(_matrix(alignment_apriori, "alignment_apriori")) @ _matrix(alignment, "alignment")
 
 
-def body_from_instrument_misalignment(m_instrument, alignment_apriori) -> np.ndarray:
+def body_from_instrument_misalignment(
+    m_instrument: ArrayLike,
+    alignment_apriori: ArrayLike,
+) -> np.ndarray:
     """``M^B = S^o M^I S^oT`` (eq 36)."""
     so = _matrix(alignment_apriori, "alignment_apriori")
     return so @ _matrix(m_instrument, "m_instrument") @ _t(so)
 
 
-def instrument_from_body_misalignment(m_body, alignment_apriori) -> np.ndarray:
+def instrument_from_body_misalignment(
+    m_body: ArrayLike,
+    alignment_apriori: ArrayLike,
+) -> np.ndarray:
     """``M^I = S^oT M^B S^o`` (eq 36 inverted)."""
     so = _matrix(alignment_apriori, "alignment_apriori")
     return _t(so) @ _matrix(m_body, "m_body") @ so
 
 
-def body_from_instrument_theta(theta_instrument, alignment_apriori) -> np.ndarray:
+def body_from_instrument_theta(
+    theta_instrument: ArrayLike,
+    alignment_apriori: ArrayLike,
+) -> np.ndarray:
     """Body-referenced misalignment vector ``theta^B = S^o theta^I`` (eq 38).
 
     Exact for finite rotation vectors: ``exp([[S^o theta]]) = S^o exp([[theta]]) S^oT``.
@@ -240,14 +253,18 @@ def body_from_instrument_theta(theta_instrument, alignment_apriori) -> np.ndarra
                _vector(theta_instrument, "theta_instrument"))
 
 
-def instrument_from_body_theta(theta_body, alignment_apriori) -> np.ndarray:
+def instrument_from_body_theta(theta_body: ArrayLike, alignment_apriori: ArrayLike) -> np.ndarray:
     """``theta^I = S^oT theta^B`` (eq 38 inverted), radians."""
     return _mv(_t(_matrix(alignment_apriori, "alignment_apriori")), _vector(theta_body,
                                                                           "theta_body"))
 
 
 # -- eqs 39, 40: the measurement with a known attitude ---------------------------------------
-def apriori_measurement(attitude, alignment_apriori, v) -> np.ndarray:
+def apriori_measurement(
+    attitude: ArrayLike,
+    alignment_apriori: ArrayLike,
+    v: ArrayLike,
+) -> np.ndarray:
     """A priori measurement ``U^o = S^oT A V`` (eq 40; eq 44 with ``A = A*``).
 
     Parameters
@@ -268,7 +285,7 @@ def apriori_measurement(attitude, alignment_apriori, v) -> np.ndarray:
     return _mv(_t(so) @ _matrix(attitude, "attitude"), _vector(v, "v"))
 
 
-def measurement(m_instrument, u_apriori) -> np.ndarray:
+def measurement(m_instrument: ArrayLike, u_apriori: ArrayLike) -> np.ndarray:
     """Noise-free measurement ``U = M^IT U^o`` (eq 39b).
 
     With eq 40 this is eq 39a, ``U = M^IT S^oT A V``, the same as ``S^T A V``
@@ -284,8 +301,12 @@ def measurement(m_instrument, u_apriori) -> np.ndarray:
     return _mv(_t(_matrix(m_instrument, "m_instrument")), _vector(u_apriori, "u_apriori"))
 
 
-def measurement_first_order(u_apriori, theta_instrument, xi=None,
-                            alignment_apriori=None) -> np.ndarray:
+def measurement_first_order(
+    u_apriori: ArrayLike,
+    theta_instrument: ArrayLike,
+    xi: ArrayLike | None = None,
+    alignment_apriori: ArrayLike | None = None,
+) -> np.ndarray:
     """First-order measurement ``U^o + [[U^o]] theta^I (+ [[U^o]] S^oT xi)`` (eqs 39d, 43).
 
     Parameters
@@ -320,7 +341,7 @@ def measurement_first_order(u_apriori, theta_instrument, xi=None,
 
 
 # -- eqs 41-44: estimated attitude -------------------------------------------------------------
-def estimated_attitude(xi, attitude) -> np.ndarray:
+def estimated_attitude(xi: ArrayLike, attitude: ArrayLike) -> np.ndarray:
     """Estimated attitude ``A* = exp([[xi]]) A`` (eq 41).
 
     Parameters
@@ -333,13 +354,18 @@ def estimated_attitude(xi, attitude) -> np.ndarray:
     return rotation_matrix(_vector(xi, "xi")) @ _matrix(attitude, "attitude")
 
 
-def attitude_from_estimate(xi, attitude_estimate) -> np.ndarray:
+def attitude_from_estimate(xi: ArrayLike, attitude_estimate: ArrayLike) -> np.ndarray:
     """True attitude ``A = exp(-[[xi]]) A*`` (eq 41 inverted, as used in eq 42)."""
     return rotation_matrix(-_vector(xi, "xi")) @ _matrix(attitude_estimate, "attitude_estimate")
 
 
-def measurement_with_attitude_error(m_instrument, alignment_apriori, xi, attitude_estimate,
-                                    v) -> np.ndarray:
+def measurement_with_attitude_error(
+    m_instrument: ArrayLike,
+    alignment_apriori: ArrayLike,
+    xi: ArrayLike,
+    attitude_estimate: ArrayLike,
+    v: ArrayLike,
+) -> np.ndarray:
     """Exact noise-free measurement ``U = M^IT S^oT exp(-[[xi]]) A* V`` (eq 42).
 
     Parameters
@@ -368,7 +394,7 @@ def measurement_with_attitude_error(m_instrument, alignment_apriori, xi, attitud
 
 
 # -- eqs 45, 46: instrument attitude ----------------------------------------------------------
-def instrument_attitude(alignment, attitude) -> np.ndarray:
+def instrument_attitude(alignment: ArrayLike, attitude: ArrayLike) -> np.ndarray:
     """Instrument attitude ``A_i = S^T A`` (eq 45), inertial -> sensor.
 
     Parameters
@@ -381,19 +407,25 @@ def instrument_attitude(alignment, attitude) -> np.ndarray:
     return _t(_matrix(alignment, "alignment")) @ _matrix(attitude, "attitude")
 
 
-def instrument_attitude_correction(attitude_instrument, attitude_instrument_apriori) -> np.ndarray:
+def instrument_attitude_correction(
+    attitude_instrument: ArrayLike,
+    attitude_instrument_apriori: ArrayLike,
+) -> np.ndarray:
     """Attitude correction ``dA = A_i A_i^oT`` so that ``A_i = dA A_i^o`` (eq 46)."""
     return (_matrix(attitude_instrument, "attitude_instrument")
             @ _t(_matrix(attitude_instrument_apriori, "attitude_instrument_apriori")))
 
 
-def corrected_instrument_attitude(correction, attitude_instrument_apriori) -> np.ndarray:
+def corrected_instrument_attitude(
+    correction: ArrayLike,
+    attitude_instrument_apriori: ArrayLike,
+) -> np.ndarray:
     """``A_i = dA A_i^o`` (eq 46)."""
     return (_matrix(correction, "correction")
             @ _matrix(attitude_instrument_apriori, "attitude_instrument_apriori"))
 
 
-def correction_theta(theta_instrument) -> np.ndarray:
+def correction_theta(theta_instrument: ArrayLike) -> np.ndarray:
     """Rotation vector of ``dC = M^IT`` from ``theta^I``: ``-theta^I`` (radians).
 
     The sensor chain's ``theta1..3`` (:class:`~alignest.transforms.rotation.FocalPlaneRotation`,
