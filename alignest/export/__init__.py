@@ -1,0 +1,29 @@
+"""Exports of a calibration to the formats other tools read.
+
+* :mod:`alignest.export.spice`: JunoCam SPICE instrument-kernel keywords
+  (``INS-615nn_FOCAL_LENGTH``, ``_PIXEL_SIZE``, ``_DISTORTION_K1/K2/X/Y``) and a
+  reader of SPICE text-kernel assignments.
+* :mod:`alignest.export.sip`: FITS WCS ``TAN-SIP`` headers for the polynomial
+  focal-plane model and for one JunoCam framelet, with the list of what the
+  header cannot represent.
+
+Conventions, conversions and tolerances: ``docs/exports.md``.
+"""
+
+from .spice import (
+    NAIF_IDS,
+    NAIF_PIXEL_SIZE_MM,
+    format_kernel_value,
+    junocam_ik_keywords,
+    junocam_params_from_ik,
+    read_ik_keywords,
+)
+
+__all__ = [
+    "NAIF_IDS",
+    "NAIF_PIXEL_SIZE_MM",
+    "format_kernel_value",
+    "junocam_ik_keywords",
+    "junocam_params_from_ik",
+    "read_ik_keywords",
+]
