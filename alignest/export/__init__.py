@@ -10,6 +10,7 @@
 Conventions, conversions and tolerances: ``docs/exports.md``.
 """
 
+from .sip import DEFAULT_ATTITUDE, SipExport, SipNote, junocam_sip_header, sip_header
 from .spice import (
     NAIF_IDS,
     NAIF_PIXEL_SIZE_MM,
@@ -20,10 +21,15 @@ from .spice import (
 )
 
 __all__ = [
+    "DEFAULT_ATTITUDE",
     "NAIF_IDS",
     "NAIF_PIXEL_SIZE_MM",
     "format_kernel_value",
     "junocam_ik_keywords",
     "junocam_params_from_ik",
     "read_ik_keywords",
+    "SipExport",
+    "SipNote",
+    "junocam_sip_header",
+    "sip_header",
 ]
