@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -357,10 +358,34 @@ class Layout:
             out = out[..., None, :] + f @ self.T_frame.T
         return out + self.offset
 
-    def split_jacobian(self, jac_full):
-        """``(J_full @ T_global, J_full @ T_frame)`` for ``J_full`` of shape (..., m, n_full)."""
+    def split_jacobian(self, jac_full, out=None, scale: float = 1.0):
+        """``(J_full @ T_global, J_full @ T_frame)`` for ``J_full`` of shape (..., m, n_full).
+
+        ``T`` is mostly a selection (each free parameter is its own column) plus a few
+        tie terms, so the product is computed as a gather plus one scaled addition per
+        tie term instead of a dense matrix product (same values to rounding).
+
+        Parameters
+        ----------
+        jac_full : array_like, shape (..., m, n_full)
+        out : tuple of two ndarrays, optional
+            Arrays (possibly views) of shapes (..., m, n_free_global) and
+            (..., m, n_free_frame) to write the results into.
+        scale : float
+            Factor applied to both results (e.g. a whitening ``1 / sigma``).
+        """
         jac_full = np.asarray(jac_full)
-        return jac_full @ self.T_global, jac_full @ self.T_frame
+        og, of = (None, None) if out is None else out
+        return (_apply_map(jac_full, self._plan_global, og, scale),
+                _apply_map(jac_full, self._plan_frame, of, scale))
+
+    @cached_property
+    def _plan_global(self):
+        return _map_plan(self.T_global)
+
+    @cached_property
+    def _plan_frame(self):
+        return _map_plan(self.T_frame)
 
     def free_from_full(self, full) -> tuple[np.ndarray, np.ndarray]:
         """Free values that reproduce ``full`` (least squares; exact when consistent).
@@ -412,6 +437,61 @@ class Layout:
                                    if p.prior else "")
             lines.append(f"{p.name} [{p.scope}] {status}")
         return lines
+
+
+def _map_plan(t: np.ndarray):
+    """Sparse form of a free-to-full map ``T`` (n_full, n_free) for :func:`_apply_map`.
+
+    Returns ``(rows, coef, extras)``: for free column ``j`` the full row ``rows[j]``
+    with coefficient ``coef[j]`` (the parameter itself), and the remaining non-zeros
+    as ``(row, column, coefficient)`` triples (the tie terms).
+    """
+    n_free = t.shape[1]
+    rows = np.zeros(n_free, dtype=np.intp)
+    coef = np.zeros(n_free)
+    extras = []
+    for j in range(n_free):
+        nz = np.flatnonzero(t[:, j])
+        if not len(nz):
+            continue
+        unit = [i for i in nz if t[i, j] == 1.0]
+        first = unit[0] if unit else nz[0]
+        rows[j], coef[j] = first, t[first, j]
+        extras.extend((int(i), j, float(t[i, j])) for i in nz if i != first)
+    unit = bool(np.all(coef == 1.0))
+    runs = []  # (first free column, first full row, length) of consecutive selections
+    for j in range(n_free):
+        if runs and rows[j] == runs[-1][1] + runs[-1][2] and j == runs[-1][0] + runs[-1][2]:
+            runs[-1][2] += 1
+        else:
+            runs.append([j, int(rows[j]), 1])
+    return rows, coef, unit, tuple(extras), tuple(tuple(r) for r in runs)
+
+
+def _apply_map(jac: np.ndarray, plan, out: np.ndarray | None = None,
+               scale: float = 1.0) -> np.ndarray:
+    """``scale * (jac @ T)`` from the plan of :func:`_map_plan` (into ``out`` if given)."""
+    rows, coef, unit, extras, runs = plan
+    if out is None:
+        out = np.empty(jac.shape[:-1] + (len(rows),))
+    if len(runs) <= 4:  # a few slice copies beat a gather
+        for j, i, n in runs:
+            if scale == 1.0:
+                out[..., j:j + n] = jac[..., i:i + n]
+            else:
+                np.multiply(jac[..., i:i + n], scale, out=out[..., j:j + n])
+    else:
+        np.take(jac, rows, axis=-1, out=out, mode="clip")
+        if scale != 1.0:
+            out *= scale
+    if not unit:
+        out *= coef
+    for i, j, c in extras:
+        if c * scale == 1.0:
+            out[..., j] += jac[..., i]
+        else:
+            out[..., j] += (c * scale) * jac[..., i]
+    return out
 
 
 def layout_for(names: Sequence[str], **kwargs) -> Layout:

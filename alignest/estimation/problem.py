@@ -32,7 +32,7 @@ import numpy as np
 from .._validation import as_finite_array
 from ..errors import InputError
 from ..params import Layout
-from ..transforms.base import Transform
+from ..transforms.base import Evaluation, Transform
 
 __all__ = ["MeasurementProblem", "Linearization"]
 
@@ -54,6 +54,12 @@ class Linearization:
     sgg, sgf, sff : ndarray or None
         With ``second=True``: ``sum_o r_o d2h_o/...`` per row, shapes
         (n, n_g, n_g), (n, n_g, n_f), (n, n_f, n_f) (whitened).
+    packed : ndarray or None
+        ``[jf | jg | r]`` in one array, shape (n, n_out, n_f + n_g + 1), when the
+        problem built them together (``jf``, ``jg`` and ``r`` are then views into it):
+        lets an estimator form all normal-equation products from one buffer. It may
+        be a view of a component-major buffer (``np.moveaxis(packed, 0, -1)``
+        C-contiguous) when the model's Jacobian comes in that layout.
     """
 
     rows: np.ndarray
@@ -63,6 +69,7 @@ class Linearization:
     sgg: np.ndarray | None = None
     sgf: np.ndarray | None = None
     sff: np.ndarray | None = None
+    packed: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -112,6 +119,7 @@ class MeasurementProblem:
     frame_prior_cov: np.ndarray | None = None
     row_labels: tuple[str, ...] | None = None
     _whiten: np.ndarray = field(init=False, repr=False)
+    _whiten_scalar: float | None = field(init=False, repr=False, default=None)
     _frame_starts: np.ndarray = field(init=False, repr=False)
     _frame_order: np.ndarray = field(init=False, repr=False)
 
@@ -169,6 +177,8 @@ class MeasurementProblem:
                 i = int(np.argwhere(sig <= 0)[0][0])
                 raise InputError(f"sigma must be > 0; row {self._label(i)} has {sig[i].tolist()}")
             whiten = 1.0 / sig  # diagonal whitening, shape (n, m)
+            if whiten.size and np.all(whiten == whiten.flat[0]):
+                object.__setattr__(self, "_whiten_scalar", float(whiten.flat[0]))
         object.__setattr__(self, "_whiten", whiten)
         nf = layout.n_free_frame
         if self.frame_prior_mean is not None:
@@ -233,18 +243,84 @@ class MeasurementProblem:
         full = lay.full(g, f)  # (n_frames, n_full)
         return full[self.frame[rows]]
 
-    def _apply_whiten(self, a: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    def _apply_whiten(self, a: np.ndarray, rows: np.ndarray, *,
+                      inplace: bool = False) -> np.ndarray:
         """L^-1 applied along the output axis (axis 1) of ``a`` (n, n_out, ...)."""
+        if self._whiten_scalar is not None:  # one sigma for every row and axis
+            if inplace:
+                a *= self._whiten_scalar
+                return a
+            return a * self._whiten_scalar
         w = self._whiten[rows]
         if w.ndim == 2:  # diagonal
-            return a * w.reshape(w.shape + (1,) * (a.ndim - 2))
+            w = w.reshape(w.shape + (1,) * (a.ndim - 2))
+            if inplace:
+                a *= w
+                return a
+            return a * w
         return np.einsum("nij,nj...->ni...", w, a)
 
     def predict(self, g=None, f=None, rows=None) -> np.ndarray:
         """Model prediction ``h`` for the rows, shape (n, n_out)."""
         rows = np.arange(self.n_rows) if rows is None else np.asarray(rows)
-        p = self.full_params(g, f, rows)
-        return self._model_for(rows).evaluate(self.inputs[rows], p, jacobians=False).y
+        return self._evaluate_rows(g, f, rows, jacobians=False).y
+
+    def _full_for_frames(self, g, f, frames: np.ndarray) -> np.ndarray:
+        """Full parameter vectors of the given frames, shape (len(frames), n_full)."""
+        lay = self.layout
+        g = lay.initial_global() if g is None else np.asarray(g, dtype=float)
+        out = g @ lay.T_global.T
+        if lay.n_free_frame:
+            f = lay.initial_frame(self.n_frames) if f is None else np.asarray(f, dtype=float)
+            out = out + f[frames] @ lay.T_frame.T
+        else:
+            out = np.broadcast_to(out, (len(frames), lay.n_full))
+        off = lay.offset
+        return out + (off[frames] if np.ndim(off) == 2 else off)
+
+    def _row_blocks(self, rows: np.ndarray):
+        """``(frames, size)`` if ``rows`` are consecutive equal-size runs of one frame
+        each (the usual frame-sorted layout), else None."""
+        n = len(rows)
+        if n == 0:
+            return None
+        fr = self.frame[rows]
+        cuts = np.flatnonzero(fr[1:] != fr[:-1]) + 1
+        size = int(cuts[0]) if len(cuts) else n
+        if n % size or len(cuts) != n // size - 1 or np.any(cuts % size):
+            return None
+        return fr[::size], size
+
+    def _evaluate_rows(self, g, f, rows: np.ndarray, *, jacobians: bool,
+                       second: bool = False):
+        """Evaluate the model on ``rows`` (flat row axis in the returned Evaluation).
+
+        Models declaring ``rows_reshapable`` are evaluated on rows grouped by frame,
+        shape ``(frames, stars, n_in)`` with parameters ``(frames, 1, n_full)``, so
+        that parameter-only work is done once per frame; the outputs are the same.
+        """
+        model = self._model_for(rows)
+        blocks = self._row_blocks(rows) if getattr(model, "rows_reshapable", False) else None
+        if blocks is None:
+            p = self.full_params(g, f, rows)
+            return model.evaluate(self.inputs[rows], p, jacobians=jacobians, second=second)
+        frames, size = blocks
+        p = self._full_for_frames(g, f, frames)[:, None, :]
+        x = self.inputs[rows].reshape(len(frames), size, model.n_in)
+        ev = model.evaluate(x, p, jacobians=jacobians, second=second)
+        n, lead = len(rows), (len(frames), size)
+        no, ni, npar = model.n_out, model.n_in, model.n_params
+
+        def flat(a, tail):
+            if a is None:
+                return None
+            return np.broadcast_to(a, lead + tail).reshape((n,) + tail)
+
+        return Evaluation(
+            y=flat(ev.y, (no,)), dy_dx=flat(ev.dy_dx, (no, ni)),
+            dy_dp=flat(ev.dy_dp, (no, npar)), d2y_dx2=flat(ev.d2y_dx2, (no, ni, ni)),
+            d2y_dxdp=flat(ev.d2y_dxdp, (no, ni, npar)), d2y_dp2=flat(ev.d2y_dp2, (no, npar, npar)),
+            valid=flat(ev.valid, ()))
 
     def _model_for(self, rows: np.ndarray) -> Transform:
         """The model restricted to ``rows`` (models with per-row configuration
@@ -263,20 +339,34 @@ class MeasurementProblem:
     def linearize(self, g=None, f=None, rows=None, *, second: bool = False) -> Linearization:
         """Whitened residuals and Jacobians for ``rows`` (default all)."""
         rows = np.arange(self.n_rows) if rows is None else np.asarray(rows)
-        p = self.full_params(g, f, rows)
-        ev = self._model_for(rows).evaluate(self.inputs[rows], p, second=second)
-        r = self._apply_whiten(self.measurements[rows] - ev.y, rows)
-        jw = self._apply_whiten(ev.dy_dp, rows)
-        jg, jf = self.layout.split_jacobian(jw)
+        ev = self._evaluate_rows(g, f, rows, jacobians=True, second=second)
+        lay = self.layout
+        nf, ng = lay.n_free_frame, lay.n_free_global
+        # [jf | jg | r] built in one buffer and whitened in place; component-major
+        # (row axis last in memory) when the model's Jacobian is laid out that way
+        n, no, q = len(rows), self.model.n_out, nf + ng + 1
+        if ev.dy_dp.ndim == 3 and ev.dy_dp.strides[0] == ev.dy_dp.itemsize and n > 1:
+            packed = np.moveaxis(np.empty((no, q, n)), -1, 0)
+        else:
+            packed = np.empty((n, no, q))
+        ws = self._whiten_scalar
+        lay.split_jacobian(ev.dy_dp, out=(packed[..., nf:nf + ng], packed[..., :nf]),
+                           scale=1.0 if ws is None else ws)
+        np.subtract(self.measurements[rows], ev.y, out=packed[..., -1])
+        if ws is None:
+            packed = self._apply_whiten(packed, rows, inplace=True)
+        else:  # one sigma: the Jacobian columns are whitened by the split already
+            packed[..., -1] *= ws
+        r, jg, jf = packed[..., -1], packed[..., nf:nf + ng], packed[..., :nf]
         if not second:
-            return Linearization(rows, r, jg, jf)
+            return Linearization(rows, r, jg, jf, packed=packed)
         hw = self._apply_whiten(ev.d2y_dp2, rows)  # (n, n_out, n_full, n_full)
         s_full = np.einsum("no,nopq->npq", r, hw)
         tg, tf = self.layout.T_global, self.layout.T_frame
         sgg = tg.T @ s_full @ tg
         sgf = tg.T @ s_full @ tf
         sff = tf.T @ s_full @ tf
-        return Linearization(rows, r, jg, jf, sgg, sgf, sff)
+        return Linearization(rows, r, jg, jf, sgg, sgf, sff, packed=packed)
 
     def prior_chi2(self, g, f=None) -> float:
         """Prior contribution to chi-square (global Param priors and frame priors)."""

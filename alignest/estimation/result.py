@@ -176,7 +176,7 @@ def build_result(
         cov_f = np.zeros((k, nf, nf))
     used = np.ones(problem.n_rows, dtype=bool) if used is None else np.asarray(used, dtype=bool)
     res = problem.residuals(g, f, whitened=False)
-    nres = problem.residuals(g, f, whitened=True)
+    nres = problem._apply_whiten(res, np.arange(problem.n_rows))  # one model evaluation
     chi2 = float(np.sum(nres[used] ** 2)) + problem.prior_chi2(g, f if nf else None)
     n_free = lay.n_free_global + (k * nf)
     n_frame_prior = (k * nf) if (nf and problem.frame_prior_cov is not None) else 0

@@ -67,6 +67,19 @@ def shuster_skew(v) -> np.ndarray:
     return np.einsum("...i,ijk->...jk", v, _SHUSTER_GENERATORS)
 
 
+def _skew(v: np.ndarray) -> np.ndarray:
+    """:func:`shuster_skew` of an already checked array (no einsum)."""
+    k = np.zeros(v.shape[:-1] + (3, 3))
+    v1, v2, v3 = v[..., 0], v[..., 1], v[..., 2]
+    k[..., 0, 1] = v3
+    k[..., 0, 2] = -v2
+    k[..., 1, 0] = -v3
+    k[..., 1, 2] = v1
+    k[..., 2, 0] = v2
+    k[..., 2, 1] = -v1
+    return k
+
+
 def cross_matrix(v) -> np.ndarray:
     """The usual cross-product matrix ``[v x]`` with ``[v x] w = v x w``.
 
@@ -87,25 +100,36 @@ _A_SERIES, _B_SERIES = _series_coefficients()
 _SERIES_LIMIT = 0.25  # use the series for s = |theta|^2 below this (|theta| < 0.5 rad)
 
 
-def _poly(coeffs, s, deriv: int):
-    """Evaluate the ``deriv``-th s-derivative of sum_k coeffs[k] s^k."""
-    c = np.polynomial.polynomial.polyder(coeffs, deriv) if deriv else coeffs
-    return np.polynomial.polynomial.polyval(s, c)
+# s-derivatives of the two series, rows A, B, A_s, B_s, A_ss, B_ss (zero-padded)
+_SERIES_MATRIX = np.array([
+    np.pad(np.polynomial.polynomial.polyder(c, d) if d else c, (0, d))
+    for d in range(3) for c in (_A_SERIES, _B_SERIES)
+])
 
 
-def _rodrigues_functions(s, order: int):
-    """A, B and their s-derivatives up to ``order`` as arrays of shape s.shape.
+def _horner(c: np.ndarray, s: np.ndarray, s_max: float) -> np.ndarray:
+    """Polynomials ``sum_k c[m, k] s^k`` for every row ``m`` of ``c``, by Horner's rule.
 
-    ``R = I + A K + B K^2`` with ``K = [[theta]]``, ``s = |theta|^2``,
-    ``A = sin a / a``, ``B = (1 - cos a) / a^2``.
+    Trailing terms below 1e-18 of each polynomial's leading coefficient at the
+    largest ``|s|`` (``s_max``) are dropped (the coefficients fall off factorially),
+    so small angles cost a few operations. Returns shape ``(len(c),) + s.shape``.
     """
-    s = np.asarray(s, dtype=float)
-    small = s < _SERIES_LIMIT
-    out = []
+    n = 1
+    lead = np.abs(c[:, 0])
+    while n < c.shape[1] and np.any(np.abs(c[:, n]) * s_max**n > 1e-18 * lead):
+        n += 1
+    ex = (slice(None),) + (None,) * s.ndim
+    out = np.broadcast_to(c[ex + (n - 1,)], (len(c),) + s.shape).copy()
+    for k in range(n - 2, -1, -1):
+        out *= s
+        out += c[ex + (k,)]
+    return out
+
+
+def _closed_forms(s: np.ndarray, small: np.ndarray):
     a = np.sqrt(np.where(small, 1.0, s))
     sin, cos = np.sin(a), np.cos(a)
-    # closed forms (valid away from 0) for A, A_s, A_ss, B, B_s, B_ss
-    closed = {
+    return {
         ("A", 0): sin / a,
         ("B", 0): (1.0 - cos) / a**2,
         ("A", 1): (a * cos - sin) / (2.0 * a**3),
@@ -113,9 +137,26 @@ def _rodrigues_functions(s, order: int):
         ("A", 2): (3.0 * sin - 3.0 * a * cos - a**2 * sin) / (4.0 * a**5),
         ("B", 2): (a**2 * cos - 5.0 * a * sin + 8.0 * (1.0 - cos)) / (4.0 * a**6),
     }
-    for d in range(order + 1):
-        for key, series in (("A", _A_SERIES), ("B", _B_SERIES)):
-            out.append(np.where(small, _poly(series, s, d), closed[(key, d)]))
+
+
+def _rodrigues_functions(s, order: int):
+    """A, B and their s-derivatives up to ``order`` as arrays of shape s.shape.
+
+    ``R = I + A K + B K^2`` with ``K = [[theta]]``, ``s = |theta|^2``,
+    ``A = sin a / a``, ``B = (1 - cos a) / a^2``. Taylor series below
+    ``_SERIES_LIMIT``, closed forms above (computed only when needed).
+    """
+    s = np.asarray(s, dtype=float)
+    small = s < _SERIES_LIMIT
+    closed = None if np.all(small) else _closed_forms(s, small)
+    s_max = float(np.max(np.where(small, s, 0.0))) if s.size else 0.0
+    keys = [(key, d) for d in range(order + 1) for key in ("A", "B")]
+    coeffs = _SERIES_MATRIX[: 2 * (order + 1)]
+    vals = _horner(coeffs, s, s_max)  # all series at once, (2 (order + 1), *s.shape)
+    out = []
+    for i, key in enumerate(keys):
+        val = vals[i]
+        out.append(val if closed is None else np.where(small, val, closed[key]))
     return out  # [A, B, A_s, B_s, A_ss, B_ss][: 2 * (order + 1)]
 
 
@@ -195,21 +236,22 @@ def rotation_matrix_derivatives(theta, *, second: bool = False):
         ``d2r[..., i, j, :, :] = d2R/dtheta_i dtheta_j``.
     """
     theta = as_finite_array(theta, "theta", last_dim=3)
-    k = shuster_skew(theta)
-    kk = k @ k
+    k = _skew(theta)
     s = np.sum(theta * theta, axis=-1)
+    tt = theta[..., :, None] * theta[..., None, :]
+    kk = tt - s[..., None, None] * _E  # K^2 = theta theta^T - |theta|^2 I
     fa, fb, fa1, fb1, *rest = _rodrigues_functions(s, 2 if second else 1)
     gen = _SHUSTER_GENERATORS  # (3, 3, 3)
-    # K_i K + K K_i, shape (..., 3, 3, 3)
-    anti = np.einsum("iab,...bc->...iac", gen, k) + np.einsum("...ab,ibc->...iac", k, gen)
+    # K_i K + K K_i = e_i theta^T + theta e_i^T - 2 theta_i I, shape (..., 3, 3, 3)
+    anti = (_E[:, :, None] * theta[..., None, None, :] + theta[..., None, :, None] * _E[:, None, :]
+            - 2.0 * theta[..., :, None, None] * _E)
     ex = (Ellipsis, None, None)
     r = _E + fa[ex] * k + fb[ex] * kk
-    dr = (
-        2.0 * fa1[..., None, None, None] * theta[..., :, None, None] * k[..., None, :, :]
-        + fa[..., None, None, None] * gen
-        + 2.0 * fb1[..., None, None, None] * theta[..., :, None, None] * kk[..., None, :, :]
-        + fb[..., None, None, None] * anti
-    )
+    # dR_i = theta_i (2 A' K + 2 B' K^2) + A K_i + B (K_i K + K K_i)
+    common = (2.0 * fa1[ex]) * k + (2.0 * fb1[ex]) * kk  # (..., 3, 3)
+    dr = theta[..., :, None, None] * common[..., None, :, :]
+    dr += fa[..., None, None, None] * gen
+    dr += fb[..., None, None, None] * anti
     if not second:
         return r, dr
     fa2, fb2 = rest

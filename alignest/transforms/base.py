@@ -84,12 +84,22 @@ class Transform:
     :meth:`_evaluate`. Configuration that is not estimated (a reference attitude,
     the number of TDI steps...) is given to the constructor; parameters are never
     stored.
+
+    ``rows_reshapable`` (default False) declares that the transform holds no
+    per-row configuration, so that each output row depends only on its own input
+    and parameters and the leading axes may be reshaped freely. A
+    :class:`~alignest.estimation.problem.MeasurementProblem` then evaluates rows
+    grouped by frame as ``(frames, stars)`` with one parameter vector per frame,
+    so that parameter-only work (rotation matrices and their derivatives) is done
+    once per frame instead of once per star.
     """
 
     n_in: int
     n_out: int
     param_names: tuple[str, ...] = ()
     supports_second: bool = False
+    #: no per-row configuration: leading axes may be reshaped (see class docstring)
+    rows_reshapable: bool = False
     #: short stage name used to qualify parameter names inside a Chain
     default_name: str = "transform"
 
@@ -176,6 +186,21 @@ class Stage:
 
 def _broadcast_lead(*shapes: tuple[int, ...]) -> tuple[int, ...]:
     return np.broadcast_shapes(*shapes)
+
+
+def _small_matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a @ b`` over stacks of small matrices (inner dimension <= 4).
+
+    A stacked ``matmul`` of 2x2 blocks pays a per-block overhead; an explicit sum
+    over the inner index is a few vectorised passes instead. Same result to rounding.
+    """
+    q = a.shape[-1]
+    if q > 4 or q == 0:
+        return a @ b
+    out = a[..., :, 0:1] * b[..., 0:1, :]
+    for j in range(1, q):
+        out += a[..., :, j:j + 1] * b[..., j:j + 1, :]
+    return out
 
 
 class Chain(Transform):
@@ -268,6 +293,18 @@ class Chain(Transform):
         self._slices = tuple(slice(int(a), int(b)) for a, b in zip(offsets[:-1], offsets[1:],
                                                                     strict=True))
         self.supports_second = all(st.transform.supports_second for st in built)
+        self.rows_reshapable = all(st.transform.rows_reshapable for st in built)
+        self._fused = None
+        from .distortion import PolynomialDistortion
+        from .rotation import FocalPlaneRotation
+
+        if (len(built) == 2 and not self._shared
+                and type(built[0].transform) is FocalPlaneRotation
+                and type(built[1].transform) is PolynomialDistortion):
+            # the focal-plane sensor (misalign-then-distort): fused first-order path
+            from ._fused import evaluate_rotation_distortion
+
+            self._fused = evaluate_rotation_distortion
 
     # ------------------------------------------------------------------------------------
     def stage(self, name: str) -> Stage:
@@ -290,6 +327,11 @@ class Chain(Transform):
         return [q[..., sl] for sl in self._slices]
 
     def _evaluate(self, x, p, jacobians, second, on_invalid):
+        if self._fused is not None and not second:
+            ev = self._fused(self.stages[0].transform, self.stages[1].transform, x, p,
+                             jacobians)
+            if ev is not None:
+                return ev
         stage_p = self._stage_params(p)
         n_q = len(self.qualified_names)
         y = x
@@ -307,9 +349,15 @@ class Chain(Transform):
             if k == 0:
                 lead = ev.y.shape[:-1]
                 jx = np.broadcast_to(gx, lead + gx.shape[-2:])
-                jp = np.zeros(lead + (st.transform.n_out, n_q))
-                jp[..., sl] = gp
-                if second:
+                if not second:
+                    # first-order path: keep only the columns filled so far (the
+                    # earlier stages'); the later ones are zero until their stage
+                    jp = np.broadcast_to(gp, lead + gp.shape[-2:])
+                    if len(self.stages) == 1:
+                        jp = jp.copy()
+                else:
+                    jp = np.zeros(lead + (st.transform.n_out, n_q))
+                    jp[..., sl] = gp
                     hxx = np.broadcast_to(ev.d2y_dx2, lead + ev.d2y_dx2.shape[-3:])
                     hxp = np.zeros(lead + (st.transform.n_out, self.n_in, n_q))
                     hxp[..., sl] = ev.d2y_dxdp
@@ -339,10 +387,17 @@ class Chain(Transform):
                     new_hpp[..., sl, :] += np.swapaxes(cross, -1, -2)
                     new_hpp[..., sl, sl] += gpp
                     hxx, hxp, hpp = new_hxx, new_hxp, new_hpp
-                new_jp = gx @ jp
-                new_jp = np.broadcast_to(new_jp, lead + (st.transform.n_out, n_q)).copy()
-                new_jp[..., sl] += gp
-                jx = gx @ jx
+                if second:
+                    new_jp = gx @ jp
+                    new_jp = np.broadcast_to(new_jp, lead + (st.transform.n_out, n_q)).copy()
+                    new_jp[..., sl] += gp
+                else:
+                    # chain rule (eq 42) on the earlier stages' columns only; this
+                    # stage's own columns are its parameter Jacobian
+                    new_jp = np.empty(lead + (st.transform.n_out, sl.stop))
+                    new_jp[..., :sl.start] = _small_matmul(gx, jp)
+                    new_jp[..., sl] = gp
+                jx = _small_matmul(gx, jx)
                 jp = new_jp
             y = ev.y
         if not jacobians:

@@ -26,33 +26,46 @@ __all__ = ["PolynomialDistortion", "monomials"]
 def monomials(xy: np.ndarray, order: int, derivatives: int = 0):
     """Monomials ``x^i y^j`` (name order) and their derivatives.
 
+    Each monomial is one vectorised product of a power of ``x`` and a power of
+    ``y``; a derivative is a constant times a lower monomial
+    (``d(x^i y^j)/dx = i x^(i-1) y^j``). The terms are computed as separate
+    contiguous arrays and stacked once.
+
     Returns
     -------
     m : ndarray, shape (..., n)
     dm : ndarray, shape (..., 2, n), if ``derivatives >= 1`` (d/dx, d/dy)
     d2m : ndarray, shape (..., 2, 2, n), if ``derivatives >= 2``
     """
-    ex = np.array(exponents(order), dtype=int).reshape(-1, 2)
-    ii, jj = ex[:, 0], ex[:, 1]
-    x, y = xy[..., 0], xy[..., 1]
-    xp = np.ones(x.shape + (order + 2,))
-    yp = np.ones(y.shape + (order + 2,))
-    for d in range(1, order + 1):
-        xp[..., d] = xp[..., d - 1] * x
-        yp[..., d] = yp[..., d - 1] * y
-    m = xp[..., ii] * yp[..., jj]
+    ex = exponents(order)
+    x = np.array(xy[..., 0])
+    y = np.array(xy[..., 1])
+    one = np.ones_like(x)
+    zero = np.zeros_like(x)
+    xp, yp = [one, x], [one, y]
+    for _ in range(2, order + 1):
+        xp.append(xp[-1] * x)
+        yp.append(yp[-1] * y)
+    terms = {}
+    for i, j in ex:
+        terms[i, j] = xp[i] if j == 0 else (yp[j] if i == 0 else xp[i] * yp[j])
+
+    def lower(i, j, di, dj, factor):
+        if i < di or j < dj:
+            return zero
+        base = terms[i - di, j - dj]
+        return base if factor == 1 else factor * base
+
+    m = np.stack([terms[e] for e in ex], axis=-1)
     if derivatives == 0:
         return (m,)
-    im1, jm1 = np.maximum(ii - 1, 0), np.maximum(jj - 1, 0)
-    dmx = ii * xp[..., im1] * yp[..., jj]
-    dmy = jj * xp[..., ii] * yp[..., jm1]
-    dm = np.stack([dmx, dmy], axis=-2)
+    dm = np.stack([np.stack([lower(i, j, 1, 0, i) for i, j in ex], axis=-1),
+                   np.stack([lower(i, j, 0, 1, j) for i, j in ex], axis=-1)], axis=-2)
     if derivatives == 1:
         return m, dm
-    im2, jm2 = np.maximum(ii - 2, 0), np.maximum(jj - 2, 0)
-    dxx = ii * (ii - 1) * xp[..., im2] * yp[..., jj]
-    dxy = ii * jj * xp[..., im1] * yp[..., jm1]
-    dyy = jj * (jj - 1) * xp[..., ii] * yp[..., jm2]
+    dxx = np.stack([lower(i, j, 2, 0, i * (i - 1)) for i, j in ex], axis=-1)
+    dxy = np.stack([lower(i, j, 1, 1, i * j) for i, j in ex], axis=-1)
+    dyy = np.stack([lower(i, j, 0, 2, j * (j - 1)) for i, j in ex], axis=-1)
     d2m = np.stack([np.stack([dxx, dxy], axis=-2), np.stack([dxy, dyy], axis=-2)], axis=-3)
     return m, dm, d2m
 
@@ -69,6 +82,7 @@ class PolynomialDistortion(Transform):
     n_in = 2
     n_out = 2
     supports_second = True
+    rows_reshapable = True
     default_name = "distortion"
 
     def __init__(self, order: int):
@@ -82,14 +96,29 @@ class PolynomialDistortion(Transform):
         nd = 2 if second else (1 if jacobians else 0)
         res = monomials(x, self.order, nd)
         m = res[0]
-        y = x + np.stack([np.sum(a * m, axis=-1), np.sum(b * m, axis=-1)], axis=-1)
+        lead = np.broadcast_shapes(x.shape[:-1], p.shape[:-1])
+        per_block = p.ndim == x.ndim and p.ndim >= 2 and p.shape[-2] == 1
+        if per_block:
+            # one coefficient vector per block of rows (e.g. per frame of stars):
+            # F = m @ [a b] and dF/dx = dm @ [a b] are matrix products per block
+            ab = np.swapaxes(p[..., 0, :].reshape(p.shape[:-2] + (2, n)), -1, -2)
+            y = x + m @ ab
+        else:
+            y = np.empty(lead + (2,))
+            y[..., 0] = x[..., 0] + np.sum(m * a, axis=-1)
+            y[..., 1] = x[..., 1] + np.sum(m * b, axis=-1)
         if not jacobians:
             return Evaluation(y=y)
         dm = res[1]  # (..., 2, n)
-        lead = y.shape[:-1]
-        dy_dx = np.empty(lead + (2, 2))
-        dy_dx[..., 0, :] = np.sum(a[..., None, :] * dm, axis=-1)
-        dy_dx[..., 1, :] = np.sum(b[..., None, :] * dm, axis=-1)
+        if per_block:
+            rows = dm.shape[-3]
+            d = dm.reshape(dm.shape[:-3] + (2 * rows, n)) @ ab
+            d = d.reshape(d.shape[:-2] + (rows, 2, 2))  # [..., c (d/dx_c), o (F_o)]
+            dy_dx = np.swapaxes(d, -1, -2).copy()
+        else:
+            dy_dx = np.empty(lead + (2, 2))
+            dy_dx[..., 0, :] = np.sum(a[..., None, :] * dm, axis=-1)
+            dy_dx[..., 1, :] = np.sum(b[..., None, :] * dm, axis=-1)
         dy_dx[..., 0, 0] += 1.0
         dy_dx[..., 1, 1] += 1.0
         dy_dp = np.zeros(lead + (2, 2 * n))
@@ -107,3 +136,4 @@ class PolynomialDistortion(Transform):
         d2y_dp2 = np.zeros(lead + (2, 2 * n, 2 * n))
         return Evaluation(y=y, dy_dx=dy_dx, dy_dp=dy_dp, d2y_dx2=d2y_dx2,
                           d2y_dxdp=d2y_dxdp, d2y_dp2=d2y_dp2)
+

@@ -22,6 +22,7 @@ class FocalPlaneProjection(Transform):
     n_out = 2
     param_names = ()
     supports_second = True
+    rows_reshapable = True
     default_name = "projection"
 
     def _evaluate(self, x, p, jacobians, second, on_invalid):

@@ -1,0 +1,187 @@
+"""Fused first-order evaluation of the focal-plane sensor chain (private).
+
+``Chain([FocalPlaneRotation, PolynomialDistortion])`` is the Shuster & Lopes
+measurement model (eqs 47-49, 56-60). Evaluated stage by stage it costs a few
+hundred small array operations per call, most of them on arrays whose last axis
+has length 2 or 3 (slow in NumPy). When one parameter vector serves a whole block
+of rows (one frame of stars: ``p`` of shape ``(blocks, 1, n_p)``) the same values
+and first derivatives follow from a few dozen operations on contiguous per-row
+arrays (component-major layout, ``(components, frames, stars)``):
+
+* ``u = R R_ref (x, y, 1)`` and ``du/dtheta_k = dR_k R_ref (x, y, 1)`` (eq 15), the
+  per-frame matrices repeated to the rows once;
+* ``x_m = u_1 / u_3``, ``y_m = u_2 / u_3`` and their theta derivatives (eqs 56, 59);
+* the monomials of ``(x_m, y_m)``, then ``F = sum a_ij x_m^i y_m^j`` and ``dF/dx_m``
+  (eqs 48, 49, 58) as one product per frame of the coefficient rows (with the
+  derivative's coefficients ``i a_ij`` moved to the monomial ``x^(i-1) y^j``);
+* the chain rule ``dz/dtheta = (I + dF/dx_m) dx_m/dtheta`` and
+  ``dz/da_ij = (x_m^i y_m^j, 0)``, ``dz/db_ij = (0, x_m^i y_m^j)`` (eq 60).
+
+The Jacobians are returned as views of component-major buffers (valid NumPy
+arrays of the documented shapes, not C-contiguous).
+
+:func:`evaluate_rotation_distortion` returns ``None`` whenever it does not apply
+(other parameter shapes, points behind the focal plane), and the chain then takes
+its general path; the two agree to rounding (tested).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+
+from ..geometry.monomials import exponents
+from ..geometry.rotations import rotation_matrix, rotation_matrix_derivatives
+from .base import Evaluation
+
+__all__ = ["evaluate_rotation_distortion"]
+
+
+def evaluate_rotation_distortion(rot, dist, x: np.ndarray, p: np.ndarray,
+                                 jacobians: bool = True) -> Evaluation | None:
+    """Value and first derivatives of ``Chain([rot, dist])`` for per-block parameters.
+
+    Parameters
+    ----------
+    rot : FocalPlaneRotation
+    dist : PolynomialDistortion
+    x : ndarray, shape (*blocks, rows, 2)
+    p : ndarray, shape (*blocks, 1, 3 + 2 n_terms)
+        Chain parameters (theta, then a_ij, then b_ij), one vector per block.
+    jacobians : bool
+        Also compute ``dy_dx`` and ``dy_dp``.
+
+    Returns
+    -------
+    Evaluation or None
+        ``y`` (*blocks, rows, 2), ``dy_dx`` (*blocks, rows, 2, 2) and ``dy_dp``
+        (*blocks, rows, 2, n_p); None when the fused path does not apply.
+    """
+    if not (p.ndim == x.ndim and p.ndim >= 2 and p.shape[-2] == 1
+            and p.shape[:-2] == x.shape[:-2]):
+        return None
+    blocks = x.shape[:-2]
+    k = int(np.prod(blocks, dtype=int))
+    c = x.shape[-2]
+    n = dist.n_terms
+    n_p = 3 + 2 * n
+    pb = p.reshape(k, n_p)
+    xt = np.swapaxes(x.reshape(k, c, 2), 1, 2)  # (k, 2, c)
+    # rotation stage: u and du/dtheta_j (block b = R, dR_1, dR_2, dR_3), one product per
+    # frame: (12, 2) @ (2, c) + (12, 1)
+    ref = rot.reference
+    if jacobians:
+        r, dr = rotation_matrix_derivatives(pb[:, :3])
+        mats = (np.concatenate([r[:, None], dr], axis=1) @ ref).reshape(k, 12, 3)
+    else:
+        r = rotation_matrix(pb[:, :3])
+        mats = r @ ref
+    uu = mats[:, :, :2] @ xt
+    uu += mats[:, :, 2:3]
+    uu = np.swapaxes(uu, 0, 1)  # (12, k, c): component 3 b + i
+    u2 = uu[2]
+    if not np.all(u2 > 0.0):
+        return None  # behind the focal plane: the general path raises or masks
+    inv = 1.0 / u2
+    xm = uu[0] * inv
+    ym = uu[1] * inv
+    if not jacobians:
+        return _value_only(dist, pb, xm, ym, blocks + (c,))
+    du2 = uu[5::3]
+    gx = (uu[3::3] - xm * du2) * inv  # d x_m / d theta_j, (3, k, c)
+    gy = (uu[4::3] - ym * du2) * inv
+    # distortion stage at (x_m, y_m): monomials (n, k, c), then F and dF/dx_m from the
+    # per-frame coefficient rows [a, b, da/dx, da/dy, db/dx, db/dy] (6, n) in one product
+    plan = _distortion_plan(dist.order)
+    mono = _monomials(dist.order, xm, ym, n)
+    a, b = pb[:, 3:3 + n], pb[:, 3 + n:]
+    coef = np.stack([a, b, a @ plan.dx, a @ plan.dy, b @ plan.dx, b @ plan.dy], axis=1)
+    z = np.swapaxes(coef @ np.swapaxes(mono, 0, 1), 0, 1)  # (6, k, c)
+    g00 = 1.0 + z[2]
+    g01 = z[3]
+    g10 = z[4]
+    g11 = 1.0 + z[5]
+    # outputs, component-major, returned as (..., rows, ...) views
+    yb = np.empty((2, k, c))
+    np.add(xm, z[0], out=yb[0])
+    np.add(ym, z[1], out=yb[1])
+    jp = np.empty((2, n_p, k, c))
+    jp[0, 3 + n:] = 0.0
+    jp[1, 3:3 + n] = 0.0
+    np.multiply(g00, gx, out=jp[0, :3])
+    jp[0, :3] += g01 * gy
+    np.multiply(g10, gx, out=jp[1, :3])
+    jp[1, :3] += g11 * gy
+    jp[0, 3:3 + n] = mono
+    jp[1, 3 + n:] = mono
+    m2 = np.moveaxis((r @ ref[:, :2])[..., None], 0, -2)  # (3, 2, k, 1): du/d(x, y)
+    rx0 = (m2[0] - xm * m2[2]) * inv  # d x_m / d(x, y), (2, k, c)
+    rx1 = (m2[1] - ym * m2[2]) * inv
+    jx = np.empty((2, 2, k, c))
+    np.multiply(g00, rx0, out=jx[0])
+    jx[0] += g01 * rx1
+    np.multiply(g10, rx0, out=jx[1])
+    jx[1] += g11 * rx1
+    lead = blocks + (c,)
+    return Evaluation(
+        y=np.moveaxis(yb, 0, -1).reshape(lead + (2,)),
+        dy_dx=np.moveaxis(jx, (0, 1), (-2, -1)).reshape(lead + (2, 2)),
+        dy_dp=np.moveaxis(jp, (0, 1), (-2, -1)).reshape(lead + (2, n_p)),
+    )
+
+
+def _value_only(dist, pb, xm, ym, lead):
+    """``y = x_m + F(x_m)`` without derivatives."""
+    n = dist.n_terms
+    k, c = xm.shape
+    mono = _monomials(dist.order, xm, ym, n)
+    ab = pb[:, 3:].reshape(k, 2, n)
+    z = ab @ np.swapaxes(mono, 0, 1)  # (k, 2, c)
+    y = np.empty(lead + (2,))
+    yf = y.reshape(k, c, 2)
+    np.add(xm, z[:, 0], out=yf[..., 0])
+    np.add(ym, z[:, 1], out=yf[..., 1])
+    return Evaluation(y=y)
+
+
+def _monomials(order: int, xm: np.ndarray, ym: np.ndarray, n: int) -> np.ndarray:
+    """``x_m^i y_m^j`` in name order, shape (n, *xm.shape)."""
+    xp, yp = [None, xm], [None, ym]
+    for _ in range(2, order + 1):
+        xp.append(xp[-1] * xm)
+        yp.append(yp[-1] * ym)
+    mono = np.empty((n,) + xm.shape)
+    for t, (i, j) in enumerate(_distortion_plan(order).exponents):
+        if i == 0 and j == 0:
+            mono[t] = 1.0
+        elif j == 0:
+            mono[t] = xp[i]
+        elif i == 0:
+            mono[t] = yp[j]
+        else:
+            np.multiply(xp[i], yp[j], out=mono[t])
+    return mono
+
+
+@dataclass(frozen=True)
+class _Plan:
+    exponents: tuple
+    dx: np.ndarray  # (n, n): coefficients of dF/dx in the monomial basis, c @ dx
+    dy: np.ndarray
+
+
+@cache
+def _distortion_plan(order: int) -> _Plan:
+    """``d(x^i y^j)/dx = i x^(i-1) y^j`` as a linear map on coefficient vectors."""
+    ex = exponents(order)
+    pos = {e: t for t, e in enumerate(ex)}
+    n = len(ex)
+    dx, dy = np.zeros((n, n)), np.zeros((n, n))
+    for t, (i, j) in enumerate(ex):
+        if i > 0:
+            dx[t, pos[i - 1, j]] = i
+        if j > 0:
+            dy[t, pos[i, j - 1]] = j
+    return _Plan(ex, dx, dy)
