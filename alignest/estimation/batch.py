@@ -1,0 +1,331 @@
+"""Dense batch least squares over all free parameters (the reference estimator).
+
+:func:`solve_batch` minimises the whitened sum of squares of a
+:class:`~alignest.estimation.problem.MeasurementProblem` (Shuster & Lopes 1994,
+eqs 51-55: ``z = h(x; lambda) + v``) plus Gaussian prior terms, over the stacked
+free parameters ``x = (g, f_0, ..., f_{K-1})``: the globals followed by every
+frame's block. The information matrix is one dense ``n x n`` matrix, assembled
+from the sparse whitened Jacobian (``N = J^T J``) and factorised whole, so this is
+the reference that :func:`~alignest.estimation.schur.solve_schur` must reproduce;
+its cost grows like ``n^3`` (use it up to a few thousand parameters).
+
+Methods (``r = L^-1 (z - h)``, cost ``c = 1/2 |r|^2`` plus priors, ``b = J^T r``):
+
+``gauss-newton``
+    ``N delta = b``; if the full step increases the cost it is halved (up to 30
+    times).
+``levenberg-marquardt``
+    ``(N + mu diag(N)) delta = b`` (Marquardt's scaling); a step is accepted when the
+    gain ratio ``(c - c_new) / predicted`` exceeds 1e-4, and ``mu`` is updated with
+    Nielsen's rule (decreased by ``max(1/3, 1 - (2 rho - 1)^3)`` on success, doubled
+    growth on failure).
+``newton``
+    The full Hessian of the cost (Eichstaedt 2016, eqs 24, 39, 49):
+    ``H = J^T J - sum_o r_o d2h_o`` (the sign: with ``r = z - h`` the second term of
+    eq 39, ``(T - C)^T d2T``, is ``-r^T d2h``), from the model's exact second
+    derivatives. Where ``H`` is not positive definite the step is damped,
+    ``(H + mu diag(N)) delta = b``, with ``mu`` raised until the factorisation
+    succeeds and the step decreases the cost.
+``quasi-newton``
+    Like ``newton`` but ``H`` is the central-difference Jacobian of the analytic
+    gradient ``-b`` (Eichstaedt, end of section 2.2: "double partial derivatives
+    ... implemented as quotients of differences"), symmetrised. Differences use
+    ``h_j = eps^(1/3) max(|x_j|, sigma_j)`` and the structure of the problem
+    (frames do not interact), so a Hessian costs ``2 (n_g + n_f)`` gradients
+    whatever the number of frames.
+
+Priors are pseudo-measurements: each Layout ``Param`` prior on a free global adds
+``((g_i - mean) / sigma)^2`` and the problem's frame priors add
+``(f_k - m_k)^T P_k^-1 (f_k - m_k)`` (eq 41). The covariance is the inverse of the
+final Gauss-Newton information matrix ``J^T J`` plus prior information (the
+``J^T W J`` of the last reweighting with a robust loss); the result holds its
+global block and the per-frame diagonal blocks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse
+
+from ..errors import ConvergenceError, InputError
+from ._common import (
+    Priors,
+    linearize_checked,
+    priors_of,
+    row_weights,
+    stack,
+    start_values,
+    unstack,
+)
+from ._iterate import METHODS, State, check_options, iterate
+from .checks import check_data, check_observability
+from .problem import MeasurementProblem
+from .result import EstimationResult, build_result
+
+__all__ = ["solve_batch", "DEFAULT_STEP_TOLERANCE", "DEFAULT_COST_TOLERANCE",
+           "DEFAULT_MAX_ITERATIONS"]
+
+#: convergence defaults shared by solve_batch and solve_schur
+DEFAULT_MAX_ITERATIONS = 50
+DEFAULT_STEP_TOLERANCE = 1e-6
+DEFAULT_COST_TOLERANCE = 1e-10
+#: rows linearised at once by the dense solver
+_ROW_CHUNK = 8192
+
+
+class _DenseBackend:
+    """Normal equations of all free parameters in one dense matrix."""
+
+    def __init__(self, problem: MeasurementProblem, priors: Priors, method: str,
+                 loss: str, loss_scale: float):
+        self.p, self.priors, self.method = problem, priors, method
+        self.loss, self.scale = loss, loss_scale
+        lay = problem.layout
+        self.ng, self.nf, self.k = lay.n_free_global, lay.n_free_frame, problem.n_frames
+        self.n = self.ng + self.k * self.nf
+        self.q = self.ng + self.nf
+        no = problem.model.n_out
+        # column indices of every row's non-zeros: all globals, then its frame's block
+        self.cols = np.concatenate(
+            [np.broadcast_to(np.arange(self.ng), (problem.n_rows, self.ng)),
+             self.ng + problem.frame[:, None] * self.nf + np.arange(self.nf)], axis=1)
+        order = problem._frame_order
+        self.chunks = [order[i:i + _ROW_CHUNK] for i in range(0, problem.n_rows, _ROW_CHUNK)]
+        self.no = no
+
+    # -- evaluation ------------------------------------------------------------------
+    def _split(self, x):
+        return unstack(x, self.ng, self.k, self.nf)
+
+    def _normal(self, x, initial: bool, second: bool):
+        """N, b, cost (and the second-order term S with ``second``) at ``x``."""
+        g, f = self._split(x)
+        n, q, no = self.n, self.q, self.no
+        N = np.zeros((n, n))
+        b = np.zeros(n)
+        S = np.zeros((n, n)) if second else None
+        rowcost = 0.0
+        weights = np.ones(self.p.n_rows) if self.loss != "linear" else None
+        for rows in self.chunks:
+            lin = linearize_checked(self.p, g, f, rows, second=second, initial=initial)
+            rc, w = row_weights(lin.r, self.loss, self.scale)
+            rowcost += float(np.sum(rc))
+            jac = np.concatenate([lin.jg, lin.jf], axis=2)  # (R, no, q)
+            r = lin.r
+            if w is not None:
+                weights[rows] = w
+                sw = np.sqrt(w)
+                jac = jac * sw[:, None, None]
+                r = r * sw[:, None]
+            m = len(rows) * no
+            indices = np.repeat(self.cols[rows], no, axis=0).ravel()
+            jsp = scipy.sparse.csr_matrix((jac.ravel(), indices, np.arange(m + 1) * q),
+                                          shape=(m, n))
+            N += (jsp.T @ jsp).toarray()
+            b += jsp.T @ r.ravel()
+            if second:
+                blk = np.empty((len(rows), q, q))
+                blk[:, :self.ng, :self.ng] = lin.sgg
+                blk[:, :self.ng, self.ng:] = lin.sgf
+                blk[:, self.ng:, :self.ng] = np.swapaxes(lin.sgf, 1, 2)
+                blk[:, self.ng:, self.ng:] = lin.sff
+                c = self.cols[rows]
+                ii = np.broadcast_to(c[:, :, None], blk.shape).ravel()
+                jj = np.broadcast_to(c[:, None, :], blk.shape).ravel()
+                S += scipy.sparse.coo_matrix((blk.ravel(), (ii, jj)), shape=(n, n)).toarray()
+        pr = self.priors
+        if pr.n_global:
+            gi = pr.g_idx
+            N[gi, gi] += 1.0 / pr.g_sigma**2
+            b[:self.ng] += pr.g_b(g)
+        if pr.has_frame and self.nf:
+            idx = self.ng + np.arange(self.k)[:, None] * self.nf + np.arange(self.nf)
+            N[idx[:, :, None], idx[:, None, :]] += pr.f_info
+            b[self.ng:] += pr.f_b(f).ravel()
+        cost = 0.5 * (rowcost + pr.chi2(g, f if self.nf else None))
+        return N, b, cost, S, weights
+
+    def evaluate(self, x, initial: bool = False) -> State:
+        second = self.method == "newton"
+        N, b, cost, S, w = self._normal(x, initial, second)
+        return State(x=np.array(x, dtype=float), cost=cost, b=b, diag=np.diag(N).copy(),
+                     data={"N": N, "S": S, "weights": w})
+
+    def _gradient_b(self, x) -> np.ndarray:
+        """``b(x) = J^T r`` plus prior terms (minus the analytic gradient of the cost)."""
+        g, f = self._split(x)
+        b = np.zeros(self.n)
+        for rows in self.chunks:
+            lin = linearize_checked(self.p, g, f, rows)
+            jr = np.einsum("noq,no->nq", np.concatenate([lin.jg, lin.jf], axis=2), lin.r)
+            b[:self.ng] += jr[:, :self.ng].sum(axis=0)
+            if self.nf:
+                np.add.at(b, self.cols[rows][:, self.ng:], jr[:, self.ng:])
+        pr = self.priors
+        if pr.n_global:
+            b[:self.ng] += pr.g_b(g)
+        if pr.has_frame and self.nf:
+            b[self.ng:] += pr.f_b(f).ravel()
+        return b
+
+    def hessian(self, state: State) -> None:
+        """Fill ``state.hessian`` (Newton: exact; quasi-Newton: differences of gradients)."""
+        N = state.data["N"]
+        if self.method == "newton":
+            state.hessian = N - state.data["S"]
+            return
+        x = state.x
+        ng, nf, k, n = self.ng, self.nf, self.k, self.n
+        sig = 1.0 / np.sqrt(np.where(state.diag > 0, state.diag, 1.0))
+        h = np.cbrt(np.finfo(float).eps) * np.maximum(np.abs(x), sig)
+        H = np.zeros((n, n))
+        for j in range(ng):  # one column per global
+            e = np.zeros(n)
+            e[j] = h[j]
+            H[:, j] = -(self._gradient_b(x + e) - self._gradient_b(x - e)) / (2.0 * h[j])
+        fidx = ng + np.arange(k)[:, None] * nf + np.arange(nf)  # (K, nf)
+        for j in range(nf):  # one colour per frame parameter: all frames at once
+            e = np.zeros(n)
+            e[fidx[:, j]] = h[fidx[:, j]]
+            d = -(self._gradient_b(x + e) - self._gradient_b(x - e))  # (n,)
+            H[fidx, fidx[:, j:j + 1]] = d[fidx] / (2.0 * h[fidx[:, j:j + 1]])
+        if nf and ng:
+            H[:ng, ng:] = H[ng:, :ng].T  # symmetric: from the global columns
+        H[:ng, :ng] = 0.5 * (H[:ng, :ng] + H[:ng, :ng].T)
+        if nf:
+            blk = H[fidx[:, :, None], fidx[:, None, :]]
+            H[fidx[:, :, None], fidx[:, None, :]] = 0.5 * (blk + np.swapaxes(blk, 1, 2))
+        state.hessian = H
+
+    # -- linear algebra --------------------------------------------------------------
+    def solve(self, state: State, mu: float, hessian: bool) -> np.ndarray:
+        m = state.hessian if hessian else state.data["N"]
+        a = m + np.diag(mu * state.diag) if mu else m
+        c = scipy.linalg.cho_factor(a, lower=True, check_finite=False)
+        return scipy.linalg.cho_solve(c, state.b, check_finite=False)
+
+    def covariance(self, state: State):
+        N = state.data["N"]
+        c = scipy.linalg.cho_factor(N, lower=True, check_finite=False)
+        cov = scipy.linalg.cho_solve(c, np.eye(self.n), check_finite=False)
+        cov = 0.5 * (cov + cov.T)
+        ng, nf, k = self.ng, self.nf, self.k
+        idx = ng + np.arange(k)[:, None] * nf + np.arange(nf)
+        cov_f = cov[idx[:, :, None], idx[:, None, :]] if nf else np.zeros((k, 0, 0))
+        return cov[:ng, :ng], cov_f
+
+
+def finish(problem: MeasurementProblem, backend, outcome, *, method: str, priors: Priors,
+           loss: str, loss_scale: float, raise_on_failure: bool,
+           extra: dict | None = None) -> EstimationResult:
+    """Covariance, result object and the optional ConvergenceError (shared with schur)."""
+    state = outcome.state
+    cov_g, cov_f = backend.covariance(state)
+    g, f = unstack(state.x, backend.ng, backend.k, backend.nf)
+    info = {
+        "cost": state.cost,
+        "cost_history": list(outcome.cost_history),
+        "evaluations": outcome.evaluations,
+        "final_step_sigma": outcome.final_step_sigma,
+        "damping": outcome.damping,
+        "loss": loss,
+    }
+    if loss != "linear":
+        info["loss_scale"] = loss_scale
+        info["weights"] = state.data["weights"]
+    info.update(extra or {})
+    res = build_result(problem, method=method, g=g, cov_g=cov_g,
+                       f=f if backend.nf else None, cov_f=cov_f if backend.nf else None,
+                       iterations=outcome.iterations, converged=outcome.converged,
+                       status=outcome.status, message=outcome.message,
+                       n_prior=priors.n_global, extra=info)
+    if raise_on_failure and not outcome.converged:
+        err = ConvergenceError(f"{method}: {outcome.message}")
+        err.result = res
+        raise err
+    return res
+
+
+def solve_batch(
+    problem: MeasurementProblem,
+    *,
+    method: str = "gauss-newton",
+    max_iterations: int = DEFAULT_MAX_ITERATIONS,
+    step_tolerance: float = DEFAULT_STEP_TOLERANCE,
+    cost_tolerance: float = DEFAULT_COST_TOLERANCE,
+    initial_global=None,
+    initial_frame=None,
+    raise_on_failure: bool = False,
+    loss: str = "linear",
+    loss_scale: float = 1.0,
+    check: bool = True,
+) -> EstimationResult:
+    """Weighted least-squares estimate of all free parameters, dense normal equations.
+
+    Parameters
+    ----------
+    problem : MeasurementProblem
+    method : {"gauss-newton", "levenberg-marquardt", "newton", "quasi-newton"}
+        See the module docstring.
+    max_iterations : int
+        Largest number of steps tried (a rejected Levenberg-Marquardt or Newton step
+        counts as one).
+    step_tolerance : float
+        Converged when the undamped step (Gauss-Newton; Newton's for the Newton
+        methods where the Hessian is positive definite) moves no parameter by more
+        than ``step_tolerance`` times its conditional 1-sigma ``1/sqrt(N_jj)``
+        (dimensionless, sigma units).
+    cost_tolerance : float
+        Converged when an accepted step changes the cost by at most
+        ``cost_tolerance * cost`` (relative).
+    initial_global : array_like, shape (n_free_global,), optional
+        Start values of the free globals (default: the layout's values).
+    initial_frame : array_like, shape (n_frames, n_free_frame), optional
+        Start values of the frame parameters (default: the layout's values).
+    raise_on_failure : bool
+        Raise :class:`~alignest.errors.ConvergenceError` (with the result as its
+        ``result`` attribute) instead of returning an unconverged result.
+    loss : {"linear", "huber", "cauchy"}
+        Robust loss on each row's whitened residual norm, solved by iteratively
+        reweighted least squares (Gauss-Newton and Levenberg-Marquardt only).
+    loss_scale : float
+        Soft threshold ``s`` of the loss, in whitened units (sigma): rows with
+        ``|r| <= s`` are not down-weighted by ``huber``.
+    check : bool
+        Check the data count and the observability first (see
+        :func:`~alignest.estimation.checks.check_observability`).
+
+    Returns
+    -------
+    EstimationResult
+        ``status`` is ``"converged"``, ``"max-iterations"`` or ``"stalled"``; ``extra``
+        holds ``cost`` (half the objective), ``cost_history``, ``evaluations``
+        (linearisations), ``final_step_sigma`` (largest component of the last
+        undamped step, sigma units), ``damping`` and ``loss`` (and ``weights``, the
+        final IRLS weight of each row, with a robust loss).
+
+    Raises
+    ------
+    InsufficientDataError, UnobservableError
+        From the checks (``check=True``).
+    InputError
+        Bad arguments, or a non-finite prediction at the start.
+    ConvergenceError
+        With ``raise_on_failure=True`` when the tests were not met.
+    """
+    check_options(method, max_iterations, step_tolerance, cost_tolerance, loss, loss_scale,
+                  METHODS)
+    if method == "newton" and not problem.model.supports_second:
+        raise InputError(f"method='newton' needs second derivatives, which "
+                         f"{problem.model!r} does not provide; use 'quasi-newton'")
+    priors = priors_of(problem)
+    g0, f0 = start_values(problem, initial_global, initial_frame)
+    check_data(problem, priors)
+    if check:
+        check_observability(problem, g0, f0)
+    backend = _DenseBackend(problem, priors, method, loss, loss_scale)
+    outcome = iterate(backend, stack(g0, f0), method=method, max_iterations=max_iterations,
+                      step_tolerance=step_tolerance, cost_tolerance=cost_tolerance)
+    return finish(problem, backend, outcome, method=method, priors=priors, loss=loss,
+                  loss_scale=loss_scale, raise_on_failure=raise_on_failure)
