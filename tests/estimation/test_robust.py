@@ -1,0 +1,118 @@
+"""Outlier rejection (the k x RMS rule), sub-problems and robust losses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from alignest.errors import InputError
+from alignest.estimation.batch import solve_batch
+from alignest.estimation.problem import MeasurementProblem
+from alignest.estimation.robust import reject_outliers, subproblem
+from alignest.estimation.schur import solve_schur
+from alignest.simulation.synthetic import focal_plane_problem
+
+OUTLIERS = {7: (0.02, -0.01), 41: (-0.015, 0.03), 88: (0.05, 0.0)}  # focal-plane units
+
+
+def planted(seed=1, attitude="known", labels=True, **kw):
+    kw = dict(n_frames=4, stars_per_frame=30, order=2, attitude=attitude) | kw
+    sp = focal_plane_problem(np.random.default_rng(seed), **kw)
+    p = sp.problem
+    z = p.measurements.copy()
+    for row, d in OUTLIERS.items():
+        z[row] += d
+    lab = tuple(f"HR {1000 + i}" for i in range(p.n_rows)) if labels else None
+    prob = MeasurementProblem(p.model, p.layout, p.inputs, z, frame=p.frame,
+                              n_frames=p.n_frames, sigma=1e-3, row_labels=lab)
+    return sp, prob
+
+
+def test_planted_outliers_are_rejected_and_reported_in_order():
+    sp, prob = planted()
+    res = reject_outliers(solve_batch, prob, k=3.0)
+    rows = [r.row for r in res.rejected]
+    assert rows[:3] == [88, 41, 7]  # the largest first, one at a time
+    assert set(OUTLIERS) <= set(rows)
+    first = res.rejected[0]
+    assert first.label == "HR 1088"
+    assert first.error > first.threshold
+    assert "3 x RMS" in first.reason
+    # the first threshold is k x RMS of the fit with every row
+    plain = solve_batch(prob)
+    assert first.threshold == pytest.approx(3.0 * plain.rms(), rel=1e-9)
+    assert first.error == pytest.approx(np.linalg.norm(plain.residuals[88]), rel=1e-9)
+    # the result covers the whole problem: rejected rows flagged, their residuals kept
+    assert res.used.sum() == prob.n_rows - len(rows)
+    assert not res.used[rows].any()
+    assert np.linalg.norm(res.residuals[88]) > 0.04
+    assert res.dof == 2 * int(res.used.sum()) - prob.layout.n_free_global
+    # the rule holds at the end, and the estimate is back at the truth
+    err = np.linalg.norm(res.residuals[res.used], axis=1)
+    assert err.max() <= 3.0 * res.rms()
+    assert res.extra["rms"] == pytest.approx(res.rms())
+    assert np.max(np.abs(res.x - sp.truth_global) / res.x_sigma) < 4.0
+    assert "rejected as outliers" in res.message
+
+
+def test_rejection_with_schur_and_estimated_attitude():
+    sp, prob = planted(seed=2, attitude="estimated", labels=False)
+    res = reject_outliers(solve_schur, prob, k=3.5)
+    assert set(OUTLIERS) <= {r.row for r in res.rejected}
+    assert res.rejected[0].label == "88"
+    assert res.method.startswith("schur")
+    assert np.max(np.abs(res.x - sp.truth_global) / res.x_sigma) < 4.0
+
+
+def test_max_rejections_stops_and_says_so():
+    _, prob = planted()
+    res = reject_outliers(solve_batch, prob, k=3.0, max_rejections=1)
+    assert [r.row for r in res.rejected] == [88]
+    assert "max_rejections = 1" in res.message
+
+
+def test_rejection_stops_before_a_frame_runs_out_of_data():
+    sp = focal_plane_problem(np.random.default_rng(3), n_frames=3, stars_per_frame=12, order=1,
+                             attitude="estimated")
+    p = sp.problem
+    # frame 2 keeps only 2 stars (4 measurements for 3 angles); one of them is an outlier
+    rows = np.concatenate([np.flatnonzero(p.frame < 2), np.flatnonzero(p.frame == 2)[:2]])
+    z = p.measurements[rows].copy()
+    z[-1] += 0.05
+    prob = MeasurementProblem(p.model, p.layout, p.inputs[rows], z, frame=p.frame[rows],
+                              n_frames=3, sigma=1e-3)
+    res = reject_outliers(solve_batch, prob, k=3.0)
+    assert len(prob.inputs) - 1 not in [r.row for r in res.rejected]
+    assert "stopped before rejecting row" in res.message
+    assert "frame 2 has 2 scalar measurements" in res.message
+
+
+def test_no_outliers_no_rejections():
+    sp = focal_plane_problem(np.random.default_rng(4), n_frames=3, stars_per_frame=20, order=2)
+    res = reject_outliers(solve_batch, sp.problem, k=6.0)
+    assert res.rejected == ()
+    assert res.used.all()
+    direct = solve_batch(sp.problem)
+    np.testing.assert_array_equal(res.x, direct.x)
+
+
+def test_subproblem_keeps_per_row_noise_and_labels():
+    sp = focal_plane_problem(np.random.default_rng(5), n_frames=2, stars_per_frame=10, order=1)
+    p = sp.problem
+    sig = np.linspace(1e-3, 2e-3, p.n_rows)
+    prob = MeasurementProblem(p.model, p.layout, p.inputs, p.measurements, frame=p.frame,
+                              sigma=sig)
+    rows = np.array([1, 4, 15, 19])
+    sub = subproblem(prob, rows)
+    g = sp.truth_global
+    np.testing.assert_allclose(sub.residuals(g), prob.residuals(g)[rows])
+    assert sub.row_labels == ("1", "4", "15", "19")
+    assert sub.n_frames == prob.n_frames
+    with pytest.raises(InputError, match="rows"):
+        subproblem(prob, [0, 99])
+
+
+def test_bad_k_is_refused():
+    _, prob = planted()
+    with pytest.raises(InputError, match="k must be"):
+        reject_outliers(solve_batch, prob, k=0.0)
