@@ -235,11 +235,15 @@ def finish(problem: MeasurementProblem, backend, outcome, *, method: str, priors
         info["loss_scale"] = loss_scale
         info["weights"] = state.data["weights"]
     info.update(extra or {})
+    residuals = None
+    rw = state.data.get("r_white")
+    if rw is not None and problem._whiten_scalar is not None:
+        residuals = rw / problem._whiten_scalar  # z - h at the estimate, already computed
     res = build_result(problem, method=method, g=g, cov_g=cov_g,
                        f=f if backend.nf else None, cov_f=cov_f if backend.nf else None,
                        iterations=outcome.iterations, converged=outcome.converged,
                        status=outcome.status, message=outcome.message,
-                       n_prior=priors.n_global, extra=info)
+                       n_prior=priors.n_global, extra=info, residuals=residuals)
     if raise_on_failure and not outcome.converged:
         err = ConvergenceError(f"{method}: {outcome.message}")
         err.result = res

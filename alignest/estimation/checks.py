@@ -271,7 +271,9 @@ def check_blocks(problem: MeasurementProblem, blocks, g, f, *,
             raise UnobservableError(
                 f"the information matrix of frame {k}'s parameters {list(lay.free_frame)} "
                 f"is singular to tolerance {tolerance:g} ({len(bad)} frame(s) affected)")
-        Y = np.linalg.solve(U, WT)  # U^-1 W^T, (K, nf, ng)
+        from .schur import _cholesky_solve
+
+        Y = _cholesky_solve(U, WT)  # U^-1 W^T, (K, nf, ng)
         S = V - WT.reshape(-1, ng).T @ Y.reshape(-1, ng)
     else:
         Y = None

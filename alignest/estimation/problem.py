@@ -34,7 +34,19 @@ from ..errors import InputError
 from ..params import Layout
 from ..transforms.base import Evaluation, Transform
 
-__all__ = ["MeasurementProblem", "Linearization"]
+__all__ = ["MeasurementProblem", "Linearization", "FullLinearization"]
+
+#: rows per model call when predicting many rows (values only)
+_VALUE_CHUNK_ROWS = 8192
+
+
+def _take_rows(a: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """``a[rows]``; a view when ``rows`` is a run of consecutive indices."""
+    n = len(rows)
+    if n and rows[-1] - rows[0] == n - 1 and rows[0] >= 0 and (
+            n < 3 or (rows[1] - rows[0] == 1 and np.all(np.diff(rows) == 1))):
+        return a[int(rows[0]):int(rows[-1]) + 1]
+    return a[rows]
 
 
 @dataclass(frozen=True)
@@ -70,6 +82,30 @@ class Linearization:
     sgf: np.ndarray | None = None
     sff: np.ndarray | None = None
     packed: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class FullLinearization:
+    """Whitened residuals and the Jacobian with respect to the full parameter vector.
+
+    The Jacobians of :class:`Linearization` are ``jac @ T_global`` and
+    ``jac @ T_frame`` (:class:`~alignest.params.Layout`); an estimator that sums
+    products over many rows can form them in the full parameter space and apply the
+    (affine) layout map once, to the sums.
+
+    Attributes
+    ----------
+    rows : ndarray of int, shape (n,)
+    r : ndarray, shape (n, n_out)
+        Whitened residuals ``L^-1 (z - h)``.
+    jac : ndarray, shape (n, n_out, n_full)
+        Whitened ``dh/d(full parameters)`` of each row (for its own frame); may be a
+        view of a component-major buffer, like ``Linearization.packed``.
+    """
+
+    rows: np.ndarray
+    r: np.ndarray
+    jac: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -292,7 +328,7 @@ class MeasurementProblem:
         return fr[::size], size
 
     def _evaluate_rows(self, g, f, rows: np.ndarray, *, jacobians: bool,
-                       second: bool = False):
+                       second: bool = False, input_jacobian: bool = True):
         """Evaluate the model on ``rows`` (flat row axis in the returned Evaluation).
 
         Models declaring ``rows_reshapable`` are evaluated on rows grouped by frame,
@@ -300,15 +336,34 @@ class MeasurementProblem:
         that parameter-only work is done once per frame; the outputs are the same.
         """
         model = self._model_for(rows)
+        kw = {"jacobians": jacobians, "second": second}
+        fast = getattr(type(model), "_evaluate_parameter_jacobian", None)
+        if not input_jacobian and fast is not None and \
+                fast is not Transform._evaluate_parameter_jacobian:
+            kw["input_jacobian"] = False  # the model has a faster path without dy_dx
         blocks = self._row_blocks(rows) if getattr(model, "rows_reshapable", False) else None
         if blocks is None:
             p = self.full_params(g, f, rows)
-            return model.evaluate(self.inputs[rows], p, jacobians=jacobians, second=second)
+            return model.evaluate(self.inputs[rows], p, **kw)
         frames, size = blocks
         p = self._full_for_frames(g, f, frames)[:, None, :]
-        x = self.inputs[rows].reshape(len(frames), size, model.n_in)
-        ev = model.evaluate(x, p, jacobians=jacobians, second=second)
+        x = _take_rows(self.inputs, rows).reshape(len(frames), size, model.n_in)
         n, lead = len(rows), (len(frames), size)
+        if not jacobians and n > 2 * _VALUE_CHUNK_ROWS:
+            # many rows, values only: a few thousand rows at a time stay in the cache
+            step = max(1, _VALUE_CHUNK_ROWS // size)
+            y = np.empty(lead + (model.n_out,))
+            valid = None
+            for a in range(0, len(frames), step):
+                ev = model.evaluate(x[a:a + step], p[a:a + step], jacobians=False)
+                y[a:a + step] = ev.y
+                if ev.valid is not None:
+                    if valid is None:
+                        valid = np.ones(lead, dtype=bool)
+                    valid[a:a + step] = ev.valid
+            return Evaluation(y=y.reshape(n, model.n_out),
+                              valid=None if valid is None else valid.reshape(n))
+        ev = model.evaluate(x, p, **kw)
         no, ni, npar = model.n_out, model.n_in, model.n_params
 
         def flat(a, tail):
@@ -339,7 +394,8 @@ class MeasurementProblem:
     def linearize(self, g=None, f=None, rows=None, *, second: bool = False) -> Linearization:
         """Whitened residuals and Jacobians for ``rows`` (default all)."""
         rows = np.arange(self.n_rows) if rows is None else np.asarray(rows)
-        ev = self._evaluate_rows(g, f, rows, jacobians=True, second=second)
+        ev = self._evaluate_rows(g, f, rows, jacobians=True, second=second,
+                                 input_jacobian=False)
         lay = self.layout
         nf, ng = lay.n_free_frame, lay.n_free_global
         # [jf | jg | r] built in one buffer and whitened in place; component-major
@@ -367,6 +423,31 @@ class MeasurementProblem:
         sgf = tg.T @ s_full @ tf
         sff = tf.T @ s_full @ tf
         return Linearization(rows, r, jg, jf, sgg, sgf, sff, packed=packed)
+
+    def linearize_full(self, g=None, f=None, rows=None) -> FullLinearization:
+        """Whitened residuals and Jacobians with respect to the full parameters of ``rows``.
+
+        See :class:`FullLinearization`; ``linearize`` gives the same Jacobians mapped
+        to the free parameters.
+        """
+        lf, scale = self._linearize_full_scaled(g, f, rows)
+        if scale == 1.0:
+            return lf
+        return FullLinearization(lf.rows, lf.r * scale, lf.jac * scale)  # keeps the layout
+
+    def _linearize_full_scaled(self, g, f, rows) -> tuple[FullLinearization, float]:
+        """``(lin, s)``: ``lin`` whitened except for one factor ``s`` common to every row
+        and output (isotropic noise: ``s = 1/sigma`` is left to the caller, who can apply
+        it to sums); ``s = 1`` otherwise."""
+        rows = np.arange(self.n_rows) if rows is None else np.asarray(rows)
+        ev = self._evaluate_rows(g, f, rows, jacobians=True, input_jacobian=False)
+        r = _take_rows(self.measurements, rows) - ev.y
+        jac = ev.dy_dp
+        if self._whiten_scalar is not None:
+            return FullLinearization(rows, r, jac), self._whiten_scalar
+        r = self._apply_whiten(r, rows, inplace=True)
+        jac = self._apply_whiten(jac, rows)
+        return FullLinearization(rows, r, jac), 1.0
 
     def prior_chi2(self, g, f=None) -> float:
         """Prior contribution to chi-square (global Param priors and frame priors)."""

@@ -154,6 +154,7 @@ def build_result(
     rejected: tuple[Rejection, ...] = (),
     n_prior: int = 0,
     extra: dict | None = None,
+    residuals: np.ndarray | None = None,
 ) -> EstimationResult:
     """Assemble an :class:`EstimationResult` from an estimate and its covariance.
 
@@ -165,6 +166,9 @@ def build_result(
     used : bool mask of rows used (default all)
     n_prior : int
         Number of prior pseudo-measurements counted in ``dof``.
+    residuals : ndarray, shape (n_rows, n_out), optional
+        ``z - h`` at ``(g, f)`` when the estimator has them already (measurement
+        units); computed from the problem otherwise.
     """
     lay = problem.layout
     g = np.asarray(g, dtype=float)
@@ -175,7 +179,12 @@ def build_result(
     if cov_f is None:
         cov_f = np.zeros((k, nf, nf))
     used = np.ones(problem.n_rows, dtype=bool) if used is None else np.asarray(used, dtype=bool)
-    res = problem.residuals(g, f, whitened=False)
+    if residuals is None:
+        res = problem.residuals(g, f, whitened=False)
+    else:
+        res = np.asarray(residuals, dtype=float)
+        if res.shape != (problem.n_rows, problem.model.n_out):
+            raise ValueError(f"residuals must have shape {(problem.n_rows, problem.model.n_out)}")
     nres = problem._apply_whiten(res, np.arange(problem.n_rows))  # one model evaluation
     chi2 = float(np.sum(nres[used] ** 2)) + problem.prior_chi2(g, f if nf else None)
     n_free = lay.n_free_global + (k * nf)

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from ..errors import UnobservableError
+from ..errors import BehindSensorError, UnobservableError
 from ._common import (
     Priors,
     linearize_checked,
@@ -48,7 +48,7 @@ from ._common import (
     stack,
     start_values,
 )
-from ._iterate import State, check_options, iterate
+from ._iterate import NonFinite, State, check_options, iterate
 from .batch import (
     DEFAULT_COST_TOLERANCE,
     DEFAULT_MAX_ITERATIONS,
@@ -62,7 +62,7 @@ from .result import EstimationResult
 __all__ = ["solve_schur", "DEFAULT_CHUNK_ROWS"]
 
 #: rows linearised and accumulated per chunk (tuned on a 2-core Xeon, 2.5 MiB L2)
-DEFAULT_CHUNK_ROWS = 4096
+DEFAULT_CHUNK_ROWS = 8192
 
 
 @dataclass
@@ -71,6 +71,7 @@ class _Chunk:
     frames: np.ndarray  # frames with rows in this chunk
     starts: np.ndarray  # first scalar row of each of those frames within the chunk
     size: int | None  # rows per frame when all equal
+    span: slice | None = None  # the rows as a slice, when consecutive
 
 
 def _plan(problem: MeasurementProblem, chunk_rows: int = DEFAULT_CHUNK_ROWS) -> list[_Chunk]:
@@ -88,8 +89,11 @@ def _plan(problem: MeasurementProblem, chunk_rows: int = DEFAULT_CHUNK_ROWS) -> 
             continue
         c = counts[frames]
         size = int(c[0]) if np.all(c == c[0]) else None
-        plan.append(_Chunk(rows=order[starts[a]:starts[b]], frames=frames,
-                           starts=(starts[frames] - starts[a]) * no, size=size))
+        rows = order[starts[a]:starts[b]]
+        span = (slice(int(rows[0]), int(rows[-1]) + 1)
+                if rows[-1] - rows[0] == len(rows) - 1 and np.all(np.diff(rows) == 1) else None)
+        plan.append(_Chunk(rows=rows, frames=frames, starts=(starts[frames] - starts[a]) * no,
+                           size=size, span=span))
     return plan
 
 
@@ -104,97 +108,158 @@ class _Blocks:
     bg: np.ndarray  # (ng,)
     cost: float
     weights: np.ndarray | None
+    r: np.ndarray | None = None  # whitened residuals of every row
+
+
+def _frame_columns(lay):
+    """The full-parameter columns of the free frame parameters as a slice, when
+    ``T_frame`` is a plain selection of consecutive parameters (else None)."""
+    rows, coef, unit, extras, runs = lay._plan_frame
+    if unit and not extras and len(runs) == 1 and runs[0][0] == 0:
+        return slice(runs[0][1], runs[0][1] + runs[0][2])
+    return None
+
+
+def _pattern_runs(pattern: np.ndarray) -> list[list[slice]]:
+    """For each output, the runs of consecutive structurally non-zero columns."""
+    out = []
+    for row in np.asarray(pattern, dtype=bool):
+        cols = np.flatnonzero(row)
+        runs, start = [], None
+        for a, b in zip(cols, list(cols[1:]) + [None], strict=True):
+            start = a if start is None else start
+            if b is None or b != a + 1:
+                runs.append(slice(int(start), int(a) + 1))
+                start = None
+        out.append(runs)
+    return out
+
+
+def _linearize_chunk(problem, g, f, rows, initial: bool):
+    """``(lin, s)`` of ``problem._linearize_full_scaled`` (whitened but for a common factor
+    ``s``), with model errors turned into NonFinite at trial points."""
+    try:
+        return problem._linearize_full_scaled(g, f, rows)
+    except BehindSensorError as exc:
+        if initial:
+            raise BehindSensorError(f"at the initial estimate: {exc}") from exc
+        raise NonFinite(f"model undefined at the trial point: {exc}") from None
 
 
 def _accumulate(problem: MeasurementProblem, g, f, plan, priors: Priors, loss: str,
                 scale: float, *, initial: bool = False) -> _Blocks:
+    """Normal-equation blocks at ``(g, f)``, summed chunk by chunk.
+
+    The sums are formed in the full parameter space of the model (``J_full``, the
+    whitened Jacobian before the layout map) and mapped once at the end:
+    ``V = T_g^T (sum J_full^T J_full) T_g``, ``b_g = T_g^T sum J_full^T r``,
+    ``W_k^T = (sum_k J_fk^T J_full) T_g`` and ``U_k = (sum_k J_fk^T J_full) T_f``, with
+    ``J_fk = J_full T_f`` the frame columns. This is exact (the map is linear) and
+    saves mapping every row.
+    """
     lay = problem.layout
-    ng, nf, k = lay.n_free_global, lay.n_free_frame, problem.n_frames
-    no = problem.model.n_out
-    q = nf + ng + 1
-    U = np.zeros((k, nf, nf))
-    WT = np.zeros((k, nf, ng))
-    bf = np.zeros((k, nf))
-    G = np.zeros((ng + 1, ng + 1))
+    nf, k = lay.n_free_frame, problem.n_frames
+    no, nq = problem.model.n_out, lay.n_full
+    fsel = _frame_columns(lay)
+    runs = _pattern_runs(problem.model.param_pattern)  # per output: structurally non-zero
+    gjj = np.zeros((nq, nq))  # sum J^T J (full)
+    gjr = np.zeros(nq)  # sum J^T r (full)
+    bjf = np.zeros((k, nf, nq))  # per frame sum J_f^T J (full)
+    bfr = np.zeros((k, nf))  # per frame sum J_f^T r
     rowcost = 0.0
     weights = np.ones(problem.n_rows) if loss != "linear" else None
+    r_all = np.empty((problem.n_rows, no))  # whitened residuals, kept for the result
+    s2 = 1.0
     for ch in plan:
-        lin = linearize_checked(problem, g, f, ch.rows, initial=initial, check=False)
-        rc, w = row_weights(lin.r, loss, scale)
-        rc_sum = float(np.sum(rc))
+        lf, s = _linearize_chunk(problem, g, f, ch.rows, initial)
+        s2 = s * s  # whitening factor left out of the rows, applied to the sums below
+        r, jac = lf.r, lf.jac
+        rw = r * s if s != 1.0 else r  # whitened residuals
+        if ch.span is not None:
+            r_all[ch.span] = rw
+        else:
+            r_all[ch.rows] = rw
+        if loss == "linear":
+            rf = rw.reshape(-1)
+            rc_sum, w = float(rf @ rf), None
+        else:
+            rc, w = row_weights(rw, loss, scale)
+            rc_sum = float(np.sum(rc))
         if not np.isfinite(rc_sum):  # a non-finite residual: name the rows
-            report_nonfinite(problem, lin, initial=initial)
+            report_nonfinite(problem, linearize_checked(problem, g, f, ch.rows, check=False),
+                             initial=initial)
         rowcost += rc_sum
-        n = len(ch.rows)
-        a = lin.packed
-        if a is None or a.shape != (n, no, q):
-            a = np.concatenate([lin.jf, lin.jg, lin.r[:, :, None]], axis=2)
         if w is not None:
             weights[ch.rows] = w
-            a = a * np.sqrt(w)[:, None, None]
-        at = np.moveaxis(a, 0, -1)  # (no, q, n)
-        if at.flags.c_contiguous:
-            # component-major: every product reads contiguous rows. Columns that are
-            # zero for a whole output (e.g. the b_ij for x', the a_ij for y') add
-            # nothing and are left out of that output's products (exactly).
-            blk = np.zeros((len(ch.frames), nf, q)) if nf else None
-            for o in range(no):
-                ag = at[o, nf:]
-                nz = np.flatnonzero(np.any(ag, axis=1))
-                if len(nz) == ng + 1:
-                    G += ag @ ag.T  # [V b_g; b_g^T r^T r]
-                    cols = None
-                else:
-                    sub = ag[nz]
-                    G[nz[:, None], nz] += sub @ sub.T
-                    cols = np.concatenate([np.arange(nf), nf + nz])
-                if not nf:
-                    continue
-                ao = at[o] if cols is None else at[o][cols]
-                if ch.size is not None:
-                    kc = len(ch.frames)
-                    a3 = ao.reshape(len(ao), kc, ch.size)
-                    part = np.swapaxes(a3[:nf], 0, 1) @ np.moveaxis(a3, 0, -1)
-                else:
-                    outer = ao[:nf, None, :] * ao[None, :, :]
-                    part = np.moveaxis(np.add.reduceat(outer, ch.starts // no, axis=2), -1, 0)
-                if cols is None:
-                    blk += part
-                else:
-                    blk[:, :, cols] += part
+            sw = np.sqrt(w)
+            r = r * sw[:, None]
+            jac = jac * sw[:, None, None]
+        jf = jac[..., fsel] if fsel is not None else jac @ lay.T_frame  # (n, no, nf)
+        kc = len(ch.frames)
+        at = np.moveaxis(jac, 0, -1)  # (no, nq, n)
+        if not at.flags.c_contiguous:  # row-major model Jacobian: make it component-major
+            at = np.ascontiguousarray(at)
+        jft = np.moveaxis(jf, 0, -1)  # (no, nf, n)
+        bj = np.zeros((kc, nf, nq))
+        br = np.zeros((kc, nf))
+        for o in range(no):
+            ro, fo = r[:, o], jft[o]
+            blocks = [(sl, at[o, sl]) for sl in runs[o]]  # the output's non-zero columns
+            for i, (si, ji) in enumerate(blocks):
+                gjj[si, si] += ji @ ji.T
+                for sj, jj in blocks[i + 1:]:
+                    c = ji @ jj.T
+                    gjj[si, sj] += c
+                    gjj[sj, si] += c.T
+                gjr[si] += ji @ ro
             if not nf:
                 continue
-        else:
-            a2 = np.ascontiguousarray(a).reshape(n * no, q)
-            ag = a2[:, nf:]
-            G += ag.T @ ag  # [V b_g; b_g^T r^T r]
-            if not nf:
-                continue
-            if ch.size is not None:
-                a3 = a2.reshape(len(ch.frames), ch.size * no, q)
-                blk = np.swapaxes(a3[:, :, :nf], 1, 2) @ a3  # (frames, nf, q)
+            if ch.size is not None:  # equal frames: one small product per frame
+                f3 = np.swapaxes(fo.reshape(nf, kc, ch.size), 0, 1)  # (kc, nf, c)
+                for si, ji in blocks:
+                    bj[:, :, si] += f3 @ np.moveaxis(ji.reshape(-1, kc, ch.size), 0, -1)
+                br += (f3 @ ro.reshape(kc, ch.size, 1))[:, :, 0]
             else:
-                outer = a2[:, :nf, None] * a2[:, None, :]  # (n*no, nf, q)
-                blk = np.add.reduceat(outer, ch.starts, axis=0)
-        if not np.isfinite(blk.sum()):  # any non-finite derivative poisons these sums
-            report_nonfinite(problem, lin, initial=initial)
-        U[ch.frames] = blk[:, :, :nf]
-        WT[ch.frames] = blk[:, :, nf:nf + ng]
-        bf[ch.frames] = blk[:, :, -1]
-    if not np.all(np.isfinite(G)):
+                starts = ch.starts // no
+                for si, ji in blocks:
+                    bj[:, :, si] += np.moveaxis(np.add.reduceat(
+                        fo[:, None, :] * ji[None, :, :], starts, axis=2), -1, 0)
+                br += np.add.reduceat(fo * ro, starts, axis=1).T
+        if nf and not np.isfinite(bj.sum() + br.sum()):  # non-finite values poison sums
+            report_nonfinite(problem, linearize_checked(problem, g, f, ch.rows, check=False),
+                             initial=initial)
+        fr = ch.frames
+        if fr[-1] - fr[0] == len(fr) - 1:  # consecutive frames: slice assignment
+            bjf[fr[0]:fr[-1] + 1] = bj
+            bfr[fr[0]:fr[-1] + 1] = br
+        else:
+            bjf[fr] = bj
+            bfr[fr] = br
+    if not (np.all(np.isfinite(gjj)) and np.all(np.isfinite(gjr))):
         for ch in plan:  # find the rows (rare: only when something is wrong)
-            report_nonfinite(problem, linearize_checked(problem, g, f, ch.rows, initial=initial,
-                                                        check=False), initial=initial)
-    V = G[:ng, :ng].copy()
-    bg = G[:ng, ng].copy()
+            report_nonfinite(problem, linearize_checked(problem, g, f, ch.rows, check=False),
+                             initial=initial)
+    if s2 != 1.0:
+        gjj *= s2
+        gjr *= s2
+        bjf *= s2
+        bfr *= s2
+    tg, tf = lay.T_global, lay.T_frame
+    V = tg.T @ gjj @ tg
+    V = 0.5 * (V + V.T)
+    bg = tg.T @ gjr
+    U = bjf @ tf
+    U = 0.5 * (U + np.swapaxes(U, 1, 2))
+    WT = bjf @ tg
+    bf = bfr
     if priors.n_global:
         V[priors.g_idx, priors.g_idx] += 1.0 / priors.g_sigma**2
         bg += priors.g_b(g)
     if priors.has_frame and nf:
         U += priors.f_info
-        bf += priors.f_b(f)
+        bf = bf + priors.f_b(f)
     cost = 0.5 * (rowcost + priors.chi2(g, f if nf else None))
-    return _Blocks(U, WT, bf, V, bg, cost, weights)
+    return _Blocks(U, WT, bf, V, bg, cost, weights, r_all)
 
 
 def _damped(m: np.ndarray, mu: float) -> np.ndarray:
@@ -219,27 +284,32 @@ def _cholesky_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     if m > 6:
         np.linalg.cholesky(a)
         return np.linalg.solve(a, b)
-    ell = np.zeros_like(a)
+    ell = [[None] * m for _ in range(m)]  # lower factor, entries (K,) arrays
     for j in range(m):
-        d = a[:, j, j] - np.einsum("ki,ki->k", ell[:, j, :j], ell[:, j, :j])
+        d = a[:, j, j].copy()
+        for t in range(j):
+            d -= ell[j][t] * ell[j][t]
         if not np.all(d > 0.0):
             raise np.linalg.LinAlgError("a frame block is not positive definite")
-        ell[:, j, j] = np.sqrt(d)
+        ell[j][j] = np.sqrt(d)
+        inv = 1.0 / ell[j][j]
         for i in range(j + 1, m):
-            ell[:, i, j] = (a[:, i, j] - np.einsum("ki,ki->k", ell[:, i, :j], ell[:, j, :j])
-                            ) / ell[:, j, j]
-    y = np.empty_like(b)
+            e = a[:, i, j].copy()
+            for t in range(j):
+                e -= ell[i][t] * ell[j][t]
+            ell[i][j] = e * inv
+    y = [None] * m
     for i in range(m):  # forward: L y = b
         acc = b[:, i].copy()
         for j in range(i):
-            acc -= ell[:, i, j, None] * y[:, j]
-        y[:, i] = acc / ell[:, i, i, None]
+            acc -= ell[i][j][:, None] * y[j]
+        y[i] = acc / ell[i][i][:, None]
     x = np.empty_like(b)
     for i in range(m - 1, -1, -1):  # back: L^T x = y
-        acc = y[:, i].copy()
+        acc = y[i]
         for j in range(i + 1, m):
-            acc -= ell[:, j, i, None] * x[:, j]
-        x[:, i] = acc / ell[:, i, i, None]
+            acc -= ell[j][i][:, None] * x[:, j]
+        x[:, i] = acc / ell[i][i][:, None]
     return x
 
 
@@ -283,17 +353,18 @@ class _SchurBackend:
         diag = np.concatenate([np.diag(bl.V), np.diagonal(bl.U, axis1=1, axis2=2).ravel()])
         b = np.concatenate([bl.bg, bl.bf.ravel()])
         return State(x=np.array(x, dtype=float), cost=bl.cost, b=b, diag=diag,
-                     data={"blocks": bl, "weights": bl.weights})
+                     data={"blocks": bl, "weights": bl.weights, "r_white": bl.r})
 
     def solve(self, state: State, mu: float, hessian: bool) -> np.ndarray:
         bl = state.data["blocks"]
         Y, z, S, c = _eliminate(bl, mu)
         if self.ng:
-            dg = scipy.linalg.cho_solve(scipy.linalg.cho_factor(S, lower=True,
-                                                                check_finite=False),
-                                        c, check_finite=False)
+            fac = scipy.linalg.cho_factor(S, lower=True, check_finite=False)
+            dg = scipy.linalg.cho_solve(fac, c, check_finite=False)
         else:
-            dg = np.zeros(0)
+            fac, dg = None, np.zeros(0)
+        if not mu:
+            state.data["elimination"] = (Y, fac)  # reused by covariance()
         df = z - Y @ dg
         return np.concatenate([dg, df.ravel()])
 
@@ -301,10 +372,13 @@ class _SchurBackend:
         bl = state.data["blocks"]
         ng, nf, k = self.ng, self.nf, self.k
         try:
-            Y, _, S, _ = _eliminate(bl, 0.0)
-            s_inv = scipy.linalg.cho_solve(
-                scipy.linalg.cho_factor(S, lower=True, check_finite=False), np.eye(ng),
-                check_finite=False) if ng else np.zeros((0, 0))
+            if "elimination" in state.data:
+                Y, fac = state.data["elimination"]
+            else:
+                Y, _, S, _ = _eliminate(bl, 0.0)
+                fac = scipy.linalg.cho_factor(S, lower=True, check_finite=False) if ng else None
+            s_inv = scipy.linalg.cho_solve(fac, np.eye(ng), check_finite=False) if ng \
+                else np.zeros((0, 0))
         except np.linalg.LinAlgError:
             check_blocks(self.p, bl, *self._split(state.x))
             raise UnobservableError("the final information matrix is not positive definite "

@@ -27,6 +27,7 @@ its general path; the two agree to rounding (tested).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cache
 
@@ -40,7 +41,8 @@ __all__ = ["evaluate_rotation_distortion"]
 
 
 def evaluate_rotation_distortion(rot, dist, x: np.ndarray, p: np.ndarray,
-                                 jacobians: bool = True) -> Evaluation | None:
+                                 jacobians: bool = True,
+                                 input_jacobian: bool = True) -> Evaluation | None:
     """Value and first derivatives of ``Chain([rot, dist])`` for per-block parameters.
 
     Parameters
@@ -52,6 +54,8 @@ def evaluate_rotation_distortion(rot, dist, x: np.ndarray, p: np.ndarray,
         Chain parameters (theta, then a_ij, then b_ij), one vector per block.
     jacobians : bool
         Also compute ``dy_dx`` and ``dy_dp``.
+    input_jacobian : bool
+        With False ``dy_dx`` is not computed (returned as None).
 
     Returns
     -------
@@ -63,14 +67,18 @@ def evaluate_rotation_distortion(rot, dist, x: np.ndarray, p: np.ndarray,
             and p.shape[:-2] == x.shape[:-2]):
         return None
     blocks = x.shape[:-2]
-    k = int(np.prod(blocks, dtype=int))
+    k = math.prod(blocks)
     c = x.shape[-2]
     n = dist.n_terms
     n_p = 3 + 2 * n
     pb = p.reshape(k, n_p)
-    xt = np.swapaxes(x.reshape(k, c, 2), 1, 2)  # (k, 2, c)
+    xs = x.reshape(k, c, 2)
+    xh = np.empty((k, 3, c))  # homogeneous (x, y, 1) per frame, component-major
+    xh[:, 0] = xs[..., 0]
+    xh[:, 1] = xs[..., 1]
+    xh[:, 2] = 1.0
     # rotation stage: u and du/dtheta_j (block b = R, dR_1, dR_2, dR_3), one product per
-    # frame: (12, 2) @ (2, c) + (12, 1)
+    # frame: (12, 3) @ (3, c)
     ref = rot.reference
     if jacobians:
         r, dr = rotation_matrix_derivatives(pb[:, :3])
@@ -78,9 +86,7 @@ def evaluate_rotation_distortion(rot, dist, x: np.ndarray, p: np.ndarray,
     else:
         r = rotation_matrix(pb[:, :3])
         mats = r @ ref
-    uu = mats[:, :, :2] @ xt
-    uu += mats[:, :, 2:3]
-    uu = np.swapaxes(uu, 0, 1)  # (12, k, c): component 3 b + i
+    uu = np.swapaxes(mats @ xh, 0, 1)  # (12, k, c): component 3 b + i
     u2 = uu[2]
     if not np.all(u2 > 0.0):
         return None  # behind the focal plane: the general path raises or masks
@@ -90,32 +96,44 @@ def evaluate_rotation_distortion(rot, dist, x: np.ndarray, p: np.ndarray,
     if not jacobians:
         return _value_only(dist, pb, xm, ym, blocks + (c,))
     du2 = uu[5::3]
-    gx = (uu[3::3] - xm * du2) * inv  # d x_m / d theta_j, (3, k, c)
-    gy = (uu[4::3] - ym * du2) * inv
-    # distortion stage at (x_m, y_m): monomials (n, k, c), then F and dF/dx_m from the
-    # per-frame coefficient rows [a, b, da/dx, da/dy, db/dx, db/dy] (6, n) in one product
+    gx = np.multiply(xm, du2)  # d x_m / d theta_j = (du_1 - x_m du_3) / u_3, (3, k, c)
+    np.subtract(uu[3::3], gx, out=gx)
+    gx *= inv
+    gy = np.multiply(ym, du2)
+    np.subtract(uu[4::3], gy, out=gy)
+    gy *= inv
+    # distortion stage at (x_m, y_m): monomials (n, k, c), written straight into dz/da,
+    # then F and dF/dx_m from the per-frame coefficient rows
+    # [a, b, da/dx, da/dy, db/dx, db/dy] (6, n) in one product
+    jp = np.empty((2, n_p, k, c))
+    mono = _monomials(dist.order, xm, ym, n, out=jp[0, 3:3 + n])
     plan = _distortion_plan(dist.order)
-    mono = _monomials(dist.order, xm, ym, n)
-    a, b = pb[:, 3:3 + n], pb[:, 3 + n:]
-    coef = np.stack([a, b, a @ plan.dx, a @ plan.dy, b @ plan.dx, b @ plan.dy], axis=1)
+    # rows [a, b, da/dx, db/dx, da/dy, db/dy] (6, n) of every frame from one product
+    coef = (pb[:, 3:].reshape(k, 2, n) @ plan.maps).reshape(k, 2, 3, n)
+    coef = np.swapaxes(coef, 1, 2).reshape(k, 6, n)
     z = np.swapaxes(coef @ np.swapaxes(mono, 0, 1), 0, 1)  # (6, k, c)
     g00 = 1.0 + z[2]
-    g01 = z[3]
-    g10 = z[4]
+    g10 = z[3]
+    g01 = z[4]
     g11 = 1.0 + z[5]
     # outputs, component-major, returned as (..., rows, ...) views
     yb = np.empty((2, k, c))
     np.add(xm, z[0], out=yb[0])
     np.add(ym, z[1], out=yb[1])
-    jp = np.empty((2, n_p, k, c))
     jp[0, 3 + n:] = 0.0
     jp[1, 3:3 + n] = 0.0
-    np.multiply(g00, gx, out=jp[0, :3])
-    jp[0, :3] += g01 * gy
-    np.multiply(g10, gx, out=jp[1, :3])
-    jp[1, :3] += g11 * gy
-    jp[0, 3:3 + n] = mono
     jp[1, 3 + n:] = mono
+    tmp = np.multiply(g01, gy)  # dz/dtheta = (I + dF/dx_m) d x_m/dtheta
+    np.multiply(g00, gx, out=jp[0, :3])
+    jp[0, :3] += tmp
+    np.multiply(g11, gy, out=tmp)
+    np.multiply(g10, gx, out=jp[1, :3])
+    jp[1, :3] += tmp
+    lead = blocks + (c,)
+    dy_dp = jp.transpose(2, 3, 0, 1).reshape(lead + (2, n_p))
+    y = yb.transpose(1, 2, 0).reshape(lead + (2,))
+    if not input_jacobian:
+        return Evaluation(y=y, dy_dp=dy_dp)
     m2 = np.moveaxis((r @ ref[:, :2])[..., None], 0, -2)  # (3, 2, k, 1): du/d(x, y)
     rx0 = (m2[0] - xm * m2[2]) * inv  # d x_m / d(x, y), (2, k, c)
     rx1 = (m2[1] - ym * m2[2]) * inv
@@ -124,12 +142,8 @@ def evaluate_rotation_distortion(rot, dist, x: np.ndarray, p: np.ndarray,
     jx[0] += g01 * rx1
     np.multiply(g10, rx0, out=jx[1])
     jx[1] += g11 * rx1
-    lead = blocks + (c,)
-    return Evaluation(
-        y=np.moveaxis(yb, 0, -1).reshape(lead + (2,)),
-        dy_dx=np.moveaxis(jx, (0, 1), (-2, -1)).reshape(lead + (2, 2)),
-        dy_dp=np.moveaxis(jp, (0, 1), (-2, -1)).reshape(lead + (2, n_p)),
-    )
+    return Evaluation(y=y, dy_dx=jx.transpose(2, 3, 0, 1).reshape(lead + (2, 2)),
+                      dy_dp=dy_dp)
 
 
 def _value_only(dist, pb, xm, ym, lead):
@@ -146,13 +160,14 @@ def _value_only(dist, pb, xm, ym, lead):
     return Evaluation(y=y)
 
 
-def _monomials(order: int, xm: np.ndarray, ym: np.ndarray, n: int) -> np.ndarray:
-    """``x_m^i y_m^j`` in name order, shape (n, *xm.shape)."""
+def _monomials(order: int, xm: np.ndarray, ym: np.ndarray, n: int,
+               out: np.ndarray | None = None) -> np.ndarray:
+    """``x_m^i y_m^j`` in name order, shape (n, *xm.shape) (into ``out`` if given)."""
     xp, yp = [None, xm], [None, ym]
     for _ in range(2, order + 1):
         xp.append(xp[-1] * xm)
         yp.append(yp[-1] * ym)
-    mono = np.empty((n,) + xm.shape)
+    mono = np.empty((n,) + xm.shape) if out is None else out
     for t, (i, j) in enumerate(_distortion_plan(order).exponents):
         if i == 0 and j == 0:
             mono[t] = 1.0
@@ -170,6 +185,7 @@ class _Plan:
     exponents: tuple
     dx: np.ndarray  # (n, n): coefficients of dF/dx in the monomial basis, c @ dx
     dy: np.ndarray
+    maps: np.ndarray  # (n, 3 n): [I | dx | dy]
 
 
 @cache
@@ -184,4 +200,4 @@ def _distortion_plan(order: int) -> _Plan:
             dx[t, pos[i - 1, j]] = i
         if j > 0:
             dy[t, pos[i, j - 1]] = j
-    return _Plan(ex, dx, dy)
+    return _Plan(ex, dx, dy, np.concatenate([np.eye(n), dx, dy], axis=1))

@@ -116,6 +116,7 @@ class Transform:
         jacobians: bool = True,
         second: bool = False,
         on_invalid: OnInvalid = "raise",
+        input_jacobian: bool = True,
     ) -> Evaluation:
         """Evaluate the transform and its derivatives.
 
@@ -132,6 +133,10 @@ class Transform:
         on_invalid : {"raise", "mask"}
             Points outside the transform's domain raise an error naming them, or
             are returned as NaN with ``valid`` False.
+        input_jacobian : bool
+            With False the caller does not need ``dy_dx``: a transform with a
+            faster parameter-Jacobian-only path may then return ``dy_dx=None``
+            (others compute it anyway).
         """
         x = as_finite_array(x, "x", last_dim=self.n_in)
         p = self._check_params(p)
@@ -139,7 +144,31 @@ class Transform:
             raise InputError(f"{type(self).__name__} does not provide second derivatives")
         if on_invalid not in ("raise", "mask"):
             raise InputError(f"on_invalid must be 'raise' or 'mask', got {on_invalid!r}")
+        if jacobians and not second and not input_jacobian:
+            ev = self._evaluate_parameter_jacobian(x, p, on_invalid)
+            if ev is not None:
+                return ev
         return self._evaluate(x, p, jacobians or second, second, on_invalid)
+
+    @property
+    def param_pattern(self) -> np.ndarray:
+        """Structural non-zeros of ``dy_dp``, bool array (n_out, n_params).
+
+        ``False`` promises that the entry is exactly zero for every input and
+        parameter value (e.g. ``dx'/db_ij`` of the polynomial distortion); estimators
+        may skip those products. The default is dense (always correct).
+        """
+        return np.ones((self.n_out, self.n_params), dtype=bool)
+
+    @property
+    def input_pattern(self) -> np.ndarray:
+        """Structural non-zeros of ``dy_dx``, bool array (n_out, n_in); dense by default."""
+        return np.ones((self.n_out, self.n_in), dtype=bool)
+
+    def _evaluate_parameter_jacobian(self, x, p, on_invalid) -> Evaluation | None:
+        """Optional fast path for ``y`` and ``dy_dp`` only (``dy_dx=None``); None: no such
+        path, the general ``_evaluate`` is used."""
+        return None
 
     def __call__(self, x, p=None) -> np.ndarray:
         """Output only: ``evaluate(x, p, jacobians=False).y``."""
@@ -325,6 +354,39 @@ class Chain(Transform):
     def _stage_params(self, p: np.ndarray) -> list[np.ndarray]:
         q = p[..., self._q_to_pub] if self._shared else p
         return [q[..., sl] for sl in self._slices]
+
+    @property
+    def param_pattern(self) -> np.ndarray:
+        """Structural non-zeros of the chain's ``dy_dp`` by the chain rule (eq 42)."""
+        pat = None
+        for k, st in enumerate(self.stages):
+            tr = st.transform
+            own = np.zeros((tr.n_out, len(self.qualified_names)), dtype=bool)
+            own[:, self._slices[k]] = tr.param_pattern
+            if pat is None:
+                pat = own
+            else:
+                pat = ((tr.input_pattern.astype(int) @ pat.astype(int)) > 0) | own
+        if not self._shared:
+            return pat
+        out = np.zeros((pat.shape[0], len(self.param_names)), dtype=bool)
+        for q, pub in enumerate(self._q_to_pub):
+            out[:, pub] |= pat[:, q]
+        return out
+
+    @property
+    def input_pattern(self) -> np.ndarray:
+        pat = None
+        for st in self.stages:
+            ip = st.transform.input_pattern.astype(int)
+            pat = ip if pat is None else ip @ pat
+        return pat > 0
+
+    def _evaluate_parameter_jacobian(self, x, p, on_invalid):
+        if self._fused is None:
+            return None
+        return self._fused(self.stages[0].transform, self.stages[1].transform, x, p, True,
+                           input_jacobian=False)
 
     def _evaluate(self, x, p, jacobians, second, on_invalid):
         if self._fused is not None and not second:

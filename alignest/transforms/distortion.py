@@ -90,6 +90,15 @@ class PolynomialDistortion(Transform):
         self.param_names = coefficient_names(self.order)
         self.n_terms = len(self.param_names) // 2
 
+    @property
+    def param_pattern(self) -> np.ndarray:
+        """``x'`` depends on the a_ij only, ``y'`` on the b_ij only (eq 60)."""
+        n = self.n_terms
+        pat = np.zeros((2, 2 * n), dtype=bool)
+        pat[0, :n] = True
+        pat[1, n:] = True
+        return pat
+
     def _evaluate(self, x, p, jacobians, second, on_invalid):
         n = self.n_terms
         a, b = p[..., :n], p[..., n:]

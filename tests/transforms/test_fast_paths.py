@@ -142,3 +142,50 @@ def test_monomials_equal_direct_powers():
             dyy = np.where(jj > 1, jj * (jj - 1) * x**ii * y ** np.maximum(jj - 2, 0), 0.0)
         np.testing.assert_allclose(dm[..., 0, :], dx, rtol=1e-14, atol=1e-300)
         np.testing.assert_allclose(d2m[..., 1, 1, :], dyy, rtol=1e-14, atol=1e-300)
+
+
+@pytest.mark.parametrize("attitude", ["known", "estimated"])
+def test_linearize_full_maps_to_linearize(attitude):
+    sp = focal_plane_problem(np.random.default_rng(7), n_frames=3, stars_per_frame=5, order=2,
+                             attitude=attitude)
+    p = sp.problem
+    g, f = sp.truth_global, sp.truth_frame
+    full = p.linearize_full(g, f)
+    lin = p.linearize(g, f)
+    np.testing.assert_allclose(full.r, lin.r, rtol=1e-13)
+    assert rel(full.jac @ p.layout.T_global, lin.jg) < 1e-13
+    assert rel(full.jac @ p.layout.T_frame, lin.jf) < 1e-13
+    scaled, s = p._linearize_full_scaled(g, f, np.arange(p.n_rows))
+    assert s == pytest.approx(1e3)
+    assert rel(scaled.jac * s, full.jac) < 1e-15
+
+
+@pytest.mark.parametrize("chain", [
+    sensor_chain(3), sensor_chain(2, "distort-then-misalign"),
+    Chain([VectorRotation(), FocalPlaneProjection(), PolynomialDistortion(2)]),
+    Chain([("d1", PolynomialDistortion(1)), ("d2", PolynomialDistortion(2))])])
+def test_param_pattern_covers_every_nonzero(chain):
+    rng = np.random.default_rng(8)
+    x = rng.uniform(-0.2, 0.2, (20, chain.n_in))
+    if chain.n_in == 3:
+        x[:, 2] = 1.0
+    jac = chain.evaluate(x, rng.normal(0.0, 0.05, chain.n_params)).dy_dp
+    pattern = chain.param_pattern
+    assert pattern.shape == (chain.n_out, chain.n_params)
+    assert np.all(jac[:, ~pattern] == 0.0)  # declared zeros are exact zeros
+    assert np.all(np.any(jac != 0.0, axis=0)[pattern])  # and the rest do occur
+
+
+def test_parameter_jacobian_only_path():
+    chain = sensor_chain(3)
+    rng = np.random.default_rng(9)
+    x = rng.uniform(-0.2, 0.2, (4, 7, 2))
+    p = rng.normal(0.0, 0.02, (4, 1, chain.n_params))
+    full = chain.evaluate(x, p)
+    quick = chain.evaluate(x, p, input_jacobian=False)
+    assert quick.dy_dx is None
+    np.testing.assert_array_equal(quick.dy_dp, full.dy_dp)
+    np.testing.assert_array_equal(quick.y, full.y)
+    # a transform without such a path ignores the flag
+    dist = PolynomialDistortion(2)
+    assert dist.evaluate(x, None, input_jacobian=False).dy_dx is not None
