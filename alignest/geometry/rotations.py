@@ -107,23 +107,33 @@ _SERIES_MATRIX = np.array([
 ])
 
 
-def _horner(c: np.ndarray, s: np.ndarray, s_max: float) -> np.ndarray:
+def _decay(c: np.ndarray) -> list:
+    """``max_m |c[m, n]| / |c[m, 0]|`` for each power ``n``, as plain floats."""
+    return [float(v) for v in np.max(np.abs(c) / np.abs(c[:, :1]), axis=0)]
+
+
+def _horner(c: np.ndarray, s: np.ndarray, s_max: float, decay: list | None = None
+            ) -> np.ndarray:
     """Polynomials ``sum_k c[m, k] s^k`` for every row ``m`` of ``c``, by Horner's rule.
 
     Trailing terms below 1e-18 of each polynomial's leading coefficient at the
     largest ``|s|`` (``s_max``) are dropped (the coefficients fall off factorially),
     so small angles cost a few operations. Returns shape ``(len(c),) + s.shape``.
     """
-    n = 1
-    lead = np.abs(c[:, 0])
-    while n < c.shape[1] and np.any(np.abs(c[:, n]) * s_max**n > 1e-18 * lead):
+    decay = _decay(c) if decay is None else decay  # floats: no array work to decide
+    n, p = 1, s_max
+    while n < len(decay) and decay[n] * p > 1e-18:
         n += 1
+        p *= s_max
     ex = (slice(None),) + (None,) * s.ndim
     out = np.broadcast_to(c[ex + (n - 1,)], (len(c),) + s.shape).copy()
     for k in range(n - 2, -1, -1):
         out *= s
         out += c[ex + (k,)]
     return out
+
+
+_SERIES_DECAY = {order: _decay(_SERIES_MATRIX[: 2 * (order + 1)]) for order in range(3)}
 
 
 def _closed_forms(s: np.ndarray, small: np.ndarray):
@@ -152,7 +162,8 @@ def _rodrigues_functions(s, order: int):
     s_max = float(np.max(np.where(small, s, 0.0))) if s.size else 0.0
     keys = [(key, d) for d in range(order + 1) for key in ("A", "B")]
     coeffs = _SERIES_MATRIX[: 2 * (order + 1)]
-    vals = _horner(coeffs, s, s_max)  # all series at once, (2 (order + 1), *s.shape)
+    # all series at once, shape (2 (order + 1), *s.shape)
+    vals = _horner(coeffs, s, s_max, _SERIES_DECAY[order])
     out = []
     for i, key in enumerate(keys):
         val = vals[i]

@@ -34,7 +34,12 @@ from functools import cache
 import numpy as np
 
 from ..geometry.monomials import exponents
-from ..geometry.rotations import rotation_matrix, rotation_matrix_derivatives
+from ..geometry.rotations import (
+    _SHUSTER_GENERATORS,
+    _rodrigues_functions,
+    _skew,
+    rotation_matrix,
+)
 from .base import Evaluation
 
 __all__ = ["evaluate_rotation_distortion"]
@@ -81,8 +86,11 @@ def evaluate_rotation_distortion(rot, dist, x: np.ndarray, p: np.ndarray,
     # frame: (12, 3) @ (3, c)
     ref = rot.reference
     if jacobians:
-        r, dr = rotation_matrix_derivatives(pb[:, :3])
-        mats = (np.concatenate([r[:, None], dr], axis=1) @ ref).reshape(k, 12, 3)
+        blk = _rotation_blocks(pb[:, :3])  # (k, 4, 3, 3): R, dR_1, dR_2, dR_3
+        if not rot._identity:
+            blk = blk @ ref
+        r = blk[:, 0]
+        mats = blk.reshape(k, 12, 3)
     else:
         r = rotation_matrix(pb[:, :3])
         mats = r @ ref
@@ -134,7 +142,7 @@ def evaluate_rotation_distortion(rot, dist, x: np.ndarray, p: np.ndarray,
     y = yb.transpose(1, 2, 0).reshape(lead + (2,))
     if not input_jacobian:
         return Evaluation(y=y, dy_dp=dy_dp)
-    m2 = np.moveaxis((r @ ref[:, :2])[..., None], 0, -2)  # (3, 2, k, 1): du/d(x, y)
+    m2 = np.moveaxis(r[..., :2, None], 0, -2)  # (3, 2, k, 1): du/d(x, y) = (R R_ref)[:, :2]
     rx0 = (m2[0] - xm * m2[2]) * inv  # d x_m / d(x, y), (2, k, c)
     rx1 = (m2[1] - ym * m2[2]) * inv
     jx = np.empty((2, 2, k, c))
@@ -144,6 +152,41 @@ def evaluate_rotation_distortion(rot, dist, x: np.ndarray, p: np.ndarray,
     jx[1] += g11 * rx1
     return Evaluation(y=y, dy_dx=jx.transpose(2, 3, 0, 1).reshape(lead + (2, 2)),
                       dy_dp=dy_dp)
+
+
+_E3 = np.eye(3)
+
+
+def _rotation_blocks(theta: np.ndarray) -> np.ndarray:
+    """``[R, dR/dtheta_1, dR/dtheta_2, dR/dtheta_3]`` for each rotation vector, (k, 4, 3, 3).
+
+    The formulas of :func:`~alignest.geometry.rotations.rotation_matrix_derivatives`
+    (Rodrigues, ``R = I + A K + B K^2``, ``K = [[theta]]``), written into one buffer
+    for many frames at once with ``K^2 = theta theta^T - |theta|^2 I`` and
+    ``K_i K + K K_i = e_i theta^T + theta e_i^T - 2 theta_i I``.
+    """
+    k = len(theta)
+    s = np.einsum("ki,ki->k", theta, theta)
+    fa, fb, fa1, fb1 = _rodrigues_functions(s, 1)
+    kmat = _skew(theta)
+    k2 = theta[:, :, None] * theta[:, None, :]
+    k2 -= s[:, None, None] * _E3
+    out = np.empty((k, 4, 3, 3))
+    r = out[:, 0]
+    np.multiply(fa[:, None, None], kmat, out=r)
+    r += fb[:, None, None] * k2
+    r += _E3
+    common = (2.0 * fa1)[:, None, None] * kmat
+    common += (2.0 * fb1)[:, None, None] * k2
+    dr = out[:, 1:]
+    np.multiply(theta[:, :, None, None], common[:, None], out=dr)
+    dr += fa[:, None, None, None] * _SHUSTER_GENERATORS
+    anti = _E3[:, :, None] * theta[:, None, None, :]
+    anti += theta[:, None, :, None] * _E3[:, None, :]
+    anti -= 2.0 * theta[:, :, None, None] * _E3
+    anti *= fb[:, None, None, None]
+    dr += anti
+    return out
 
 
 def _value_only(dist, pb, xm, ym, lead):
