@@ -272,15 +272,43 @@ def _damped(m: np.ndarray, mu: float) -> np.ndarray:
     return out
 
 
+def _inverse3(a: np.ndarray) -> np.ndarray:
+    """Inverses of symmetric 3x3 blocks (K, 3, 3) by cofactors (adjugate / determinant).
+
+    Raises ``numpy.linalg.LinAlgError`` unless every block is positive definite
+    (Sylvester: all leading principal minors positive).
+    """
+    a00, a01, a02 = a[:, 0, 0], a[:, 0, 1], a[:, 0, 2]
+    a11, a12, a22 = a[:, 1, 1], a[:, 1, 2], a[:, 2, 2]
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    if not (np.all(a00 > 0.0) and np.all(a00 * a11 - a01 * a01 > 0.0) and np.all(det > 0.0)):
+        raise np.linalg.LinAlgError("a frame block is not positive definite")
+    inv = np.empty_like(a)
+    inv[:, 0, 0] = c00
+    inv[:, 0, 1] = inv[:, 1, 0] = c01
+    inv[:, 0, 2] = inv[:, 2, 0] = c02
+    inv[:, 1, 1] = a00 * a22 - a02 * a02
+    inv[:, 1, 2] = inv[:, 2, 1] = a01 * a02 - a00 * a12
+    inv[:, 2, 2] = a00 * a11 - a01 * a01
+    inv /= det[:, None, None]
+    return inv
+
+
 def _cholesky_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Solve ``a x = b`` for stacks of symmetric positive definite ``a`` (K, m, m).
 
     ``b`` is (K, m, r). Raises ``numpy.linalg.LinAlgError`` unless every block is
-    positive definite. Small blocks (m <= 6) use a Cholesky factorisation written
-    out over the stack (a few vectorised operations per element of the factor);
-    larger ones ``np.linalg.cholesky`` and ``np.linalg.solve``.
+    positive definite. 3x3 blocks (an attitude) use the cofactor inverse; other
+    small blocks (m <= 6) a Cholesky factorisation written out over the stack (a
+    few vectorised operations per element of the factor); larger ones
+    ``np.linalg.cholesky`` and ``np.linalg.solve``.
     """
     k, m, _ = a.shape
+    if m == 3:
+        return _inverse3(a) @ b
     if m > 6:
         np.linalg.cholesky(a)
         return np.linalg.solve(a, b)
@@ -386,7 +414,8 @@ class _SchurBackend:
         s_inv = 0.5 * (s_inv + s_inv.T)
         if not nf:
             return s_inv, np.zeros((k, 0, 0))
-        u_inv = _cholesky_solve(bl.U, np.broadcast_to(np.eye(nf), bl.U.shape).copy())
+        u_inv = _inverse3(bl.U) if nf == 3 else _cholesky_solve(
+            bl.U, np.broadcast_to(np.eye(nf), bl.U.shape).copy())
         cov_f = u_inv + (Y @ s_inv) @ np.swapaxes(Y, 1, 2)
         cov_f = 0.5 * (cov_f + np.swapaxes(cov_f, 1, 2))
         return s_inv, cov_f

@@ -153,6 +153,10 @@ def test_cholesky_solve_matches_numpy_and_rejects_indefinite():
         a[2] = -np.eye(m)
         with pytest.raises(np.linalg.LinAlgError):
             _cholesky_solve(a, b)
+        a[2] = np.eye(m)
+        a[2, -1, -1] = -1.0  # leading minors positive except the last
+        with pytest.raises(np.linalg.LinAlgError):
+            _cholesky_solve(a, b)
 
 
 def test_newton_is_not_a_schur_method():
