@@ -377,7 +377,8 @@ def test_default_solver_is_batch_when_available(rng):
     if importlib.util.find_spec("alignest.estimation.batch") is None:
         with pytest.raises(ImportError, match="pass solver="):
             estimate_alternating(prob)
-    else:  # pragma: no cover - once batch.py is merged
-        res = estimate_alternating(prob)
+    else:  # batch.py is merged: the default solver is solve_batch
+        res = estimate_alternating(prob, solver_options={"step_tolerance": 1e-12,
+                                                         "cost_tolerance": 1e-15})
         ref = estimate_alternating(prob, solver=gauss_newton)
         np.testing.assert_allclose(res.values, ref.values, atol=1e-9)
