@@ -177,3 +177,7 @@ def constraint_set(spec, order: int, **context) -> ConstraintSet:
     if bad:
         raise InputError(f"constraint set {spec!r} names {bad}, absent at order {order}")
     return cs
+
+
+# the field-dependent 'orthogonal' set registers itself (beyond the paper; see its module)
+from . import constraints_orthogonal as _constraints_orthogonal  # noqa: E402,F401

@@ -22,7 +22,8 @@ import numpy as np
 from .._validation import check_fov_deg
 from ..errors import InputError
 
-__all__ = ["sample_focal_plane", "STAR_DISTRIBUTIONS", "field_half_width"]
+__all__ = ["sample_focal_plane", "STAR_DISTRIBUTIONS", "field_half_width",
+           "population_expectation"]
 
 STAR_DISTRIBUTIONS = ("uniform-angle", "uniform-focal-plane")
 Distribution = Literal["uniform-angle", "uniform-focal-plane"]
@@ -68,3 +69,46 @@ def sample_focal_plane(
         t = np.tan(half)
         return rng.uniform(-t, t, size=shape)
     raise InputError(f"star_distribution must be one of {STAR_DISTRIBUTIONS}, got {distribution!r}")
+
+
+def population_expectation(fun, fov_deg: float, distribution: Distribution = "uniform-angle",
+                           nodes: int = 48) -> np.ndarray:
+    """Expectation of ``fun(xy)`` over a star distribution, by Gauss-Legendre quadrature.
+
+    The two field axes are independent and identically distributed for both
+    distributions, so a tensor-product rule is used: in the field angle
+    ``alpha = atan(x)`` for ``uniform-angle`` and in ``x`` for
+    ``uniform-focal-plane``, ``nodes`` points per axis. This is the
+    *population* expectation (not any frame's sample); it is exact for
+    polynomials of degree ``< 2 nodes`` in ``uniform-focal-plane`` and converges
+    geometrically for the smooth ``tan`` map of ``uniform-angle``.
+
+    Parameters
+    ----------
+    fun : callable
+        ``fun(xy)`` with ``xy`` of shape ``(m, 2)`` returns an array of shape
+        ``(m, ...)``.
+    fov_deg : float
+        Full width of the square field, degrees.
+    distribution : {"uniform-angle", "uniform-focal-plane"}
+    nodes : int
+        Quadrature points per axis.
+
+    Returns
+    -------
+    ndarray, shape (...)
+    """
+    half = np.radians(check_fov_deg(fov_deg)) / 2.0
+    u, w = np.polynomial.legendre.leggauss(int(nodes))
+    if distribution == "uniform-angle":
+        x = np.tan(half * u)
+    elif distribution == "uniform-focal-plane":
+        x = np.tan(half) * u
+    else:
+        raise InputError(f"star_distribution must be one of {STAR_DISTRIBUTIONS}, "
+                         f"got {distribution!r}")
+    w = w / 2.0  # weights of the uniform density on [-1, 1]
+    xx, yy = np.meshgrid(x, x, indexing="ij")
+    ww = np.outer(w, w).ravel()
+    vals = np.asarray(fun(np.stack([xx.ravel(), yy.ravel()], axis=-1)))
+    return np.tensordot(ww, vals, axes=(0, 0))
