@@ -1,0 +1,772 @@
+"""The ``focal-plane`` scenario kind: the Shuster & Lopes (1994) sensor and its methods engine.
+
+Simulation
+----------
+Each experiment draws, from its own random stream, ``stars_per_frame`` a priori
+focal-plane points per frame (:func:`~alignest.simulation.star_field.
+sample_focal_plane`) and measures them through the exact nonlinear model
+(eq 29: collinearity rotation, eq 15, then the polynomial distortion, eq 10;
+:func:`~alignest.instruments.shuster_lopes.sensor_chain`) at the truth, with
+isotropic Gaussian noise of ``sigma = radians(noise_deg)`` per focal-plane axis
+(eq 51). Every method of the scenario sees the same data in an experiment.
+
+Methods engine
+--------------
+All experiments of a chunk are solved together, vectorised along a leading axis
+(loops run over frames and Gauss-Newton iterations only). Each update is a
+Gauss-Newton least-squares fit with the chain's exact analytic Jacobians, on the
+free parameters of the method's :class:`~alignest.params.Layout` (constraint set
+as fixed and tied parameters, ``full = T @ free + c``). An experiment stops
+iterating as soon as its largest step is below the solver tolerance (1e-10 rad
+by default); the others go on. The estimators:
+
+``alternating``
+    frame ``k`` updates the schedule's group ``(k - 1) mod len`` from frame ``k``
+    alone, holding the other parameters at their latest estimates (eqs 62-63).
+``simultaneous``
+    every free parameter from frame ``k`` alone (Method 3).
+``batch``
+    every free parameter from frames ``1..k`` jointly (re-solved each frame).
+``kalman``
+    the sequential form of ``batch``: an iterated information filter, the prior
+    being the previous estimate and its information matrix (no process noise),
+    updated with frame ``k`` (Gauss-Newton on prior + frame, which is the
+    iterated extended Kalman measurement update). filterpy's filters are not
+    vectorised over experiments, so this information-form update is written
+    here, batched over experiments.
+
+With ``attitude = "estimated"`` the three angles are frame-specific (an
+attitude correction per frame, eq 46) and always estimated from their own
+frame: they are eliminated per frame in closed form (Schur complement) and the
+schedule's groups govern the global (distortion) parameters.
+
+Prediction
+----------
+For every method the engine propagates the covariance linearly through the
+updates, at the truth, with each experiment's own star geometry:
+``s_k = A_k s_{k-1} + B_k v_k`` (``A_k``, ``B_k`` from the Gauss-Newton normal
+equations of the update), ``P_k = A_k P_{k-1} A_k^T + B_k B_k^T`` (whitened
+noise). The harness averages ``P_k`` over experiments (``predicted_std``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from ..errors import ConvergenceError, InputError, UnobservableError
+from ..geometry.monomials import MAX_ORDER, coefficient_names
+from ..instruments.shuster_lopes import THETA_NAMES, sensor_chain, sensor_layout
+from ..params import Layout
+from .kinds import ChunkEstimates, ScenarioKind, register_kind
+from .scenario import parse_quantity
+from .star_field import STAR_DISTRIBUTIONS, sample_focal_plane
+
+__all__ = ["FocalPlaneSensor", "FocalPlaneTruth", "FocalPlaneKind", "FocalPlaneEngine",
+           "MethodPlan"]
+
+
+@dataclass(frozen=True)
+class FocalPlaneSensor:
+    """The ``[sensor]`` table of a focal-plane scenario.
+
+    Attributes
+    ----------
+    fov_deg : float
+        Full width of the square field, degrees.
+    stars_per_frame : int
+    noise_deg : float
+        1-sigma measurement noise per focal-plane axis, degrees (applied as
+        ``radians(noise_deg)`` focal-plane units).
+    distortion_order : int
+        Polynomial order (0-9).
+    star_distribution : {"uniform-angle", "uniform-focal-plane"}
+    """
+
+    fov_deg: float
+    stars_per_frame: int
+    noise_deg: float
+    distortion_order: int
+    star_distribution: str = "uniform-angle"
+
+    @property
+    def sigma(self) -> float:
+        """Noise per axis in focal-plane units."""
+        return math.radians(self.noise_deg)
+
+
+@dataclass(frozen=True)
+class FocalPlaneTruth:
+    """The ``[truth]`` table: true rotation (degrees) and distortion coefficients.
+
+    Attributes
+    ----------
+    theta_deg : tuple of 3 float
+        True alignment (attitude "known") or attitude correction of every frame
+        (attitude "estimated"), degrees.
+    distortion : tuple of (name, value)
+        Non-zero true coefficients, focal-plane units.
+    """
+
+    theta_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    distortion: tuple[tuple[str, float], ...] = ()
+
+
+@dataclass(frozen=True)
+class MethodPlan:
+    """A method resolved against the model: layout and update groups.
+
+    Attributes
+    ----------
+    name, estimator : str
+    layout : Layout
+    groups : tuple of ndarray of int
+        Indices into the free global vector updated on each step of the
+        schedule (alternating only).
+    group_names : tuple of tuple of str
+    constraints : str
+        Constraint-set label (for messages).
+    """
+
+    name: str
+    estimator: str
+    layout: Layout
+    groups: tuple[np.ndarray, ...]
+    group_names: tuple[tuple[str, ...], ...]
+    constraints: str = ""
+
+    @property
+    def tg(self) -> np.ndarray:
+        return self.layout.T_global
+
+    @property
+    def tf(self) -> np.ndarray:
+        return self.layout.T_frame
+
+    @property
+    def offset(self) -> np.ndarray:
+        return np.asarray(self.layout.offset, dtype=float)
+
+    def group(self, frame_index: int) -> np.ndarray:
+        """Free global indices updated on 0-based frame ``frame_index``."""
+        if self.estimator == "alternating":
+            return self.groups[frame_index % len(self.groups)]
+        return np.arange(self.layout.n_free_global)
+
+
+def _resolve_group(words: Sequence[str], layout: Layout, order: int, source: str,
+                   method: str) -> tuple[np.ndarray, tuple[str, ...]]:
+    coeffs = coefficient_names(order)
+    names: list[str] = []
+    for w in words:
+        if w == "theta":
+            names += list(THETA_NAMES)
+        elif w == "distortion":
+            names += list(coeffs)
+        elif w in layout.names:
+            p = layout.param(w)
+            if not p.is_free:
+                how = "fixed" if p.fixed else "tied"
+                raise InputError(f"{source}: [[method]] {method!r} schedule names {w!r}, which "
+                                 f"the method's constraint set keeps {how}; name the free "
+                                 "parameters (or the group words 'theta', 'distortion')")
+            names.append(w)
+        else:
+            raise InputError(f"{source}: [[method]] {method!r} schedule: unknown parameter or "
+                             f"group {w!r}; parameters: {list(layout.names)}, groups: "
+                             "'theta', 'distortion'")
+    keep = [n for n in dict.fromkeys(names) if n in layout.free_global]
+    frame_only = [n for n in dict.fromkeys(names) if n in layout.free_frame]
+    if not keep and not frame_only:
+        raise InputError(f"{source}: [[method]] {method!r} schedule group {list(words)} has no "
+                         "free parameter under the method's constraint set")
+    return np.array([layout.free_global.index(n) for n in keep], dtype=int), tuple(keep)
+
+
+# Taylor coefficients in s = |theta|^2 of A = sin(t)/t, B = (1 - cos t)/t^2 and
+# C = (t - sin t)/t^3; 10 terms reach rounding for s < 0.25
+_NSER = 10
+_A_SER = np.array([(-1.0) ** k / math.factorial(2 * k + 1) for k in range(_NSER)])
+_B_SER = np.array([(-1.0) ** k / math.factorial(2 * k + 2) for k in range(_NSER)])
+
+
+def _horner(coeffs: np.ndarray, s: np.ndarray) -> np.ndarray:
+    out = np.full_like(s, coeffs[-1])
+    for c in coeffs[-2::-1]:
+        out = out * s + c
+    return out
+
+
+_C_SER = np.array([(-1.0) ** k / math.factorial(2 * k + 3) for k in range(_NSER)])
+
+
+def _rotation_and_left_jacobian(theta: np.ndarray):
+    """``R(theta)`` and ``M(theta)`` with ``dR/dtheta_k = [[M e_k]] R`` (eq 12 convention).
+
+    With ``K = [[theta]]`` (eq 12), ``t = |theta|``:
+    ``R = exp(K) = I + A K + B K^2`` (eq 11) and ``M = I + B K + C K^2`` with
+    ``A = sin t / t``, ``B = (1 - cos t) / t^2``, ``C = (t - sin t) / t^3`` (the
+    left Jacobian of the rotation group, written for Shuster's ``[[.]]``, the
+    negative of the usual cross-product matrix). A change ``d theta`` of the
+    rotation vector is the further small rotation ``delta = M d theta`` applied
+    after ``R``, so the per-star derivative of the collinearity map is eq 59 at
+    the rotated point, times ``M``. Tested against
+    :func:`~alignest.geometry.rotations.rotation_matrix_derivatives`.
+
+    Returns
+    -------
+    r, m : ndarray, shape (..., 3, 3)
+    """
+    s = np.sum(theta * theta, axis=-1)
+    if np.all(s < 0.25):
+        fa, fb, fc = _horner(_A_SER, s), _horner(_B_SER, s), _horner(_C_SER, s)
+    else:
+        t = np.sqrt(s)
+        small = t < 1e-4
+        ts = np.where(small, 1.0, t)
+        fa = np.where(small, _horner(_A_SER, s), np.sin(ts) / ts)
+        fb = np.where(small, _horner(_B_SER, s), (1.0 - np.cos(ts)) / ts**2)
+        fc = np.where(small, _horner(_C_SER, s), (ts - np.sin(ts)) / ts**3)
+    k = np.zeros(theta.shape[:-1] + (3, 3))
+    k[..., 0, 1], k[..., 0, 2] = theta[..., 2], -theta[..., 1]
+    k[..., 1, 0], k[..., 1, 2] = -theta[..., 2], theta[..., 0]
+    k[..., 2, 0], k[..., 2, 1] = theta[..., 1], -theta[..., 0]
+    kk = k @ k
+    e2 = (Ellipsis, None, None)
+    eye = np.eye(3)
+    return eye + fa[e2] * k + fb[e2] * kk, eye + fb[e2] * k + fc[e2] * kk
+
+
+def _monomials(x: np.ndarray, y: np.ndarray, order: int):
+    """Monomials ``x^i y^j`` in coefficient-name order and their x- and y-derivatives
+    (``None`` where identically zero), as lists of arrays."""
+    xp, yp = [np.ones_like(x), x], [np.ones_like(y), y]
+    for _ in range(2, order + 1):
+        xp.append(xp[-1] * x)
+        yp.append(yp[-1] * y)
+    mono, dmx, dmy = [], [], []
+    for d in range(order + 1):
+        for j in range(d + 1):
+            i = d - j
+            mono.append(xp[i] * yp[j] if i and j else (xp[i] if j == 0 else yp[j]))
+            dmx.append(None if i == 0 else (i * xp[i - 1] * yp[j] if j else i * xp[i - 1]))
+            dmy.append(None if j == 0 else (j * xp[i] * yp[j - 1] if i else j * yp[j - 1]))
+    return mono, dmx, dmy
+
+
+class FocalPlaneKind(ScenarioKind):
+    """Scenario kind ``focal-plane``: reads ``[sensor]`` and ``[truth]``."""
+
+    name = "focal-plane"
+    sections = ("sensor", "truth")
+
+    def parse(self, tables, source):
+        st = tables["sensor"]
+        from .._validation import check_fov_deg
+
+        fov = st.number("fov_deg", positive=True, below=180.0)
+        check_fov_deg(fov)
+        sensor = FocalPlaneSensor(
+            fov_deg=fov,
+            stars_per_frame=st.integer("stars_per_frame", minimum=1),
+            noise_deg=st.number("noise_deg", positive=True),
+            distortion_order=st.integer("distortion_order", minimum=0, maximum=MAX_ORDER),
+            star_distribution=st.string("star_distribution", "uniform-angle",
+                                        choices=STAR_DISTRIBUTIONS),
+        )
+        tt = tables["truth"]
+        theta = tt.numbers("theta_deg", 3, default=(0.0, 0.0, 0.0))
+        dist = tt.table("distortion", "[truth.distortion]")
+        names = coefficient_names(sensor.distortion_order)
+        coeffs = []
+        for k in list(dist.data):
+            if k not in names:
+                raise InputError(f"{source}: [truth.distortion] unknown key {k!r}: not a "
+                                 f"coefficient of order {sensor.distortion_order} "
+                                 f"(coefficients: {list(names)})")
+            coeffs.append((k, dist.number(k)))
+        dist.finish()
+        return sensor, FocalPlaneTruth(theta, tuple(sorted(coeffs)))
+
+    def parameter_names(self, scenario) -> tuple[str, ...]:
+        return THETA_NAMES + coefficient_names(scenario.sensor.distortion_order)
+
+    def parameter_units(self, scenario) -> dict[str, str]:
+        return {n: ("rad" if n in THETA_NAMES else "focal-plane units")
+                for n in self.parameter_names(scenario)}
+
+    def plans(self, scenario) -> tuple[MethodPlan, ...]:
+        """Resolve every method of ``scenario`` (layouts, schedule groups)."""
+        s = scenario.sensor
+        out = []
+        for m in scenario.methods:
+            try:
+                lay = sensor_layout(s.distortion_order, m.constraints,
+                                    attitude=scenario.attitude, fov_deg=s.fov_deg,
+                                    distribution=s.star_distribution)
+            except InputError as exc:
+                raise InputError(f"{scenario.source}: [[method]] {m.name!r} constraints: "
+                                 f"{exc}") from None
+            groups, gnames = [], []
+            if m.estimator == "alternating":
+                for words in m.schedule:
+                    idx, nm = _resolve_group(words, lay, s.distortion_order, scenario.source,
+                                             m.name)
+                    groups.append(idx)
+                    gnames.append(nm)
+            out.append(MethodPlan(m.name, m.estimator, lay, tuple(groups), tuple(gnames),
+                                  m.constraints_label))
+        return tuple(out)
+
+    def check(self, scenario) -> None:
+        self.plans(scenario)
+        names = set(self.parameter_names(scenario))
+        for q in scenario.output.quantities + tuple(
+                q for f in scenario.output.figures for q in f.quantities):
+            bad = [n for n in parse_quantity(q) if n not in names]
+            if bad:
+                raise InputError(f"{scenario.source}: [output] quantity {q!r}: unknown "
+                                 f"parameter {bad[0]!r} (parameters: {sorted(names)})")
+        methods = {m.name for m in scenario.methods}
+        for i, f in enumerate(scenario.output.figures, 1):
+            bad = [m for m in f.methods if m not in methods]
+            if bad:
+                raise InputError(f"{scenario.source}: [[output.figure]] #{i} methods: no "
+                                 f"method {bad[0]!r} (methods: {sorted(methods)})")
+        if scenario.attitude == "estimated" and scenario.frames < 1:
+            raise InputError(f"{scenario.source}: [frames] count must be >= 1")
+
+    def engine(self, scenario) -> FocalPlaneEngine:
+        return FocalPlaneEngine(scenario, self.plans(scenario))
+
+
+class FocalPlaneEngine:
+    """Vectorised simulation, estimation and prediction for a focal-plane scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    plans : tuple of MethodPlan
+    """
+
+    def __init__(self, scenario, plans: Sequence[MethodPlan]):
+        s = scenario.sensor
+        self.scenario = scenario
+        self.plans = tuple(plans)
+        self.order = s.distortion_order
+        self.n_frames = scenario.frames
+        self.n_stars = s.stars_per_frame
+        self.sigma = s.sigma
+        self.fov_deg = s.fov_deg
+        self.distribution = s.star_distribution
+        self.tolerance = scenario.solver.tolerance
+        self.max_iterations = scenario.solver.max_iterations
+        self.chain = sensor_chain(self.order)
+        self.names = self.chain.param_names
+        self._n_terms = (len(self.names) - 3) // 2
+        truth = dict(scenario.truth.distortion)
+        self.truth_full = np.array(
+            [math.radians(v) for v in scenario.truth.theta_deg]
+            + [truth.get(n, 0.0) for n in coefficient_names(self.order)])
+        self._check_observable()
+
+    # -- model -----------------------------------------------------------------------
+    def normal_equations(self, xy: np.ndarray, z: np.ndarray | None, p: np.ndarray,
+                         blocks: str = "all"):
+        """Whitened normal equations of each frame, summed over its stars.
+
+        The exact model and its analytic Jacobian, written out for speed: the
+        collinearity rotation (eq 15, ``x_m``, with ``dx_m/dtheta`` from the exact
+        derivatives of ``R(theta)``; eq 59 at ``theta = 0``) followed by the
+        polynomial distortion (eq 10; ``dz/dx_m`` is eq 58 with its factors i, j,
+        and ``dz/da_ij = (x_m^i y_m^j, 0)``, eq 60). It equals ``J^T J`` and
+        ``J^T r`` of :func:`~alignest.instruments.shuster_lopes.sensor_chain`'s
+        Jacobian (tested), without forming the per-star Jacobian blocks.
+
+        Parameters
+        ----------
+        xy : ndarray, shape (A, F, n, 2)
+            A priori focal-plane points.
+        z : ndarray, shape (A, F, n, 2) or None
+            Measurements (``None``: information only).
+        p : ndarray, shape (A, F, n_full)
+            Full parameter vector of each frame.
+        blocks : {"all", "theta", "distortion"}
+            Compute every block, or only the rotation (distortion) rows and
+            columns; the others are returned as zeros.
+
+        Returns
+        -------
+        info : ndarray, shape (A, F, n_full, n_full)
+            ``sum_stars J^T J / sigma^2``.
+        grad : ndarray, shape (A, F, n_full) or None
+            ``sum_stars J^T (z - h) / sigma^2``.
+        """
+        r_mat, m_left = _rotation_and_left_jacobian(p[..., :3])  # (A,F,3,3) each
+        x, y = xy[..., 0], xy[..., 1]
+        rr = r_mat[..., None, :, :]
+        u0 = rr[..., 0, 0] * x + rr[..., 0, 1] * y + rr[..., 0, 2]
+        u1 = rr[..., 1, 0] * x + rr[..., 1, 1] * y + rr[..., 1, 2]
+        u2 = rr[..., 2, 0] * x + rr[..., 2, 1] * y + rr[..., 2, 2]
+        if np.any(u2 <= 0.0):
+            raise InputError("a star maps behind the focal plane (R31 x + R32 y + R33 <= 0, "
+                             "eq 15): the rotation estimate has diverged")
+        inv = 1.0 / u2
+        xm, ym = u0 * inv, u1 * inv  # collinearity, eq 15
+        s = 1.0 / self.sigma
+        mono, dmx, dmy = _monomials(xm, ym, self.order)  # lists of (A, F, n) arrays
+        nt = self._n_terms
+        a = p[..., None, 3:3 + nt]
+        b = p[..., None, 3 + nt:]
+        # dz/dx_m (eq 58 with the factors i, j), (A, F, n) each
+        zx_x, zx_y, zy_x, zy_y = 1.0, 0.0, 0.0, 1.0
+        for j in range(nt):
+            if dmx[j] is not None:
+                zx_x = zx_x + a[..., j] * dmx[j]
+                zy_x = zy_x + b[..., j] * dmx[j]
+            if dmy[j] is not None:
+                zx_y = zx_y + a[..., j] * dmy[j]
+                zy_y = zy_y + b[..., j] * dmy[j]
+        # d(x_m, y_m)/d(delta) for a small extra rotation delta after R (eq 59 at x_m):
+        #   dx_m = (x_m y_m, -1 - x_m^2, y_m),  dy_m = (1 + y_m^2, -x_m y_m, -x_m);
+        # d theta -> delta through the left Jacobian m_left, applied after the star sums.
+        xy_m = xm * ym
+        ex = (xy_m, -1.0 - xm * xm, ym)
+        ey = (1.0 + ym * ym, -xy_m, -xm)
+        want_t, want_d = blocks in ("all", "theta"), blocks in ("all", "distortion")
+        c0 = 0 if want_t else 6  # first column of w
+        ncol = (6 if want_t else 0) + (nt if want_d else 0)
+        w = np.empty(xm.shape + (ncol,))
+        if want_t:
+            for k in range(3):
+                np.multiply(zx_x, ex[k], out=w[..., k])
+                w[..., k] += zx_y * ey[k]
+                np.multiply(zy_x, ex[k], out=w[..., 3 + k])
+                w[..., 3 + k] += zy_y * ey[k]
+        if want_d:
+            for j in range(nt):
+                w[..., 6 - c0 + j] = mono[j]
+        w *= s
+        wt = np.swapaxes(w, -1, -2)
+        gram = wt @ w  # [J_delta x rows, y rows, monomials] x the same
+        n_full = 3 + 2 * nt
+        info = np.zeros(p.shape[:-1] + (n_full, n_full))
+        th, mo = slice(0, 3), slice(6 - c0, 6 - c0 + nt)
+        sa, sb = slice(3, 3 + nt), slice(3 + nt, n_full)
+        mt = np.swapaxes(m_left, -1, -2)
+        if want_t:
+            info[..., th, th] = mt @ (gram[..., 0:3, 0:3] + gram[..., 3:6, 3:6]) @ m_left
+        if want_t and want_d:
+            info[..., th, sa] = mt @ gram[..., 0:3, mo]
+            info[..., th, sb] = mt @ gram[..., 3:6, mo]
+            info[..., sa, th] = np.swapaxes(info[..., th, sa], -1, -2)
+            info[..., sb, th] = np.swapaxes(info[..., th, sb], -1, -2)
+        if want_d:
+            info[..., sa, sa] = gram[..., mo, mo]
+            info[..., sb, sb] = gram[..., mo, mo]
+        if z is None:
+            return info, None
+        res = np.empty(xm.shape + (2,))
+        fx = xm.copy()
+        fy = ym.copy()
+        for j in range(nt):
+            fx += a[..., j] * mono[j]
+            fy += b[..., j] * mono[j]
+        np.subtract(z[..., 0], fx, out=res[..., 0])
+        np.subtract(z[..., 1], fy, out=res[..., 1])
+        res *= s
+        q = wt @ res  # (A, F, ncol, 2)
+        grad = np.zeros(p.shape[:-1] + (n_full,))
+        if want_t:
+            grad[..., th] = ((q[..., 0:3, 0] + q[..., 3:6, 1])[..., None, :] @ m_left)[..., 0, :]
+        if want_d:
+            grad[..., sa] = q[..., mo, 0]
+            grad[..., sb] = q[..., mo, 1]
+        return info, grad
+
+    def simulate(self, streams: Sequence[np.random.SeedSequence]):
+        """Star points and measurements of each experiment, from its own stream.
+
+        Returns
+        -------
+        xy, z : ndarray, shape (n_experiments, n_frames, n_stars, 2)
+        """
+        shape = (self.n_frames, self.n_stars, 2)
+        xy = np.empty((len(streams),) + shape)
+        noise = np.empty_like(xy)
+        for i, ss in enumerate(streams):  # one draw call per experiment and per kind of draw
+            rng = np.random.default_rng(ss)
+            xy[i] = sample_focal_plane(rng, self.n_stars, self.fov_deg, self.distribution,
+                                       size=(self.n_frames,))
+            noise[i] = rng.normal(0.0, self.sigma, shape)
+        z = self.chain._evaluate(xy, self.truth_full, False, False, "raise").y + noise
+        return xy, z
+
+    # -- estimation ------------------------------------------------------------------
+    def _solve(self, plan: MethodPlan, g, f, sel, frames, xy, z, prior=None, label=""):
+        """Gauss-Newton on the free globals ``sel`` (and the frame parameters of
+        ``frames``), each experiment until its largest step is below tolerance.
+
+        ``g`` (E, n_g) and ``f`` (E, K, n_f) are updated in place. An experiment
+        has converged when its largest step ``|d_k|`` is below the tolerance, or
+        when the a posteriori bound on its remaining error, ``|d_k| rho / (1 - rho)``
+        with the observed contraction ``rho = |d_k| / |d_(k-1)| < 0.5`` (Gauss-Newton
+        converges linearly near a non-zero-residual solution), is below it. A
+        group of distortion coefficients alone (theta held, no frame parameter)
+        enters the model linearly, so its one Gauss-Newton step is the exact
+        least-squares solution and the experiment is converged after it.
+
+        Returns
+        -------
+        iterations : int
+            Experiment-iterations performed.
+        not_converged : int
+            Experiments that reached the iteration limit.
+        info : ndarray, shape (E, |sel|, |sel|)
+            Information on ``sel`` from these frames (frame parameters
+            eliminated), at the last linearisation point.
+        """
+        n_exp = g.shape[0]
+        tg, tf, c = plan.tg, plan.tf, plan.offset
+        tgs = tg[:, sel]
+        ns, nf = len(sel), tf.shape[1]
+        fr = np.asarray(frames, dtype=int)
+        has_theta = bool(np.any(tgs[:3])) or nf > 0
+        has_dist = bool(np.any(tgs[3:]))
+        blocks = "all" if (has_theta and has_dist) else ("theta" if has_theta else "distortion")
+        linear = nf == 0 and prior is None and not has_theta
+        info = np.zeros((n_exp, ns, ns))
+        active = np.arange(n_exp)
+        last = np.full(n_exp, np.inf)  # previous step of each experiment
+        iterations = 0
+        for _ in range(self.max_iterations):
+            iterations += len(active)
+            p = (g[active] @ tg.T + c)[:, None, :]
+            if nf:
+                p = p + f[active[:, None], fr[None, :]] @ tf.T
+            else:
+                p = np.broadcast_to(p, (len(active), len(fr), p.shape[-1]))
+            ix = (active[:, None], fr[None, :])
+            nfull, gfull = self.normal_equations(xy[ix], z[ix], p, blocks)
+            ngg = tgs.T @ nfull.sum(axis=1) @ tgs
+            bg = gfull.sum(axis=1) @ tgs
+            if nf:
+                nff = tf.T @ nfull @ tf  # (A, F, nf, nf)
+                nfg = tf.T @ nfull @ tgs  # (A, F, nf, ns)
+                bf = gfull @ tf  # (A, F, nf)
+                w = np.linalg.solve(nff, np.concatenate([nfg, bf[..., None]], axis=-1))
+                ngg = ngg - np.sum(np.swapaxes(nfg, -1, -2) @ w[..., :ns], axis=1)
+                bg = bg - np.sum(np.swapaxes(nfg, -1, -2) @ w[..., ns:], axis=1)[..., 0]
+            if not ns:
+                dg = np.zeros((len(active), 0))
+            elif prior is not None:
+                lam, g0 = prior
+                lam_a = lam[active]
+                rhs = bg + (lam_a @ (g0[active] - g[active])[:, sel, None])[..., 0]
+                dg = np.linalg.solve(ngg + lam_a, rhs[..., None])[..., 0]
+            else:
+                dg = np.linalg.solve(ngg, bg[..., None])[..., 0]
+            step = np.max(np.abs(dg), axis=-1, initial=0.0)
+            if nf:
+                df = w[..., ns] - (w[..., :ns] @ dg[:, None, :, None])[..., 0]
+                step = np.maximum(step, np.max(np.abs(df), axis=(-1, -2)))
+                f[active[:, None], fr[None, :]] += df
+            if not np.all(np.isfinite(step)):
+                bad = int(active[np.argmax(~np.isfinite(step))])
+                raise ConvergenceError(f"method {plan.name!r}{label}: the update of experiment "
+                                       f"{bad} of the chunk is not finite (singular normal "
+                                       "equations)")
+            g[active[:, None], sel[None, :]] += dg
+            if linear:
+                done = np.ones(len(active), dtype=bool)
+            else:
+                prev = last[active]
+                rho = np.where(np.isfinite(prev), step / np.where(prev > 0, prev, 1.0), 1.0)
+                rho = np.minimum(rho, 0.5)
+                bound = np.where(rho < 0.5, step * rho / (1.0 - rho), np.inf)
+                done = (step < self.tolerance) | (bound < self.tolerance)
+                last[active] = step
+            info[active[done]] = ngg[done]
+            active = active[~done]
+            if not len(active):
+                break
+        else:
+            info[active] = ngg[~done]
+        return iterations, len(active), info
+
+    def run(self, streams: Sequence[np.random.SeedSequence]) -> ChunkEstimates:
+        """Simulate the experiments, run every method, and propagate the covariances."""
+        xy, z = self.simulate(streams)
+        n_exp, n_k = len(streams), self.n_frames
+        n_full = len(self.names)
+        est = np.empty((len(self.plans), n_exp, n_k, n_full))
+        iters = np.zeros(len(self.plans), dtype=np.int64)
+        nconv = np.zeros(len(self.plans), dtype=np.int64)
+        for m, plan in enumerate(self.plans):
+            lay = plan.layout
+            g = np.tile(lay.initial_global(), (n_exp, 1))
+            f = np.zeros((n_exp, n_k, lay.n_free_frame))
+            lam = np.zeros((n_exp, lay.n_free_global, lay.n_free_global))
+            for k in range(n_k):
+                label = f" frame {k + 1}"
+                sel = plan.group(k)
+                if plan.estimator in ("alternating", "simultaneous"):
+                    it, nc, _ = self._solve(plan, g, f, sel, [k], xy, z, label=label)
+                elif plan.estimator == "batch":
+                    it, nc, _ = self._solve(plan, g, f, sel, list(range(k + 1)), xy, z,
+                                            label=label)
+                elif plan.estimator == "kalman":
+                    it, nc, inf = self._solve(plan, g, f, sel, [k], xy, z,
+                                              prior=(lam, g.copy()), label=label)
+                    lam = lam + inf
+                else:  # pragma: no cover - validated by the scenario
+                    raise InputError(f"unknown estimator {plan.estimator!r}")
+                iters[m] += it
+                nconv[m] += nc
+                est[m, :, k] = g @ plan.tg.T + f[:, k] @ plan.tf.T + plan.offset
+        return ChunkEstimates(est, self.predict(xy), iters, nconv)
+
+    # -- prediction ------------------------------------------------------------------
+    def truth_information(self, xy: np.ndarray) -> np.ndarray:
+        """Whitened information ``J^T J`` of every frame at the truth: (E, K, n_full, n_full)."""
+        p = np.broadcast_to(self.truth_full, xy.shape[:2] + (len(self.names),))
+        return self.normal_equations(xy, None, p)[0]
+
+    def predict(self, xy: np.ndarray) -> np.ndarray:
+        """Linear covariance propagation through every method's updates.
+
+        For each experiment's geometry, at the truth, ``s_k = A_k s_{k-1} + B_k v_k``
+        (state ``s = [g, f_k]``: free global and current frame parameters,
+        whitened noise ``v_k``), so ``P_k = A_k P_{k-1} A_k^T + B_k B_k^T``:
+
+        * an update of the unknowns ``u`` (a schedule group and the frame
+          parameters) holding the rest ``r``: ``B_k B_k^T = N_uu^-1`` on ``u`` and
+          ``A_k`` maps ``r`` to ``u`` by ``G = -N_uu^-1 N_ur``, so
+          ``P_rr`` is kept, ``P_ur = G P_rr`` and ``P_uu = G P_rr G^T + N_uu^-1``
+          (``simultaneous``: ``r`` empty; eqs 62-65 for ``alternating``);
+        * ``batch`` / ``kalman``: with ``I_k = I_(k-1) + N_red`` (frame parameters
+          eliminated), ``A_k = I_k^-1 I_(k-1)`` and ``B_k B_k^T = I_k^-1 N_red I_k^-1``
+          on the globals, and the frame parameters estimated given them.
+
+        Returns
+        -------
+        ndarray, shape (n_methods, n_frames, n_full, n_full)
+            Sum over the experiments of the covariance of the full estimate.
+        """
+        info_all = self.truth_information(xy)
+        n_exp, n_k = xy.shape[:2]
+        out = np.zeros((len(self.plans), n_k, len(self.names), len(self.names)))
+        for m, plan in enumerate(self.plans):
+            ng, nf = plan.layout.n_free_global, plan.layout.n_free_frame
+            t_all = np.concatenate([plan.tg, plan.tf], axis=1)  # (n_full, ns)
+            cov = np.zeros((n_exp, ng + nf, ng + nf))
+            info = np.zeros((n_exp, ng, ng))
+            for k in range(n_k):
+                cov, info = self.propagate(plan, k, info_all[:, k], cov, info)
+                out[m, k] = t_all @ cov.sum(axis=0) @ t_all.T
+        return out
+
+    def propagate(self, plan: MethodPlan, k: int, nk: np.ndarray, cov: np.ndarray,
+                  info: np.ndarray):
+        """One step of :meth:`predict` on 0-based frame ``k``.
+
+        Parameters
+        ----------
+        plan : MethodPlan
+        k : int
+        nk : ndarray, shape (E, n_full, n_full)
+            Frame information ``J^T J`` (whitened) at the truth.
+        cov : ndarray, shape (E, n_s, n_s)
+            Covariance of the state ``[g, f]`` before the frame.
+        info : ndarray, shape (E, n_g, n_g)
+            Accumulated information (``batch``/``kalman``).
+
+        Returns
+        -------
+        cov, info : the same after the frame
+        """
+        tg, tf = plan.tg, plan.tf
+        n_exp = nk.shape[0]
+        ng, nf = tg.shape[1], tf.shape[1]
+        if plan.estimator in ("alternating", "simultaneous"):
+            sel = plan.group(k)
+            rest = np.setdiff1d(np.arange(ng), sel)
+            upd = np.concatenate([sel, ng + np.arange(nf)])
+            tu = np.concatenate([tg[:, sel], tf], axis=1)
+            nu = tu.T @ nk @ tu
+            nur = tu.T @ nk @ tg[:, rest]
+            eye = np.broadcast_to(np.eye(len(upd)), (n_exp, len(upd), len(upd)))
+            sol = np.linalg.solve(nu, np.concatenate([eye, nur], axis=-1))
+            nu_inv, gmat = sol[..., :len(upd)], -sol[..., len(upd):]
+            new = np.zeros_like(cov)
+            prr = cov[:, rest[:, None], rest[None, :]]
+            new[:, rest[:, None], rest[None, :]] = prr
+            pur = gmat @ prr
+            new[:, upd[:, None], rest[None, :]] = pur
+            new[:, rest[:, None], upd[None, :]] = np.swapaxes(pur, -1, -2)
+            new[:, upd[:, None], upd[None, :]] = pur @ np.swapaxes(gmat, -1, -2) + nu_inv
+            return new, info
+        # batch / kalman: information recursion, frame parameters eliminated
+        ngg = tg.T @ nk @ tg
+        if nf:
+            nff = tf.T @ nk @ tf
+            nfg = tf.T @ nk @ tg
+            kfg = np.linalg.solve(nff, nfg)
+            ngg = ngg - np.swapaxes(nfg, -1, -2) @ kfg
+        new_info = info + ngg
+        ag = np.linalg.solve(new_info, info)  # A_k on the globals
+        inv = np.linalg.inv(new_info)
+        pgg = ag @ cov[:, :ng, :ng] @ np.swapaxes(ag, -1, -2) + inv @ ngg @ inv
+        new = np.zeros_like(cov)
+        new[:, :ng, :ng] = pgg
+        if nf:
+            # f = N_ff^-1 (J_f^T v - N_fg e_g): uncorrelated with the globals' new noise
+            # part except through e_g
+            nff_inv = np.linalg.inv(nff)
+            # cov(e_g, J_f^T v) = I_k^-1 (J_r^T J_f) = 0, since J_r is orthogonal to J_f
+            pfg = -kfg @ pgg
+            new[:, ng:, :ng] = pfg
+            new[:, :ng, ng:] = np.swapaxes(pfg, -1, -2)
+            new[:, ng:, ng:] = nff_inv + kfg @ pgg @ np.swapaxes(kfg, -1, -2)
+        return new, new_info
+
+    # -- checks ----------------------------------------------------------------------
+    @cached_property
+    def _sample_geometry(self) -> np.ndarray:
+        rng = np.random.default_rng(0)
+        return sample_focal_plane(rng, self.n_stars, self.fov_deg, self.distribution,
+                                  size=(1, 1))
+
+    def _check_observable(self) -> None:
+        """Refuse methods whose updates the data cannot determine (e.g. ``full`` jointly)."""
+        from ..estimation.observability import observability_report
+
+        xy = self._sample_geometry[0, 0]
+        jac = self.chain.evaluate(xy, self.truth_full).dy_dp / self.sigma  # (n, 2, n_full)
+        for plan in self.plans:
+            steps = range(len(plan.groups)) if plan.estimator == "alternating" else [0]
+            for k in steps:
+                sel = plan.group(k)
+                ju = np.concatenate([jac @ plan.tg[:, sel], jac @ plan.tf], axis=-1)
+                names = tuple(plan.layout.free_global[i] for i in sel) + plan.layout.free_frame
+                rep = observability_report(ju, names)
+                if not rep.full_rank:
+                    from ..estimation.observability import format_combination
+
+                    what = ("group " + str(list(names))) if plan.estimator == "alternating" \
+                        else "its parameters"
+                    raise UnobservableError(
+                        f"{self.scenario.source}: [[method]] {plan.name!r} "
+                        f"({plan.estimator}, constraints {plan.constraints!r}): one frame "
+                        f"cannot determine {what}: "
+                        + "; ".join(f"({format_combination(c)})" for c in rep.null_space)
+                        + " changes no measurement. Use a non-redundant constraint set "
+                        "('shuster-lopes', 'orthogonal') or the 'alternating' estimator.",
+                        rep.null_space)
+
+
+register_kind(FocalPlaneKind())

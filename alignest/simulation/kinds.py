@@ -1,0 +1,128 @@
+"""Scenario kinds: what a Monte Carlo simulates, behind one small interface.
+
+The harness (:mod:`alignest.simulation.montecarlo`) is model-agnostic: seeding,
+execution, checkpoints, statistics, prediction bookkeeping and figures are shared,
+and a *kind* supplies the rest:
+
+* the tables it reads from the scenario file (``[sensor]``, ``[truth]``) and their
+  validation (:meth:`ScenarioKind.parse`, :meth:`ScenarioKind.check`);
+* the names and units of the full parameter vector it reports;
+* a methods engine (:meth:`ScenarioKind.engine`) that, given the experiments'
+  random streams, simulates their data, runs every method of the scenario on it
+  and returns the full parameter estimates after every frame together with the
+  analytic (linearly propagated) covariance of every method.
+
+The built-in kind is ``"focal-plane"`` (the Shuster & Lopes sensor,
+:mod:`alignest.simulation.focal_plane`); others register with
+:func:`register_kind`. A kind must be importable in worker processes (it is
+re-created there from the scenario).
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["ChunkEstimates", "Engine", "ScenarioKind", "register_kind", "get_kind",
+           "kind_names"]
+
+
+@dataclass(frozen=True)
+class ChunkEstimates:
+    """What a methods engine returns for a chunk of experiments.
+
+    Attributes
+    ----------
+    estimates : ndarray, shape (n_methods, n_experiments, n_frames, n_full)
+        Full parameter vector (kind's ``parameter_names`` order, parameters' own
+        units) of every method after every frame; a group not updated on a frame
+        holds its latest estimate, a fixed parameter its fixed value.
+    covariance_sum : ndarray, shape (n_methods, n_frames, n_full, n_full)
+        Sum over the chunk's experiments of the analytic covariance of the full
+        estimate given each experiment's geometry (linear propagation
+        ``s_k = A_k s_{k-1} + B_k v_k``); the harness divides by the number of
+        experiments.
+    iterations : ndarray of int, shape (n_methods,)
+        Gauss-Newton iterations summed over experiments and frames.
+    not_converged : ndarray of int, shape (n_methods,)
+        Frame updates that hit the iteration limit.
+    """
+
+    estimates: np.ndarray
+    covariance_sum: np.ndarray
+    iterations: np.ndarray
+    not_converged: np.ndarray
+
+
+class Engine(Protocol):
+    """A kind's methods engine for one scenario."""
+
+    def run(self, streams: Sequence[np.random.SeedSequence]) -> ChunkEstimates:
+        """Simulate and estimate the experiments whose streams are given (in order)."""
+
+
+class ScenarioKind:
+    """Base class of scenario kinds. Subclasses set ``name`` and ``sections``."""
+
+    name: str = ""
+    #: top-level TOML tables this kind reads
+    sections: tuple[str, ...] = ("sensor", "truth")
+
+    def parse(self, tables: Mapping[str, Any], source: str) -> tuple[Any, Any]:
+        """Read the kind's tables (``alignest.simulation.scenario.Table`` objects).
+
+        Returns
+        -------
+        (sensor, truth) : frozen dataclasses
+        """
+        raise NotImplementedError
+
+    def check(self, scenario) -> None:
+        """Cross-check the whole scenario (methods, schedules, quantities)."""
+
+    def parameter_names(self, scenario) -> tuple[str, ...]:
+        """Names of the full parameter vector reported by the engine."""
+        raise NotImplementedError
+
+    def parameter_units(self, scenario) -> dict[str, str]:
+        """Unit of every full parameter."""
+        raise NotImplementedError
+
+    def reported_parameters(self, scenario, method) -> tuple[str, ...]:
+        """Parameters reported for ``method`` (default: all of them)."""
+        return self.parameter_names(scenario)
+
+    def engine(self, scenario) -> Engine:
+        """The methods engine (built once per process and scenario)."""
+        raise NotImplementedError
+
+
+_REGISTRY: dict[str, ScenarioKind] = {}
+_BUILTIN = {"focal-plane": "alignest.simulation.focal_plane"}
+
+
+def register_kind(kind: ScenarioKind) -> None:
+    """Register a scenario kind under ``kind.name``."""
+    if not kind.name:
+        raise InputError("a scenario kind needs a name")
+    _REGISTRY[kind.name] = kind
+
+
+def get_kind(name: str) -> ScenarioKind:
+    """The kind called ``name`` (built-in kinds are imported on first use)."""
+    if name not in _REGISTRY and name in _BUILTIN:
+        importlib.import_module(_BUILTIN[name])
+    if name not in _REGISTRY:
+        raise InputError(f"unknown scenario kind {name!r}; known kinds: {kind_names()}")
+    return _REGISTRY[name]
+
+
+def kind_names() -> list[str]:
+    """Registered and built-in kind names."""
+    return sorted(set(_REGISTRY) | set(_BUILTIN))
