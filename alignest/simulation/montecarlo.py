@@ -1,0 +1,582 @@
+"""The Monte Carlo harness: seeding, execution, checkpoints, streamed statistics and outputs.
+
+Model-agnostic: a scenario's kind (:mod:`alignest.simulation.kinds`) supplies the
+methods engine; everything here is shared.
+
+Reproducibility
+---------------
+Experiment ``i`` draws its data from ``numpy.random.SeedSequence(seed).spawn(N)[i]``
+(built directly as ``SeedSequence(seed, spawn_key=(i,))``, which is the same
+stream), so an experiment's data do not depend on how the run is split. The
+experiments are cut into fixed canonical chunks of :data:`CHUNK_SIZE`; each chunk
+is one task, whatever executes it (this process, a multiprocessing pool, or
+``dask.distributed``). The per-chunk statistics (count, mean and sum of squared
+deviations of every method, quantity and frame, and the sum of the predicted
+variances) are merged *in chunk order* (Chan et al.'s pairwise update), so the
+results are bit-identical for serial, multi-process and distributed execution,
+whatever the number of workers or the order in which chunks finish.
+
+Checkpoints
+-----------
+Each finished chunk is written to ``DIR/chunks/chunk_NNNNNN.npz`` through a
+temporary file and an atomic :func:`os.replace`, so a chunk file is either
+complete or absent. ``DIR/manifest.json`` records what the run is (the scenario
+text, experiments, seed, chunk size). ``--resume`` after a kill (even SIGKILL)
+recomputes only the missing chunks and gives the same final results: no
+experiment is lost or counted twice. Memory stays bounded: statistics are
+streamed chunk by chunk and ``estimates.npz`` is written array by array from
+per-array temporary files, never holding all experiments in memory.
+
+Outputs in DIR
+--------------
+``summary.json`` (see :func:`run_scenario`), ``estimates.npz`` (one array per
+method and quantity, key ``"METHOD_NAME:QUANTITY"``, shape (experiments,
+frames)), the figures (PNG and PDF), ``scenario.toml`` (the scenario text) and
+``run.json`` (execution details: executor, timing, iterations, convergence).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import sys
+import time
+import zipfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import AlignestError, InputError
+from .kinds import get_kind
+from .scenario import Scenario, parse_quantity
+
+__all__ = [
+    "CHUNK_SIZE",
+    "Quantities",
+    "reported_quantities",
+    "chunk_bounds",
+    "run_chunk",
+    "run_scenario",
+    "RunOutcome",
+    "default_output_dir",
+]
+
+#: canonical number of experiments per chunk (fixed: the statistics' merge order)
+CHUNK_SIZE = 250
+MANIFEST = "manifest.json"
+CHUNK_DIR = "chunks"
+FORMAT_VERSION = 1
+
+
+# --------------------------------------------------------------------------------------
+# quantities
+@dataclass(frozen=True)
+class Quantities:
+    """What is reported for every method.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Every parameter of the kind's full vector, then the ``[output]`` (and
+        figure) combinations that are not plain parameter names.
+    matrix : ndarray, shape (n_quantities, n_full)
+        Linear map from the full parameter vector to the quantities.
+    units : dict of str to str
+    """
+
+    names: tuple[str, ...]
+    matrix: np.ndarray
+    units: dict
+
+
+def reported_quantities(scenario: Scenario) -> Quantities:
+    """The quantities of ``scenario`` (parameters by name, then its sums)."""
+    kind = get_kind(scenario.kind)
+    params = kind.parameter_names(scenario)
+    punits = kind.parameter_units(scenario)
+    names = list(params)
+    extra = list(scenario.output.quantities) + [q for f in scenario.output.figures
+                                                for q in f.quantities]
+    for q in extra:
+        if q not in names:
+            names.append(q)
+    mat = np.zeros((len(names), len(params)))
+    units = {}
+    for i, q in enumerate(names):
+        terms = parse_quantity(q)
+        for n, c in terms.items():
+            if n not in params:
+                raise InputError(f"{scenario.source}: [output] quantity {q!r}: unknown "
+                                 f"parameter {n!r}")
+            mat[i, params.index(n)] += c
+        us = sorted({punits[n] for n in terms})
+        units[q] = us[0] if len(us) == 1 else " = ".join(us)
+    mat.setflags(write=False)
+    return Quantities(tuple(names), mat, units)
+
+
+# --------------------------------------------------------------------------------------
+# chunks
+def chunk_bounds(experiments: int, chunk_size: int = CHUNK_SIZE) -> list[tuple[int, int]]:
+    """Canonical ``(start, stop)`` experiment ranges."""
+    return [(a, min(a + chunk_size, experiments)) for a in range(0, experiments, chunk_size)]
+
+
+_ENGINES: dict = {}
+
+
+def _engine(scenario: Scenario):
+    key = hashlib.sha256((scenario.kind + "\0" + scenario.text).encode()).hexdigest() \
+        if scenario.text else id(scenario)
+    eng = _ENGINES.get(key)
+    if eng is None:
+        if len(_ENGINES) > 8:
+            _ENGINES.clear()
+        eng = _ENGINES[key] = get_kind(scenario.kind).engine(scenario)
+    return eng
+
+
+def run_chunk(scenario: Scenario, start: int, stop: int) -> dict:
+    """Simulate and estimate experiments ``start .. stop - 1`` (one task).
+
+    Returns
+    -------
+    dict of ndarray
+        ``q`` (n_methods, n, n_frames, n_quantities): the quantities of every
+        experiment; ``mean``, ``m2`` (n_methods, n_frames, n_quantities): their
+        mean and sum of squared deviations over the chunk; ``var_sum``: the
+        sum of the predicted variances; ``n``, ``iterations``, ``not_converged``.
+    """
+    eng = _engine(scenario)
+    streams = [np.random.SeedSequence(scenario.seed, spawn_key=(i,))
+               for i in range(start, stop)]
+    res = eng.run(streams)
+    qm = reported_quantities(scenario).matrix
+    q = res.estimates @ qm.T  # (n_m, n, K, nQ)
+    mean = q.mean(axis=1)
+    m2 = np.sum((q - mean[:, None]) ** 2, axis=1)
+    var_sum = np.einsum("qi,mkij,qj->mkq", qm, res.covariance_sum, qm)
+    return {"start": np.int64(start), "stop": np.int64(stop), "n": np.int64(stop - start),
+            "q": q, "mean": mean, "m2": m2, "var_sum": var_sum,
+            "iterations": np.asarray(res.iterations, dtype=np.int64),
+            "not_converged": np.asarray(res.not_converged, dtype=np.int64)}
+
+
+def _chunk_path(out: Path, index: int) -> Path:
+    return out / CHUNK_DIR / f"chunk_{index:06d}.npz"
+
+
+def _atomic_write_bytes(path: Path, write: Callable) -> None:
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    with open(tmp, "wb") as fh:
+        write(fh)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _write_chunk(out: Path, index: int, result: dict) -> None:
+    _atomic_write_bytes(_chunk_path(out, index), lambda fh: np.savez(fh, **result))
+
+
+def _read_chunk(out: Path, index: int) -> dict:
+    with np.load(_chunk_path(out, index)) as data:
+        return {k: data[k] for k in data.files}
+
+
+# --------------------------------------------------------------------------------------
+# executors
+class _Progress:
+    def __init__(self, total: int, done: int, quiet: bool, desc: str):
+        self.bar = None
+        if not quiet and sys.stderr.isatty():
+            from tqdm import tqdm
+
+            tqdm.monitor_interval = 0  # no monitor thread (worker processes are forked)
+            self.bar = tqdm(total=total, initial=done, unit="exp", desc=desc, file=sys.stderr,
+                            dynamic_ncols=True, smoothing=0.1)
+
+    def update(self, n: int) -> None:
+        if self.bar is not None:
+            self.bar.update(n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _execute_serial(scenario, todo, bounds, on_done):
+    for i in todo:
+        on_done(i, run_chunk(scenario, *bounds[i]))
+
+
+def _execute_processes(scenario, todo, bounds, on_done, workers: int):
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    # fork where the platform has it: workers start fast and do not re-import the
+    # caller's __main__ (a script without a main guard would fail under spawn)
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        pending = {pool.submit(run_chunk, scenario, *bounds[i]): i for i in todo}
+        try:
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    i = pending.pop(fut)
+                    on_done(i, fut.result())
+        except BaseException:
+            for fut in pending:
+                fut.cancel()
+            raise
+
+
+def _execute_dask(scenario, todo, bounds, on_done, scheduler: str):
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise InputError("--scheduler needs dask.distributed: pip install \"alignest[dask]\"") \
+            from None
+    cluster = None
+    try:
+        if scheduler == "local":
+            cluster = LocalCluster(n_workers=min(os.cpu_count() or 1, 4), threads_per_worker=1,
+                                   processes=True, dashboard_address=None)
+            client = Client(cluster)
+        else:
+            try:
+                client = Client(scheduler, timeout=30)
+            except (OSError, TimeoutError) as exc:
+                raise InputError(f"--scheduler {scheduler}: cannot connect to a dask scheduler "
+                                 f"there: {exc}") from None
+        try:
+            futs = [client.submit(run_chunk, scenario, *bounds[i], pure=False,
+                                  key=f"alignest-chunk-{i}-{os.getpid()}-{time.time_ns()}")
+                    for i in todo]
+            index = {f.key: i for f, i in zip(futs, todo, strict=True)}
+            for fut in as_completed(futs):
+                on_done(index[fut.key], fut.result())
+                fut.release()
+        finally:
+            client.close()
+    finally:
+        if cluster is not None:
+            cluster.close()
+
+
+# --------------------------------------------------------------------------------------
+# output directory, manifest
+def default_output_dir(scenario: Scenario) -> Path:
+    """``runs/NAME`` under the current directory."""
+    return Path("runs") / scenario.name
+
+
+def _manifest(scenario: Scenario, quantities: Quantities, chunk_size: int) -> dict:
+    return {
+        "format": FORMAT_VERSION,
+        "scenario": scenario.name,
+        "kind": scenario.kind,
+        "source": scenario.source,
+        "scenario_sha256": hashlib.sha256(scenario.text.encode()).hexdigest(),
+        "experiments": scenario.experiments,
+        "seed": scenario.seed,
+        "frames": scenario.frames,
+        "chunk_size": chunk_size,
+        "methods": [m.name for m in scenario.methods],
+        "quantities": list(quantities.names),
+        "complete": False,
+    }
+
+
+_OUR_FILES = ("summary.json", "estimates.npz", "run.json", "scenario.toml", MANIFEST)
+
+
+def _figure_files(scenario: Scenario) -> list[str]:
+    from ..plots import figure_specs
+
+    return [f"{f.file}.{ext}" for f in figure_specs(scenario) for ext in ("png", "pdf")]
+
+
+def _prepare_dir(out: Path, scenario: Scenario, manifest: dict, *, resume: bool,
+                 force: bool) -> dict | None:
+    """Create/check the output directory. Returns the existing manifest on resume."""
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a directory")
+    existing = None
+    if out.is_dir() and any(out.iterdir()):
+        mpath = out / MANIFEST
+        if resume and mpath.exists():
+            try:
+                existing = json.loads(mpath.read_text())
+            except (OSError, json.JSONDecodeError) as exc:
+                raise InputError(f"{mpath}: unreadable checkpoint manifest ({exc}); use "
+                                 "--force to start again") from None
+            keys = ("format", "scenario_sha256", "experiments", "seed", "chunk_size", "kind")
+            diff = [k for k in keys if existing.get(k) != manifest.get(k)]
+            if diff:
+                raise InputError(
+                    f"{out}: cannot --resume: the run there differs in {diff} "
+                    f"(there: {[existing.get(k) for k in diff]}, now: "
+                    f"{[manifest.get(k) for k in diff]}); use another --out or --force")
+        elif resume:
+            raise InputError(f"{out}: no {MANIFEST} there, nothing to resume; use --force to "
+                             "overwrite it or another --out")
+        elif force:
+            shutil.rmtree(out / CHUNK_DIR, ignore_errors=True)
+            for name in list(_OUR_FILES) + _figure_files(scenario):
+                (out / name).unlink(missing_ok=True)
+        else:
+            raise InputError(f"{out}: output directory exists and is not empty; use --resume "
+                             "to continue the run there, --force to overwrite it, or --out")
+    (out / CHUNK_DIR).mkdir(parents=True, exist_ok=True)
+    for tmp in (out / CHUNK_DIR).glob("*.tmp*"):
+        tmp.unlink(missing_ok=True)
+    if existing is None:
+        _atomic_write_bytes(out / MANIFEST,
+                            lambda fh: fh.write(json.dumps(manifest, indent=2).encode()))
+        _atomic_write_bytes(out / "scenario.toml", lambda fh: fh.write(scenario.text.encode()))
+    return existing
+
+
+# --------------------------------------------------------------------------------------
+# finalisation: streamed statistics and outputs
+class _Stats:
+    """Count, mean and M2 merged chunk by chunk in a fixed order (Chan et al. 1979)."""
+
+    def __init__(self, shape):
+        self.n = 0
+        self.mean = np.zeros(shape)
+        self.m2 = np.zeros(shape)
+        self.var_sum = np.zeros(shape)
+
+    def add(self, n: int, mean: np.ndarray, m2: np.ndarray, var_sum: np.ndarray) -> None:
+        if self.n == 0:
+            self.n, self.mean, self.m2 = n, mean.copy(), m2.copy()
+        else:
+            tot = self.n + n
+            delta = mean - self.mean
+            self.mean = self.mean + delta * (n / tot)
+            self.m2 = self.m2 + m2 + delta * delta * (self.n * n / tot)
+            self.n = tot
+        self.var_sum = self.var_sum + var_sum
+
+
+def _write_npz_streamed(path: Path, arrays: Sequence[tuple[str, Path]]) -> None:
+    """``estimates.npz`` from .npy files, each copied into the zip in blocks."""
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for key, src in arrays:
+            with open(src, "rb") as fin, zf.open(key + ".npy", "w", force_zip64=True) as fout:
+                shutil.copyfileobj(fin, fout, 1 << 20)
+    os.replace(tmp, path)
+
+
+def _finalize(out: Path, scenario: Scenario, quantities: Quantities, bounds, info: dict) -> dict:
+    n_m, n_q, n_k = len(scenario.methods), len(quantities.names), scenario.frames
+    stats = _Stats((n_m, n_k, n_q))
+    iters = np.zeros(n_m, dtype=np.int64)
+    nconv = np.zeros(n_m, dtype=np.int64)
+    tmpdir = out / CHUNK_DIR / "estimates.tmp"
+    shutil.rmtree(tmpdir, ignore_errors=True)
+    tmpdir.mkdir()
+    files = []
+    handles = []
+    n_exp = scenario.experiments
+    try:
+        for m, meth in enumerate(scenario.methods):
+            for j, qn in enumerate(quantities.names):
+                p = tmpdir / f"{m:03d}_{j:04d}.npy"
+                fh = open(p, "wb")
+                np.lib.format.write_array_header_1_0(
+                    fh, {"descr": np.lib.format.dtype_to_descr(np.dtype(np.float64)),
+                         "fortran_order": False, "shape": (n_exp, n_k)})
+                files.append((f"{meth.name}:{qn}", p))
+                handles.append(fh)
+        for i, _ in enumerate(bounds):
+            ch = _read_chunk(out, i)
+            stats.add(int(ch["n"]), ch["mean"], ch["m2"], ch["var_sum"])
+            iters += ch["iterations"]
+            nconv += ch["not_converged"]
+            q = ch["q"]  # (n_m, n, K, nQ)
+            for m in range(n_m):
+                for j in range(n_q):
+                    handles[m * n_q + j].write(np.ascontiguousarray(q[m, :, :, j]).tobytes())
+    finally:
+        for fh in handles:
+            fh.close()
+    if stats.n != n_exp:
+        raise AlignestError(f"{out}: merged {stats.n} experiments, expected {n_exp}")
+    std = np.sqrt(stats.m2 / (n_exp - 1))  # sample std about the mean, ddof = 1
+    pred = np.sqrt(stats.var_sum / n_exp)
+    summary = {
+        "scenario": scenario.name,
+        "experiments": n_exp,
+        "seed": scenario.seed,
+        "frames": n_k,
+        "methods": {
+            meth.name: {
+                "std": {q: std[m, :, j].tolist() for j, q in enumerate(quantities.names)},
+                "mean": {q: stats.mean[m, :, j].tolist()
+                         for j, q in enumerate(quantities.names)},
+                "predicted_std": {q: pred[m, :, j].tolist()
+                                  for j, q in enumerate(quantities.names)},
+            } for m, meth in enumerate(scenario.methods)
+        },
+        "units": dict(quantities.units),
+    }
+    _write_npz_streamed(out / "estimates.npz", files)
+    shutil.rmtree(tmpdir, ignore_errors=True)
+    _atomic_write_bytes(out / "summary.json",
+                        lambda fh: fh.write((json.dumps(summary, indent=2) + "\n").encode()))
+    from ..plots import write_figures
+
+    figures = write_figures(summary, scenario, out)
+    info.update({
+        "iterations_per_update": {
+            meth.name: float(iters[m]) / (n_exp * n_k) for m, meth in enumerate(scenario.methods)},
+        "not_converged": {meth.name: int(nconv[m]) for m, meth in enumerate(scenario.methods)},
+        "figures": figures,
+    })
+    return summary
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """What :func:`run_scenario` did.
+
+    Attributes
+    ----------
+    out : Path
+        Output directory.
+    summary : dict
+        The contents of ``summary.json``.
+    computed_chunks : int
+        Chunks computed by this call (the others came from checkpoints).
+    info : dict
+        The contents of ``run.json``.
+    """
+
+    out: Path
+    summary: dict
+    computed_chunks: int
+    info: dict
+
+
+def run_scenario(
+    scenario: Scenario,
+    out: str | Path | None = None,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    resume: bool = False,
+    force: bool = False,
+    quiet: bool = False,
+    chunk_size: int = CHUNK_SIZE,
+) -> RunOutcome:
+    """Run a scenario's Monte Carlo, with checkpoints, and write its outputs.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        With the experiments and seed to use (see :meth:`Scenario.with_overrides`).
+    out : str or Path, optional
+        Output directory (default ``runs/NAME``). An existing non-empty one is
+        refused unless ``resume`` or ``force``.
+    workers : int, optional
+        Worker processes (multiprocessing); ``None`` or 1: this process.
+    scheduler : str, optional
+        ``"local"`` (a dask LocalCluster) or the address of a dask scheduler.
+    resume : bool
+        Continue a run in ``out`` (after an interruption): only missing chunks
+        are computed; the results are the same as an uninterrupted run.
+    force : bool
+        Overwrite the outputs of an earlier run in ``out``.
+    quiet : bool
+        No progress bar (it is also off when stderr is not a terminal).
+    chunk_size : int
+        Experiments per chunk. The default is canonical: results are
+        bit-identical only between runs with the same chunk size.
+
+    Returns
+    -------
+    RunOutcome
+
+    Notes
+    -----
+    ``summary.json`` is ``{"scenario": NAME, "experiments": N, "seed": S,
+    "frames": K, "methods": {METHOD_NAME: {"std": {Q: [K floats]}, "mean": {Q:
+    [K floats]}, "predicted_std": {Q: [K floats]}}}, "units": {Q: unit}}``;
+    index 0 is frame 1, ``std`` is the sample standard deviation about the mean
+    (ddof = 1), ``predicted_std`` the analytic one (linear propagation averaged
+    over the experiments' geometries), values in the parameters' own units.
+    """
+    if workers is not None and scheduler is not None:
+        raise InputError("give --workers or --scheduler, not both")
+    if workers is not None and (isinstance(workers, bool) or int(workers) != workers
+                                or workers < 1):
+        raise InputError(f"--workers must be a positive integer, got {workers!r}")
+    if isinstance(chunk_size, bool) or int(chunk_size) != chunk_size or chunk_size < 1:
+        raise InputError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    if scheduler is not None:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise InputError("--scheduler needs dask.distributed: pip install "
+                             "\"alignest[dask]\"") from None
+    t0 = time.perf_counter()
+    quantities = reported_quantities(scenario)
+    _engine(scenario)  # validate (observability) before touching the directory
+    out = Path(out) if out is not None else default_output_dir(scenario)
+    manifest = _manifest(scenario, quantities, chunk_size)
+    existing = _prepare_dir(out, scenario, manifest, resume=resume, force=force)
+    if existing is not None and existing.get("complete") and (out / "summary.json").exists():
+        summary = json.loads((out / "summary.json").read_text())
+        info = json.loads((out / "run.json").read_text()) if (out / "run.json").exists() else {}
+        return RunOutcome(out, summary, 0, info)
+    bounds = chunk_bounds(scenario.experiments, chunk_size)
+    todo = [i for i in range(len(bounds)) if not _chunk_path(out, i).exists()]
+    done_exp = sum(b - a for i, (a, b) in enumerate(bounds) if i not in set(todo))
+    progress = _Progress(scenario.experiments, done_exp, quiet, scenario.name)
+
+    def on_done(i: int, result: dict) -> None:
+        _write_chunk(out, i, result)
+        progress.update(int(result["n"]))
+
+    try:
+        if todo:
+            if scheduler is not None:
+                _execute_dask(scenario, todo, bounds, on_done, scheduler)
+            elif workers is not None and workers > 1:
+                _execute_processes(scenario, todo, bounds, on_done, int(workers))
+            else:
+                _execute_serial(scenario, todo, bounds, on_done)
+    finally:
+        progress.close()
+    t1 = time.perf_counter()
+    info = {
+        "scenario": scenario.name,
+        "source": scenario.source,
+        "executor": ("dask " + scheduler) if scheduler else (
+            f"processes x{workers}" if workers and workers > 1 else "serial"),
+        "chunks": len(bounds),
+        "chunk_size": chunk_size,
+        "computed_chunks": len(todo),
+        "resumed": existing is not None,
+        "compute_seconds": t1 - t0,
+    }
+    summary = _finalize(out, scenario, quantities, bounds, info)
+    info["total_seconds"] = time.perf_counter() - t0
+    info["experiments_per_second"] = (
+        sum(bounds[i][1] - bounds[i][0] for i in todo) / (t1 - t0) if todo and t1 > t0
+        else None)
+    _atomic_write_bytes(out / "run.json",
+                        lambda fh: fh.write(json.dumps(info, indent=2).encode()))
+    manifest = dict(existing or manifest, complete=True)
+    _atomic_write_bytes(out / MANIFEST,
+                        lambda fh: fh.write(json.dumps(manifest, indent=2).encode()))
+    shutil.rmtree(out / CHUNK_DIR, ignore_errors=True)
+    return RunOutcome(out, summary, len(todo), info)
