@@ -1,0 +1,179 @@
+"""Reproduce a paper's numerical results and print them beside what the paper states.
+
+Runs the target's scenario (re-using a finished run in the output directory) and
+prints, claim by claim, the paper's statement, what we measured (Monte Carlo
+sample std, ddof = 1) and the analytic prediction (linear covariance
+propagation). Example::
+
+    alignest reproduce shuster-lopes-1994 --experiments 2000
+
+Targets are registered in :data:`TARGETS` (one line per target).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import InputError
+
+NAME = "reproduce"
+HELP = "reproduce a paper's numerical results (e.g. shuster-lopes-1994) beside its statements"
+
+SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One statement of the paper and our figures for it.
+
+    Attributes
+    ----------
+    figure : str
+        Where the paper says it (``"Figure 1"``).
+    paper : str
+        The paper's statement.
+    quantity : str
+        What we measure, in words.
+    measured, predicted : float
+        Our Monte Carlo value and the analytic prediction.
+    agrees : bool
+        Whether the measurement supports the statement (criterion in ``test``).
+    test : str
+        The criterion.
+    """
+
+    figure: str
+    paper: str
+    quantity: str
+    measured: float
+    predicted: float
+    agrees: bool
+    test: str
+
+
+@dataclass(frozen=True)
+class Target:
+    """A reproducible paper result: a scenario file and the claims to check."""
+
+    name: str
+    scenario: str  # file name in scenarios/
+    reference: str
+    claims: Callable[[dict], list[Claim]]
+
+
+def _shuster_lopes_claims(summary: dict) -> list[Claim]:
+    m = summary["methods"]
+    k = summary["frames"] - 1
+
+    def s(meth, q, i, key="std"):
+        return m[meth][key][q][i]
+
+    def both(fun):
+        return fun("std"), fun("predicted_std")
+
+    out = []
+    r, p = both(lambda key: s("Method 2", "theta1", k, key) / s("Method 3", "theta1", k, key))
+    out.append(Claim("Figure 1", "Methods 2 and 3 are barely distinguishable",
+                     f"theta1 std, Method 2 / Method 3, frame {k + 1}", r, p,
+                     1.0 <= r <= 1.10, "ratio in [1.00, 1.10]"))
+    r, p = both(lambda key: s("Method 1", "theta1", k, key) / s("Method 1", "theta1", 0, key))
+    out.append(Claim("Figure 1", "Method 1 shows a large random walk",
+                     f"theta1 std, Method 1, frame {k + 1} / frame 1", r, p, r >= 3.5,
+                     ">= 3.5"))
+    for q, fig in (("theta1", "Figure 1"), ("theta2", "Figure 2"), ("theta3", "Figure 3")):
+        r, p = both(lambda key, q=q: s("Method 1", q, k, key) / s("Method 3", q, k, key))
+        out.append(Claim(fig, "the same phenomenon is apparent in theta2 and theta3"
+                         if q != "theta1" else "Method 1 random-walks away from Method 3",
+                         f"{q} std, Method 1 / Method 3, frame {k + 1}", r, p, r >= 1.9,
+                         ">= 1.9"))
+
+    def spread(key):
+        vals = [[s(meth, "a10", i, key) for meth in ("Method 1", "Method 2", "Method 3")]
+                for i in range(1, k + 1)]
+        return max(max(v) / min(v) for v in vals)
+
+    r, p = both(spread)
+    out.append(Claim("Figure 4", "a10 shows the same behaviour for all three methods",
+                     f"a10 std, largest max/min over the methods, frames 2-{k + 1}", r, p,
+                     r <= 1.05, "<= 1.05"))
+    r, p = both(lambda key: s("Method 1", "b00", k, key) / s("Method 1", "b00", 1, key))
+    out.append(Claim("Figure 5", "obvious random walk in b00 (Method 1)",
+                     f"b00 std, Method 1, frame {k + 1} / frame 2", r, p, r >= 1.9, ">= 1.9"))
+    r, p = both(lambda key: s("Method 1", "b00+theta1", k, key)
+                / s("Method 1", "b00+theta1", 1, key))
+    out.append(Claim("Figure 5", "more or less constant behaviour of the sum b00 + theta1",
+                     f"(b00+theta1) std, Method 1, frame {k + 1} / frame 2", r, p,
+                     abs(r - 1.0) <= 0.10, "within 10 % of 1"))
+    return out
+
+
+#: reproducible targets: adding one is one line here (and its claims function)
+TARGETS: dict[str, Target] = {
+    "shuster-lopes-1994": Target("shuster-lopes-1994", "shuster_lopes_1994.toml",
+                                 "Shuster & Lopes (1994), Numerical examples, Figures 1-5",
+                                 _shuster_lopes_claims),
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("target", help=f"what to reproduce: {', '.join(TARGETS)}")
+    p.add_argument("--experiments", type=int, default=None,
+                   help="number of experiments (default: the scenario's, the paper's number)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes")
+    p.add_argument("--scenario", default=None,
+                   help="scenario file (default: the target's file in scenarios/)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="output directory (default: runs/reproduce/TARGET-N); a finished run "
+                        "there is re-used")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def reproduce(target: str, *, experiments: int | None = None, workers: int | None = None,
+              scenario: str | None = None, out: str | None = None, quiet: bool = False):
+    """Run a target and evaluate its claims.
+
+    Returns
+    -------
+    (Target, RunOutcome, list of Claim)
+    """
+    from ..simulation.montecarlo import MANIFEST, run_scenario
+    from ..simulation.scenario import load_scenario
+
+    if target not in TARGETS:
+        raise InputError(f"unknown target {target!r}; known: {list(TARGETS)}")
+    tgt = TARGETS[target]
+    path = Path(scenario) if scenario else SCENARIO_DIR / tgt.scenario
+    scen = load_scenario(path).with_overrides(experiments=experiments)
+    outdir = Path(out) if out else Path("runs") / "reproduce" / f"{target}-{scen.experiments}"
+    res = run_scenario(scen, outdir, workers=workers, quiet=quiet,
+                       resume=(outdir / MANIFEST).exists())
+    return tgt, res, tgt.claims(res.summary)
+
+
+def run(args: argparse.Namespace) -> int:
+    tgt, res, claims = reproduce(args.target, experiments=args.experiments,
+                                 workers=args.workers, scenario=args.scenario, out=args.out,
+                                 quiet=args.quiet or args.json)
+    n = res.summary["experiments"]
+    if args.json:
+        print(json.dumps({
+            "target": tgt.name, "reference": tgt.reference, "experiments": n,
+            "seed": res.summary["seed"], "out": str(res.out),
+            "claims": [c.__dict__ for c in claims],
+            "agree": sum(c.agrees for c in claims), "total": len(claims),
+        }, indent=2))
+        return 0
+    print(f"{tgt.reference}: {n} experiments (the paper used 10), seed "
+          f"{res.summary['seed']}; results in {res.out}")
+    for c in claims:
+        mark = "agrees" if c.agrees else "DIFFERS"
+        print(f"\n[{c.figure}] paper: {c.paper}")
+        print(f"    ours: {c.quantity} = {c.measured:.3f} (predicted {c.predicted:.3f}); "
+              f"criterion {c.test}: {mark}")
+    print(f"\n{sum(c.agrees for c in claims)} of {len(claims)} statements supported.")
+    return 0
