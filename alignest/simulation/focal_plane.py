@@ -151,6 +151,17 @@ class MethodPlan:
     def offset(self) -> np.ndarray:
         return np.asarray(self.layout.offset, dtype=float)
 
+    def split(self, frame_index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(updated globals, held globals, updated state indices) on a frame."""
+        key = frame_index % len(self.groups) if self.estimator == "alternating" else 0
+        cache = self.__dict__.setdefault("_split_cache", {})
+        if key not in cache:
+            ng, nf = self.layout.n_free_global, self.layout.n_free_frame
+            sel = self.group(frame_index)
+            rest = np.setdiff1d(np.arange(ng), sel)
+            cache[key] = (sel, rest, np.concatenate([sel, ng + np.arange(nf)]).astype(int))
+        return cache[key]
+
     def group(self, frame_index: int) -> np.ndarray:
         """Free global indices updated on 0-based frame ``frame_index``."""
         if self.estimator == "alternating":
@@ -192,16 +203,13 @@ def _resolve_group(words: Sequence[str], layout: Layout, order: int, source: str
 _NSER = 10
 _A_SER = np.array([(-1.0) ** k / math.factorial(2 * k + 1) for k in range(_NSER)])
 _B_SER = np.array([(-1.0) ** k / math.factorial(2 * k + 2) for k in range(_NSER)])
-
-
-def _horner(coeffs: np.ndarray, s: np.ndarray) -> np.ndarray:
-    out = np.full_like(s, coeffs[-1])
-    for c in coeffs[-2::-1]:
-        out = out * s + c
-    return out
-
-
 _C_SER = np.array([(-1.0) ** k / math.factorial(2 * k + 3) for k in range(_NSER)])
+
+
+_ABC_SER = np.stack([_A_SER, _B_SER, _C_SER], axis=-1)  # (n_terms, 3)
+# [[theta]] (eq 12) as a gather: K.flat[i] = sign[i] * theta[index[i]]
+_K_INDEX = np.array([0, 2, 1, 2, 0, 0, 1, 0, 0])
+_K_SIGN = np.array([0.0, 1.0, -1.0, -1.0, 0.0, 1.0, 1.0, -1.0, 0.0])
 
 
 def _rotation_and_left_jacobian(theta: np.ndarray):
@@ -214,31 +222,65 @@ def _rotation_and_left_jacobian(theta: np.ndarray):
     negative of the usual cross-product matrix). A change ``d theta`` of the
     rotation vector is the further small rotation ``delta = M d theta`` applied
     after ``R``, so the per-star derivative of the collinearity map is eq 59 at
-    the rotated point, times ``M``. Tested against
-    :func:`~alignest.geometry.rotations.rotation_matrix_derivatives`.
+    the rotated point, times ``M``. ``A``, ``B``, ``C`` come from their Taylor
+    series in ``s = t^2`` (as many terms as rounding needs) below ``t = 0.5``.
+    Tested against :func:`~alignest.geometry.rotations.rotation_matrix_derivatives`.
 
     Returns
     -------
     r, m : ndarray, shape (..., 3, 3)
     """
     s = np.sum(theta * theta, axis=-1)
-    if np.all(s < 0.25):
-        fa, fb, fc = _horner(_A_SER, s), _horner(_B_SER, s), _horner(_C_SER, s)
+    smax = float(np.max(s, initial=0.0))
+    if smax < 0.25:
+        n = 1
+        while n < _NSER and smax**n / math.factorial(2 * n + 1) > 1e-18:
+            n += 1
+        ser = _ABC_SER[:n]
+        abc = np.full(s.shape + (3,), ser[-1])
+        for c in ser[-2::-1]:
+            abc = abc * s[..., None] + c
+        fa, fb, fc = abc[..., 0], abc[..., 1], abc[..., 2]
     else:
         t = np.sqrt(s)
         small = t < 1e-4
         ts = np.where(small, 1.0, t)
-        fa = np.where(small, _horner(_A_SER, s), np.sin(ts) / ts)
-        fb = np.where(small, _horner(_B_SER, s), (1.0 - np.cos(ts)) / ts**2)
-        fc = np.where(small, _horner(_C_SER, s), (ts - np.sin(ts)) / ts**3)
-    k = np.zeros(theta.shape[:-1] + (3, 3))
-    k[..., 0, 1], k[..., 0, 2] = theta[..., 2], -theta[..., 1]
-    k[..., 1, 0], k[..., 1, 2] = -theta[..., 2], theta[..., 0]
-    k[..., 2, 0], k[..., 2, 1] = theta[..., 1], -theta[..., 0]
+        fa = np.where(small, 1.0 - s / 6.0, np.sin(ts) / ts)
+        fb = np.where(small, 0.5 - s / 24.0, (1.0 - np.cos(ts)) / ts**2)
+        fc = np.where(small, 1.0 / 6.0 - s / 120.0, (ts - np.sin(ts)) / ts**3)
+    k = (theta[..., _K_INDEX] * _K_SIGN).reshape(theta.shape[:-1] + (3, 3))
     kk = k @ k
     e2 = (Ellipsis, None, None)
     eye = np.eye(3)
     return eye + fa[e2] * k + fb[e2] * kk, eye + fb[e2] * k + fc[e2] * kk
+
+
+def _project(x: np.ndarray, ta: np.ndarray, tb: np.ndarray | None = None) -> np.ndarray:
+    """``ta^T x tb`` for a stack ``x`` (..., n, n) by two 2-D matrix products."""
+    tb = ta if tb is None else tb
+    lead, n = x.shape[:-2], x.shape[-1]
+    y = (np.ascontiguousarray(x).reshape(-1, n) @ tb).reshape(lead + (n, tb.shape[1]))
+    y = np.ascontiguousarray(np.swapaxes(y, -1, -2)).reshape(-1, n) @ ta
+    return np.swapaxes(y.reshape(lead + (tb.shape[1], ta.shape[1])), -1, -2)
+
+
+def _solve(n: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``n^-1 b`` for stacks of small systems; Cramer's rule for 1x1 to 3x3."""
+    m = n.shape[-1]
+    if m == 3:
+        a00, a01, a02 = n[..., 0, 0], n[..., 0, 1], n[..., 0, 2]
+        a10, a11, a12 = n[..., 1, 0], n[..., 1, 1], n[..., 1, 2]
+        a20, a21, a22 = n[..., 2, 0], n[..., 2, 1], n[..., 2, 2]
+        c00, c01, c02 = a11 * a22 - a12 * a21, a02 * a21 - a01 * a22, a01 * a12 - a02 * a11
+        c10, c11, c12 = a12 * a20 - a10 * a22, a00 * a22 - a02 * a20, a02 * a10 - a00 * a12
+        c20, c21, c22 = a10 * a21 - a11 * a20, a01 * a20 - a00 * a21, a00 * a11 - a01 * a10
+        det = a00 * c00 + a01 * c10 + a02 * c20
+        inv = np.stack([np.stack([c00, c01, c02], -1), np.stack([c10, c11, c12], -1),
+                        np.stack([c20, c21, c22], -1)], -2) / det[..., None, None]
+        return inv @ b
+    if m == 1:
+        return b / n
+    return np.linalg.solve(n, b)
 
 
 def _monomials(x: np.ndarray, y: np.ndarray, order: int):
@@ -407,52 +449,42 @@ class FocalPlaneEngine:
             ``sum_stars J^T (z - h) / sigma^2``.
         """
         r_mat, m_left = _rotation_and_left_jacobian(p[..., :3])  # (A,F,3,3) each
-        x, y = xy[..., 0], xy[..., 1]
-        rr = r_mat[..., None, :, :]
-        u0 = rr[..., 0, 0] * x + rr[..., 0, 1] * y + rr[..., 0, 2]
-        u1 = rr[..., 1, 0] * x + rr[..., 1, 1] * y + rr[..., 1, 2]
-        u2 = rr[..., 2, 0] * x + rr[..., 2, 1] * y + rr[..., 2, 2]
-        if np.any(u2 <= 0.0):
-            raise InputError("a star maps behind the focal plane (R31 x + R32 y + R33 <= 0, "
-                             "eq 15): the rotation estimate has diverged")
-        inv = 1.0 / u2
-        xm, ym = u0 * inv, u1 * inv  # collinearity, eq 15
+        xm, ym = self._collinearity(xy, r_mat)
         s = 1.0 / self.sigma
         mono, dmx, dmy = _monomials(xm, ym, self.order)  # lists of (A, F, n) arrays
         nt = self._n_terms
         a = p[..., None, 3:3 + nt]
         b = p[..., None, 3 + nt:]
-        # dz/dx_m (eq 58 with the factors i, j), (A, F, n) each
-        zx_x, zx_y, zy_x, zy_y = 1.0, 0.0, 0.0, 1.0
-        for j in range(nt):
-            if dmx[j] is not None:
-                zx_x = zx_x + a[..., j] * dmx[j]
-                zy_x = zy_x + b[..., j] * dmx[j]
-            if dmy[j] is not None:
-                zx_y = zx_y + a[..., j] * dmy[j]
-                zy_y = zy_y + b[..., j] * dmy[j]
-        # d(x_m, y_m)/d(delta) for a small extra rotation delta after R (eq 59 at x_m):
-        #   dx_m = (x_m y_m, -1 - x_m^2, y_m),  dy_m = (1 + y_m^2, -x_m y_m, -x_m);
-        # d theta -> delta through the left Jacobian m_left, applied after the star sums.
-        xy_m = xm * ym
-        ex = (xy_m, -1.0 - xm * xm, ym)
-        ey = (1.0 + ym * ym, -xy_m, -xm)
         want_t, want_d = blocks in ("all", "theta"), blocks in ("all", "distortion")
-        c0 = 0 if want_t else 6  # first column of w
+        c0 = 0 if want_t else 6  # first row of w
         ncol = (6 if want_t else 0) + (nt if want_d else 0)
-        w = np.empty(xm.shape + (ncol,))
+        w = np.empty(xm.shape[:-1] + (ncol, xm.shape[-1]))  # (A, F, ncol, n), rows of J^T
         if want_t:
+            # dz/dx_m (eq 58 with the factors i, j), (A, F, n) each
+            zx_x, zx_y, zy_x, zy_y = 1.0, 0.0, 0.0, 1.0
+            for j in range(nt):
+                if dmx[j] is not None:
+                    zx_x = zx_x + a[..., j] * dmx[j]
+                    zy_x = zy_x + b[..., j] * dmx[j]
+                if dmy[j] is not None:
+                    zx_y = zx_y + a[..., j] * dmy[j]
+                    zy_y = zy_y + b[..., j] * dmy[j]
+            # d(x_m, y_m)/d(delta) for a small extra rotation delta after R (eq 59 at
+            # x_m): dx_m = (x_m y_m, -1 - x_m^2, y_m), dy_m = (1 + y_m^2, -x_m y_m, -x_m);
+            # d theta -> delta through the left Jacobian m_left, applied after the sums.
+            xy_m = xm * ym
+            ex = (xy_m, -1.0 - xm * xm, ym)
+            ey = (1.0 + ym * ym, -xy_m, -xm)
             for k in range(3):
-                np.multiply(zx_x, ex[k], out=w[..., k])
-                w[..., k] += zx_y * ey[k]
-                np.multiply(zy_x, ex[k], out=w[..., 3 + k])
-                w[..., 3 + k] += zy_y * ey[k]
+                np.multiply(zx_x, ex[k], out=w[..., k, :])
+                w[..., k, :] += zx_y * ey[k]
+                np.multiply(zy_x, ex[k], out=w[..., 3 + k, :])
+                w[..., 3 + k, :] += zy_y * ey[k]
         if want_d:
             for j in range(nt):
-                w[..., 6 - c0 + j] = mono[j]
+                w[..., 6 - c0 + j, :] = mono[j]
         w *= s
-        wt = np.swapaxes(w, -1, -2)
-        gram = wt @ w  # [J_delta x rows, y rows, monomials] x the same
+        gram = w @ np.swapaxes(w, -1, -2)  # [J_delta x rows, y rows, monomials] x the same
         n_full = 3 + 2 * nt
         info = np.zeros(p.shape[:-1] + (n_full, n_full))
         th, mo = slice(0, 3), slice(6 - c0, 6 - c0 + nt)
@@ -471,15 +503,14 @@ class FocalPlaneEngine:
         if z is None:
             return info, None
         res = np.empty(xm.shape + (2,))
-        fx = xm.copy()
-        fy = ym.copy()
+        fx, fy = xm.copy(), ym.copy()
         for j in range(nt):
             fx += a[..., j] * mono[j]
             fy += b[..., j] * mono[j]
         np.subtract(z[..., 0], fx, out=res[..., 0])
         np.subtract(z[..., 1], fy, out=res[..., 1])
         res *= s
-        q = wt @ res  # (A, F, ncol, 2)
+        q = w @ res  # (A, F, ncol, 2)
         grad = np.zeros(p.shape[:-1] + (n_full,))
         if want_t:
             grad[..., th] = ((q[..., 0:3, 0] + q[..., 3:6, 1])[..., None, :] @ m_left)[..., 0, :]
@@ -487,6 +518,34 @@ class FocalPlaneEngine:
             grad[..., sa] = q[..., mo, 0]
             grad[..., sb] = q[..., mo, 1]
         return info, grad
+
+    @staticmethod
+    def _collinearity(xy: np.ndarray, r_mat: np.ndarray):
+        """``(x_m, y_m)`` of eq 15 for points (A, F, n, 2) and rotations (A, F, 3, 3)."""
+        x, y = xy[..., 0], xy[..., 1]
+        rr = r_mat[..., None, :, :]
+        u2 = rr[..., 2, 0] * x + rr[..., 2, 1] * y + rr[..., 2, 2]
+        if np.any(u2 <= 0.0):
+            raise InputError("a star maps behind the focal plane (R31 x + R32 y + R33 <= 0, "
+                             "eq 15): the rotation estimate has diverged")
+        inv = 1.0 / u2
+        xm = (rr[..., 0, 0] * x + rr[..., 0, 1] * y + rr[..., 0, 2]) * inv
+        ym = (rr[..., 1, 0] * x + rr[..., 1, 1] * y + rr[..., 1, 2]) * inv
+        return xm, ym
+
+    def forward(self, xy: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The model ``z = D(R(x; theta); Lambda)`` (eqs 15, 10, 29) for points (A, F, n, 2)
+        and parameters (A, F, n_full): same as the chain's output (tested)."""
+        r_mat, _ = _rotation_and_left_jacobian(p[..., :3])
+        xm, ym = self._collinearity(xy, r_mat)
+        mono = _monomials(xm, ym, self.order)[0]
+        nt = self._n_terms
+        a, b = p[..., None, 3:3 + nt], p[..., None, 3 + nt:]
+        fx, fy = xm.copy(), ym.copy()
+        for j in range(nt):
+            fx += a[..., j] * mono[j]
+            fy += b[..., j] * mono[j]
+        return np.stack([fx, fy], axis=-1)
 
     def simulate(self, streams: Sequence[np.random.SeedSequence]):
         """Star points and measurements of each experiment, from its own stream.
@@ -503,7 +562,8 @@ class FocalPlaneEngine:
             xy[i] = sample_focal_plane(rng, self.n_stars, self.fov_deg, self.distribution,
                                        size=(self.n_frames,))
             noise[i] = rng.normal(0.0, self.sigma, shape)
-        z = self.chain._evaluate(xy, self.truth_full, False, False, "raise").y + noise
+        truth = np.broadcast_to(self.truth_full, xy.shape[:2] + self.truth_full.shape)
+        z = self.forward(xy, truth) + noise
         return xy, z
 
     # -- estimation ------------------------------------------------------------------
@@ -552,13 +612,13 @@ class FocalPlaneEngine:
                 p = np.broadcast_to(p, (len(active), len(fr), p.shape[-1]))
             ix = (active[:, None], fr[None, :])
             nfull, gfull = self.normal_equations(xy[ix], z[ix], p, blocks)
-            ngg = tgs.T @ nfull.sum(axis=1) @ tgs
+            ngg = _project(nfull.sum(axis=1), tgs)
             bg = gfull.sum(axis=1) @ tgs
             if nf:
-                nff = tf.T @ nfull @ tf  # (A, F, nf, nf)
-                nfg = tf.T @ nfull @ tgs  # (A, F, nf, ns)
+                nff = _project(nfull, tf)  # (A, F, nf, nf)
+                nfg = _project(nfull, tf, tgs)  # (A, F, nf, ns)
                 bf = gfull @ tf  # (A, F, nf)
-                w = np.linalg.solve(nff, np.concatenate([nfg, bf[..., None]], axis=-1))
+                w = _solve(nff, np.concatenate([nfg, bf[..., None]], axis=-1))
                 ngg = ngg - np.sum(np.swapaxes(nfg, -1, -2) @ w[..., :ns], axis=1)
                 bg = bg - np.sum(np.swapaxes(nfg, -1, -2) @ w[..., ns:], axis=1)[..., 0]
             if not ns:
@@ -567,9 +627,9 @@ class FocalPlaneEngine:
                 lam, g0 = prior
                 lam_a = lam[active]
                 rhs = bg + (lam_a @ (g0[active] - g[active])[:, sel, None])[..., 0]
-                dg = np.linalg.solve(ngg + lam_a, rhs[..., None])[..., 0]
+                dg = _solve(ngg + lam_a, rhs[..., None])[..., 0]
             else:
-                dg = np.linalg.solve(ngg, bg[..., None])[..., 0]
+                dg = _solve(ngg, bg[..., None])[..., 0]
             step = np.max(np.abs(dg), axis=-1, initial=0.0)
             if nf:
                 df = w[..., ns] - (w[..., :ns] @ dg[:, None, :, None])[..., 0]
@@ -693,14 +753,12 @@ class FocalPlaneEngine:
         n_exp = nk.shape[0]
         ng, nf = tg.shape[1], tf.shape[1]
         if plan.estimator in ("alternating", "simultaneous"):
-            sel = plan.group(k)
-            rest = np.setdiff1d(np.arange(ng), sel)
-            upd = np.concatenate([sel, ng + np.arange(nf)])
+            sel, rest, upd = plan.split(k)
             tu = np.concatenate([tg[:, sel], tf], axis=1)
-            nu = tu.T @ nk @ tu
-            nur = tu.T @ nk @ tg[:, rest]
+            nu = _project(nk, tu)
+            nur = _project(nk, tu, tg[:, rest])
             eye = np.broadcast_to(np.eye(len(upd)), (n_exp, len(upd), len(upd)))
-            sol = np.linalg.solve(nu, np.concatenate([eye, nur], axis=-1))
+            sol = _solve(nu, np.concatenate([eye, nur], axis=-1))
             nu_inv, gmat = sol[..., :len(upd)], -sol[..., len(upd):]
             new = np.zeros_like(cov)
             prr = cov[:, rest[:, None], rest[None, :]]
@@ -711,11 +769,11 @@ class FocalPlaneEngine:
             new[:, upd[:, None], upd[None, :]] = pur @ np.swapaxes(gmat, -1, -2) + nu_inv
             return new, info
         # batch / kalman: information recursion, frame parameters eliminated
-        ngg = tg.T @ nk @ tg
+        ngg = _project(nk, tg)
         if nf:
-            nff = tf.T @ nk @ tf
-            nfg = tf.T @ nk @ tg
-            kfg = np.linalg.solve(nff, nfg)
+            nff = _project(nk, tf)
+            nfg = _project(nk, tf, tg)
+            kfg = _solve(nff, nfg)
             ngg = ngg - np.swapaxes(nfg, -1, -2) @ kfg
         new_info = info + ngg
         ag = np.linalg.solve(new_info, info)  # A_k on the globals

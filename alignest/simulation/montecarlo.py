@@ -127,6 +127,61 @@ def chunk_bounds(experiments: int, chunk_size: int = CHUNK_SIZE) -> list[tuple[i
 
 
 _ENGINES: dict = {}
+_BLAS: list | None = None
+
+
+def _blas_controls() -> list:
+    """(get, set) pairs of the OpenBLAS libraries loaded in this process (Linux), found
+    by their exported ``*openblas_{get,set}_num_threads*`` symbols; empty elsewhere."""
+    global _BLAS
+    if _BLAS is not None:
+        return _BLAS
+    _BLAS = []
+    try:
+        import ctypes
+
+        paths = set()
+        with open("/proc/self/maps") as fh:
+            for line in fh:
+                part = line.split()
+                if len(part) >= 6 and "openblas" in part[-1].lower() and ".so" in part[-1]:
+                    paths.add(part[-1])
+        for path in sorted(paths):
+            lib = ctypes.CDLL(path)
+            for suffix in ("64_", "_64_", "", "_"):
+                for prefix in ("scipy_openblas", "openblas"):
+                    get = getattr(lib, f"{prefix}_get_num_threads{suffix}", None)
+                    set_ = getattr(lib, f"{prefix}_set_num_threads{suffix}", None)
+                    if get is not None and set_ is not None:
+                        get.restype = ctypes.c_int
+                        set_.argtypes = [ctypes.c_int]
+                        _BLAS.append((get, set_))
+                        break
+                else:
+                    continue
+                break
+    except OSError:
+        pass
+    return _BLAS
+
+
+class _single_threaded_blas:
+    """Run the vectorised engine with one BLAS thread, then restore the setting.
+
+    Its matrices are small and many: extra BLAS threads only spin (doubling the
+    CPU time measured on 2 cores) and oversubscribe the cores used by workers.
+    """
+
+    def __enter__(self):
+        self.saved = [(get(), set_) for get, set_ in _blas_controls()]
+        for _, set_ in self.saved:
+            set_(1)
+        return self
+
+    def __exit__(self, *exc):
+        for n, set_ in self.saved:
+            set_(n)
+        return False
 
 
 def _engine(scenario: Scenario):
@@ -154,7 +209,8 @@ def run_chunk(scenario: Scenario, start: int, stop: int) -> dict:
     eng = _engine(scenario)
     streams = [np.random.SeedSequence(scenario.seed, spawn_key=(i,))
                for i in range(start, stop)]
-    res = eng.run(streams)
+    with _single_threaded_blas():
+        res = eng.run(streams)
     qm = reported_quantities(scenario).matrix
     q = res.estimates @ qm.T  # (n_m, n, K, nQ)
     mean = q.mean(axis=1)
