@@ -59,7 +59,7 @@ from functools import cached_property
 import numpy as np
 
 from ..errors import ConvergenceError, InputError, UnobservableError
-from ..geometry.monomials import MAX_ORDER, coefficient_names
+from ..geometry.monomials import MAX_ORDER, coefficient_names, exponents
 from ..instruments.shuster_lopes import THETA_NAMES, sensor_chain, sensor_layout
 from ..params import Layout
 from .kinds import ChunkEstimates, ScenarioKind, register_kind
@@ -283,21 +283,37 @@ def _solve(n: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.linalg.solve(n, b)
 
 
-def _monomials(x: np.ndarray, y: np.ndarray, order: int):
-    """Monomials ``x^i y^j`` in coefficient-name order and their x- and y-derivatives
-    (``None`` where identically zero), as lists of arrays."""
-    xp, yp = [np.ones_like(x), x], [np.ones_like(y), y]
+def _derivative_maps(order: int) -> tuple[np.ndarray, np.ndarray]:
+    """Constant matrices with ``d m / dx = S_x m`` and ``d m / dy = S_y m`` for the
+    monomial vector ``m`` (``d x^i y^j / dx = i x^(i-1) y^j``), shape (n, n)."""
+    ex = list(exponents(order))
+    sx, sy = np.zeros((len(ex), len(ex))), np.zeros((len(ex), len(ex)))
+    for k, (i, j) in enumerate(ex):
+        if i:
+            sx[k, ex.index((i - 1, j))] = i
+        if j:
+            sy[k, ex.index((i, j - 1))] = j
+    return sx, sy
+
+
+def _monomial_stack(x: np.ndarray, y: np.ndarray, order: int) -> np.ndarray:
+    """Monomials ``x^i y^j`` (coefficient-name order) stacked: (..., n_terms, n)."""
+    ex = exponents(order)
+    m = np.empty(x.shape[:-1] + (len(ex), x.shape[-1]))
+    xp, yp = [None, x], [None, y]
     for _ in range(2, order + 1):
         xp.append(xp[-1] * x)
         yp.append(yp[-1] * y)
-    mono, dmx, dmy = [], [], []
-    for d in range(order + 1):
-        for j in range(d + 1):
-            i = d - j
-            mono.append(xp[i] * yp[j] if i and j else (xp[i] if j == 0 else yp[j]))
-            dmx.append(None if i == 0 else (i * xp[i - 1] * yp[j] if j else i * xp[i - 1]))
-            dmy.append(None if j == 0 else (j * xp[i] * yp[j - 1] if i else j * yp[j - 1]))
-    return mono, dmx, dmy
+    for k, (i, j) in enumerate(ex):
+        if i and j:
+            np.multiply(xp[i], yp[j], out=m[..., k, :])
+        elif i:
+            m[..., k, :] = xp[i]
+        elif j:
+            m[..., k, :] = yp[j]
+        else:
+            m[..., k, :] = 1.0
+    return m
 
 
 class FocalPlaneKind(ScenarioKind):
@@ -410,6 +426,7 @@ class FocalPlaneEngine:
         self.chain = sensor_chain(self.order)
         self.names = self.chain.param_names
         self._n_terms = (len(self.names) - 3) // 2
+        self._dmaps = _derivative_maps(self.order)
         truth = dict(scenario.truth.distortion)
         self.truth_full = np.array(
             [math.radians(v) for v in scenario.truth.theta_deg]
@@ -451,24 +468,21 @@ class FocalPlaneEngine:
         r_mat, m_left = _rotation_and_left_jacobian(p[..., :3])  # (A,F,3,3) each
         xm, ym = self._collinearity(xy, r_mat)
         s = 1.0 / self.sigma
-        mono, dmx, dmy = _monomials(xm, ym, self.order)  # lists of (A, F, n) arrays
         nt = self._n_terms
-        a = p[..., None, 3:3 + nt]
-        b = p[..., None, 3 + nt:]
+        mono = _monomial_stack(xm, ym, self.order)  # (A, F, nt, n)
+        # one product gives the distortion F = (F1, F2) (eq 10) and its x_m-, y_m-
+        # derivatives (eq 58, with the factors i, j): rows [F1, F2, dF/dx_m, dF/dy_m]
+        coef = p[..., 3:].reshape(p.shape[:-1] + (2, nt))  # rows a_.., b_..
+        sx, sy = self._dmaps
+        q6 = np.concatenate([coef, coef @ sx, coef @ sy], axis=-2)  # (A, F, 6, nt)
+        fd = q6 @ mono  # (A, F, 6, n)
         want_t, want_d = blocks in ("all", "theta"), blocks in ("all", "distortion")
         c0 = 0 if want_t else 6  # first row of w
         ncol = (6 if want_t else 0) + (nt if want_d else 0)
         w = np.empty(xm.shape[:-1] + (ncol, xm.shape[-1]))  # (A, F, ncol, n), rows of J^T
         if want_t:
-            # dz/dx_m (eq 58 with the factors i, j), (A, F, n) each
-            zx_x, zx_y, zy_x, zy_y = 1.0, 0.0, 0.0, 1.0
-            for j in range(nt):
-                if dmx[j] is not None:
-                    zx_x = zx_x + a[..., j] * dmx[j]
-                    zy_x = zy_x + b[..., j] * dmx[j]
-                if dmy[j] is not None:
-                    zx_y = zx_y + a[..., j] * dmy[j]
-                    zy_y = zy_y + b[..., j] * dmy[j]
+            zx_x, zy_x = 1.0 + fd[..., 2, :], fd[..., 3, :]
+            zx_y, zy_y = fd[..., 4, :], 1.0 + fd[..., 5, :]
             # d(x_m, y_m)/d(delta) for a small extra rotation delta after R (eq 59 at
             # x_m): dx_m = (x_m y_m, -1 - x_m^2, y_m), dy_m = (1 + y_m^2, -x_m y_m, -x_m);
             # d theta -> delta through the left Jacobian m_left, applied after the sums.
@@ -481,8 +495,7 @@ class FocalPlaneEngine:
                 np.multiply(zy_x, ex[k], out=w[..., 3 + k, :])
                 w[..., 3 + k, :] += zy_y * ey[k]
         if want_d:
-            for j in range(nt):
-                w[..., 6 - c0 + j, :] = mono[j]
+            w[..., 6 - c0:, :] = mono
         w *= s
         gram = w @ np.swapaxes(w, -1, -2)  # [J_delta x rows, y rows, monomials] x the same
         n_full = 3 + 2 * nt
@@ -503,12 +516,10 @@ class FocalPlaneEngine:
         if z is None:
             return info, None
         res = np.empty(xm.shape + (2,))
-        fx, fy = xm.copy(), ym.copy()
-        for j in range(nt):
-            fx += a[..., j] * mono[j]
-            fy += b[..., j] * mono[j]
-        np.subtract(z[..., 0], fx, out=res[..., 0])
-        np.subtract(z[..., 1], fy, out=res[..., 1])
+        np.subtract(z[..., 0], xm, out=res[..., 0])
+        res[..., 0] -= fd[..., 0, :]
+        np.subtract(z[..., 1], ym, out=res[..., 1])
+        res[..., 1] -= fd[..., 1, :]
         res *= s
         q = w @ res  # (A, F, ncol, 2)
         grad = np.zeros(p.shape[:-1] + (n_full,))
@@ -538,14 +549,10 @@ class FocalPlaneEngine:
         and parameters (A, F, n_full): same as the chain's output (tested)."""
         r_mat, _ = _rotation_and_left_jacobian(p[..., :3])
         xm, ym = self._collinearity(xy, r_mat)
-        mono = _monomials(xm, ym, self.order)[0]
         nt = self._n_terms
-        a, b = p[..., None, 3:3 + nt], p[..., None, 3 + nt:]
-        fx, fy = xm.copy(), ym.copy()
-        for j in range(nt):
-            fx += a[..., j] * mono[j]
-            fy += b[..., j] * mono[j]
-        return np.stack([fx, fy], axis=-1)
+        coef = p[..., 3:].reshape(p.shape[:-1] + (2, nt))
+        f = coef @ _monomial_stack(xm, ym, self.order)  # (A, F, 2, n)
+        return np.stack([xm + f[..., 0, :], ym + f[..., 1, :]], axis=-1)
 
     def simulate(self, streams: Sequence[np.random.SeedSequence]):
         """Star points and measurements of each experiment, from its own stream.
