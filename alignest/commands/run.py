@@ -76,12 +76,12 @@ def run(args: argparse.Namespace) -> int:
     names = [q for q in scen.output.quantities] or list(
         next(iter(res.summary["methods"].values()))["std"])[:3]
     units = res.summary["units"]
-    print(f"sample std at frame {scen.frames} (predicted):")
+    print(f"sample std at frame {scen.frames}, Monte Carlo (predicted):")
     for m, r in res.summary["methods"].items():
         cells = [f"{q} {r['std'][q][last]:.4g} ({r['predicted_std'][q][last]:.4g})"
                  for q in names]
         print(f"  {m}: " + ", ".join(cells))
-    print("units: " + ", ".join(sorted({units[q] for q in names})))
+    print("  units: " + "; ".join(f"{q} {units[q]}" for q in names))
     print(f"wrote {res.out}/summary.json, estimates.npz and "
           f"{len(info.get('figures', [])) // 2} figures (PNG and PDF)")
     return 0

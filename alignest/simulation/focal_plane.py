@@ -13,10 +13,15 @@ isotropic Gaussian noise of ``sigma = radians(noise_deg)`` per focal-plane axis
 Methods engine
 --------------
 All experiments of a chunk are solved together, vectorised along a leading axis
-(loops run over frames and Gauss-Newton iterations only). Each update is a
-Gauss-Newton least-squares fit with the chain's exact analytic Jacobians, on the
-free parameters of the method's :class:`~alignest.params.Layout` (constraint set
-as fixed and tied parameters, ``full = T @ free + c``). An experiment stops
+(loops run over frames and Gauss-Newton iterations only; the random draws take
+one call per experiment on its own stream). Each update is a Gauss-Newton
+least-squares fit of the exact model with its analytic Jacobian, on the free
+parameters of the method's :class:`~alignest.params.Layout` (constraint set as
+fixed and tied parameters, ``full = T @ free + c``). For speed the model and the
+normal equations ``J^T J``, ``J^T r`` are written out here
+(:meth:`FocalPlaneEngine.forward`, :meth:`FocalPlaneEngine.normal_equations`)
+rather than going through the generic :class:`~alignest.transforms.base.Chain`;
+the tests check them against the chain's output and Jacobians to rounding. An experiment stops
 iterating as soon as its largest step is below the solver tolerance (1e-10 rad
 by default); the others go on. The estimators:
 

@@ -94,10 +94,6 @@ class ScenarioKind:
         """Unit of every full parameter."""
         raise NotImplementedError
 
-    def reported_parameters(self, scenario, method) -> tuple[str, ...]:
-        """Parameters reported for ``method`` (default: all of them)."""
-        return self.parameter_names(scenario)
-
     def engine(self, scenario) -> Engine:
         """The methods engine (built once per process and scenario)."""
         raise NotImplementedError

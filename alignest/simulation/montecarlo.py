@@ -70,6 +70,7 @@ CHUNK_SIZE = 250
 MANIFEST = "manifest.json"
 CHUNK_DIR = "chunks"
 FORMAT_VERSION = 1
+_OPEN_FILES = 200  # estimates.npz arrays written per pass over the chunks
 
 
 # --------------------------------------------------------------------------------------
@@ -389,8 +390,11 @@ def _prepare_dir(out: Path, scenario: Scenario, manifest: dict, *, resume: bool,
             raise InputError(f"{out}: output directory exists and is not empty; use --resume "
                              "to continue the run there, --force to overwrite it, or --out")
     (out / CHUNK_DIR).mkdir(parents=True, exist_ok=True)
-    for tmp in (out / CHUNK_DIR).glob("*.tmp*"):
-        tmp.unlink(missing_ok=True)
+    for tmp in (out / CHUNK_DIR).glob("*.tmp*"):  # left by a killed run
+        if tmp.is_dir():
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            tmp.unlink(missing_ok=True)
     if existing is None:
         _atomic_write_bytes(out / MANIFEST,
                             lambda fh: fh.write(json.dumps(manifest, indent=2).encode()))
@@ -439,31 +443,33 @@ def _finalize(out: Path, scenario: Scenario, quantities: Quantities, bounds, inf
     tmpdir = out / CHUNK_DIR / "estimates.tmp"
     shutil.rmtree(tmpdir, ignore_errors=True)
     tmpdir.mkdir()
-    files = []
-    handles = []
     n_exp = scenario.experiments
-    try:
-        for m, meth in enumerate(scenario.methods):
-            for j, qn in enumerate(quantities.names):
-                p = tmpdir / f"{m:03d}_{j:04d}.npy"
-                fh = open(p, "wb")
-                np.lib.format.write_array_header_1_0(
-                    fh, {"descr": np.lib.format.dtype_to_descr(np.dtype(np.float64)),
-                         "fortran_order": False, "shape": (n_exp, n_k)})
-                files.append((f"{meth.name}:{qn}", p))
+    keys = [(m, j) for m in range(n_m) for j in range(n_q)]
+    files = [(f"{scenario.methods[m].name}:{quantities.names[j]}", tmpdir / f"{m:03d}_{j:04d}.npy")
+             for m, j in keys]
+    header = {"descr": np.lib.format.dtype_to_descr(np.dtype(np.float64)),
+              "fortran_order": False, "shape": (n_exp, n_k)}
+    # one pass over the chunks per group of arrays (bounded number of open files)
+    group = _OPEN_FILES
+    for g0 in range(0, len(keys), group):
+        handles = []
+        try:
+            for _, path in files[g0:g0 + group]:
+                fh = open(path, "wb")
+                np.lib.format.write_array_header_1_0(fh, header)
                 handles.append(fh)
-        for i, _ in enumerate(bounds):
-            ch = _read_chunk(out, i)
-            stats.add(int(ch["n"]), ch["mean"], ch["m2"], ch["var_sum"])
-            iters += ch["iterations"]
-            nconv += ch["not_converged"]
-            q = ch["q"]  # (n_m, n, K, nQ)
-            for m in range(n_m):
-                for j in range(n_q):
-                    handles[m * n_q + j].write(np.ascontiguousarray(q[m, :, :, j]).tobytes())
-    finally:
-        for fh in handles:
-            fh.close()
+            for i, _ in enumerate(bounds):
+                ch = _read_chunk(out, i)
+                if g0 == 0:  # statistics merged once, in chunk order
+                    stats.add(int(ch["n"]), ch["mean"], ch["m2"], ch["var_sum"])
+                    iters += ch["iterations"]
+                    nconv += ch["not_converged"]
+                q = ch["q"]  # (n_m, n, K, nQ)
+                for fh, (m, j) in zip(handles, keys[g0:g0 + group], strict=True):
+                    fh.write(np.ascontiguousarray(q[m, :, :, j]).tobytes())
+        finally:
+            for fh in handles:
+                fh.close()
     if stats.n != n_exp:
         raise AlignestError(f"{out}: merged {stats.n} experiments, expected {n_exp}")
     std = np.sqrt(stats.m2 / (n_exp - 1))  # sample std about the mean, ddof = 1

@@ -119,11 +119,19 @@ def test_simultaneous_is_the_exact_least_squares_solution():
                 full = lay.full(g)
                 return ((z[e, k] - eng.chain(xy[e, k], full)) / eng.sigma).ravel()
 
-            ref = least_squares(fun, np.zeros(lay.n_free_global), xtol=1e-15, ftol=1e-15,
-                                gtol=1e-15, method="lm")
+            def jac(g, e=e, k=k):
+                j = eng.chain.evaluate(xy[e, k], lay.full(g)).dy_dp / eng.sigma
+                return -j.reshape(-1, j.shape[-1]) @ lay.T_global
+
+            ref = least_squares(fun, np.zeros(lay.n_free_global), jac=jac, xtol=1e-15,
+                                ftol=1e-15, gtol=1e-15, method="lm")
             ours = lay.free_from_full(res.estimates[0, e, k])[0]
             assert np.sum(fun(ours) ** 2) <= np.sum(ref.fun ** 2) * (1 + 1e-13)
             assert np.allclose(res.estimates[0, e, k], lay.full(ref.x), rtol=0, atol=1e-7)
+            # converged to the tolerance: a further Gauss-Newton step (with the chain's
+            # Jacobian) is below 1e-10 rad / focal-plane units
+            step = np.linalg.lstsq(jac(ours), -fun(ours), rcond=None)[0]
+            assert np.max(np.abs(step)) < 1e-10
 
 
 def test_alternating_updates_hold_the_other_group():

@@ -145,6 +145,39 @@ def test_statistics_do_not_depend_on_the_order_chunks_finish(tmp_path):
     assert (ref.out / "estimates.npz").read_bytes() == (rev.out / "estimates.npz").read_bytes()
 
 
+def test_estimates_written_in_several_passes_are_the_same(tmp_path, monkeypatch):
+    import alignest.simulation.montecarlo as mc
+
+    ref = run_scenario(small(), tmp_path / "a", quiet=True, chunk_size=16)
+    monkeypatch.setattr(mc, "_OPEN_FILES", 7)
+    few = run_scenario(small(), tmp_path / "b", quiet=True, chunk_size=16)
+    assert (ref.out / "estimates.npz").read_bytes() == (few.out / "estimates.npz").read_bytes()
+    assert ref.summary == few.summary
+
+
+def test_resume_cleans_up_after_a_killed_finalisation(tmp_path):
+    out = tmp_path / "r"
+    ref = run_scenario(small(), tmp_path / "ref", quiet=True, chunk_size=16)
+    import alignest.simulation.montecarlo as mc
+
+    orig = mc._finalize
+
+    def crash(*args, **kwargs):
+        (out / "chunks" / "estimates.tmp").mkdir(exist_ok=True)
+        (out / "chunks" / "chunk_000000.npz.tmp123").write_bytes(b"partial")
+        raise KeyboardInterrupt
+
+    mc._finalize = crash
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_scenario(small(), out, quiet=True, chunk_size=16)
+    finally:
+        mc._finalize = orig
+    again = run_scenario(small(), out, quiet=True, chunk_size=16, resume=True)
+    assert again.computed_chunks == 0
+    assert (out / "summary.json").read_bytes() == (ref.out / "summary.json").read_bytes()
+
+
 @pytest.mark.slow
 def test_identical_serial_workers_and_dask(tmp_path, paper_2000):
     """summary.json is bit-identical for serial, --workers 2 and --scheduler local."""
