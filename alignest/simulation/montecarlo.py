@@ -71,6 +71,7 @@ MANIFEST = "manifest.json"
 CHUNK_DIR = "chunks"
 FORMAT_VERSION = 1
 _OPEN_FILES = 200  # estimates.npz arrays written per pass over the chunks
+_CONNECT_TIMEOUT = 30  # seconds to reach a dask scheduler given by address
 
 
 # --------------------------------------------------------------------------------------
@@ -306,7 +307,7 @@ def _execute_dask(scenario, todo, bounds, on_done, scheduler: str):
             client = Client(cluster)
         else:
             try:
-                client = Client(scheduler, timeout=30)
+                client = Client(scheduler, timeout=_CONNECT_TIMEOUT)
             except (OSError, TimeoutError) as exc:
                 raise InputError(f"--scheduler {scheduler}: cannot connect to a dask scheduler "
                                  f"there: {exc}") from None

@@ -193,6 +193,27 @@ def test_identical_serial_workers_and_dask(tmp_path, paper_2000):
 
 
 @pytest.mark.slow
+def test_scheduler_address_connects_to_an_existing_cluster(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    ref = run_scenario(small(), tmp_path / "serial", quiet=True, chunk_size=16)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        res = run_scenario(small(), tmp_path / "addr", scheduler=cluster.scheduler_address,
+                           quiet=True, chunk_size=16)
+    assert (res.out / "summary.json").read_bytes() == (ref.out / "summary.json").read_bytes()
+    assert res.info["executor"].startswith("dask tcp://")
+
+
+def test_scheduler_address_unreachable(tmp_path, monkeypatch):
+    pytest.importorskip("distributed")
+    import alignest.simulation.montecarlo as mc
+
+    monkeypatch.setattr(mc, "_CONNECT_TIMEOUT", 2)
+    with pytest.raises(InputError, match="cannot connect to a dask scheduler"):
+        run_scenario(small(), tmp_path / "x", scheduler="tcp://127.0.0.1:9", quiet=True)
+
+
+@pytest.mark.slow
 def test_sigkill_then_resume_gives_the_same_summary(tmp_path, paper_2000):
     out = tmp_path / "killed"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
