@@ -827,16 +827,21 @@ class FocalPlaneEngine:
                 if not rep.full_rank:
                     from ..estimation.observability import format_combination
 
-                    what = ("group " + str(list(names))) if plan.estimator == "alternating" \
-                        else "its parameters"
+                    alt = plan.estimator == "alternating"
+                    what = ("group " + str(list(names))) if alt else "its parameters"
+                    hint = ("Use a non-redundant constraint set ('shuster-lopes', "
+                            "'orthogonal')")
+                    if plan.layout.n_free_frame:
+                        hint += ("; with attitude 'estimated' every frame also estimates its "
+                                 "own attitude, so a redundant set cannot be used")
+                    elif not alt:
+                        hint += " or the 'alternating' estimator"
                     raise UnobservableError(
                         f"{self.scenario.source}: [[method]] {plan.name!r} "
                         f"({plan.estimator}, constraints {plan.constraints!r}): one frame "
                         f"cannot determine {what}: "
                         + "; ".join(f"({format_combination(c)})" for c in rep.null_space)
-                        + " changes no measurement. Use a non-redundant constraint set "
-                        "('shuster-lopes', 'orthogonal') or the 'alternating' estimator.",
-                        rep.null_space)
+                        + f" changes no measurement. {hint}.", rep.null_space)
 
 
 register_kind(FocalPlaneKind())

@@ -189,6 +189,11 @@ def test_redundant_joint_estimation_is_refused():
         engine(scenario(("sim",), "full"))
 
 
+def test_estimated_attitude_refuses_a_redundant_set_even_alternating():
+    with pytest.raises(UnobservableError, match="every frame also estimates its own attitude"):
+        engine(scenario(("alt",), "full", attitude="estimated"))
+
+
 def test_fixed_parameters_report_their_values_and_tied_ones_follow():
     eng = engine(scenario(("sim",)))
     est = eng.run(streams(3)).estimates[0]
