@@ -35,6 +35,8 @@ from .geometry.series import (
     rotation_distortion_coefficients,
 )
 from .params import Layout, Param, Prior, Tie
+from .simulation.montecarlo import run_scenario
+from .simulation.scenario import Scenario, load_scenario, parse_scenario
 from .transforms.base import Chain, Evaluation, Stage, Transform
 from .transforms.distortion import PolynomialDistortion
 from .transforms.projection import FocalPlaneProjection
@@ -52,4 +54,5 @@ __all__ = [
     "infinitesimal_rotation", "infinitesimal_rotation_coefficients", "observability_report",
     "register_constraint_set", "rotation_distortion_coefficients", "rotation_matrix",
     "rotation_matrix_derivatives", "shuster_skew", "unit_to_focal", "__version__",
+    "Scenario", "load_scenario", "parse_scenario", "run_scenario",
 ]

@@ -58,6 +58,15 @@ def streams(n, seed=11, start=0):
     return [np.random.SeedSequence(seed, spawn_key=(i,)) for i in range(start, start + n)]
 
 
+def test_experiment_streams_are_the_spawned_children():
+    """Experiment i uses SeedSequence(seed).spawn(N)[i] (built by its spawn key)."""
+    eng = engine(scenario(("sim",)))
+    children = np.random.SeedSequence(11).spawn(6)
+    xy_a, z_a = eng.simulate(children[2:5])
+    xy_b, z_b = eng.simulate(streams(3, start=2))
+    assert np.array_equal(xy_a, xy_b) and np.array_equal(z_a, z_b)
+
+
 def test_rotation_and_left_jacobian_match_the_library():
     for scale in (1e-3, 0.2, 1.5):
         th = np.random.default_rng(0).normal(0.0, scale, (20, 3))
