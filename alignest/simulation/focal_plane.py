@@ -21,9 +21,11 @@ fixed and tied parameters, ``full = T @ free + c``). For speed the model and the
 normal equations ``J^T J``, ``J^T r`` are written out here
 (:meth:`FocalPlaneEngine.forward`, :meth:`FocalPlaneEngine.normal_equations`)
 rather than going through the generic :class:`~alignest.transforms.base.Chain`;
-the tests check them against the chain's output and Jacobians to rounding. An experiment stops
-iterating as soon as its largest step is below the solver tolerance (1e-10 rad
-by default); the others go on. The estimators:
+the tests check them against the chain's output and Jacobians to rounding. An
+experiment stops iterating as soon as it has converged to the solver tolerance
+(1e-10 rad by default; see :meth:`FocalPlaneEngine._solve`); the others go on.
+The harness runs it with one BLAS thread (its matrices are small). The
+estimators:
 
 ``alternating``
     frame ``k`` updates the schedule's group ``(k - 1) mod len`` from frame ``k``
@@ -48,7 +50,8 @@ schedule's groups govern the global (distortion) parameters.
 Prediction
 ----------
 For every method the engine propagates the covariance linearly through the
-updates, at the truth, with each experiment's own star geometry:
+updates (:meth:`FocalPlaneEngine.predict`), at the truth, with each experiment's
+own star geometry:
 ``s_k = A_k s_{k-1} + B_k v_k`` (``A_k``, ``B_k`` from the Gauss-Newton normal
 equations of the update), ``P_k = A_k P_{k-1} A_k^T + B_k B_k^T`` (whitened
 noise). The harness averages ``P_k`` over experiments (``predicted_std``).
@@ -484,7 +487,8 @@ class FocalPlaneEngine:
         want_t, want_d = blocks in ("all", "theta"), blocks in ("all", "distortion")
         c0 = 0 if want_t else 6  # first row of w
         ncol = (6 if want_t else 0) + (nt if want_d else 0)
-        w = np.empty(xm.shape[:-1] + (ncol, xm.shape[-1]))  # (A, F, ncol, n), rows of J^T
+        extra = 0 if z is None else 2  # the whitened residuals ride along as two more rows
+        w = np.empty(xm.shape[:-1] + (ncol + extra, xm.shape[-1]))  # (A, F, ., n): J^T, r
         if want_t:
             zx_x, zy_x = 1.0 + fd[..., 2, :], fd[..., 3, :]
             zx_y, zy_y = fd[..., 4, :], 1.0 + fd[..., 5, :]
@@ -500,9 +504,15 @@ class FocalPlaneEngine:
                 np.multiply(zy_x, ex[k], out=w[..., 3 + k, :])
                 w[..., 3 + k, :] += zy_y * ey[k]
         if want_d:
-            w[..., 6 - c0:, :] = mono
+            w[..., 6 - c0:ncol, :] = mono
+        if z is not None:
+            np.subtract(z[..., 0], xm, out=w[..., ncol, :])
+            w[..., ncol, :] -= fd[..., 0, :]
+            np.subtract(z[..., 1], ym, out=w[..., ncol + 1, :])
+            w[..., ncol + 1, :] -= fd[..., 1, :]
         w *= s
-        gram = w @ np.swapaxes(w, -1, -2)  # [J_delta x rows, y rows, monomials] x the same
+        # [J_delta x rows, y rows, monomials, r_x, r_y] x the same: information and gradient
+        gram = w @ np.swapaxes(w, -1, -2)
         n_full = 3 + 2 * nt
         info = np.zeros(p.shape[:-1] + (n_full, n_full))
         th, mo = slice(0, 3), slice(6 - c0, 6 - c0 + nt)
@@ -520,13 +530,7 @@ class FocalPlaneEngine:
             info[..., sb, sb] = gram[..., mo, mo]
         if z is None:
             return info, None
-        res = np.empty(xm.shape + (2,))
-        np.subtract(z[..., 0], xm, out=res[..., 0])
-        res[..., 0] -= fd[..., 0, :]
-        np.subtract(z[..., 1], ym, out=res[..., 1])
-        res[..., 1] -= fd[..., 1, :]
-        res *= s
-        q = w @ res  # (A, F, ncol, 2)
+        q = gram[..., :ncol, ncol:]  # (A, F, ncol, 2): J-rows times (r_x, r_y)
         grad = np.zeros(p.shape[:-1] + (n_full,))
         if want_t:
             grad[..., th] = ((q[..., 0:3, 0] + q[..., 3:6, 1])[..., None, :] @ m_left)[..., 0, :]

@@ -66,7 +66,7 @@ __all__ = [
 ]
 
 #: canonical number of experiments per chunk (fixed: the statistics' merge order)
-CHUNK_SIZE = 250
+CHUNK_SIZE = 500
 MANIFEST = "manifest.json"
 CHUNK_DIR = "chunks"
 FORMAT_VERSION = 1

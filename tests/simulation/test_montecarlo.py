@@ -70,7 +70,8 @@ def test_quantities_every_parameter_then_the_sums():
 
 
 def test_chunk_bounds_are_canonical():
-    assert chunk_bounds(600) == [(0, 250), (250, 500), (500, 600)]
+    assert chunk_bounds(1200) == [(0, CHUNK_SIZE), (CHUNK_SIZE, 2 * CHUNK_SIZE), (1000, 1200)]
+    assert CHUNK_SIZE == 500
     assert chunk_bounds(10, 4) == [(0, 4), (4, 8), (8, 10)]
 
 
