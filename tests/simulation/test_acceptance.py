@@ -41,8 +41,9 @@ def test_methods_2_and_3_barely_differ(paper_2000):
     assert 1.00 <= r <= 1.10
 
 
-LEAK = ("Method 1's a10 (and b01) exceed their linear prediction by up to 6.9 % on late "
-        "frames: Method 1 has walked theta3 to ~4 deg and the distortion coefficients of the "
+LEAK = ("Method 1's a10 exceeds its linear prediction by 6.9 % at frames 14-15 (b01 by "
+        "5.2 %), and Figure 4's spread reaches 6.5 %: Method 1 has walked theta3 to ~4 deg "
+        "and the distortion coefficients of the "
         "rotation-like directions to the same size, and at that operating point the "
         "second-order terms raise the a10 error (linearising at each experiment's estimates "
         "instead of the truth predicts +7 % by frame 16); see "
