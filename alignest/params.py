@@ -149,6 +149,7 @@ class Layout:
     T_global: np.ndarray = field(init=False, repr=False)
     T_frame: np.ndarray = field(init=False, repr=False)
     offset: np.ndarray = field(init=False, repr=False)
+    _position: dict = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         params = tuple(self.params)
@@ -158,6 +159,7 @@ class Layout:
             dup = sorted({n for n in names if names.count(n) > 1})
             raise InputError(f"duplicate parameter name(s) {dup}")
         object.__setattr__(self, "names", names)
+        object.__setattr__(self, "_position", {n: i for i, n in enumerate(names)})
         by_name = {p.name: p for p in params}
         for p in params:
             if p.tie is None:
@@ -191,6 +193,8 @@ class Layout:
         object.__setattr__(self, "free_global", fg)
         object.__setattr__(self, "free_frame", ff)
         n = len(params)
+        col_g = {name: i for i, name in enumerate(fg)}
+        col_f = {name: i for i, name in enumerate(ff)}
         tg = np.zeros((n, len(fg)))
         tf = np.zeros((n, len(ff)))
         per_frame = any(np.ndim(p.value) == 1 for p in params)
@@ -204,8 +208,10 @@ class Layout:
             p = by_name[name]
             rg, rf = np.zeros(len(fg)), np.zeros(len(ff))
             if p.is_free:
-                (rg if p.scope == "global" else rf)[
-                    (fg if p.scope == "global" else ff).index(name)] = 1.0
+                if p.scope == "global":
+                    rg[col_g[name]] = 1.0
+                else:
+                    rf[col_f[name]] = 1.0
                 return rg, rf, 0.0
             if p.fixed:
                 val = np.asarray(p.value, dtype=float)
@@ -252,16 +258,13 @@ class Layout:
 
     def param(self, name: str) -> Param:
         """The :class:`Param` called ``name``."""
-        for p in self.params:
-            if p.name == name:
-                return p
-        raise InputError(f"unknown parameter {name!r}; known: {list(self.names)}")
+        return self.params[self.index(name)]
 
     def index(self, name: str) -> int:
         """Position of ``name`` in the full parameter vector."""
         try:
-            return self.names.index(name)
-        except ValueError:
+            return self._position[name]
+        except KeyError:
             raise InputError(f"unknown parameter {name!r}; known: {list(self.names)}") from None
 
     def _replace(self, name: str, **changes) -> Layout:
