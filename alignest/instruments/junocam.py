@@ -79,7 +79,7 @@ import numpy as np
 from .._validation import as_finite_array
 from ..errors import ConvergenceError, InputError
 from ..transforms._perpoint import as_subframe_index, lead_shape
-from ..transforms.base import Chain
+from ..transforms.base import Chain, Evaluation, Transform
 from ..transforms.detector import SwathMapping, TDIShift
 from ..transforms.elementary import ElementaryRotation, SubframeRotation, elementary_matrix
 from ..transforms.linear import LinearMap
@@ -89,7 +89,9 @@ from ..transforms.radial import RadialDistortion
 __all__ = [
     "JunoCamConfig",
     "junocam_chain",
+    "JunoCamModel",
     "reference_rotation",
+    "seam_neighbours",
     "parameter_vector",
     "subframe_of",
     "SwathInversion",
@@ -217,6 +219,106 @@ def junocam_chain(config: JunoCamConfig | None = None, subframe=0, B1=None) -> C
                                n_subframes=config.subframes)),
     ]
     return Chain(stages)
+
+
+class JunoCamModel(Transform):
+    """The JunoCam chain with its per-row subframes, as one measurement model.
+
+    A :class:`~alignest.estimation.problem.MeasurementProblem` evaluates its model
+    on all rows at once; the subframe index is per-row configuration, so a
+    sub-problem (outlier rejection, a subset of stars) needs the model restricted
+    to its rows: :meth:`select_rows`.
+
+    Parameters
+    ----------
+    config : JunoCamConfig
+    subframe : array_like of int, shape (n_rows,)
+        Subframe ``s`` of each row.
+    B1 : array_like, shape (3, 3), optional
+        Initial linear map J2000 -> camera(subframe 0), eq 50 (default identity).
+
+    Notes
+    -----
+    Input: J2000 unit vector (3,); output: swath pixel (2,), px; parameters
+    ``config.param_names`` (``p1 .. p7, K1, K2`` by default). Evaluation is
+    :func:`junocam_chain` with the same arguments.
+    """
+
+    n_in = 3
+    n_out = 2
+    supports_second = True
+    default_name = "junocam"
+
+    def __init__(self, config: JunoCamConfig | None = None, subframe=0, B1=None):
+        self.config = JunoCamConfig() if config is None else config
+        self.subframe = np.array(as_subframe_index(subframe, n_subframes=self.config.subframes))
+        self.subframe.setflags(write=False)
+        self.B1 = np.array(_b1(B1), dtype=float)
+        self.B1.setflags(write=False)
+        self.chain = junocam_chain(self.config, self.subframe, self.B1)
+        self.param_names = self.chain.param_names
+
+    def select_rows(self, rows) -> JunoCamModel:
+        """The model for the rows ``rows`` (indices into ``subframe``)."""
+        rows = np.asarray(rows)
+        if self.subframe.ndim == 0:
+            return self
+        return JunoCamModel(self.config, self.subframe[rows], self.B1)
+
+    def with_subframe(self, subframe) -> JunoCamModel:
+        """The same camera and ``B1`` with other subframes."""
+        return JunoCamModel(self.config, subframe, self.B1)
+
+    def _evaluate(self, x, p, jacobians, second, on_invalid) -> Evaluation:
+        return self.chain._evaluate(x, p, jacobians, second, on_invalid)
+
+    def __repr__(self) -> str:
+        return (f"JunoCamModel(params={list(self.param_names)}, rows={self.subframe.size}, "
+                f"config={self.config})")
+
+
+def seam_neighbours(swath_y, framelet_lines: int = 128, n_subframes: int | None = None,
+                    margin_px: float = 4.0) -> np.ndarray:
+    """The neighbouring subframe a blip near a framelet seam may belong to.
+
+    A blip at swath ``y`` belongs to subframe ``s = floor(y / framelet_lines)``
+    (:func:`subframe_of`), but measurement noise can carry it across the seam
+    between two framelets. For a blip within ``margin_px`` of the seam below its
+    framelet (``y - s L < margin``) the candidate is ``s - 1``; within
+    ``margin_px`` of the seam above (``(s + 1) L - y <= margin``) it is ``s + 1``.
+
+    Parameters
+    ----------
+    swath_y : array_like
+        Measured swath y, px.
+    framelet_lines : int
+        Framelet height ``L``, px.
+    n_subframes : int, optional
+        Candidates outside ``0 .. n_subframes - 1`` are dropped.
+    margin_px : float
+        Distance from the seam, px (>= 0; 0 gives no candidates).
+
+    Returns
+    -------
+    ndarray of int64
+        The alternative subframe of each blip, -1 where there is none.
+    """
+    m = float(margin_px)
+    if not np.isfinite(m) or m < 0:
+        raise InputError(f"margin_px must be a finite number >= 0, got {margin_px!r}")
+    y = as_finite_array(swath_y, "swath_y")
+    s = subframe_of(y, framelet_lines, n_subframes)
+    below = y - s * framelet_lines
+    above = (s + 1) * framelet_lines - y
+    alt = np.full(s.shape, -1, dtype=np.int64)
+    if m == 0:
+        return alt
+    alt = np.where(below < m, s - 1, alt)
+    alt = np.where((above <= m) & (above < below), s + 1, alt)
+    alt = np.where(alt < 0, -1, alt)
+    if n_subframes is not None:
+        alt = np.where(alt >= n_subframes, -1, alt)
+    return alt
 
 
 def parameter_vector(values: Mapping[str, float] | Sequence[float] | np.ndarray,
