@@ -1,0 +1,64 @@
+"""``alignest calibrate --model junocam``: request -> calibration -> output files."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from ..errors import InputError
+from ..stars.starlist import read_starlist
+from .junocam import JunoCamCalibration, calibrate_junocam
+from .junocam_report import format_calibration, plot_residuals, write_residuals_csv
+from .junocam_settings import load_settings, settings_beside
+from .request import CalibrationRequest
+
+__all__ = ["calibrate_request", "write_outputs", "format_report", "warnings", "OUTPUT_FILES"]
+
+OUTPUT_FILES = ("calibration.json", "residuals.csv", "residuals.png", "report.txt")
+"""Files written into the output directory."""
+
+
+def calibrate_request(request: CalibrationRequest) -> JunoCamCalibration:
+    """Run the JunoCam calibration a :class:`CalibrationRequest` describes.
+
+    The settings are ``request.config`` or, without it, the TOML file beside the
+    star list (``X.csv`` -> ``X.toml``), else the built-in defaults.
+    """
+    starlist = read_starlist(request.starlist)
+    config = request.config if request.config is not None else settings_beside(request.starlist)
+    if request.config is not None and not Path(request.config).is_file():
+        raise InputError(f"settings file {str(request.config)!r} does not exist")
+    settings = load_settings(config)
+    return calibrate_junocam(
+        starlist, settings, catalog=request.catalog, epoch=request.epoch, fix=request.fix,
+        free=request.free, replica=request.replica_paper, reject_k=request.reject_k,
+        seam_margin_px=request.seam_margin_px, match_radius_px=request.match_radius_px)
+
+
+def write_outputs(cal: JunoCamCalibration, out_dir: str | os.PathLike) -> list[Path]:
+    """Write :data:`OUTPUT_FILES` into ``out_dir`` (created if needed)."""
+    d = Path(out_dir)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create output directory {str(d)!r}: {exc.strerror}") from None
+    paths = [d / name for name in OUTPUT_FILES]
+    paths[0].write_text(json.dumps(cal.to_json(), indent=2) + "\n", encoding="utf-8")
+    write_residuals_csv(cal, paths[1])
+    plot_residuals(cal, paths[2])
+    paths[3].write_text(format_report(cal) + "\n", encoding="utf-8")
+    return paths
+
+
+def format_report(cal: JunoCamCalibration) -> str:
+    """The text report (:func:`~alignest.calibration.junocam_report.format_calibration`)."""
+    return format_calibration(cal, title="JunoCam calibration")
+
+
+def warnings(cal: JunoCamCalibration) -> list[str]:
+    """Messages for stderr: rows not used, seam moves, identifications."""
+    out = list(cal.exclusions)
+    out += [f"seam: {s.describe()}" for s in cal.seam_choices if s.chosen != s.floor_subframe]
+    out += [f"identified: {m.describe()}" for m in cal.identifications if m.status == "matched"]
+    return out

@@ -1,0 +1,284 @@
+"""Reproduction of Eichstädt (2016), Appendix A: replicated, then corrected.
+
+Appendix A prints four calibrations (runs A.1-A.4) of JunoCam image
+JNCE_2014038_00R117_V01 from the same 78 blips:
+
+====  ==================  ===========================
+run   optical centre y    distortion
+====  ==================  ===========================
+A.1   p7 fixed at 600     K1
+A.2   p7 fixed at 600     K1, K2
+A.3   p7 free             K1
+A.4   p7 free             K1, K2
+====  ==================  ===========================
+
+For each run :func:`reproduce` gives
+
+``paper``
+    The printed parameters, RMS and counts.
+``replica``
+    The paper's setup with its two defects modelled and labelled
+    (:mod:`alignest.stars.defects`, PAPER DEFECT (a): catalogue declinations
+    misparsed, epoch 2000.0, no proper motion; PAPER DEFECT (b): the printed
+    non-orthonormal "Rotation of frame 0" applied as the linear map ``B1``):
+    ``prediction_residual_px`` compares our predictions, made with the run's
+    printed parameters and its printed rotation as ``B1``, with the printed
+    "Simulated Blip Pos" of all 78 rows; ``fit`` refits the run's free
+    parameters (and ``p1 .. p3`` on top of ``B1`` = the A.1 rotation) on the
+    paper's 68 kept rows from the paper's own start assumptions.
+``corrected``
+    The same star list and configuration calibrated correctly: Hipparcos at the
+    observation epoch 2014-02-07 with proper motion, a proper rotation from a
+    three-star start, the k = 3 outlier rule
+    (:func:`alignest.calibration.junocam.calibrate_junocam`).
+
+The data come from the repository (``scenarios/junocam``): the star list, its
+settings (``.toml``) and the printed tables (``eichstaedt2016_appendixA.json``);
+nothing from ``../shared`` is needed.
+
+:func:`reproduce` returns a dict (a :class:`Reproduction`) whose JSON form has
+exactly the keys ``{"runs": {RUN: {"paper", "replica", "corrected"}}}`` of the
+issue; the per-star tables and observability reports ride along in its
+``details`` attribute for :func:`format_report`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..calibration.junocam import PARAM_NAMES, JunoCamCalibration, calibrate_junocam
+from ..calibration.junocam_report import format_parameters, format_samples
+from ..calibration.junocam_settings import load_settings
+from ..errors import InputError
+from ..instruments.junocam import JunoCamModel, subframe_of
+from ..stars.catalog import Catalog
+from ..stars.defects import DEFECT_A, replica_unit_vectors
+from ..stars.readers import load_catalog
+from ..stars.starlist import StarList, read_starlist
+
+__all__ = ["RUNS", "RUN_CONFIGURATIONS", "Reproduction", "RunDetails", "reproduce",
+           "format_report", "load_printed", "replica_predictions", "DEFAULT_SCENARIO_DIR",
+           "STARLIST_NAME"]
+
+RUNS = ("A.1", "A.2", "A.3", "A.4")
+STARLIST_NAME = "JNCE_2014038_00R117_V01"
+DEFAULT_SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios" / "junocam"
+PRINTED_NAME = "eichstaedt2016_appendixA.json"
+
+#: ``(fix, free)`` of each run on top of the defaults (free p1..p7, K1; K2 fixed at 0)
+RUN_CONFIGURATIONS: dict[str, tuple[dict[str, float], tuple[str, ...]]] = {
+    "A.1": ({"p7": 600.0}, ()),
+    "A.2": ({"p7": 600.0}, ("K2",)),
+    "A.3": ({}, ()),
+    "A.4": ({}, ("K2",)),
+}
+_PAPER_NAMES = ("p4", "p5", "p6", "p7", "K1", "K2")
+
+
+class Reproduction(dict):
+    """The JSON object of the reproduction, with the details in ``.details``.
+
+    ``json.dumps(result)`` gives exactly ``{"runs": {...}}``; ``details`` maps each
+    run to a :class:`RunDetails`.
+    """
+
+    details: dict
+
+
+@dataclass(frozen=True)
+class RunDetails:
+    """Everything behind one run's JSON entry.
+
+    Attributes
+    ----------
+    printed : dict
+        The run from ``eichstaedt2016_appendixA.json``.
+    prediction_error_px : ndarray, shape (78,)
+        ``|ours - printed "Simulated Blip Pos"|`` with the printed parameters.
+    replica : JunoCamCalibration
+    corrected : JunoCamCalibration
+    """
+
+    printed: dict
+    prediction_error_px: np.ndarray
+    replica: JunoCamCalibration
+    corrected: JunoCamCalibration
+
+
+def load_printed(scenario_dir: str | os.PathLike | None = None) -> dict:
+    """The printed Appendix A tables (``eichstaedt2016_appendixA.json``)."""
+    d = DEFAULT_SCENARIO_DIR if scenario_dir is None else Path(scenario_dir)
+    p = d / PRINTED_NAME
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputError(f"cannot read the printed tables {str(p)!r}: {exc.strerror} (they ship "
+                         "in scenarios/junocam/ of the repository)") from None
+
+
+def replica_predictions(printed_run: dict, starlist: StarList, catalog: Catalog,
+                        settings=None) -> np.ndarray:
+    """Our predictions of every row with a run's printed parameters, in the paper's setup.
+
+    PAPER DEFECT (a) for the catalogue directions and PAPER DEFECT (b): the run's
+    printed rotation of frame 0 as ``B1`` with ``p1 = p2 = p3 = 0``; subframes
+    ``floor(blip_y / 128)``.
+
+    Parameters
+    ----------
+    printed_run : dict
+        One run of :func:`load_printed`.
+    starlist : StarList
+        The 78 blips (with their ``hip`` identifiers).
+    catalog : Catalog
+        Hipparcos.
+    settings : JunoCamSettings, optional
+        Camera configuration (default the red readout region).
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+        Predicted swath positions, px.
+    """
+    config = settings.config if settings is not None else JunoCamModel().config
+    idx = catalog.lookup(starlist.extra["hip"]) if "hip" in starlist.extra \
+        else catalog.lookup(starlist.star)
+    v = replica_unit_vectors(catalog, idx)
+    pr = printed_run["parameters"]
+    p = np.array([0.0, 0.0, 0.0] + [float(pr[n]) for n in _PAPER_NAMES])
+    s = subframe_of(starlist.y, config.framelet_lines, config.subframes)
+    return JunoCamModel(config, s, np.array(printed_run["R"])).evaluate(
+        v, p, jacobians=False).y
+
+
+def _fit_json(cal: JunoCamCalibration) -> dict:
+    return {"parameters": cal.parameters_json(), "rms_px": float(cal.rms_px),
+            "n_used": int(cal.n_used), "n_discarded": int(cal.n_discarded)}
+
+
+def reproduce(*, scenario_dir: str | os.PathLike | None = None,
+              catalog: str | Catalog = "hipparcos",
+              solver: Callable | None = None) -> Reproduction:
+    """Reproduce Appendix A: the paper, our replica and the corrected calibration.
+
+    Parameters
+    ----------
+    scenario_dir : path-like, optional
+        Directory with the star list, its ``.toml`` and the printed tables
+        (default ``scenarios/junocam`` of the repository).
+    catalog : str or Catalog
+        Catalog for both modes (default Hipparcos).
+    solver : callable, optional
+        Passed to :func:`~alignest.calibration.junocam.calibrate_junocam`.
+
+    Returns
+    -------
+    Reproduction
+        ``{"runs": {"A.1": {"paper": {"parameters": {NAME: value}, "rms_px",
+        "n_used", "n_discarded"}, "replica": {"prediction_residual_px":
+        {"median", "max"}, "fit": {"parameters": {NAME: {"value", "sigma",
+        "fixed"}}, "rms_px", "n_used", "n_discarded"}}, "corrected":
+        {"parameters": {...}, "rms_px", "n_used", "n_discarded"}}, ...}}``.
+    """
+    d = DEFAULT_SCENARIO_DIR if scenario_dir is None else Path(scenario_dir)
+    starlist = read_starlist(d / f"{STARLIST_NAME}.csv")
+    settings = load_settings(d / f"{STARLIST_NAME}.toml")
+    printed = load_printed(d)
+    cat = load_catalog(catalog)
+    runs = {}
+    details = {}
+    for run in RUNS:
+        pr = printed["runs"][run]
+        if pr["rows"]["star"] != list(starlist.star):
+            raise InputError(f"{d / PRINTED_NAME}: run {run} rows do not match the star list")
+        pred = replica_predictions(pr, starlist, cat, settings)
+        sim = np.stack([pr["rows"]["sim_x"], pr["rows"]["sim_y"]], axis=-1)
+        perr = np.linalg.norm(pred - sim, axis=1)
+        fix, free = RUN_CONFIGURATIONS[run]
+        rep = calibrate_junocam(starlist, settings, catalog=cat, fix=fix, free=free,
+                                replica=True, solver=solver)
+        cor = calibrate_junocam(starlist, settings, catalog=cat, fix=fix, free=free,
+                                solver=solver)
+        runs[run] = {
+            "paper": {"parameters": {n: float(pr["parameters"][n]) for n in _PAPER_NAMES},
+                      "rms_px": float(pr["rms_px"]), "n_used": int(pr["n_used"]),
+                      "n_discarded": int(pr["n_discarded"])},
+            "replica": {"prediction_residual_px": {"median": float(np.median(perr)),
+                                                   "max": float(np.max(perr))},
+                        "fit": _fit_json(rep)},
+            "corrected": _fit_json(cor),
+        }
+        details[run] = RunDetails(printed=pr, prediction_error_px=perr, replica=rep,
+                                  corrected=cor)
+    out = Reproduction({"runs": runs})
+    out.details = details
+    return out
+
+
+def _paper_values(entry: dict) -> dict:
+    return dict(entry["paper"]["parameters"])
+
+
+def format_report(result: dict) -> str:
+    """Paper beside ours for every run (text).
+
+    Works from the JSON object alone (parameter tables, RMS, counts, prediction
+    residuals); with a :class:`Reproduction` from :func:`reproduce` it adds the
+    kept and discarded stars, the observability findings and the per-star tables
+    in the paper's layout.
+    """
+    details = getattr(result, "details", {}) or {}
+    out = ["Eichstaedt (2016), Appendix A: image JNCE_2014038_00R117_V01",
+           "replica: the paper's setup with its defects modelled;",
+           f"  {DEFECT_A}",
+           "  PAPER DEFECT (b): the printed non-orthonormal 'Rotation of frame 0' applied as "
+           "the linear map B1",
+           "corrected: Hipparcos at 2014-02-07 with proper motion, proper rotation for "
+           "subframe 0 (three-star start), outlier rule k = 3", ""]
+    for run, entry in result["runs"].items():
+        title = f"Run {run}"
+        det = details.get(run)
+        if det is not None:
+            title += f": {det.printed['title']}"
+        out += [title, "-" * len(title)]
+        paper = entry["paper"]
+        rep = entry["replica"]
+        pres = rep["prediction_residual_px"]
+        out.append(f"replica predictions with the printed parameters vs the printed 'Simulated "
+                   f"Blip Pos' (78 rows): median {pres['median']:.4f} px, max "
+                   f"{pres['max']:.4f} px")
+        for label, fit in (("replica fit", rep["fit"]), ("corrected", entry["corrected"])):
+            out.append("")
+            out.append(f"{label}: RMS {fit['rms_px']:.6f} px, {fit['n_used']} used, "
+                       f"{fit['n_discarded']} discarded   (paper: RMS {paper['rms_px']:.6f} px, "
+                       f"{paper['n_used']} used, {paper['n_discarded']} discarded)")
+            cal = None if det is None else (det.replica if label == "replica fit"
+                                            else det.corrected)
+            if cal is not None:
+                out.append(format_parameters(cal, _paper_values(entry)))
+            else:
+                out.append(f"{'param':<6} {'ours':>22} {'1-sigma':>12} {'paper':>22}")
+                for n in PARAM_NAMES:
+                    p = fit["parameters"][n]
+                    s = "-" if p["sigma"] is None else f"{p['sigma']:.4g}"
+                    pv = paper["parameters"].get(n)
+                    out.append(f"{n:<6} {p['value']:>22.12g} {s:>12} "
+                               f"{'-' if pv is None else f'{pv:.12g}':>22}")
+        if det is not None:
+            cor = det.corrected
+            disc = [r for r in cor.residuals if r.discarded]
+            out.append("")
+            out.append("corrected: discarded " + (", ".join(
+                f"{r.star} (line {r.line}, {r.error_px:.2f} px)" for r in disc) or "none"))
+            out += [f"  * {w}" for w in cor.observability_words]
+            out.append("")
+            out.append("corrected samples (paper layout):")
+            out.append(format_samples(cor))
+        out.append("")
+    return "\n".join(out)
