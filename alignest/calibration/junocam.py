@@ -527,8 +527,9 @@ def _resolve(starlist: StarList, catalog: Catalog) -> tuple[np.ndarray, list[str
         i = unknown[0]
         others = f" ({len(unknown) - 1} more row(s) like it)" if len(unknown) > 1 else ""
         raise InputError(
-            f"{starlist.where(i)}: unknown star identifier {starlist.star[i]!r}: not in catalog "
-            f"{catalog.name!r}, and no other column of the row names a star it has{others}. "
+            f"{starlist.where(i)}: unknown star identifier {str(starlist.star[i])!r}: not in "
+            f"catalog {catalog.name!r}, and no other column of the row names a star it has"
+            f"{others}. "
             "Use the catalog the identifiers come from (e.g. --catalog bsc5:PATH for HR "
             "numbers) or add a column with identifiers of this catalog (e.g. hip)")
     return index, used_id
@@ -897,7 +898,6 @@ def calibrate_junocam(
     if not isinstance(starlist, StarList):
         raise InputError(f"calibrate_junocam needs a StarList, got {type(starlist).__name__}")
     config = settings.config
-    solver = _default_solver() if solver is None else solver
     cat = load_catalog(catalog)
     mode: Mode = "replica" if replica else "corrected"
     if replica:
@@ -1002,6 +1002,7 @@ def calibrate_junocam(
         rows = make_rows(rows.rows[keep])
 
     # -- fit, identify, refit ---------------------------------------------------------------
+    solver = _default_solver() if solver is None else solver
     state = _fit(rows, layout, config, B1, solver, reject_k, n_free, seam_margin > 0)
     idents: list[Identification] = []
     if unidentified.size:

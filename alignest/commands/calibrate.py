@@ -1,0 +1,93 @@
+"""Calibrate an instrument model from a star list.
+
+Fits the model's parameters to the measured blips of a star list (one schema for
+every model: ``star, x, y[, sigma, frame, note]``, see docs/catalogs.md) and
+writes ``DIR/calibration.json``, ``DIR/residuals.csv``, ``DIR/residuals.png``
+(residual vectors over the swath) and ``DIR/report.txt``; without ``--out``,
+``DIR`` is ``runs/STARLIST-NAME/``.
+
+Example (Eichstaedt 2016, Appendix A, with true catalogue positions)::
+
+    alignest calibrate scenarios/junocam/JNCE_2014038_00R117_V01.csv --model junocam
+
+    # the paper's run A.1 (p7 fixed at 600), and A.4 (p7 and K2 free):
+    alignest calibrate STARLIST.csv --model junocam --fix p7=600
+    alignest calibrate STARLIST.csv --model junocam --free K2
+
+    # the paper's own setup, its two defects included:
+    alignest calibrate STARLIST.csv --model junocam --replica-paper --fix p7=600
+
+JunoCam defaults: free p1, p2, p3, p4, p5, p6, p7, K1; K2 fixed at 0 unless
+``--free K2``; settings from ``--config`` or the TOML file beside the star list
+(docs/junocam_calibration.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..calibration import MODELS, CalibrationRequest, model_module, parse_fix
+from ..errors import InputError
+
+NAME = "calibrate"
+HELP = "calibrate an instrument model (junocam) from a star list"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("starlist", metavar="STARLIST.csv", help="star list (CSV)")
+    p.add_argument("--model", required=True, choices=sorted(MODELS),
+                   help="instrument model")
+    p.add_argument("--config", metavar="FILE.toml", type=Path,
+                   help="model settings (default: the .toml file beside the star list)")
+    p.add_argument("--catalog", default="hipparcos", metavar="SPEC",
+                   help="hipparcos (default) | bsc5:PATH | csv:PATH")
+    p.add_argument("--epoch", metavar="DATE", help="observation epoch (date or Julian year)")
+    p.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE",
+                   help="hold a parameter fixed (repeatable), e.g. --fix p7=600")
+    p.add_argument("--free", action="append", default=[], metavar="NAME",
+                   help="also estimate a parameter (repeatable), e.g. --free K2")
+    p.add_argument("--replica-paper", action="store_true",
+                   help="reproduce the paper's own setup, its catalogue and B1 defects "
+                        "included (needs [replica] in the settings)")
+    p.add_argument("--reject-k", type=float, default=3.0, metavar="K",
+                   help="reject the worst star while its error exceeds K x RMS (default 3)")
+    p.add_argument("--no-reject", action="store_true", help="no outlier rejection")
+    p.add_argument("--seam-margin", type=float, metavar="PX",
+                   help="blips this close to a framelet seam also try the neighbouring "
+                        "subframe (default from the settings, 4 px)")
+    p.add_argument("--match-radius", type=float, metavar="PX",
+                   help="match radius for unidentified blips (default from the settings, 8 px)")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="output directory (default runs/STARLIST-NAME/)")
+    p.add_argument("--json", action="store_true", help="print calibration.json to stdout")
+
+
+def run(args: argparse.Namespace) -> int:
+    if not np.isfinite(args.reject_k) or args.reject_k <= 0:
+        raise InputError(f"--reject-k must be a positive number, got {args.reject_k}")
+    free = []
+    for name in args.free:
+        free += [n.strip() for n in str(name).split(",") if n.strip()]
+    request = CalibrationRequest(
+        starlist=Path(args.starlist), config=args.config, catalog=args.catalog,
+        epoch=args.epoch, fix=parse_fix(args.fix), free=tuple(free),
+        replica_paper=args.replica_paper, reject_k=None if args.no_reject else args.reject_k,
+        seam_margin_px=args.seam_margin, match_radius_px=args.match_radius)
+    model = model_module(args.model)
+    result = model.calibrate_request(request)
+    out = args.out if args.out is not None else Path("runs") / Path(args.starlist).stem
+    written = model.write_outputs(result, out)
+    for message in model.warnings(result):
+        print(f"alignest: {message}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(result.to_json(), indent=2))
+    else:
+        print(model.format_report(result))
+        print()
+        print("wrote " + ", ".join(str(p) for p in written))
+    return 0
