@@ -36,13 +36,14 @@ Pipeline (corrected mode)
    is stable.
 3. **Start.** With the ``[initial]`` intrinsic parameters and ``B1 = I``, the
    blips are mapped back to directions in the camera frame of subframe 0
-   (:func:`~alignest.instruments.junocam.invert_swath`). For a well-spread
-   triplet of distinct stars, ``M = A B^-1`` (``A``: blip directions, ``B``:
-   catalogue directions, the paper's Introduction) is replaced by its nearest
-   proper rotation ``U diag(1, 1, det(U V^T)) V^T`` (``M = U S V^T``); of the 20
-   triplets with the largest ``|det B|`` the one whose rotation predicts all
-   rows best (median error) is kept. ``B1`` is that rotation; ``p1 .. p3``
-   start at 0.
+   (:func:`~alignest.instruments.junocam.invert_swath`). For a triplet of
+   distinct stars, ``M = A B^-1`` (``A``: blip directions, ``B``: catalogue
+   directions) is made orthonormal by the paper's construction (Introduction;
+   :func:`alignest.estimation.attitude.three_star_attitude`); of the 20 triplets
+   with the largest ``|det B|`` (from up to 40 stars spread over the swath) the
+   one whose rotation predicts all rows best (median error) is kept, so one
+   misidentified star cannot spoil the start. ``B1`` is that proper rotation;
+   ``p1 .. p3`` start at 0.
 4. **Fit.** Levenberg-Marquardt with analytic Jacobians
    (:func:`alignest.estimation.batch.solve_batch`), wrapped by the outlier rule
    (:func:`alignest.estimation.robust.reject_outliers`), minimising the sum of
@@ -82,6 +83,7 @@ from ..errors import (
     InputError,
     InsufficientDataError,
 )
+from ..estimation.attitude import three_star_attitude
 from ..estimation.observability import ObservabilityReport, observability_report
 from ..estimation.problem import MeasurementProblem
 from ..estimation.result import EstimationResult
@@ -577,12 +579,18 @@ def three_star_start(xy: np.ndarray, subframe: np.ndarray, v: np.ndarray, star_k
         order = pool[np.argsort(xy[pool, 1], kind="stable")]
         pool = order[np.unique(np.linspace(0, order.size - 1, _START_POOL).round().astype(int))]
     trip = np.array(list(itertools.combinations(pool.tolist(), 3)), dtype=np.intp)
-    vol = np.abs(np.linalg.det(np.stack([v[trip[:, 0]], v[trip[:, 1]], v[trip[:, 2]]], -1)))
-    best_order = np.argsort(-vol, kind="stable")[:_START_TRIPLETS]
     a_all = inv.directions
+    det_b = np.linalg.det(v[trip])
+    det_a = np.linalg.det(a_all[trip])
+    # the construction needs independent directions of the same handedness in both frames
+    ok = (np.abs(det_b) > 1e-6) & (np.abs(det_a) > 1e-6) & (np.sign(det_a) == np.sign(det_b))
+    if not np.any(ok):
+        raise InsufficientDataError("no three identified stars span the sky well enough for "
+                                    "the start attitude")
+    trip = trip[ok][np.argsort(-np.abs(det_b[ok]), kind="stable")[:_START_TRIPLETS]]
+    rots = three_star_attitude(v[trip], a_all[trip])  # (n_triplets, 3, 3), the paper's method
     best = None
-    for t in trip[best_order]:
-        rot = nearest_rotation(a_all[t].T @ np.linalg.inv(v[t].T))
+    for t, rot in zip(trip, rots, strict=True):
         pred = JunoCamModel(config, subframe, rot).evaluate(v, p, jacobians=False,
                                                            on_invalid="mask").y
         err = np.linalg.norm(pred - xy, axis=1)
@@ -591,8 +599,8 @@ def three_star_start(xy: np.ndarray, subframe: np.ndarray, v: np.ndarray, star_k
             best = (med, rot, t)
     med, rot, t = best
     stars = tuple(labels[i] for i in t)
-    desc = (f"three-star start from {', '.join(stars)}: nearest proper rotation to A B^-1 "
-            f"with the [initial] intrinsics; median error of all rows {med:.2f} px")
+    desc = (f"three-star start from {', '.join(stars)}: A B^-1 made orthonormal (Eichstaedt's "
+            f"construction) with the [initial] intrinsics; median error of all rows {med:.2f} px")
     return rot, StartAttitude("three-star", stars, med, desc)
 
 
