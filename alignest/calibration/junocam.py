@@ -94,7 +94,7 @@ from ..instruments.junocam import (
     seam_neighbours,
 )
 from ..params import Layout
-from ..stars.catalog import Catalog, normalize_identifier
+from ..stars.catalog import Catalog, julian_year, normalize_identifier
 from ..stars.defects import DEFECT_A, replica_unit_vectors
 from ..stars.identify import match_points
 from ..stars.readers import load_catalog
@@ -857,6 +857,7 @@ def calibrate_junocam(
     fix: Mapping[str, float] | None = None,
     free: Iterable[str] = (),
     replica: bool = False,
+    defects: Iterable[str] = (),
     reject_k: float | None = 3.0,
     seam_margin_px: float | None = None,
     match_radius_px: float | None = None,
@@ -881,7 +882,14 @@ def calibrate_junocam(
     free : iterable of str
         Parameters estimated besides the default ``p1 .. p7, K1``.
     replica : bool
-        Reproduce the paper's setup, defects included (needs ``settings.replica``).
+        Reproduce the paper's setup (needs ``settings.replica``): both defects, the
+        paper's discard set, no rejection, ``floor(y / 128)`` subframes.
+    defects : iterable of {"a", "b"}
+        For studies of the paper's defects in an otherwise corrected calibration
+        (outlier rule, seam rule): ``"a"`` uses the paper's defective catalogue
+        directions (:func:`~alignest.stars.defects.replica_unit_vectors`; ``epoch``
+        is then not used), ``"b"`` the printed ``[replica] B1`` instead of the
+        three-star start. ``replica=True`` implies both.
     reject_k : float or None
         Outlier rule factor ``k`` (default 3); None disables rejection. Ignored in
         replica mode (the paper's discard set is used).
@@ -908,31 +916,34 @@ def calibrate_junocam(
     config = settings.config
     cat = load_catalog(catalog)
     mode: Mode = "replica" if replica else "corrected"
-    if replica:
-        if settings.replica is None:
-            raise InputError(
-                f"--replica-paper needs a [replica] section with the paper's B1 in the settings "
-                f"({settings.describe()})")
+    chosen = {"a", "b"} if replica else set(defects)
+    unknown = chosen - {"a", "b"}
+    if unknown:
+        raise InputError(f"unknown defect(s) {sorted(unknown)}: the paper's are 'a' and 'b'")
+    if ("b" in chosen or replica) and settings.replica is None:
+        raise InputError(
+            f"--replica-paper needs a [replica] section with the paper's B1 in the settings "
+            f"({settings.describe()})")
+    applied = tuple(label for key, label in (("a", DEFECT_A), ("b", DEFECT_B)) if key in chosen)
+    if "a" in chosen:
         ep = None
-        defects = (DEFECT_A, DEFECT_B)
 
         def directions(c: Catalog, idx):
             return replica_unit_vectors(c, idx)
-        reject_k = None
-        seam_margin = 0.0
     else:
         ep_raw = epoch if epoch is not None else settings.epoch
         if ep_raw is None:
             raise InputError(
                 "no observation epoch: give --epoch DATE or [observation] epoch in the settings "
                 f"({settings.describe()}); catalogue positions need it for proper motion")
-        from ..stars.catalog import julian_year
-
         ep = julian_year(ep_raw)
-        defects = ()
 
         def directions(c: Catalog, idx):
             return c.unit_vectors(ep, indices=idx)
+    if replica:
+        reject_k = None
+        seam_margin = 0.0
+    else:
         seam_margin = settings.seam_margin_px if seam_margin_px is None else float(seam_margin_px)
     if reject_k is not None and not (np.isfinite(reject_k) and reject_k > 0):
         raise InputError(f"the outlier factor k must be a positive number, got {reject_k!r}")
@@ -986,7 +997,7 @@ def calibrate_junocam(
             "fix the attitude")
 
     # -- start attitude -------------------------------------------------------------------
-    if replica:
+    if "b" in chosen:
         B1 = np.array(settings.replica.B1, dtype=float)
         start = StartAttitude("replica", (), np.nan,
                               "B1 = the paper's printed rotation of frame 0 ([replica] B1), "
@@ -1084,7 +1095,7 @@ def calibrate_junocam(
         n_discarded=int(len(residuals) - n_used), residuals=tuple(residuals),
         observability=report, observability_words=tuple(words), seam_choices=seam_choices,
         identifications=tuple(idents), exclusions=tuple(exclusions), start=start,
-        catalog_name=cat.name, epoch=ep, defects=defects, sigma_source=sigma_source,
+        catalog_name=cat.name, epoch=ep, defects=applied, sigma_source=sigma_source,
         estimate=result, settings=settings, starlist=starlist)
 
 

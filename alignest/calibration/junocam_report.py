@@ -89,8 +89,12 @@ def format_calibration(cal: JunoCamCalibration, paper: Mapping[str, float] | Non
         out += [f"  * {d}" for d in cal.defects]
         out.append(f"catalog: {cal.catalog_name} at epoch 2000.0, no proper motion")
     else:
-        out.append(f"mode: corrected; catalog {cal.catalog_name} at epoch {cal.epoch:.4f} "
-                   "(proper motion applied)")
+        where = ("epoch 2000.0 with PAPER DEFECT (a)" if cal.epoch is None
+                 else f"epoch {cal.epoch:.4f} (proper motion applied)")
+        out.append(f"mode: corrected; catalog {cal.catalog_name} at {where}")
+        if cal.defects:
+            out.append("  defects deliberately applied (a study of the paper's setup):")
+            out += [f"  * {d}" for d in cal.defects]
     out.append(f"start: {cal.start.description}")
     out.append(f"weights: {cal.sigma_source}")
     est = cal.estimate

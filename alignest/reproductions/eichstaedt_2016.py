@@ -62,9 +62,9 @@ from ..stars.defects import DEFECT_A, replica_unit_vectors
 from ..stars.readers import load_catalog
 from ..stars.starlist import StarList, read_starlist
 
-__all__ = ["RUNS", "RUN_CONFIGURATIONS", "Reproduction", "RunDetails", "reproduce",
-           "format_report", "load_printed", "replica_predictions", "DEFAULT_SCENARIO_DIR",
-           "STARLIST_NAME"]
+__all__ = ["RUNS", "RUN_CONFIGURATIONS", "STUDY", "Reproduction", "RunDetails", "reproduce",
+           "format_report", "load_printed", "replica_predictions", "defect_study",
+           "DEFAULT_SCENARIO_DIR", "STARLIST_NAME"]
 
 RUNS = ("A.1", "A.2", "A.3", "A.4")
 STARLIST_NAME = "JNCE_2014038_00R117_V01"
@@ -79,6 +79,15 @@ RUN_CONFIGURATIONS: dict[str, tuple[dict[str, float], tuple[str, ...]]] = {
     "A.4": ({}, ("K2",)),
 }
 _PAPER_NAMES = ("p4", "p5", "p6", "p7", "K1", "K2")
+
+#: setups of :func:`defect_study`: label -> keyword arguments of ``calibrate_junocam``
+STUDY: dict[str, dict] = {
+    "replica (defects a + b, paper's discards)": {"replica": True},
+    "defect (b) only: printed B1, true catalogue": {"defects": ("b",)},
+    "defect (a) only: misparsed catalogue, proper rotation": {"defects": ("a",)},
+    "true catalogue at 2000.0 without proper motion": {"epoch": 2000.0},
+    "corrected": {},
+}
 
 
 class Reproduction(dict):
@@ -157,6 +166,32 @@ def replica_predictions(printed_run: dict, starlist: StarList, catalog: Catalog,
         v, p, jacobians=False).y
 
 
+def defect_study(starlist: StarList, settings, catalog: Catalog, runs=RUNS,
+                 solver: Callable | None = None) -> list[dict]:
+    """Which defect does what: each run calibrated under the setups of :data:`STUDY`.
+
+    All but the replica use the corrected pipeline (three-star start unless
+    defect (b), the k = 3 outlier rule, the seam rule).
+
+    Returns
+    -------
+    list of dict
+        ``{"run", "setup", "rms_px", "n_used", "n_discarded", "discarded",
+        "values", "sigma"}`` per run and setup.
+    """
+    out = []
+    for run in runs:
+        fix, free = RUN_CONFIGURATIONS[run]
+        for label, kw in STUDY.items():
+            cal = calibrate_junocam(starlist, settings, catalog=catalog, fix=fix, free=free,
+                                    solver=solver, **kw)
+            out.append({"run": run, "setup": label, "rms_px": cal.rms_px, "n_used": cal.n_used,
+                        "n_discarded": cal.n_discarded,
+                        "discarded": [r.star for r in cal.residuals if r.discarded],
+                        "values": dict(cal.values), "sigma": dict(cal.sigma)})
+    return out
+
+
 def _fit_json(cal: JunoCamCalibration) -> dict:
     return {"parameters": cal.parameters_json(), "rms_px": float(cal.rms_px),
             "n_used": int(cal.n_used), "n_discarded": int(cal.n_discarded)}
@@ -164,7 +199,7 @@ def _fit_json(cal: JunoCamCalibration) -> dict:
 
 def reproduce(*, scenario_dir: str | os.PathLike | None = None,
               catalog: str | Catalog = "hipparcos",
-              solver: Callable | None = None) -> Reproduction:
+              solver: Callable | None = None, study: bool = True) -> Reproduction:
     """Reproduce Appendix A: the paper, our replica and the corrected calibration.
 
     Parameters
@@ -176,6 +211,8 @@ def reproduce(*, scenario_dir: str | os.PathLike | None = None,
         Catalog for both modes (default Hipparcos).
     solver : callable, optional
         Passed to :func:`~alignest.calibration.junocam.calibrate_junocam`.
+    study : bool
+        Also run :func:`defect_study` (in ``details["study"]``, not in the JSON).
 
     Returns
     -------
@@ -216,6 +253,8 @@ def reproduce(*, scenario_dir: str | os.PathLike | None = None,
         }
         details[run] = RunDetails(printed=pr, prediction_error_px=perr, replica=rep,
                                   corrected=cor)
+    if study:
+        details["study"] = defect_study(starlist, settings, cat, solver=solver)
     out = Reproduction({"runs": runs})
     out.details = details
     return out
@@ -234,6 +273,7 @@ def format_report(result: dict) -> str:
     in the paper's layout.
     """
     details = getattr(result, "details", {}) or {}
+    study = details.get("study")
     out = ["Eichstaedt (2016), Appendix A: image JNCE_2014038_00R117_V01",
            "replica: the paper's setup with its defects modelled;",
            f"  {DEFECT_A}",
@@ -281,4 +321,13 @@ def format_report(result: dict) -> str:
             out.append("corrected samples (paper layout):")
             out.append(format_samples(cor))
         out.append("")
+    if study:
+        out.append("Which defect does what (each run under five setups):")
+        out.append(f"{'run':<4} {'setup':<54} {'RMS px':>8} {'used':>4} {'p4':>13} {'p5':>9} "
+                   f"{'p6':>8} {'p7':>8} {'K1':>11}")
+        for row in study:
+            v = row["values"]
+            out.append(f"{row['run']:<4} {row['setup']:<54} {row['rms_px']:8.4f} "
+                       f"{row['n_used']:>4} {v['p4']:13.9f} {v['p5']:9.3f} {v['p6']:8.3f} "
+                       f"{v['p7']:8.3f} {v['K1']:11.4e}")
     return "\n".join(out)
