@@ -56,6 +56,7 @@ from ..calibration.junocam import PARAM_NAMES, JunoCamCalibration, calibrate_jun
 from ..calibration.junocam_report import format_parameters, format_samples
 from ..calibration.junocam_settings import load_settings
 from ..errors import InputError
+from ..export.spice import junocam_params_from_ik
 from ..instruments.junocam import JunoCamModel, subframe_of
 from ..stars.catalog import Catalog
 from ..stars.defects import DEFECT_A, replica_unit_vectors
@@ -64,7 +65,8 @@ from ..stars.starlist import StarList, read_starlist
 
 __all__ = ["RUNS", "RUN_CONFIGURATIONS", "STUDY", "Reproduction", "RunDetails", "reproduce",
            "format_report", "load_printed", "replica_predictions", "defect_study",
-           "DEFAULT_SCENARIO_DIR", "STARLIST_NAME"]
+           "naif_parameters", "naif_comparison", "NAIF_V03_RED", "DEFAULT_SCENARIO_DIR",
+           "STARLIST_NAME"]
 
 RUNS = ("A.1", "A.2", "A.3", "A.4")
 STARLIST_NAME = "JNCE_2014038_00R117_V01"
@@ -79,6 +81,17 @@ RUN_CONFIGURATIONS: dict[str, tuple[dict[str, float], tuple[str, ...]]] = {
     "A.4": ({}, ("K2",)),
 }
 _PAPER_NAMES = ("p4", "p5", "p6", "p7", "K1", "K2")
+
+#: NAIF's JunoCam instrument kernel juno_junocam_v03.ti, red filter (-61503): the values
+#: quoted in issue 5 and in docs/exports.md (DISTORTION_Y from public transcriptions)
+NAIF_V03_RED: dict[str, float] = {
+    "INS-61503_FOCAL_LENGTH": 10.95637,             # mm
+    "INS-61503_PIXEL_SIZE": 0.0074,                 # mm
+    "INS-61503_DISTORTION_K1": -5.9624209455667325e-08,  # px^-2
+    "INS-61503_DISTORTION_K2": 2.7381910042256151e-14,   # px^-4
+    "INS-61503_DISTORTION_X": 814.21,               # px
+    "INS-61503_DISTORTION_Y": -151.52,              # px, relative to the red framelet
+}
 
 #: setups of :func:`defect_study`: label -> keyword arguments of ``calibrate_junocam``
 STUDY: dict[str, dict] = {
@@ -192,6 +205,42 @@ def defect_study(starlist: StarList, settings, catalog: Catalog, runs=RUNS,
     return out
 
 
+def naif_parameters(settings=None) -> dict[str, float]:
+    """NAIF v03's red-filter camera model as Eichstädt's ``p5, p6, p7, K1, K2``.
+
+    Converted by :func:`alignest.export.spice.junocam_params_from_ik` (TDI shift
+    folded into the centre, as the export writes it): ``p5 = 1480.59`` px,
+    ``p6 = 814.21`` px, ``p7 = 625.02`` px for the red readout region.
+    """
+    config = None if settings is None else settings.config
+    return junocam_params_from_ik(NAIF_V03_RED, filter="RED", config=config)
+
+
+def naif_comparison(starlist: StarList, settings, catalog: Catalog,
+                    solver: Callable | None = None) -> list[dict]:
+    """How well NAIF's camera model fits this swath (corrected pipeline).
+
+    Two calibrations with NAIF's intrinsics held fixed (only the attitude
+    ``p1 .. p3`` and the spin ``p4`` estimated): all of ``p5, p6, p7, K1, K2``
+    fixed, and ``p7`` free.
+
+    Returns
+    -------
+    list of dict
+        ``{"setup", "rms_px", "n_used", "values", "sigma"}``.
+    """
+    naif = naif_parameters(settings)
+    out = []
+    for label, names in (("NAIF v03 intrinsics fixed (p5, p6, p7, K1, K2)",
+                          ("p5", "p6", "p7", "K1", "K2")),
+                         ("NAIF v03 p5, p6, K1, K2 fixed, p7 free", ("p5", "p6", "K1", "K2"))):
+        cal = calibrate_junocam(starlist, settings, catalog=catalog,
+                                fix={n: naif[n] for n in names}, solver=solver)
+        out.append({"setup": label, "rms_px": cal.rms_px, "n_used": cal.n_used,
+                    "values": dict(cal.values), "sigma": dict(cal.sigma)})
+    return out
+
+
 def _fit_json(cal: JunoCamCalibration) -> dict:
     return {"parameters": cal.parameters_json(), "rms_px": float(cal.rms_px),
             "n_used": int(cal.n_used), "n_discarded": int(cal.n_discarded)}
@@ -212,7 +261,8 @@ def reproduce(*, scenario_dir: str | os.PathLike | None = None,
     solver : callable, optional
         Passed to :func:`~alignest.calibration.junocam.calibrate_junocam`.
     study : bool
-        Also run :func:`defect_study` (in ``details["study"]``, not in the JSON).
+        Also run :func:`defect_study` and :func:`naif_comparison` (in
+        ``details["study"]`` and ``details["naif"]``, not in the JSON).
 
     Returns
     -------
@@ -255,6 +305,7 @@ def reproduce(*, scenario_dir: str | os.PathLike | None = None,
                                   corrected=cor)
     if study:
         details["study"] = defect_study(starlist, settings, cat, solver=solver)
+        details["naif"] = naif_comparison(starlist, settings, cat, solver=solver)
     out = Reproduction({"runs": runs})
     out.details = details
     return out
@@ -330,4 +381,16 @@ def format_report(result: dict) -> str:
             out.append(f"{row['run']:<4} {row['setup']:<54} {row['rms_px']:8.4f} "
                        f"{row['n_used']:>4} {v['p4']:13.9f} {v['p5']:9.3f} {v['p6']:8.3f} "
                        f"{v['p7']:8.3f} {v['K1']:11.4e}")
+    naif = details.get("naif")
+    if naif:
+        p = naif_parameters()
+        out.append("")
+        out.append("NAIF juno_junocam_v03.ti (red) as p5, p6, p7, K1, K2: "
+                   + ", ".join(f"{k} = {v:.6g}" for k, v in p.items()))
+        for row in naif:
+            v, sg = row["values"], row["sigma"]
+            p7 = (f"p7 = {v['p7']:.2f} +- {sg['p7']:.2g}" if sg["p7"] is not None
+                  else f"p7 = {v['p7']:.2f} (fixed)")
+            out.append(f"  {row['setup']}: RMS {row['rms_px']:.4f} px over {row['n_used']} "
+                       f"stars, p4 = {v['p4']:.9f}, {p7}")
     return "\n".join(out)
