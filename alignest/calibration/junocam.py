@@ -120,7 +120,9 @@ __all__ = [
 ]
 
 Mode = Literal["corrected", "replica"]
-Solver = Callable[[MeasurementProblem], EstimationResult]
+#: ``solver(problem, **kwargs) -> EstimationResult``; the outlier rule passes
+#: ``initial_global``/``initial_frame`` (warm start)
+Solver = Callable[..., EstimationResult]
 
 PARAM_NAMES = ("p1", "p2", "p3", "p4", "p5", "p6", "p7", "K1", "K2")
 DEFAULT_FREE = ("p1", "p2", "p3", "p4", "p5", "p6", "p7", "K1")
@@ -481,19 +483,21 @@ def build_layout(initial: Mapping[str, float], *, fix: Mapping[str, float] | Non
 def _default_solver() -> Solver:
     from ..estimation.batch import solve_batch
 
-    def solve(problem: MeasurementProblem) -> EstimationResult:
-        return solve_batch(problem, method="levenberg-marquardt")
+    def solve(problem: MeasurementProblem, **kwargs) -> EstimationResult:
+        return solve_batch(problem, method="levenberg-marquardt", **kwargs)
 
     return solve
 
 
 def _reject(solver: Solver, problem: MeasurementProblem, k: float | None,
             min_rows: int) -> EstimationResult:
+    """Solve, with the outlier rule when ``k`` is given (never below ``min_rows`` rows)."""
     if k is None:
         return solver(problem)
     from ..estimation.robust import reject_outliers
 
-    return reject_outliers(solver, problem, k=k, min_rows=min_rows)
+    return reject_outliers(solver, problem, k=k,
+                           max_rejections=max(problem.n_rows - min_rows, 0))
 
 
 def _row_where(starlist: StarList, i: int) -> str:
@@ -640,7 +644,7 @@ def _fit_once(rows: _Rows, layout: Layout, config, B1, solver: Solver, reject_k:
             "as free parameters are needed (fix some with --fix NAME=VALUE)")
     problem = _problem(rows, sel, layout, config, B1)
     try:
-        result = _reject(solver, problem, reject_k, max(n_free, 3))
+        result = _reject(solver, problem, reject_k, n_free)
     except BehindSensorError as exc:
         raise ConvergenceError(
             "during the fit a star moved behind the camera (z >= 0): the start is too far "
@@ -896,7 +900,8 @@ def calibrate_junocam(
     seam_margin_px, match_radius_px : float, optional
         Override the settings.
     solver : callable, optional
-        ``problem -> EstimationResult``; default Levenberg-Marquardt of
+        ``solver(problem, **kwargs) -> EstimationResult`` (the outlier rule passes
+        warm-start values as keywords); default Levenberg-Marquardt of
         :func:`alignest.estimation.batch.solve_batch`.
 
     Returns
