@@ -241,13 +241,34 @@ class JunoCamModel(Transform):
     -----
     Input: J2000 unit vector (3,); output: swath pixel (2,), px; parameters
     ``config.param_names`` (``p1 .. p7, K1, K2`` by default). Evaluation is
-    :func:`junocam_chain` with the same arguments.
+    :func:`junocam_chain` with the same arguments, except for two closed-form
+    paths used when every row shares one parameter vector (the case of a
+    calibration) with the Brown-Conrady distortion: values only, and values with
+    the parameter Jacobian (``dy_dx`` not needed, as in
+    ``MeasurementProblem.linearize``). With ``R0 = B4 B3 B2 B1``, the camera
+    vector ``c = B5(s p4) R0 v`` (eqs 51-73), ``X = -c_x / c_z``,
+    ``Y = -c_y / c_z`` (eq 78), ``rho = p5^2 (X^2 + Y^2)`` and
+    ``f = 1 + K1 rho + K2 rho^2`` (eq 87, Brown form):
+
+        y = (p6 + p5 f X,  p7 + p5 f Y + 128 s - 306 + (1 - w)/2)
+
+        dy/dp5 = (f + 2 rho f') (X, Y),   dy/dK1 = p5 rho (X, Y),
+        dy/dK2 = p5 rho^2 (X, Y),         dy/dp6 = (1, 0), dy/dp7 = (0, 1),
+        dy/dq  = A (dX/dq, dY/dq)  for q = p1 .. p4,
+        A = p5 (f I + 2 p5^2 f' (X, Y)(X, Y)^T),   f' = K1 + 2 K2 rho,
+        dX/dq = -(dc_x/dq + X dc_z/dq) / c_z   (and Y with c_y),
+
+    with ``dc/dp_k = B5 (dR0/dp_k) v`` for ``k = 1, 2, 3`` and
+    ``dc/dp4 = s (0, -c_z, c_y)``. They give the chain's values to rounding (tested);
+    rows behind the camera, per-row parameters, the Taylor form and second
+    derivatives take the general chain.
     """
 
     n_in = 3
     n_out = 2
     supports_second = True
     default_name = "junocam"
+    rows_reshapable = False  # the subframes are per row
 
     def __init__(self, config: JunoCamConfig | None = None, subframe=0, B1=None):
         self.config = JunoCamConfig() if config is None else config
@@ -257,6 +278,10 @@ class JunoCamModel(Transform):
         self.B1.setflags(write=False)
         self.chain = junocam_chain(self.config, self.subframe, self.B1)
         self.param_names = self.chain.param_names
+        self._closed_form = self.config.distortion == "brown"
+        c = self.config
+        self._y_offset = (c.framelet_lines * self.subframe.astype(float) - c.readout_start_line
+                          + TDIShift(c.tdi_steps).shift)
 
     def select_rows(self, rows) -> JunoCamModel:
         """The model for the rows ``rows`` (indices into ``subframe``)."""
@@ -269,7 +294,92 @@ class JunoCamModel(Transform):
         """The same camera and ``B1`` with other subframes."""
         return JunoCamModel(self.config, subframe, self.B1)
 
+    # -- closed-form first-order paths --------------------------------------------------
+    def _shared_params(self, x: np.ndarray, p: np.ndarray) -> np.ndarray | None:
+        """The one parameter vector of all rows, or None if the closed form does not apply."""
+        if not self._closed_form or x.ndim != 2 or self.subframe.ndim > 1:
+            return None
+        if self.subframe.ndim == 1 and self.subframe.shape[0] != x.shape[0]:
+            return None
+        if p.ndim == 1:
+            return p
+        if p.ndim == 2 and p.shape[0] in (1, x.shape[0]):
+            if p.shape[0] == 1 or p.strides[0] == 0 or np.all(p == p[0]):
+                return p[0]
+        return None
+
+    def _closed(self, x: np.ndarray, p: np.ndarray, jacobian: bool) -> Evaluation | None:
+        q = self._shared_params(x, p)
+        if q is None:
+            return None
+        p1, p2, p3, p4, p5, p6, p7 = (float(t) for t in q[:7])
+        K1 = float(q[7])
+        K2 = float(q[8]) if len(q) > 8 else 0.0
+        b2 = elementary_matrix("z", p1)
+        b3 = elementary_matrix("y", p2)
+        b4 = elementary_matrix("x", p3)
+        b32 = b3 @ b2
+        if jacobian:
+            m = np.stack([b4 @ b32,
+                          b4 @ b3 @ elementary_matrix("z", p1, 1),
+                          b4 @ elementary_matrix("y", p2, 1) @ b2,
+                          elementary_matrix("x", p3, 1) @ b32]) @ self.B1
+            u = np.einsum("kij,nj->kin", m, x)  # (4, 3, n): R0 v and dR0/dp_k v
+        else:
+            u = ((b4 @ b32 @ self.B1) @ x.T)[None]
+        a = self.subframe * p4
+        ca, sa = np.cos(a), np.sin(a)
+        cx = u[:, 0]
+        cy = ca * u[:, 1] - sa * u[:, 2]
+        cz = sa * u[:, 1] + ca * u[:, 2]
+        z = cz[0]
+        if not np.all(z < 0.0):
+            return None  # the general path raises or masks, naming the rows
+        w = -1.0 / z
+        X = cx[0] * w
+        Y = cy[0] * w
+        rho = p5 * p5 * (X * X + Y * Y)
+        f = 1.0 + rho * (K1 + K2 * rho)
+        y = np.empty((x.shape[0], 2))
+        y[:, 0] = p6 + p5 * f * X
+        y[:, 1] = p7 + p5 * f * Y + self._y_offset
+        if not jacobian:
+            return Evaluation(y=y)
+        fp = K1 + 2.0 * K2 * rho
+        g = 2.0 * p5 * p5 * fp
+        s = self.subframe
+        dX = np.empty((4, x.shape[0]))
+        dY = np.empty((4, x.shape[0]))
+        dX[:3] = w * (cx[1:] + X * cz[1:])
+        dY[:3] = w * (cy[1:] + Y * cz[1:])
+        dX[3] = w * X * s * cy[0]  # dc/dp4 = s (0, -c_z, c_y)
+        dY[3] = w * s * (Y * cy[0] - cz[0])
+        a11 = p5 * (f + g * X * X)
+        a12 = p5 * g * X * Y
+        a22 = p5 * (f + g * Y * Y)
+        jac = np.zeros((x.shape[0], 2, self.n_params))
+        jac[:, 0, :4] = (a11 * dX + a12 * dY).T
+        jac[:, 1, :4] = (a12 * dX + a22 * dY).T
+        h = f + 2.0 * rho * fp
+        jac[:, 0, 4] = X * h
+        jac[:, 1, 4] = Y * h
+        jac[:, 0, 5] = 1.0
+        jac[:, 1, 6] = 1.0
+        jac[:, 0, 7] = p5 * rho * X
+        jac[:, 1, 7] = p5 * rho * Y
+        if self.n_params > 8:
+            jac[:, 0, 8] = p5 * rho * rho * X
+            jac[:, 1, 8] = p5 * rho * rho * Y
+        return Evaluation(y=y, dy_dx=None, dy_dp=jac)
+
+    def _evaluate_parameter_jacobian(self, x, p, on_invalid) -> Evaluation | None:
+        return self._closed(x, p, jacobian=True)
+
     def _evaluate(self, x, p, jacobians, second, on_invalid) -> Evaluation:
+        if not jacobians and not second:
+            ev = self._closed(x, p, jacobian=False)
+            if ev is not None:
+                return ev
         return self.chain._evaluate(x, p, jacobians, second, on_invalid)
 
     def __repr__(self) -> str:

@@ -45,7 +45,7 @@ def test_model_equals_the_chain_and_select_rows_restricts_the_subframes():
     rows = np.array([3, 7, 11])
     sub = m.select_rows(rows)
     np.testing.assert_array_equal(sub.subframe, s[rows])
-    np.testing.assert_array_equal(sub(v[rows], P), ev.y[rows])
+    np.testing.assert_allclose(sub(v[rows], P), ev.y[rows], rtol=0, atol=1e-9)
     assert not m.subframe.flags.writeable and not m.B1.flags.writeable
 
 
@@ -81,3 +81,65 @@ def test_seam_neighbours():
         seam_neighbours(y, 128, 40, margin_px=-1)
     with pytest.raises(InputError, match="below the swath"):
         seam_neighbours([-1.0], 128, 40)
+
+
+@pytest.mark.parametrize("k2", [True, False])
+@pytest.mark.parametrize("b1", [B1, np.eye(3)])
+def test_closed_form_paths_equal_the_chain(k2, b1):
+    """Values-only and parameter-Jacobian paths (closed form) against the general chain."""
+    v, s = _rows(40, seed=3)
+    if b1 is not B1:  # directions in view of an identity B1
+        from alignest.instruments.junocam import swath_to_direction
+
+        cfg = JunoCamConfig()
+        xy = np.column_stack([np.linspace(20, 1620, 40), 128 * s + np.linspace(5, 120, 40)])
+        v = swath_to_direction(xy, P, cfg, b1, subframe=s)
+    cfg = JunoCamConfig(k2=k2)
+    p = P if k2 else P[:8]
+    m = JunoCamModel(cfg, s, b1)
+    ref = m.chain.evaluate(v, p)  # general path (dy_dx too)
+    fast = m.evaluate(v, p, input_jacobian=False)
+    assert fast.dy_dx is None  # the closed form was used
+    np.testing.assert_allclose(fast.y, ref.y, rtol=0, atol=1e-9)
+    scale = np.max(np.abs(ref.dy_dp), axis=(0, 1))
+    np.testing.assert_allclose(fast.dy_dp / scale, ref.dy_dp / scale, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(m(v, p), ref.y, rtol=0, atol=1e-9)
+    # per-row parameter vectors (all equal, as MeasurementProblem gives them)
+    rows_p = np.broadcast_to(p, (len(v), len(p)))
+    np.testing.assert_allclose(m.evaluate(v, rows_p, input_jacobian=False).dy_dp, fast.dy_dp,
+                               rtol=0, atol=0)
+
+
+def test_closed_form_derivatives_match_central_differences():
+    from alignest.testing import numerical_jacobian
+
+    v, s = _rows(12, seed=5)
+    m = JunoCamModel(JunoCamConfig(), s, B1)
+    scale = np.array([1e-3, 1e-3, 1e-3, 1e-4, 1.0, 1.0, 1.0, 1e-8, 1e-14])
+    fast = m.evaluate(v, P, input_jacobian=False).dy_dp * scale
+    num = numerical_jacobian(lambda q: m.evaluate(v, P + q * scale, jacobians=False).y,
+                             np.zeros(9), step=np.full(9, 0.1))
+    np.testing.assert_allclose(fast, num, rtol=0, atol=1e-6 * np.abs(fast).max())
+
+
+def test_general_path_where_the_closed_form_does_not_apply():
+    v, s = _rows(10, seed=7)
+    m = JunoCamModel(JunoCamConfig(), s, B1)
+    # different parameters per row: the chain
+    p = np.tile(P, (10, 1))
+    p[3, 4] += 1.0
+    ev = m.evaluate(v, p, input_jacobian=False)
+    assert ev.dy_dx is not None
+    # a star behind the camera: the chain's error naming the point, or its mask
+    from alignest.errors import BehindSensorError
+
+    v2 = v.copy()
+    v2[4] = -v2[4]
+    with pytest.raises(BehindSensorError, match=r"point \(4,\)"):
+        m.evaluate(v2, P, jacobians=False)
+    masked = m.evaluate(v2, P, jacobians=False, on_invalid="mask")
+    assert masked.valid.tolist() == [i != 4 for i in range(10)]
+    # the Taylor form has no closed form
+    mt = JunoCamModel(JunoCamConfig(distortion="taylor", taylor_powers=(1, 2)), s, B1)
+    pt = np.r_[P[:7], 1e-6, -3e-8]
+    assert mt.evaluate(v, pt, input_jacobian=False).dy_dx is not None
