@@ -1,0 +1,95 @@
+"""Eichstaedt (2016) Appendix A: refit in replica mode, the corrected runs, the JSON object.
+
+Acceptance (issue 5, item 5): refitting in replica mode with the paper's discard set
+reproduces each run's printed p4 within 1e-7 rad, p5, p6, p7 within 0.05 px, K1 and K2
+within 0.5 %, and the RMS within 0.002 px.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from alignest.reproductions.eichstaedt_2016 import RUNS, format_report, reproduce
+
+TOL = {"p4": 1e-7, "p5": 0.05, "p6": 0.05, "p7": 0.05}
+PARAMS = ("p1", "p2", "p3", "p4", "p5", "p6", "p7", "K1", "K2")
+
+
+@pytest.fixture(scope="module")
+def result():
+    return reproduce()
+
+
+@pytest.mark.parametrize("run", RUNS)
+def test_replica_refit_reproduces_the_printed_parameters(result, run):
+    entry = result["runs"][run]
+    paper, fit = entry["paper"], entry["replica"]["fit"]
+    for name, tol in TOL.items():
+        assert abs(fit["parameters"][name]["value"] - paper["parameters"][name]) <= tol, name
+    for name in ("K1", "K2"):
+        ours, theirs = fit["parameters"][name]["value"], paper["parameters"][name]
+        if theirs == 0.0:
+            assert ours == 0.0 and fit["parameters"][name]["fixed"]
+        else:
+            assert abs(ours / theirs - 1.0) <= 0.005, name
+    assert abs(fit["rms_px"] - paper["rms_px"]) <= 0.002
+    assert (fit["n_used"], fit["n_discarded"]) == (paper["n_used"], paper["n_discarded"]) \
+        == (68, 10)
+    pred = entry["replica"]["prediction_residual_px"]
+    assert pred["median"] <= 0.01 and pred["max"] <= 0.05
+    # the refitted frame-0 matrix is the printed one (B1 = A.1's, rotated by p1..p3)
+    cal = result.details[run].replica
+    np.testing.assert_allclose(cal.R0, np.array(result.details[run].printed["R"]), atol=2e-5)
+
+
+def test_run_configurations_fix_and_free_what_the_paper_did(result):
+    for run in RUNS:
+        for label, fit in (("replica", result["runs"][run]["replica"]["fit"]),
+                           ("corrected", result["runs"][run]["corrected"])):
+            fixed = {n for n, p in fit["parameters"].items() if p["fixed"]}
+            expect = {"A.1": {"p7", "K2"}, "A.2": {"p7"}, "A.3": {"K2"}, "A.4": set()}[run]
+            assert fixed == expect, (run, label)
+
+
+def test_corrected_runs(result):
+    for run in RUNS:
+        cor, paper = result["runs"][run]["corrected"], result["runs"][run]["paper"]
+        assert cor["rms_px"] < 0.95 < 3.4 < paper["rms_px"]
+        assert (cor["n_used"], cor["n_discarded"]) == (76, 2)
+        p = cor["parameters"]
+        # the optical centre x and the focal length agree with the NAIF kernel's within px
+        assert abs(p["p6"]["value"] - 814.21) < 3.0
+        assert abs(p["p5"]["value"] - 10.95637 / 0.0074) < 6.0
+        if not p["p7"]["fixed"]:
+            assert abs(p["p7"]["value"] - 600.0) < 3 * p["p7"]["sigma"]
+    k2 = result["runs"]["A.2"]["corrected"]["parameters"]
+    assert k2["K1"]["value"] == pytest.approx(-5.96e-8, rel=0.05)  # NAIF: -5.9624e-8
+    assert k2["K2"]["value"] == pytest.approx(2.74e-14, rel=0.3)  # NAIF: 2.7382e-14
+
+
+def test_json_object_has_exactly_the_issue_keys(result):
+    obj = json.loads(json.dumps(result))
+    assert set(obj) == {"runs"} and list(obj["runs"]) == list(RUNS)
+    fit_keys = {"parameters", "rms_px", "n_used", "n_discarded"}
+    for entry in obj["runs"].values():
+        assert set(entry) == {"paper", "replica", "corrected"}
+        assert set(entry["paper"]) == fit_keys
+        assert set(entry["paper"]["parameters"]) == {"p4", "p5", "p6", "p7", "K1", "K2"}
+        assert all(isinstance(v, float) for v in entry["paper"]["parameters"].values())
+        assert set(entry["replica"]) == {"prediction_residual_px", "fit"}
+        assert set(entry["replica"]["prediction_residual_px"]) == {"median", "max"}
+        for fit in (entry["replica"]["fit"], entry["corrected"]):
+            assert set(fit) == fit_keys and set(fit["parameters"]) == set(PARAMS)
+            for p in fit["parameters"].values():
+                assert set(p) == {"value", "sigma", "fixed"}
+
+
+def test_format_report_from_the_result_and_from_plain_json(result):
+    text = format_report(result)
+    assert "PAPER DEFECT (a)" in text and "PAPER DEFECT (b)" in text
+    for run in RUNS:
+        assert f"Run {run}" in text
+    assert "Assigned Blip Pos" in text and "corrected: discarded HR 4846 (line 54" in text
+    plain = format_report(json.loads(json.dumps(result)))
+    assert "Run A.4" in plain and "replica fit: RMS" in plain
