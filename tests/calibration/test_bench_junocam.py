@@ -1,0 +1,19 @@
+"""benchmarks/bench_junocam.py runs and ends with its JSON line."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_junocam.py"
+
+
+def test_benchmark_json_line():
+    out = subprocess.run([sys.executable, str(BENCH), "--quick", "--json"], capture_output=True,
+                         text=True, check=True, timeout=120).stdout
+    obj = json.loads(out.strip().splitlines()[-1])
+    assert set(obj) == {"benchmark", "ours_s", "scipy_s", "ratio"}
+    assert obj["benchmark"] == "junocam"
+    assert obj["ours_s"] > 0 and obj["scipy_s"] > 0
+    assert abs(obj["ratio"] - obj["scipy_s"] / obj["ours_s"]) < 1e-12
+    assert "same minimum" in out
