@@ -72,7 +72,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -129,9 +129,9 @@ DEFAULT_FREE = ("p1", "p2", "p3", "p4", "p5", "p6", "p7", "K1")
 PARAM_UNITS = {"p1": "rad", "p2": "rad", "p3": "rad", "p4": "rad/subframe", "p5": "px",
                "p6": "px", "p7": "px", "K1": "px^-2", "K2": "px^-4"}
 PARAM_DESCRIPTIONS = {
-    "p1": "rotation about the camera z axis (the optical axis)",
+    "p1": "rotation about the camera z axis, the optical axis",
     "p2": "rotation about the camera y axis",
-    "p3": "rotation about the camera x axis (the spin axis)",
+    "p3": "rotation about the camera x axis, the spin axis",
     "p4": "spin per subframe",
     "p5": "focal length (pinhole scale)",
     "p6": "optical centre x",
@@ -768,8 +768,7 @@ def _identify(starlist: StarList, unidentified: np.ndarray, catalog: Catalog,
             if key in claimed:  # the same star claimed via both seam groups
                 status, star = "conflict", ""
                 prev = claimed[key]
-                out[prev] = Identification(**{**out[prev].__dict__, "status": "conflict",
-                                              "star": ""})
+                out[prev] = replace(out[prev], status="conflict", star="")
             else:
                 claimed[key] = len(out)
         out.append(Identification(
@@ -1066,9 +1065,11 @@ def calibrate_junocam(
     report = observability_report(jw, layout.free_global, rotation_names=("p1", "p2", "p3"))
     sigma = {n: (None if layout.param(n).fixed else report.sigma.get(n)) for n in PARAM_NAMES}
     rejected_reason = {}
+    fitted = np.flatnonzero(~rows.prior_discard)  # rejection rows index these
     for rej in result.rejected:
-        rejected_reason[int(sel_from_rejection(rows, rej))] = (
-            f"outlier: error {rej.error:.3f} px > {rej.threshold:.3f} px ({reject_k:g} x RMS)")
+        rejected_reason[int(fitted[rej.row])] = (
+            f"rejected as an outlier: its error was {rej.error:.3f} px > {reject_k:g} x RMS = "
+            f"{rej.threshold:.3f} px")
     residuals = []
     for k, i in enumerate(rows.rows):
         reason = rows.prior_reason[k] or rejected_reason.get(k, "")
@@ -1102,10 +1103,3 @@ def calibrate_junocam(
         identifications=tuple(idents), exclusions=tuple(exclusions), start=start,
         catalog_name=cat.name, epoch=ep, defects=applied, sigma_source=sigma_source,
         estimate=result, settings=settings, starlist=starlist)
-
-
-def sel_from_rejection(rows: _Rows, rej) -> int:
-    """Index into ``rows`` of a rejection (its row is an index into the fitted rows)."""
-    sel = np.flatnonzero(~rows.prior_discard)
-    return int(sel[rej.row])
-

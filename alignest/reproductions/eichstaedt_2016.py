@@ -364,9 +364,16 @@ def format_report(result: dict) -> str:
         if det is not None:
             cor = det.corrected
             disc = [r for r in cor.residuals if r.discarded]
+            kept = sorted({r.star for r in cor.residuals if not r.discarded},
+                          key=lambda t: int(t.split()[-1]))
             out.append("")
+            out.append(f"corrected: kept {cor.n_used} rows of {len(kept)} stars: "
+                       + ", ".join(kept))
             out.append("corrected: discarded " + (", ".join(
-                f"{r.star} (line {r.line}, {r.error_px:.2f} px)" for r in disc) or "none"))
+                f"{r.star} (line {r.line}, {r.error_px:.2f} px: {r.reason})" for r in disc)
+                or "none"))
+            rep_disc = [r.star for r in det.replica.residuals if r.discarded]
+            out.append("replica: discarded (the paper's set) " + ", ".join(rep_disc))
             out += [f"  * {w}" for w in cor.observability_words]
             out.append("")
             out.append("corrected samples (paper layout):")

@@ -58,7 +58,8 @@ def test_corrected_default_configuration(a3):
     assert (a3.n_used, a3.n_discarded) == (76, 2)
     disc = [(r.star, r.line) for r in a3.residuals if r.discarded]
     assert disc == [("HR 4846", 54), ("HR 6220", 76)]  # the duplicate assignment, and HR 6220
-    assert all("outlier" in r.reason for r in a3.residuals if r.discarded)
+    assert all(r.reason.startswith("rejected as an outlier: its error was")
+               for r in a3.residuals if r.discarded)
     # the optical centre y is consistent with the nominal 600 (the paper found 480)
     assert abs(a3.values["p7"] - 600.0) < 3 * a3.sigma["p7"]
     assert a3.values["p4"] == pytest.approx(-0.077814, abs=2e-5)
@@ -90,7 +91,7 @@ def test_observability_names_p7_against_the_spin_axis_rotation(a3):
     i, j = rep.names.index("p3"), rep.names.index("p7")
     assert abs(rep.correlation[i, j]) > 0.99
     text = " ".join(a3.observability_words)
-    assert "p3 (rotation about the camera x axis (the spin axis)) and p7" in text
+    assert "p3 (rotation about the camera x axis, the spin axis) and p7" in text
     assert "narrow readout strip" in text and "Weakest direction" in text
     weakest = rep.near_null_space[0].combination
     assert set(list(weakest)[:2]) == {"p3", "p7"}
@@ -207,3 +208,18 @@ def test_build_layout():
     assert lay.param("p7").value == 480.0 and lay.param("p1").value == 0.001
     with pytest.raises(InputError, match="no start value for p5"):
         build_layout({"p4": -0.0778, "p6": 814, "p7": 600, "K1": 0, "K2": 0})
+
+
+def test_a_sigma_column_weights_the_blips_and_is_not_rescaled(starlist, settings, a3):
+    sig = np.where(starlist.y > 2560, 2.0, 0.5)
+    sl = _subset(starlist, np.arange(len(starlist)), sigma=sig)
+    cal = calibrate_junocam(sl, settings)
+    assert "sigma column" in cal.sigma_source and "scaled" in a3.sigma_source
+    assert cal.values["p4"] != a3.values["p4"]  # weighted differently
+    # with sigma = the scatter the unscaled covariance reproduces the scaled one
+    s = np.sqrt(sum(r.error_px**2 for r in a3.residuals if not r.discarded)
+                / (2 * a3.n_used - len(a3.free_names)))
+    same = calibrate_junocam(_subset(starlist, np.arange(len(starlist)),
+                                     sigma=np.full(len(starlist), s)), settings)
+    for n in a3.free_names:
+        assert same.sigma[n] == pytest.approx(a3.sigma[n], rel=1e-6)
