@@ -115,6 +115,7 @@ __all__ = [
     "three_star_start",
     "nearest_rotation",
     "build_layout",
+    "resolve_identifiers",
     "explain_observability",
     "DEFECT_B",
 ]
@@ -505,8 +506,17 @@ def _row_where(starlist: StarList, i: int) -> str:
     return f"{starlist.where(i)} ({star})"
 
 
-def _resolve(starlist: StarList, catalog: Catalog) -> tuple[np.ndarray, list[str]]:
-    """Catalog row of every identified star-list row (-1 for unidentified ones)."""
+def resolve_identifiers(starlist: StarList, catalog: Catalog) -> tuple[np.ndarray, list[str]]:
+    """Catalog row of every identified star-list row (-1 for unidentified ones).
+
+    A row's ``star`` identifier is tried first, then the identifiers in its other
+    columns (e.g. ``hip``). Returns the rows and the identifier used for each.
+
+    Raises
+    ------
+    InputError
+        For an identified row that no column resolves, naming file, line and star.
+    """
     n = len(starlist)
     index = np.full(n, -1, dtype=np.intp)
     used_id = [""] * n
@@ -956,7 +966,7 @@ def calibrate_junocam(
         raise InputError(f"the match radius must be >= 0 px, got {radius!r}")
 
     # -- rows -----------------------------------------------------------------------------
-    cat_index, cat_id = _resolve(starlist, cat)
+    cat_index, cat_id = resolve_identifiers(starlist, cat)
     exclusions: list[str] = []
     height = config.swath_height_px
     outside = ((starlist.x < 0) | (starlist.x >= config.width_px) | (starlist.y < 0)

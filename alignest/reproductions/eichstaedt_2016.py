@@ -52,7 +52,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..calibration.junocam import PARAM_NAMES, JunoCamCalibration, calibrate_junocam
+from ..calibration.junocam import (
+    PARAM_NAMES,
+    JunoCamCalibration,
+    calibrate_junocam,
+    resolve_identifiers,
+)
 from ..calibration.junocam_report import format_parameters, format_samples
 from ..calibration.junocam_settings import load_settings
 from ..errors import InputError
@@ -159,7 +164,7 @@ def replica_predictions(printed_run: dict, starlist: StarList, catalog: Catalog,
     starlist : StarList
         The 78 blips (with their ``hip`` identifiers).
     catalog : Catalog
-        Hipparcos.
+        Hipparcos (or the BSC5, whose HR numbers the ``star`` column gives).
     settings : JunoCamSettings, optional
         Camera configuration (default the red readout region).
 
@@ -169,8 +174,7 @@ def replica_predictions(printed_run: dict, starlist: StarList, catalog: Catalog,
         Predicted swath positions, px.
     """
     config = settings.config if settings is not None else JunoCamModel().config
-    idx = catalog.lookup(starlist.extra["hip"]) if "hip" in starlist.extra \
-        else catalog.lookup(starlist.star)
+    idx, _ = resolve_identifiers(starlist, catalog)
     v = replica_unit_vectors(catalog, idx)
     pr = printed_run["parameters"]
     p = np.array([0.0, 0.0, 0.0] + [float(pr[n]) for n in _PAPER_NAMES])

@@ -93,3 +93,20 @@ def test_format_report_from_the_result_and_from_plain_json(result):
     assert "Assigned Blip Pos" in text and "corrected: discarded HR 4846 (line 54" in text
     plain = format_report(json.loads(json.dumps(result)))
     assert "Run A.4" in plain and "replica fit: RMS" in plain
+
+
+def test_with_the_papers_own_catalogue_the_refit_is_closer_still():
+    """BSC5 cross-check: the paper's catalogue (with defect a) refits p4 to ~1e-9 rad."""
+    from .conftest import SHARED
+
+    path = SHARED / "catalogs" / "bsc5.dat"
+    if not path.is_file():
+        pytest.skip(f"reference catalog {path} not present (it is not shipped in the repo)")
+    res = reproduce(catalog=f"bsc5:{path}", study=False)
+    for run in RUNS:
+        entry = res["runs"][run]
+        paper, fit = entry["paper"], entry["replica"]["fit"]
+        assert abs(fit["parameters"]["p4"]["value"] - paper["parameters"]["p4"]) < 5e-9
+        assert abs(fit["rms_px"] - paper["rms_px"]) < 2e-4
+        assert entry["replica"]["prediction_residual_px"]["max"] < 0.02
+        assert entry["corrected"]["rms_px"] < 0.95  # BSC5 at the epoch, proper motion
