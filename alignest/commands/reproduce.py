@@ -1,13 +1,24 @@
 """Reproduce a paper's numerical results and print them beside what the paper states.
 
-Runs the target's scenario (re-using a finished run in the output directory) and
-prints, claim by claim, the paper's statement, what we measured (Monte Carlo
-sample std, ddof = 1) and the analytic prediction (linear covariance
-propagation). Example::
+Targets:
 
-    alignest reproduce shuster-lopes-1994 --experiments 2000
+``shuster-lopes-1994``
+    Runs the paper's Monte Carlo scenario (re-using a finished run in the output
+    directory) and prints, claim by claim, the paper's statement, what we
+    measured (Monte Carlo sample std, ddof = 1) and the analytic prediction
+    (linear covariance propagation)::
 
-Targets are registered in :data:`TARGETS` (one line per target).
+        alignest reproduce shuster-lopes-1994 --experiments 2000
+
+``eichstaedt-2016``
+    Appendix A of Eichstädt (2016), runs A.1-A.4: the printed results, our
+    replica of the paper's setup (its two defects modelled) and the corrected
+    calibration, paper beside ours::
+
+        alignest reproduce eichstaedt-2016 [--json]
+
+Targets are registered in :data:`TARGETS` (Monte Carlo targets) and
+:data:`DIRECT_TARGETS` (targets with their own runner), one line each.
 """
 
 from __future__ import annotations
@@ -119,8 +130,26 @@ TARGETS: dict[str, Target] = {
 }
 
 
+def _eichstaedt_2016(args: argparse.Namespace) -> int:
+    from ..reproductions.eichstaedt_2016 import format_report
+    from ..reproductions.eichstaedt_2016 import reproduce as run_appendix_a
+
+    result = run_appendix_a(study=not args.json)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(format_report(result))
+    return 0
+
+
+#: targets with their own runner (not a Monte Carlo scenario): name -> run(args)
+DIRECT_TARGETS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "eichstaedt-2016": _eichstaedt_2016,
+}
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("target", help=f"what to reproduce: {', '.join(TARGETS)}")
+    p.add_argument("target", help=f"what to reproduce: {', '.join([*TARGETS, *DIRECT_TARGETS])}")
     p.add_argument("--experiments", type=int, default=None,
                    help="number of experiments (default: the scenario's, the paper's number)")
     p.add_argument("--workers", type=int, default=None, help="worker processes")
@@ -145,7 +174,7 @@ def reproduce(target: str, *, experiments: int | None = None, workers: int | Non
     from ..simulation.scenario import load_scenario
 
     if target not in TARGETS:
-        raise InputError(f"unknown target {target!r}; known: {list(TARGETS)}")
+        raise InputError(f"unknown target {target!r}; known: {[*TARGETS, *DIRECT_TARGETS]}")
     tgt = TARGETS[target]
     path = Path(scenario) if scenario else SCENARIO_DIR / tgt.scenario
     scen = load_scenario(path).with_overrides(experiments=experiments)
@@ -156,6 +185,8 @@ def reproduce(target: str, *, experiments: int | None = None, workers: int | Non
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.target in DIRECT_TARGETS:
+        return DIRECT_TARGETS[args.target](args)
     tgt, res, claims = reproduce(args.target, experiments=args.experiments,
                                  workers=args.workers, scenario=args.scenario, out=args.out,
                                  quiet=args.quiet or args.json)
