@@ -1,0 +1,95 @@
+"""Simulate the star list of a framing sensor (star tracker) from known parameters.
+
+Reads a scenario file (schema in docs/star_tracker_calibration.md): the sensor
+(field, magnitude limit, noise, distortion order, optional pixel scale), the
+truth (alignment correction and distortion coefficients) and the frames (given
+or random pointings). Every catalog star brighter than the magnitude limit that
+falls in the field is measured through the exact Shuster & Lopes model, with
+Gaussian noise. Writes the star list (``frame, star, mag, x, y, sigma``), the
+truth beside it (``STARLIST.truth.json``) and, with ``--attitude-out``, each
+frame's a priori attitude (inertial -> sensor) in the attitude-file format of
+``alignest calibrate --attitude-file``.
+
+Example::
+
+    alignest simulate-starlist scenarios/star_tracker.toml --out st.csv \\
+        --attitude-out st_attitude.csv
+    alignest calibrate st.csv --model focal-plane --order 3 --epoch 2025-01-01 \\
+        --attitude known --attitude-file st_attitude.csv --focal-px 2000 --centre 1023.5,1023.5
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+NAME = "simulate-starlist"
+HELP = "simulate a framing sensor's star list (and its attitude file) from a scenario"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", metavar="SCENARIO.toml", help="star-list scenario file")
+    p.add_argument("--out", required=True, type=Path, metavar="STARLIST.csv",
+                   help="star list to write")
+    p.add_argument("--attitude-out", type=Path, metavar="FILE",
+                   help="also write each frame's a priori attitude (inertial -> sensor)")
+    p.add_argument("--attitude-format", choices=("quaternion", "matrix"), default="quaternion",
+                   help="attitude file columns: frame, q1..q4 (scalar last; default) or "
+                        "frame, m11..m33")
+    p.add_argument("--truth-out", type=Path, metavar="FILE",
+                   help="truth file (default: STARLIST.truth.json beside --out)")
+    p.add_argument("--seed", type=int, metavar="S", help="override [scenario] seed")
+    p.add_argument("--catalog", metavar="SPEC",
+                   help="override [observation] catalog (hipparcos | bsc5:PATH | csv:PATH)")
+    p.add_argument("--json", action="store_true", help="print the truth to stdout")
+
+
+def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from ..errors import InputError
+    from ..simulation.star_tracker import load_starlist_scenario, simulate_starlist
+    from ..stars.attitude_file import write_attitude_file
+    from ..stars.starlist import write_starlist
+
+    scen = load_starlist_scenario(args.scenario)
+    if args.seed is not None:
+        if args.seed < 0:
+            raise InputError(f"--seed must be a non-negative integer, got {args.seed}")
+        scen = replace(scen, seed=int(args.seed))
+    sim = simulate_starlist(scen, catalog=args.catalog)
+    out = Path(args.out)
+    truth_path = args.truth_out if args.truth_out is not None else out.with_suffix(
+        ".truth.json")
+    for path in [out, truth_path] + ([args.attitude_out] if args.attitude_out else []):
+        if not Path(path).parent.is_dir():
+            raise InputError(f"cannot write {str(path)!r}: directory "
+                             f"{str(Path(path).parent)!r} does not exist")
+    head = (f"simulated by alignest simulate-starlist from {scen.source} (scenario "
+            f"{scen.name!r}, seed {scen.seed}); catalog {sim.catalog_name} at epoch "
+            f"{sim.epoch:.4f}; units {sim.units}; truth in {truth_path.name}")
+    write_starlist(out, sim.starlist, comments=[head])
+    written = [out]
+    truth = sim.truth_json()
+    truth["starlist"] = str(out)
+    if args.attitude_out is not None:
+        write_attitude_file(args.attitude_out, sim.labels, sim.apriori, form=args.attitude_format,
+                            comments=[f"a priori attitudes (inertial -> sensor) of {out.name}, "
+                                      f"simulated by alignest simulate-starlist; "
+                                      + ("frame, q1, q2, q3, q4 (unit quaternion, scalar last)"
+                                         if args.attitude_format == "quaternion" else
+                                         "frame, m11 .. m33 (rotation matrix, row by row)")])
+        truth["attitude_file"] = str(args.attitude_out)
+        written.append(Path(args.attitude_out))
+    Path(truth_path).write_text(json.dumps(truth, indent=2) + "\n", encoding="utf-8")
+    written.append(Path(truth_path))
+    if args.json:
+        print(json.dumps(truth, indent=2))
+    else:
+        n = len(sim.starlist)
+        print(f"{scen.name}: {len(sim.labels)} frames, {n} stars ({n / len(sim.labels):.1f} per "
+              f"frame), noise {sim.sigma:.4g} {sim.units} per axis"
+              + (f", {sim.redraws} pointing(s) redrawn" if sim.redraws else ""))
+        print("wrote " + ", ".join(str(p) for p in written))
+    return 0
