@@ -3,7 +3,11 @@
 ``MODELS`` maps a ``--model`` name to the module implementing it. A model module
 provides ``calibrate_request(request: CalibrationRequest)`` returning an object
 with ``to_json()``, ``residual_rows()``, ``format_report()`` and
-``plot(path)`` (see :mod:`alignest.commands.calibrate`).
+``plot(path)`` (see :mod:`alignest.commands.calibrate`). A model module may also
+provide ``add_arguments(group)``, adding options of its own to ``alignest
+calibrate`` with ``default=argparse.SUPPRESS``; :func:`model_options` hands the ones
+given to that model as ``CalibrationRequest.options`` and refuses them for the
+other models.
 """
 
 from __future__ import annotations
@@ -14,10 +18,12 @@ from types import ModuleType
 from ..errors import InputError
 from .request import CalibrationRequest, parse_fix
 
-__all__ = ["MODELS", "model_module", "CalibrationRequest", "parse_fix"]
+__all__ = ["MODELS", "model_module", "CalibrationRequest", "parse_fix",
+           "add_model_arguments", "model_options"]
 
 MODELS: dict[str, str] = {
     "junocam": "alignest.calibration.junocam_cli",
+    "focal-plane": "alignest.calibration.focal_plane_cli",
 }
 """``--model`` name -> module with ``calibrate_request``."""
 
@@ -29,3 +35,40 @@ def model_module(name: str) -> ModuleType:
     except KeyError:
         raise InputError(f"unknown model {name!r}; known: {', '.join(sorted(MODELS))}") from None
     return importlib.import_module(path)
+
+
+#: argparse destination -> (model, option string), filled by add_model_arguments
+_MODEL_OPTIONS: dict[str, tuple[str, str]] = {}
+
+
+def add_model_arguments(parser) -> None:
+    """Add every model's own options (its ``add_arguments(group)``) to ``parser``."""
+    for name in sorted(MODELS):
+        hook = getattr(model_module(name), "add_arguments", None)
+        if hook is None:
+            continue
+        group = parser.add_argument_group(f"--model {name} options")
+        before = set(a.dest for a in parser._actions)
+        hook(group)
+        for action in parser._actions:
+            if action.dest not in before:
+                _MODEL_OPTIONS[action.dest] = (name, action.option_strings[0])
+
+
+def model_options(args, model: str) -> dict:
+    """The options of ``model`` given on the command line, by destination.
+
+    Raises
+    ------
+    InputError
+        For an option of another model.
+    """
+    given = vars(args)
+    out = {}
+    for dest, (owner, flag) in _MODEL_OPTIONS.items():
+        if dest not in given:
+            continue
+        if owner != model:
+            raise InputError(f"{flag} is an option of --model {owner}, not of --model {model}")
+        out[dest] = given[dest]
+    return out

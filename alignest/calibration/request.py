@@ -38,6 +38,10 @@ class CalibrationRequest:
         Outlier factor (``--reject-k``; None with ``--no-reject``).
     seam_margin_px, match_radius_px : float or None
         Overrides of the settings.
+    options : dict
+        Options of one model only (``--model focal-plane``: ``order``,
+        ``constraints``, ``attitude``, ...), by argparse destination; only those
+        given on the command line are present.
     """
 
     starlist: Path
@@ -50,6 +54,7 @@ class CalibrationRequest:
     reject_k: float | None = 3.0
     seam_margin_px: float | None = None
     match_radius_px: float | None = None
+    options: dict = field(default_factory=dict)
 
 
 def parse_fix(items: Iterable[str] | None) -> dict[str, float]:

@@ -20,6 +20,17 @@ Example (Eichstaedt 2016, Appendix A, with true catalogue positions)::
 JunoCam defaults: free p1, p2, p3, p4, p5, p6, p7, K1; K2 fixed at 0 unless
 ``--free K2``; settings from ``--config`` or the TOML file beside the star list
 (docs/junocam_calibration.md).
+
+A framing sensor (star tracker) of the Shuster & Lopes kind, many frames in one
+star list (docs/star_tracker_calibration.md)::
+
+    alignest calibrate STARLIST.csv --model focal-plane --order 3 --epoch 2025-01-01 \
+        --attitude known --attitude-file ATTITUDE.csv [--constraints shuster-lopes]
+    alignest calibrate STARLIST.csv --model focal-plane --order 3 --epoch 2025-01-01 \
+        --attitude estimated [--kalman] --focal-px 2000 --centre 1023.5,1023.5
+
+Exports (docs/exports.md): ``--export spice`` (junocam: DIR/junocam.ti),
+``--export sip`` (DIR/sip.hdr and DIR/sip.txt, junocam and focal-plane).
 """
 
 from __future__ import annotations
@@ -31,11 +42,19 @@ from pathlib import Path
 
 import numpy as np
 
-from ..calibration import MODELS, CalibrationRequest, model_module, parse_fix
+from ..calibration import (
+    MODELS,
+    CalibrationRequest,
+    add_model_arguments,
+    model_module,
+    model_options,
+    parse_fix,
+)
+from ..calibration import exports as _exports
 from ..errors import InputError
 
 NAME = "calibrate"
-HELP = "calibrate an instrument model (junocam) from a star list"
+HELP = "calibrate an instrument model (junocam, focal-plane) from a star list"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -65,6 +84,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="output directory (default runs/STARLIST-NAME/)")
     p.add_argument("--json", action="store_true", help="print calibration.json to stdout")
+    _exports.add_arguments(p.add_argument_group("exports"))
+    add_model_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -77,11 +98,14 @@ def run(args: argparse.Namespace) -> int:
         starlist=Path(args.starlist), config=args.config, catalog=args.catalog,
         epoch=args.epoch, fix=parse_fix(args.fix), free=tuple(free),
         replica_paper=args.replica_paper, reject_k=None if args.no_reject else args.reject_k,
-        seam_margin_px=args.seam_margin, match_radius_px=args.match_radius)
+        seam_margin_px=args.seam_margin, match_radius_px=args.match_radius,
+        options=model_options(args, args.model))
+    kinds = _exports.check_exports(args.model, args, request.options)
     model = model_module(args.model)
     result = model.calibrate_request(request)
     out = args.out if args.out is not None else Path("runs") / Path(args.starlist).stem
     written = model.write_outputs(result, out)
+    written += _exports.write_exports(args.model, result, out, args, kinds)
     for message in model.warnings(result):
         print(f"alignest: {message}", file=sys.stderr)
     if args.json:

@@ -1,0 +1,239 @@
+"""``alignest calibrate --export spice|sip``: a calibration in the formats other tools read.
+
+=============  =================  ============================================================
+``--export``   model              writes
+=============  =================  ============================================================
+``spice``      ``junocam``        ``DIR/junocam.ti``: SPICE IK keywords ``INS-615nn_FOCAL_LENGTH``,
+                                  ``_PIXEL_SIZE``, ``_DISTORTION_K1/K2/X/Y``
+                                  (:func:`alignest.export.spice.junocam_ik_keywords`)
+``sip``        ``junocam``        ``DIR/sip.hdr`` (FITS TAN-SIP header of one framelet, subframe
+                                  ``--sip-frame``, default 0) and ``DIR/sip.txt`` (what the
+                                  header cannot represent, fit errors)
+``sip``        ``focal-plane``    ``DIR/sip.hdr`` (the sensor with the attitude of frame
+                                  ``--sip-frame``, default the first) and ``DIR/sip.txt``;
+                                  needs pixel coordinates (``--focal-px``, ``--centre``) and
+                                  ``--detector-size W,H``
+=============  =================  ============================================================
+
+The focal-plane model has no SPICE export (the NAIF keywords written here are
+JunoCam's camera model); ``--export spice`` with it is refused before the fit, as
+is any export whose options are missing. Conventions: ``docs/exports.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+from ..errors import InputError
+
+__all__ = ["EXPORTS", "add_arguments", "check_exports", "write_exports", "JUNOCAM_FILTERS"]
+
+EXPORTS = ("spice", "sip")
+
+#: first CCD line of each JunoCam filter's readout region (bottom-up), docs/exports.md
+JUNOCAM_FILTERS = {306: "RED", 461: "GREEN", 616: "BLUE", 773: "METHANE"}
+
+
+def add_arguments(group) -> None:
+    """The ``--export`` options of ``alignest calibrate``."""
+    group.add_argument("--export", action="append", default=[], metavar="KIND",
+                       help="also write the calibration as spice (junocam: DIR/junocam.ti) or "
+                            "sip (DIR/sip.hdr, DIR/sip.txt); repeatable or comma-separated")
+    group.add_argument("--sip-frame", metavar="LABEL",
+                       help="--export sip: the frame (focal-plane; default the first) or the "
+                            "subframe (junocam; default 0) the header describes")
+    group.add_argument("--sip-order", type=int, metavar="N",
+                       help="--export sip: A_ORDER = B_ORDER (default: focal-plane max(order, 2), "
+                            "junocam 9)")
+    group.add_argument("--detector-size", metavar="W,H",
+                       help="--export sip with --model focal-plane: detector width and height, "
+                            "px (pixels 0 .. W-1, 0 .. H-1 of the star list)")
+    group.add_argument("--ik-filter", metavar="NAME",
+                       help="--export spice: JunoCam filter of the swath (RED, GREEN, BLUE, "
+                            "METHANE; default from the readout start line)")
+
+
+def _kinds(args: argparse.Namespace) -> list[str]:
+    kinds: list[str] = []
+    for item in getattr(args, "export", None) or []:
+        for k in str(item).split(","):
+            k = k.strip().lower()
+            if not k:
+                continue
+            if k not in EXPORTS:
+                raise InputError(f"--export {k!r}: unknown export; known: {', '.join(EXPORTS)}")
+            if k not in kinds:
+                kinds.append(k)
+    return kinds
+
+
+def _detector_size(text: str) -> tuple[int, int]:
+    parts = [s.strip() for s in str(text).split(",")]
+    try:
+        vals = [int(s) for s in parts]
+    except ValueError:
+        raise InputError(f"--detector-size {text!r}: expected two integers W,H") from None
+    if len(vals) != 2 or min(vals) < 1:
+        raise InputError(f"--detector-size {text!r}: expected two positive integers W,H")
+    return vals[0], vals[1]
+
+
+def check_exports(model: str, args: argparse.Namespace, options: dict) -> list[str]:
+    """Validate the export options before the fit; return the export kinds.
+
+    Raises
+    ------
+    InputError
+        An unknown kind, an export the model cannot make, a missing option, or an
+        export option without its export.
+    """
+    kinds = _kinds(args)
+    if getattr(args, "sip_order", None) is not None or getattr(args, "sip_frame", None) \
+            is not None:
+        if "sip" not in kinds:
+            flag = "--sip-order" if args.sip_order is not None else "--sip-frame"
+            raise InputError(f"{flag} applies only with --export sip")
+    if getattr(args, "ik_filter", None) is not None and "spice" not in kinds:
+        raise InputError("--ik-filter applies only with --export spice")
+    if getattr(args, "detector_size", None) is not None:
+        if model != "focal-plane" or "sip" not in kinds:
+            raise InputError("--detector-size applies only to --export sip with "
+                             "--model focal-plane")
+        _detector_size(args.detector_size)
+    if model == "focal-plane":
+        if "spice" in kinds:
+            raise InputError("--export spice writes JunoCam's SPICE IK keywords (INS-615nn_*); "
+                             "the focal-plane model has no SPICE export: use --export sip")
+        if "sip" in kinds:
+            if options.get("focal_px") is None:
+                raise InputError("--export sip needs pixel coordinates: give --focal-px F and "
+                                 "--centre CX,CY (a SIP header maps detector pixels)")
+            if getattr(args, "detector_size", None) is None:
+                raise InputError("--export sip with --model focal-plane needs --detector-size "
+                                 "W,H (the pixels the header covers)")
+    return kinds
+
+
+def _frame_label(cal, text: str | None):
+    if text is None:
+        return cal.frames[0].label
+    for f in cal.frames:
+        if str(f.label) == str(text).strip():
+            return f.label
+    raise InputError(f"--sip-frame {text!r}: no such frame in the calibration (frames "
+                     f"{[f.label for f in cal.frames[:5]]}"
+                     + (" ...)" if len(cal.frames) > 5 else ")"))
+
+
+def _notes_text(export, head: list[str]) -> str:
+    lines = list(head)
+    lines += [
+        f"A_ORDER = B_ORDER = {export.sip_order}, AP_ORDER = BP_ORDER = {export.inverse_order}, "
+        f"fitting grid {export.grid_shape[0]} x {export.grid_shape[1]}",
+        f"pixel -> world (A/B) error: rms {export.fit_rms_px:.3g} px, max "
+        f"{export.fit_max_px:.3g} px",
+        f"world -> pixel (AP/BP) error: rms {export.inverse_fit_rms_px:.3g} px, max "
+        f"{export.inverse_fit_max_px:.3g} px",
+        "",
+        "Not held as SIP coefficients (item, status, where: detail):",
+    ]
+    if not export.unrepresented:
+        lines.append("  (nothing: every nonzero parameter is a SIP coefficient)")
+    for n in export.unrepresented:
+        lines.append(f"  {n.item}: {n.status} ({n.where}): {n.detail}")
+    return "\n".join(lines) + "\n"
+
+
+def _write_sip(export, d: Path, head: list[str]) -> list[Path]:
+    hdr, txt = d / "sip.hdr", d / "sip.txt"
+    hdr.write_text(export.header_text + "\n", encoding="ascii")
+    txt.write_text(_notes_text(export, head), encoding="utf-8")
+    return [hdr, txt]
+
+
+def write_exports(model: str, cal, out_dir: str | os.PathLike, args: argparse.Namespace,
+                  kinds: list[str]) -> list[Path]:
+    """Write the exports ``kinds`` of a calibration into ``out_dir``; return the paths."""
+    d = Path(out_dir)
+    written: list[Path] = []
+    for kind in kinds:
+        if model == "focal-plane" and kind == "sip":
+            written += _focal_plane_sip(cal, d, args)
+        elif model == "junocam" and kind == "sip":
+            written += _junocam_sip(cal, d, args)
+        elif model == "junocam" and kind == "spice":
+            written.append(_junocam_spice(cal, d, args))
+        else:  # pragma: no cover - check_exports refuses these
+            raise InputError(f"--export {kind} is not available for --model {model}")
+    return written
+
+
+def _focal_plane_sip(cal, d: Path, args) -> list[Path]:
+    from ..export.sip import sip_header
+    from .focal_plane import coefficient_values
+
+    label = _frame_label(cal, getattr(args, "sip_frame", None))
+    fr = cal.frame(label)
+    size = _detector_size(args.detector_size)
+    px = cal.pixels
+    export = sip_header(
+        coefficient_values(cal), focal_length_px=px.focal_px,
+        crpix=(px.centre[0] + 1.0, px.centre[1] + 1.0), detector_size=size,
+        theta=tuple(float(t) for t in fr.theta), order=cal.order,
+        sip_order=getattr(args, "sip_order", None), attitude=fr.apriori)
+    head = [f"FITS TAN-SIP header of the focal-plane calibration of {cal.starlist.path}",
+            f"frame {label!r}: a priori attitude from {fr.apriori_source}, theta = "
+            f"{[float(t) for t in fr.theta]} rad (attitude {cal.attitude_mode})",
+            f"pixels: FITS pixel = star-list pixel + 1 (star-list pixel 0 is the centre of the "
+            f"first pixel); CRPIX of the a priori boresight = ({px.centre[0] + 1.0:g}, "
+            f"{px.centre[1] + 1.0:g}); detector {size[0]} x {size[1]} px; focal length "
+            f"{px.focal_px:g} px",
+            "The header describes this frame's pointing; the distortion (A/B, AP/BP) is that "
+            "of every frame."]
+    return _write_sip(export, d, head)
+
+
+def _junocam_sip(cal, d: Path, args) -> list[Path]:
+    from ..export.sip import junocam_sip_header
+
+    config = cal.settings.config
+    text = getattr(args, "sip_frame", None)
+    if text is None:
+        s = 0
+    else:
+        try:
+            s = int(str(text).strip())
+        except ValueError:
+            raise InputError(f"--sip-frame {text!r}: for --model junocam give a subframe "
+                             f"number 0 .. {config.subframes - 1}") from None
+    order = getattr(args, "sip_order", None)
+    export = junocam_sip_header(cal.values, config, subframe=s, B1=cal.B1,
+                                sip_order=9 if order is None else order)
+    head = [f"FITS TAN-SIP header of the JunoCam calibration of {cal.starlist.path}",
+            f"subframe {s} of {config.subframes} (readout from CCD line "
+            f"{config.readout_start_line:g}); one header describes one framelet"]
+    return _write_sip(export, d, head)
+
+
+def _junocam_spice(cal, d: Path, args) -> Path:
+    from ..export.spice import junocam_ik_keywords
+
+    config = cal.settings.config
+    filt = getattr(args, "ik_filter", None)
+    if filt is None:
+        start = config.readout_start_line
+        filt = JUNOCAM_FILTERS.get(int(start)) if float(start).is_integer() else None
+        if filt is None:
+            known = ", ".join(f"{v} {k}" for k, v in JUNOCAM_FILTERS.items())
+            raise InputError(f"--export spice: readout start line {start:g} is none of the "
+                             f"filters' ({known}): give --ik-filter NAME")
+    params = {n: v for n, v in cal.values.items()
+              if not (n == "K2" and cal.fixed.get("K2", False))}
+    sigmas = {n: s for n, s in cal.sigma.items() if s is not None and n in params}
+    text = junocam_ik_keywords(params, filter=filt, config=config, sigmas=sigmas,
+                               source=f"alignest calibrate {cal.starlist.path}")
+    p = d / "junocam.ti"
+    p.write_text(text, encoding="ascii")
+    return p

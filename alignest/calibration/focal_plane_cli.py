@@ -1,0 +1,131 @@
+"""``alignest calibrate --model focal-plane``: options, request -> calibration -> output files."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+from ..errors import InputError
+from .request import CalibrationRequest
+
+__all__ = ["add_arguments", "calibrate_request", "write_outputs", "format_report", "warnings",
+           "OUTPUT_FILES"]
+
+OUTPUT_FILES = ("calibration.json", "residuals.csv", "residuals.png", "report.txt")
+"""Files written into the output directory."""
+
+
+def _pair(text: str, flag: str) -> tuple[float, float]:
+    parts = [s.strip() for s in str(text).split(",")]
+    try:
+        vals = tuple(float(s) for s in parts)
+    except ValueError:
+        raise InputError(f"{flag} {text!r}: expected two numbers X,Y") from None
+    if len(vals) != 2:
+        raise InputError(f"{flag} {text!r}: expected two numbers X,Y")
+    return vals
+
+
+def add_arguments(group) -> None:
+    """The options of ``--model focal-plane`` (their defaults are absent unless given)."""
+    s = argparse.SUPPRESS
+    group.add_argument("--order", type=int, metavar="N", default=s,
+                       help="distortion order, 1-9 (required with --model focal-plane)")
+    group.add_argument("--constraints", metavar="NAME", default=s,
+                       help="constraint set: shuster-lopes (default, eq 26), orthogonal (needs "
+                            "--fov-deg), full, alternative")
+    group.add_argument("--attitude", choices=("known", "estimated"), default=s,
+                       help="known: alignment and distortion global (needs --attitude-file); "
+                            "estimated: each frame's attitude plus global distortion (default "
+                            "known with --attitude-file, else estimated)")
+    group.add_argument("--attitude-file", type=Path, metavar="FILE", default=s,
+                       help="CSV frame, q1, q2, q3, q4 (unit quaternion, scalar last) or "
+                            "frame, m11..m33: each frame's rotation inertial -> sensor")
+    group.add_argument("--focal-px", type=float, metavar="F", default=s,
+                       help="x, y are pixels: focal length in pixels (with --centre)")
+    group.add_argument("--centre", metavar="CX,CY", default=s,
+                       help="pixel of the a priori boresight (with --focal-px)")
+    group.add_argument("--kalman", action="store_true", default=s,
+                       help="estimate with the iterated Kalman filter instead of the batch "
+                            "(Schur) solver")
+    group.add_argument("--fov-deg", type=float, metavar="DEG", default=s,
+                       help="full width of the square field (for --constraints orthogonal)")
+    group.add_argument("--star-distribution", choices=("uniform-angle", "uniform-focal-plane"),
+                       default=s, help="star distribution assumed by --constraints orthogonal")
+    group.add_argument("--drop-sparse-frames", action="store_true", default=s,
+                       help="estimated attitude: drop frames with fewer than 2 stars (reported) "
+                            "instead of refusing them")
+    group.add_argument("--attitude-tolerance-deg", type=float, metavar="DEG", default=s,
+                       help="largest accepted angle between an attitude-file attitude and the "
+                            "frame's own stars (QUEST), degrees (default 1)")
+
+
+def calibrate_request(request: CalibrationRequest):
+    """Run the focal-plane calibration a :class:`CalibrationRequest` describes."""
+    from ..stars.attitude_file import read_attitude_file
+    from ..stars.starlist import read_starlist
+    from .focal_plane import PixelGeometry, calibrate_focal_plane
+
+    o = dict(request.options)
+    for flag, bad in (("--config", request.config is not None),
+                      ("--replica-paper", request.replica_paper),
+                      ("--seam-margin", request.seam_margin_px is not None),
+                      ("--match-radius", request.match_radius_px is not None),
+                      ("--free", bool(request.free))):
+        if bad:
+            hint = (" (every coefficient up to --order is estimated unless the constraint set "
+                    "or --fix holds it)" if flag == "--free" else "")
+            raise InputError(f"{flag} is an option of --model junocam, not of --model "
+                             f"focal-plane{hint}")
+    focal = o.get("focal_px")
+    centre = o.get("centre")
+    if (focal is None) != (centre is None):
+        raise InputError("pixel coordinates need both --focal-px F and --centre CX,CY")
+    pixels = None if focal is None else PixelGeometry(focal, _pair(centre, "--centre"))
+    att_path = o.get("attitude_file")
+    attitudes = None
+    if att_path is not None:
+        attitudes = read_attitude_file(att_path)
+    mode = o.get("attitude", "known" if attitudes is not None else "estimated")
+    if "order" not in o:
+        raise InputError("--model focal-plane needs --order N (the distortion order, 1-9)")
+    starlist = read_starlist(request.starlist)
+    return calibrate_focal_plane(
+        starlist, order=o["order"], constraints=o.get("constraints", "shuster-lopes"),
+        attitude=mode, attitude_file=attitudes, catalog=request.catalog, epoch=request.epoch,
+        pixels=pixels, fix=request.fix, reject_k=request.reject_k, fov_deg=o.get("fov_deg"),
+        distribution=o.get("star_distribution", "uniform-angle"),
+        kalman=bool(o.get("kalman", False)),
+        drop_sparse_frames=bool(o.get("drop_sparse_frames", False)),
+        attitude_tolerance_deg=o.get("attitude_tolerance_deg", 1.0))
+
+
+def write_outputs(cal, out_dir: str | os.PathLike) -> list[Path]:
+    """Write :data:`OUTPUT_FILES` into ``out_dir`` (created if needed)."""
+    from .focal_plane_report import plot_residuals, write_residuals_csv
+
+    d = Path(out_dir)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create output directory {str(d)!r}: {exc.strerror}") from None
+    paths = [d / name for name in OUTPUT_FILES]
+    paths[0].write_text(json.dumps(cal.to_json(), indent=2) + "\n", encoding="utf-8")
+    write_residuals_csv(cal, paths[1])
+    plot_residuals(cal, paths[2])
+    paths[3].write_text(format_report(cal) + "\n", encoding="utf-8")
+    return paths
+
+
+def format_report(cal) -> str:
+    """The text report (:func:`~alignest.calibration.focal_plane_report.format_report`)."""
+    from .focal_plane_report import format_report as _format
+
+    return _format(cal)
+
+
+def warnings(cal) -> list[str]:
+    """Messages for stderr: rows and frames not used, remarks."""
+    return list(cal.exclusions) + list(cal.notes)

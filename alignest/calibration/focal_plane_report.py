@@ -1,0 +1,190 @@
+"""Text report, residual table and residual-vector plot of a focal-plane calibration."""
+
+from __future__ import annotations
+
+import csv
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..stars.catalog import ARCSEC_PER_RAD
+from .focal_plane import FocalPlaneCalibration
+
+__all__ = ["format_report", "format_parameters", "format_frames", "write_residuals_csv",
+           "plot_residuals", "RESIDUAL_COLUMNS"]
+
+RESIDUAL_COLUMNS = ("frame", "star", "line", "x", "y", "x_model", "y_model", "dx", "dy",
+                    "error", "discarded", "reason")
+"""Columns of ``residuals.csv`` (``dx, dy`` = measured - model, star-list units)."""
+
+
+def _fmt(value: float | None, digits: int = 12) -> str:
+    if value is None:
+        return "-"
+    if value == 0.0:
+        return "0"
+    return f"{value:.{digits}g}"
+
+
+def format_parameters(cal: FocalPlaneCalibration) -> str:
+    """Parameter table: name, value, 1-sigma, value / sigma, unit, status."""
+    lines = [f"{'param':<7} {'value':>20} {'1-sigma':>11} {'|v|/sigma':>9} {'unit':<17} "
+             "status"]
+    for n in cal.names:
+        v, s, st = cal.values[n], cal.sigma[n], cal.status[n]
+        ratio = "-" if not s else f"{abs(v) / s:.1f}"
+        if st == "tied":
+            tie = cal.layout.param(n).tie
+            st = "tied = " + " + ".join(f"{c:.6g}*{o}" for o, c in tie.terms.items())
+        lines.append(f"{n:<7} {_fmt(v):>20} {_fmt(s, 4):>11} {ratio:>9} {cal.unit_of(n):<17} "
+                     f"{st}")
+    return "\n".join(lines)
+
+
+def format_frames(cal: FocalPlaneCalibration, limit: int = 50) -> str:
+    """One line per frame: stars used, calibrated quaternion, correction, sigma, RMS."""
+    lines = [f"{'frame':<10} {'used':>9}  {'quaternion (q1, q2, q3, q4)':<46} "
+             f"{'theta (arcsec)':<30} {'sigma (arcsec)':<24} rms ({cal.units})"]
+    for fr in cal.frames[:limit]:
+        q = ", ".join(f"{v:+.8f}" for v in fr.quaternion)
+        th = ", ".join(f"{v * ARCSEC_PER_RAD:+.2f}" for v in fr.theta)
+        sg = ", ".join(f"{v * ARCSEC_PER_RAD:.2f}" for v in fr.theta_sigma)
+        lines.append(f"{str(fr.label):<10} {f'{fr.n_used}/{fr.n_stars}':>9}  ({q}) "
+                     f"({th}) ({sg}) {_fmt(fr.rms, 4)}")
+    if len(cal.frames) > limit:
+        lines.append(f"... {len(cal.frames) - limit} more frame(s) in calibration.json")
+    return "\n".join(lines)
+
+
+def format_report(cal: FocalPlaneCalibration, title: str = "Focal-plane calibration") -> str:
+    """The full text report of a calibration."""
+    out = [title, "=" * len(title)]
+    sl = cal.starlist
+    out.append(f"star list: {sl.path if sl.path is not None else '(in memory)'}  "
+               f"({len(sl)} rows, {len(cal.frames)} frames in the fit)")
+    out.append(f"catalog: {cal.catalog_name} at epoch {cal.epoch:.4f} (proper motion applied)")
+    if cal.pixels is not None:
+        out.append(f"units: px; x_fp = (x - {cal.pixels.centre[0]:g}) / {cal.pixels.focal_px:g}, "
+                   f"y_fp = (y - {cal.pixels.centre[1]:g}) / {cal.pixels.focal_px:g}")
+    else:
+        out.append("units: focal-plane units (x = X / f, y = Y / f)")
+    cs = cal.constraints
+    out.append(f"model: Shuster & Lopes focal-plane sensor, rotation then distortion of order "
+               f"{cal.order} (eq 29); constraint set {cs.name!r}: {cs.description}")
+    if cal.attitude_mode == "known":
+        src = cal.attitude_file.path if cal.attitude_file is not None else "-"
+        out.append(f"attitude: known, from {src}; theta is the alignment correction, global "
+                   "(A_sensor = R(theta) A_file)")
+    else:
+        src = (f"a priori from {cal.attitude_file.path}" if cal.attitude_file is not None
+               else "a priori from QUEST on each frame's stars")
+        out.append(f"attitude: estimated, frame-specific ({src}); distortion global")
+    if cal.fov_deg is not None:
+        out.append(f"field for the constraint set: {cal.fov_deg:g} deg square, "
+                   f"{cal.distribution} stars")
+    out.append(f"weights: {cal.sigma_source}")
+    est = cal.estimate
+    out.append(f"estimator: {est.method}, {est.iterations} iterations, {est.status}"
+               + (f" ({est.message})" if est.message else ""))
+    out.append("")
+    out.append(format_parameters(cal))
+    out.append("")
+    out.append(f"RMS error: {cal.rms:.6g} {cal.units} ({cal.rms_arcsec:.4g} arcsec) over "
+               f"{cal.n_used} used rows; {cal.n_discarded} discarded; chi2 / dof = "
+               f"{est.chi2 / cal.scale**2:.6g} / {est.dof}")
+    disc = [r for r in cal.residuals if r.discarded]
+    if disc:
+        out.append(f"discarded ({len(disc)}):")
+        out += [f"  {r.star} (line {r.line}, frame {r.frame!r}): error {r.error:.4g} "
+                f"{cal.units}: {r.reason}" for r in disc]
+    out.append("")
+    out.append("Frames (calibrated attitude, inertial -> sensor; theta = correction of the a "
+               "priori attitude):")
+    out.append(format_frames(cal))
+    checks = [f.check_deg for f in cal.frames if f.check_deg is not None]
+    if checks:
+        out.append(f"attitude file vs QUEST of each frame's stars: median {np.median(checks):.3g} "
+                   f"deg, largest {max(checks):.3g} deg")
+    out.append("")
+    out.append("Observability (global parameters at the solution, frames marginalised):")
+    out += [f"  * {w}" for w in cal.observability_words]
+    out.append("")
+    out.append(cal.observability.format())
+    if cal.exclusions:
+        out.append("")
+        out.append("Rows and frames not used:")
+        out += [f"  {e}" for e in cal.exclusions]
+    if cal.notes:
+        out.append("")
+        out += [f"Note: {n}" for n in cal.notes]
+    return "\n".join(out)
+
+
+def write_residuals_csv(cal: FocalPlaneCalibration, path: str | os.PathLike) -> Path:
+    """Write ``residuals.csv`` (:data:`RESIDUAL_COLUMNS`)."""
+    p = Path(path)
+    with p.open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(RESIDUAL_COLUMNS)
+        for r in cal.residuals:
+            w.writerow([r.frame, r.star, "" if r.line is None else r.line, repr(r.x), repr(r.y),
+                        repr(r.x_model), repr(r.y_model), repr(r.x - r.x_model),
+                        repr(r.y - r.y_model), repr(r.error), int(r.discarded), r.reason])
+    return p
+
+
+def plot_residuals(cal: FocalPlaneCalibration, path: str | os.PathLike,
+                   scale: float | None = None) -> Path:
+    """Residual vectors (measured - model) of every frame over the focal plane, as a PNG.
+
+    Parameters
+    ----------
+    cal : FocalPlaneCalibration
+    path : path-like
+    scale : float, optional
+        Arrow magnification; default so that the RMS error draws as 4 % of the
+        field's width.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    res = cal.residuals
+    x = np.array([r.x for r in res])
+    y = np.array([r.y for r in res])
+    d = np.array([[r.x - r.x_model, r.y - r.y_model] for r in res]).reshape(-1, 2)
+    disc = np.array([r.discarded for r in res], dtype=bool)
+    width = max(float(np.ptp(x)) if x.size else 1.0, float(np.ptp(y)) if y.size else 1.0,
+                1e-12)
+    if scale is None:
+        scale = 0.04 * width / max(cal.rms, 1e-300)
+    fig, ax = plt.subplots(figsize=(7.0, 7.0))
+    if np.any(~disc):
+        ax.quiver(x[~disc], y[~disc], d[~disc, 0], d[~disc, 1], angles="xy",
+                  scale_units="xy", scale=1.0 / scale, color="tab:blue", width=0.002,
+                  label=f"used ({int((~disc).sum())})")
+    if np.any(disc):
+        ax.quiver(x[disc], y[disc], d[disc, 0], d[disc, 1], angles="xy", scale_units="xy",
+                  scale=10.0 / scale, color="tab:red", width=0.003,
+                  label=f"discarded ({int(disc.sum())}, arrows 1/10)")
+    ax.plot(x, y, ".", color="k", ms=1.5)
+    if x.size:
+        ref = 2.0 * cal.rms
+        x0, y0 = float(np.min(x)), float(np.max(y)) + 0.03 * width
+        ax.quiver([x0], [y0], [ref], [0.0], angles="xy", scale_units="xy", scale=1.0 / scale,
+                  color="k", width=0.003, clip_on=False)
+        ax.text(x0, y0 + 0.015 * width, f"{ref:.3g} {cal.units}", fontsize=8)
+    ax.set_aspect("equal")
+    ax.set_xlabel(f"x ({cal.units})")
+    ax.set_ylabel(f"y ({cal.units})")
+    ax.set_title(f"residuals (measured - model), {len(cal.frames)} frames, attitude "
+                 f"{cal.attitude_mode}\nRMS {cal.rms:.3g} {cal.units} "
+                 f"({cal.rms_arcsec:.3g} arcsec), {cal.n_used} used", fontsize=9)
+    ax.legend(loc="lower right", fontsize=7)
+    fig.tight_layout()
+    p = Path(path)
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p

@@ -1,0 +1,182 @@
+"""`alignest simulate-starlist` and `alignest calibrate --model focal-plane`, with exports."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from alignest.cli import main
+
+REPO = Path(__file__).resolve().parents[2]
+EXAMPLE = REPO / "scenarios" / "star_tracker" / "example.toml"
+JUNOCAM = REPO / "scenarios" / "junocam" / "JNCE_2014038_00R117_V01.csv"
+PIX = ["--focal-px", "5807.6", "--centre", "1023.5,1023.5"]
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory):
+    d = tmp_path_factory.mktemp("st")
+    sl, att = d / "st.csv", d / "st_att.csv"
+    assert main(["simulate-starlist", str(EXAMPLE), "--out", str(sl), "--attitude-out",
+                 str(att)]) == 0
+    return d, sl, att
+
+
+def _err(capsys, argv):
+    rc = main(argv)
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert err.startswith("alignest: error: ") and err.count("\n") == 1, err
+    return err
+
+
+def test_simulate_writes_list_attitudes_and_truth(simulated, capsys):
+    d, sl, att = simulated
+    lines = sl.read_text().splitlines()
+    assert lines[0].startswith("# simulated by alignest simulate-starlist")
+    assert lines[1] == "star,mag,x,y,sigma,frame,note"
+    assert att.read_text().splitlines()[1] == "frame,q1,q2,q3,q4"
+    truth = json.loads((d / "st.truth.json").read_text())
+    assert truth["units"] == "px" and truth["focal_px"] == 5807.6 and len(truth["frames"]) == 30
+    assert truth["n_rows"] == len(lines) - 2 and truth["parameters"]["b10"] == truth[
+        "parameters"]["a01"]
+    assert truth["sigma"] == pytest.approx(5807.6 * math.radians(0.0005))
+    out = d / "m.csv"
+    assert main(["simulate-starlist", str(EXAMPLE), "--out", str(out), "--attitude-out",
+                 str(d / "m_att.csv"), "--attitude-format", "matrix", "--seed", "3",
+                 "--json"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    assert obj["seed"] == 3 and (d / "m_att.csv").read_text().splitlines()[1].startswith(
+        "frame,m11,m12,m13")
+    err = _err(capsys, ["simulate-starlist", str(EXAMPLE), "--out", str(d / "no" / "x.csv")])
+    assert "does not exist" in err
+    bad = d / "bad.toml"
+    bad.write_text(EXAMPLE.read_text().replace("mag_limit = 6.0", "mag_limit = 6.0\ncolour = 1"))
+    assert "[sensor] unknown key 'colour'" in _err(
+        capsys, ["simulate-starlist", str(bad), "--out", str(d / "y.csv")])
+
+
+@pytest.mark.parametrize("attitude", ["known", "estimated"])
+def test_calibrate_round_trip_and_sip_export(simulated, capsys, attitude):
+    d, sl, att = simulated
+    out = d / f"cal_{attitude}"
+    argv = ["calibrate", str(sl), "--model", "focal-plane", "--order", "3", "--epoch",
+            "2025-01-01", "--attitude", attitude, "--out", str(out), "--export", "sip",
+            "--detector-size", "2048,2048", "--sip-frame", "4", *PIX]
+    if attitude == "known":
+        argv += ["--attitude-file", str(att)]
+    assert main(argv + ["--json"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    assert json.loads((out / "calibration.json").read_text()) == obj
+    assert obj["model"] == "focal-plane" and obj["attitude"] == attitude and obj["units"] == "px"
+    truth = json.loads((d / "st.truth.json").read_text())
+    for name, p in obj["parameters"].items():
+        if p["sigma"]:
+            assert abs(p["value"] - truth["parameters"][name]) < 4 * p["sigma"], name
+    assert obj["n_used"] + obj["n_discarded"] == truth["n_rows"]
+    lines = (out / "residuals.csv").read_text().splitlines()
+    assert lines[0] == "frame,star,line,x,y,x_model,y_model,dx,dy,error,discarded,reason"
+    assert len(lines) == truth["n_rows"] + 1
+    assert (out / "residuals.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "Observability" in (out / "report.txt").read_text()
+    notes = (out / "sip.txt").read_text()
+    assert "frame 4" in notes and "theta3: absorbed" in notes and "pixel -> world" in notes
+    # the header maps a measured star to its catalog direction (astropy, FITS = ours + 1)
+    from astropy.io import fits
+    from astropy.wcs import WCS
+
+    from alignest.stars.readers import read_hipparcos
+    from alignest.stars.starlist import read_starlist
+
+    w = WCS(fits.Header.fromstring((out / "sip.hdr").read_text(), sep="\n"))
+    s = read_starlist(sl)
+    rows = np.flatnonzero(np.asarray(s.frame, dtype=int) == 4)
+    ra, dec = w.all_pix2world(s.x[rows], s.y[rows], 0)
+    cat = read_hipparcos()
+    v = cat.unit_vectors("2025-01-01", indices=cat.lookup(s.star[rows].tolist()))
+    u = np.stack([np.cos(np.radians(dec)) * np.cos(np.radians(ra)),
+                  np.cos(np.radians(dec)) * np.sin(np.radians(ra)), np.sin(np.radians(dec))], 1)
+    sep = np.degrees(np.arccos(np.clip(np.sum(u * v, 1), -1, 1))) * 3600
+    assert np.sqrt(np.mean(sep**2)) < 2.5 * math.sqrt(2) * 1.8  # the noise, 1.8 arcsec per axis
+
+
+def test_kalman_option_and_pixels_without_sigma(simulated, capsys):
+    d, sl, att = simulated
+    out = d / "kal"
+    assert main(["calibrate", str(sl), "--model", "focal-plane", "--order", "2", "--epoch",
+                 "2025-01-01", "--kalman", "--no-reject", "--out", str(out), *PIX]) == 0
+    text = capsys.readouterr().out
+    assert "estimator: kalman" in text and "attitude: estimated" in text
+    assert "a priori from QUEST" in text
+
+
+def test_focal_plane_bad_input(simulated, capsys, tmp_path):
+    d, sl, att = simulated
+    base = ["calibrate", str(sl), "--model", "focal-plane", "--epoch", "2025-01-01", "--out",
+            str(tmp_path / "o")]
+    o3 = base + ["--order", "3"]
+    assert "needs --order N" in _err(capsys, base)
+    assert "--attitude known needs --attitude-file" in _err(capsys, o3 + ["--attitude", "known"])
+    assert "both --focal-px F and --centre" in _err(capsys, o3 + ["--focal-px", "100"])
+    assert "--centre 'a,b': expected two numbers" in _err(
+        capsys, o3 + ["--focal-px", "100", "--centre", "a,b"])
+    assert "give --fov-deg" in _err(capsys, o3 + ["--constraints", "orthogonal"])
+    assert "unknown constraint set 'nope'" in _err(capsys, o3 + ["--constraints", "nope"])
+    assert "--replica-paper is an option of --model junocam" in _err(
+        capsys, o3 + ["--replica-paper"])
+    assert "--free is an option of --model junocam" in _err(capsys, o3 + ["--free", "a30"])
+    assert "no SPICE export" in _err(capsys, o3 + ["--export", "spice"])
+    assert "--export sip needs pixel coordinates" in _err(capsys, o3 + ["--export", "sip"])
+    assert "needs --detector-size" in _err(capsys, o3 + ["--export", "sip", *PIX])
+    assert "--sip-frame applies only with --export sip" in _err(capsys, o3 + ["--sip-frame",
+                                                                              "1"])
+    assert "unknown export" in _err(capsys, o3 + ["--export", "fits"])
+    assert "--sip-frame '999': no such frame" in _err(
+        capsys, o3 + ["--export", "sip", "--detector-size", "2048,2048", "--sip-frame", "999",
+                      *PIX])
+    missing = tmp_path / "att.csv"
+    missing.write_text("\n".join(att.read_text().splitlines()[:-1]) + "\n")
+    err = _err(capsys, o3 + ["--attitude-file", str(missing), *PIX])
+    assert f"{missing}: no attitude for frame 29 ({sl}, line" in err
+    nonunit = tmp_path / "nu.csv"
+    lines = att.read_text().splitlines()
+    lines[3] = "1,0.5,0.5,0.5,0.6"
+    nonunit.write_text("\n".join(lines) + "\n")
+    assert f"{nonunit}, line 4 (frame 1): the quaternion" in _err(
+        capsys, o3 + ["--attitude-file", str(nonunit), *PIX])
+    bad = tmp_path / "bad.csv"
+    bad.write_text("frame,star,x,y\n0,HIP 32349,1,2\n0,HIP 1,x,3\n")
+    assert f"{bad}, line 3 (star HIP 1): x is not a number" in _err(
+        capsys, ["calibrate", str(bad), "--model", "focal-plane", "--order", "1", "--epoch",
+                 "2025"])
+    bad.write_text("frame,star,x,y\n0,HIP 32349,0.01,0.02\n0,HIP 9999999,0.02,0.01\n")
+    assert f"{bad}, line 3: unknown star identifier 'HIP 9999999'" in _err(
+        capsys, ["calibrate", str(bad), "--model", "focal-plane", "--order", "1", "--epoch",
+                 "2025"])
+    assert "--order is an option of --model focal-plane, not of --model junocam" in _err(
+        capsys, ["calibrate", str(JUNOCAM), "--model", "junocam", "--order", "3"])
+    assert "--detector-size applies only" in _err(
+        capsys, ["calibrate", str(JUNOCAM), "--model", "junocam", "--detector-size", "1,1"])
+
+
+def test_junocam_exports(tmp_path, capsys):
+    from alignest.export.spice import junocam_params_from_ik, read_ik_keywords
+
+    out = tmp_path / "j"
+    assert main(["calibrate", str(JUNOCAM), "--model", "junocam", "--out", str(out),
+                 "--export", "spice", "--export", "sip", "--sip-frame", "3", "--json"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    kw = read_ik_keywords((out / "junocam.ti").read_text(), source="junocam.ti")
+    back = junocam_params_from_ik(kw, filter="RED")
+    for n in ("p5", "p6", "p7", "K1"):
+        assert back[n] == pytest.approx(obj["parameters"][n]["value"], rel=1e-12)
+    assert "INS-61503_DISTORTION_Y" in kw
+    notes = (out / "sip.txt").read_text()
+    assert "subframe 3 of 40" in notes and "subframes: not representable" in notes
+    assert (out / "sip.hdr").read_text().rstrip().endswith("END")
+    assert "--ik-filter applies only" in _err(
+        capsys, ["calibrate", str(JUNOCAM), "--model", "junocam", "--ik-filter", "RED"])
