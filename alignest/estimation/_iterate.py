@@ -139,7 +139,8 @@ def _sigma_step(delta: np.ndarray, diag: np.ndarray) -> float:
 
 
 def iterate(backend, x0: np.ndarray, *, method: str, max_iterations: int,
-            step_tolerance: float, cost_tolerance: float) -> Outcome:
+            step_tolerance: float, cost_tolerance: float, state0: State | None = None
+            ) -> Outcome:
     """Run the chosen method from ``x0``. See the module docstring.
 
     The backend provides ``evaluate(x, initial=False) -> State`` (raising
@@ -160,10 +161,11 @@ def iterate(backend, x0: np.ndarray, *, method: str, max_iterations: int,
        ``cost_tolerance * cost``.
 
     In every case the current point (where the information matrix was formed) is
-    the estimate.
+    the estimate. ``state0``, when given, is ``backend.evaluate(x0, initial=True)``
+    already computed by the caller (e.g. for the observability check).
     """
     newton = method in ("newton", "quasi-newton")
-    state = backend.evaluate(x0, initial=True)
+    state = backend.evaluate(x0, initial=True) if state0 is None else state0
     if newton:
         backend.hessian(state)
     evaluations = 1

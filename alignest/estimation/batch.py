@@ -7,7 +7,9 @@ free parameters ``x = (g, f_0, ..., f_{K-1})``: the globals followed by every
 frame's block. The information matrix is one dense ``n x n`` matrix, assembled
 from the sparse whitened Jacobian (``N = J^T J``) and factorised whole, so this is
 the reference that :func:`~alignest.estimation.schur.solve_schur` must reproduce;
-its cost grows like ``n^3`` (use it up to a few thousand parameters).
+its cost grows like ``n^3`` (use it up to a few thousand parameters). Small problems
+(:data:`SMALL_PARAMETERS`) skip the sparse assembly: one dense ``[J | r]`` per
+iteration gives the same ``N`` and ``J^T r`` bit for bit (:class:`_SmallDenseBackend`).
 
 Methods (``r = L^-1 (z - h)``, cost ``c = 1/2 |r|^2`` plus priors, ``b = J^T r``):
 
@@ -59,7 +61,7 @@ from ._common import (
     unstack,
 )
 from ._iterate import METHODS, State, check_options, iterate
-from .checks import check_data, check_observability
+from .checks import check_data, check_observability, information_full_rank
 from .problem import MeasurementProblem
 from .result import EstimationResult, build_result
 
@@ -72,6 +74,13 @@ DEFAULT_STEP_TOLERANCE = 1e-6
 DEFAULT_COST_TOLERANCE = 1e-10
 #: rows linearised at once by the dense solver
 _ROW_CHUNK = 8192
+#: problems with at most this many free parameters (and at most ``_ROW_CHUNK`` rows)
+#: take the small dense path (:class:`_SmallDenseBackend`)
+SMALL_PARAMETERS = 64
+#: ... and whose ``n_measurements * (n_free + 1)^2`` products fit in this many values
+SMALL_GRAM_VALUES = 1 << 21
+
+_potrf, _potrs = scipy.linalg.lapack.dpotrf, scipy.linalg.lapack.dpotrs
 
 
 class _DenseBackend:
@@ -134,6 +143,11 @@ class _DenseBackend:
                 ii = np.broadcast_to(c[:, :, None], blk.shape).ravel()
                 jj = np.broadcast_to(c[:, None, :], blk.shape).ravel()
                 S += scipy.sparse.coo_matrix((blk.ravel(), (ii, jj)), shape=(n, n)).toarray()
+        cost = self._add_priors(N, b, g, f, rowcost)
+        return N, b, cost, S, weights
+
+    def _add_priors(self, N, b, g, f, rowcost: float) -> float:
+        """Add the prior information to ``N`` and ``b`` in place; return the cost."""
         pr = self.priors
         if pr.n_global:
             gi = pr.g_idx
@@ -143,8 +157,7 @@ class _DenseBackend:
             idx = self.ng + np.arange(self.k)[:, None] * self.nf + np.arange(self.nf)
             N[idx[:, :, None], idx[:, None, :]] += pr.f_info
             b[self.ng:] += pr.f_b(f).ravel()
-        cost = 0.5 * (rowcost + pr.chi2(g, f if self.nf else None))
-        return N, b, cost, S, weights
+        return 0.5 * (rowcost + pr.chi2(g, f if self.nf else None))
 
     def evaluate(self, x, initial: bool = False) -> State:
         second = self.method == "newton"
@@ -216,6 +229,121 @@ class _DenseBackend:
         return cov[:ng, :ng], cov_f
 
 
+def _sequential_gram(P: np.ndarray) -> np.ndarray:
+    """``P^T P`` summed over the rows in order, as the sparse product of
+    :class:`_DenseBackend` sums them (so the two backends agree bit for bit).
+
+    One broadcast product and a reduction over the leading axis, which numpy
+    accumulates row after row (the pairwise summation only applies along a
+    contiguous reduction axis); ``m * q * q`` values of memory.
+    """
+    return np.multiply(P[:, :, None], P[:, None, :]).sum(axis=0)
+
+
+class _SmallDenseBackend(_DenseBackend):
+    """The dense normal equations of a small problem, from one dense Jacobian.
+
+    For at most :data:`SMALL_PARAMETERS` free parameters and ``_ROW_CHUNK`` rows the
+    sparse assembly of :class:`_DenseBackend` costs more than the model: here every
+    row is linearised in one call, the whitened Jacobian and residuals are laid out
+    as one dense matrix ``P = [J | r]`` (no copy without frame parameters) and one
+    product ``P^T P`` gives ``N = J^T J``, ``b = J^T r`` together. The cost comes
+    from the same linearisation (a trial point that is accepted is not evaluated
+    again), and the whitened residuals are kept for the result. Same equations as
+    the parent, summed in another order: the two agree to rounding (tested).
+    The Newton method's second-order term and the quasi-Newton gradients use the
+    parent's code.
+    """
+
+    def __init__(self, problem: MeasurementProblem, priors: Priors, method: str,
+                 loss: str, loss_scale: float):
+        super().__init__(problem, priors, method, loss, loss_scale)
+        no, ng, nf = self.no, self.ng, self.nf
+        self.m = problem.n_rows * no
+        # rows in the parent's order (grouped by frame), so that the sums agree exactly
+        order = problem._frame_order
+        self.order = None if np.array_equal(order, np.arange(problem.n_rows)) else order
+        if nf:  # where each row's frame block goes in the dense [J | r]
+            self.f_rows = np.repeat(np.arange(self.m), nf)
+            self.f_cols = (ng + np.repeat(problem.frame[order], no)[:, None] * nf
+                           + np.arange(nf)).ravel()
+
+    @staticmethod
+    def applies(problem: MeasurementProblem) -> bool:
+        """Whether ``problem`` is small enough for this backend."""
+        n, m = problem.n_free, problem.n_measurements
+        return n <= SMALL_PARAMETERS and problem.n_rows <= _ROW_CHUNK and \
+            m * (n + 1) ** 2 <= SMALL_GRAM_VALUES
+
+    def _dense(self, lin) -> np.ndarray:
+        """``[J | r]`` of all rows, shape (n_rows * n_out, n + 1) (whitened)."""
+        m, n, ng, nf = self.m, self.n, self.ng, self.nf
+        packed = lin.packed
+        if not nf and packed is not None and packed.flags.c_contiguous:
+            return packed.reshape(m, n + 1)  # [jg | r] already: a view
+        P = np.zeros((m, n + 1))
+        P[:, :ng] = lin.jg.reshape(m, ng)
+        if nf:
+            P[self.f_rows, self.f_cols] = lin.jf.reshape(m * nf)
+        P[:, n] = lin.r.reshape(m)
+        return P
+
+    def evaluate(self, x, initial: bool = False) -> State:
+        if self.method == "newton":  # the second-order term: the parent's assembly
+            return super().evaluate(x, initial)
+        g, f = self._split(x)
+        n, order = self.n, self.order
+        lin = linearize_checked(self.p, g, f, order, initial=initial)
+        rc, w = row_weights(lin.r, self.loss, self.scale)
+        P = self._dense(lin)
+        unweighted = None
+        if w is not None:
+            if initial:  # the check tests the unweighted information, as the parent's
+                unweighted = _sequential_gram(P[:, :n])
+                self._add_priors(unweighted, np.zeros(n), g, f, 0.0)
+            P = P * np.repeat(np.sqrt(w), self.no)[:, None]
+        G = _sequential_gram(P)
+        N = np.array(G[:n, :n])
+        b = np.array(G[:n, n])
+        cost = self._add_priors(N, b, g, f, float(np.sum(rc)))
+        r_white = lin.r
+        if order is not None:  # back to the problem's row order
+            r_white = np.empty_like(lin.r)
+            r_white[order] = lin.r
+            if w is not None:
+                w_lin, w = w, np.empty_like(w)
+                w[order] = w_lin
+        data = {"N": N, "S": None, "weights": w, "r_white": r_white}
+        if initial:
+            data["N_check"] = N if unweighted is None else unweighted
+        return State(x=np.array(x, dtype=float), cost=cost, b=b, diag=np.diag(N).copy(),
+                     data=data)
+
+    def solve(self, state: State, mu: float, hessian: bool) -> np.ndarray:
+        # the LAPACK calls of scipy.linalg.cho_factor / cho_solve, without their checks
+        m = state.hessian if hessian else state.data["N"]
+        a = m + np.diag(mu * state.diag) if mu else m
+        c, info = _potrf(a, lower=1, clean=0)
+        if info > 0:
+            raise np.linalg.LinAlgError(f"{info}-th leading minor of the array is not "
+                                        "positive definite")
+        x, info = _potrs(c, state.b, lower=1)
+        return x
+
+    def covariance(self, state: State):
+        c, info = _potrf(state.data["N"], lower=1, clean=0)
+        if info > 0:
+            raise np.linalg.LinAlgError(f"{info}-th leading minor of the array is not "
+                                        "positive definite")
+        cov, info = _potrs(c, np.eye(self.n), lower=1)
+        cov = 0.5 * (cov + cov.T)
+        ng, nf, k = self.ng, self.nf, self.k
+        if not nf:
+            return cov[:ng, :ng], np.zeros((k, 0, 0))
+        idx = ng + np.arange(k)[:, None] * nf + np.arange(nf)
+        return cov[:ng, :ng], cov[idx[:, :, None], idx[:, None, :]]
+
+
 def finish(problem: MeasurementProblem, backend, outcome, *, method: str, priors: Priors,
            loss: str, loss_scale: float, raise_on_failure: bool,
            extra: dict | None = None) -> EstimationResult:
@@ -237,8 +365,11 @@ def finish(problem: MeasurementProblem, backend, outcome, *, method: str, priors
     info.update(extra or {})
     residuals = None
     rw = state.data.get("r_white")
-    if rw is not None and problem._whiten_scalar is not None:
-        residuals = rw / problem._whiten_scalar  # z - h at the estimate, already computed
+    if rw is not None:  # z - h at the estimate, already computed
+        if problem._whiten_scalar is not None:
+            residuals = rw / problem._whiten_scalar
+        elif problem._whiten.ndim == 2:  # diagonal
+            residuals = rw / problem._whiten
     res = build_result(problem, method=method, g=g, cov_g=cov_g,
                        f=f if backend.nf else None, cov_f=cov_f if backend.nf else None,
                        iterations=outcome.iterations, converged=outcome.converged,
@@ -326,10 +457,21 @@ def solve_batch(
     priors = priors_of(problem)
     g0, f0 = start_values(problem, initial_global, initial_frame)
     check_data(problem, priors)
-    if check:
+    x0 = stack(g0, f0)
+    small = _SmallDenseBackend.applies(problem)
+    backend = (_SmallDenseBackend if small else _DenseBackend)(problem, priors, method, loss,
+                                                               loss_scale)
+    state0 = None
+    if small and method != "newton":
+        # the first linearisation serves the observability check and the iteration (at
+        # an undefined start it raises what the check's own linearisation would)
+        state0 = backend.evaluate(x0, initial=True)
+        if check and not information_full_rank(state0.data["N_check"]):
+            check_observability(problem, g0, f0)  # the dense report decides and names
+    elif check:
         check_observability(problem, g0, f0)
-    backend = _DenseBackend(problem, priors, method, loss, loss_scale)
-    outcome = iterate(backend, stack(g0, f0), method=method, max_iterations=max_iterations,
-                      step_tolerance=step_tolerance, cost_tolerance=cost_tolerance)
+    outcome = iterate(backend, x0, method=method, max_iterations=max_iterations,
+                      step_tolerance=step_tolerance, cost_tolerance=cost_tolerance,
+                      state0=state0)
     return finish(problem, backend, outcome, method=method, priors=priors, loss=loss,
                   loss_scale=loss_scale, raise_on_failure=raise_on_failure)

@@ -39,7 +39,8 @@ from .observability import (
 )
 from .problem import MeasurementProblem
 
-__all__ = ["check_data", "check_observability", "frame_parameter_names", "DENSE_LIMIT"]
+__all__ = ["check_data", "check_observability", "frame_parameter_names", "DENSE_LIMIT",
+           "information_full_rank"]
 
 #: largest number of free parameters analysed through the dense Jacobian
 DENSE_LIMIT = 300
@@ -230,6 +231,28 @@ def check_observability(
     blocks = _accumulate(problem, g0, f0, _plan(problem), priors, "linear", 1.0, initial=True)
     check_blocks(problem, blocks, g0, f0, tolerance=tolerance)
     return None
+
+
+#: :func:`information_full_rank` passes a matrix whose scaled eigenvalue ratio exceeds
+#: the rank tolerance by this factor
+FULL_RANK_MARGIN = 1e4
+
+
+def information_full_rank(information: np.ndarray, *,
+                          tolerance: float = DEFAULT_TOLERANCE) -> bool:
+    """Whether an information matrix is certainly of full rank for the dense check.
+
+    ``information`` is ``J^T J`` of the whitened Jacobian with the prior
+    pseudo-measurement rows, the matrix whose column-scaled singular values
+    :func:`check_observability` tests through the SVD of ``J``. The eigenvalues of
+    the column-scaled ``J^T J`` are those squared singular values, computed here with
+    an absolute error of a few ``eps`` (the scaled matrix has unit diagonal), so a
+    smallest-to-largest ratio above ``FULL_RANK_MARGIN * tolerance`` means the SVD
+    finds full rank too. False means "not certain": the caller then runs
+    :func:`check_observability`, which decides and names any null direction.
+    """
+    ratio, dead = _scaled_min_ratio(np.asarray(information, dtype=float))
+    return bool(not dead.any() and np.isfinite(ratio) and ratio > FULL_RANK_MARGIN * tolerance)
 
 
 def _scaled_min_ratio(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
