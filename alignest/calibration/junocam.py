@@ -592,7 +592,8 @@ def three_star_start(xy: np.ndarray, subframe: np.ndarray, v: np.ndarray, star_k
     if pool.size > _START_POOL:  # spread over the swath
         order = pool[np.argsort(xy[pool, 1], kind="stable")]
         pool = order[np.unique(np.linspace(0, order.size - 1, _START_POOL).round().astype(int))]
-    trip = np.array(list(itertools.combinations(pool.tolist(), 3)), dtype=np.intp)
+    trip = np.fromiter(itertools.chain.from_iterable(itertools.combinations(pool.tolist(), 3)),
+                       dtype=np.intp).reshape(-1, 3)
     a_all = inv.directions
     det_b = np.linalg.det(v[trip])
     det_a = np.linalg.det(a_all[trip])
@@ -1101,8 +1102,8 @@ def calibrate_junocam(
         if m.status != "matched":
             exclusions.append(f"{_row_where(starlist, m.row)}: {m.describe()}")
     R0 = reference_rotation(np.array([values[n] for n in PARAM_NAMES]), B1)
-    lin_px = problem.linearize(g)
-    jac_px = lin_px.jg if rows.sigma is None else lin_px.jg * rows.sigma[sel_used][:, None, None]
+    # the same linearisation, unwhitened (px per parameter unit)
+    jac_px = lin.jg if rows.sigma is None else lin.jg * rows.sigma[sel_used][:, None, None]
     words = explain_observability(report, jac_px, rms, config)
     return JunoCamCalibration(
         mode=mode, names=PARAM_NAMES, values=values, sigma=sigma,

@@ -149,6 +149,8 @@ class _DenseBackend:
     def _add_priors(self, N, b, g, f, rowcost: float) -> float:
         """Add the prior information to ``N`` and ``b`` in place; return the cost."""
         pr = self.priors
+        if not pr.n_global and not (pr.has_frame and self.nf):
+            return 0.5 * rowcost  # no prior: what the general expression gives, bit for bit
         if pr.n_global:
             gi = pr.g_idx
             N[gi, gi] += 1.0 / pr.g_sigma**2
@@ -233,11 +235,10 @@ def _sequential_gram(P: np.ndarray) -> np.ndarray:
     """``P^T P`` summed over the rows in order, as the sparse product of
     :class:`_DenseBackend` sums them (so the two backends agree bit for bit).
 
-    One broadcast product and a reduction over the leading axis, which numpy
-    accumulates row after row (the pairwise summation only applies along a
-    contiguous reduction axis); ``m * q * q`` values of memory.
+    numpy's ``einsum`` accumulates ``P_ki P_kj`` row after row into the output
+    (tested against an explicit loop); BLAS would block the sum differently.
     """
-    return np.multiply(P[:, :, None], P[:, None, :]).sum(axis=0)
+    return np.einsum("ki,kj->ij", P, P)
 
 
 class _SmallDenseBackend(_DenseBackend):

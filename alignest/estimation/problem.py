@@ -268,26 +268,28 @@ class MeasurementProblem:
 
     def full_params(self, g=None, f=None, rows=None) -> np.ndarray:
         """Full parameter vector of each row, shape (n_rows_selected, n_full)."""
-        rows = np.arange(self.n_rows) if rows is None else np.asarray(rows)
+        rows = None if rows is None else np.asarray(rows)
         lay = self.layout
         g = lay.initial_global() if g is None else np.asarray(g, dtype=float)
         if lay.n_free_frame == 0 and np.ndim(lay.offset) == 1:
             full = lay.full(g)
-            return np.broadcast_to(full, (len(rows), lay.n_full))
+            return np.broadcast_to(full, (self.n_rows if rows is None else len(rows),
+                                          lay.n_full))
         if f is None:
             f = lay.initial_frame(self.n_frames)
         full = lay.full(g, f)  # (n_frames, n_full)
-        return full[self.frame[rows]]
+        return full[self.frame if rows is None else self.frame[rows]]
 
-    def _apply_whiten(self, a: np.ndarray, rows: np.ndarray, *,
+    def _apply_whiten(self, a: np.ndarray, rows: np.ndarray | None, *,
                       inplace: bool = False) -> np.ndarray:
-        """L^-1 applied along the output axis (axis 1) of ``a`` (n, n_out, ...)."""
+        """L^-1 applied along the output axis (axis 1) of ``a`` (n, n_out, ...); ``rows``
+        None: all rows."""
         if self._whiten_scalar is not None:  # one sigma for every row and axis
             if inplace:
                 a *= self._whiten_scalar
                 return a
             return a * self._whiten_scalar
-        w = self._whiten[rows]
+        w = self._whiten if rows is None else self._whiten[rows]
         if w.ndim == 2:  # diagonal
             w = w.reshape(w.shape + (1,) * (a.ndim - 2))
             if inplace:
@@ -298,7 +300,7 @@ class MeasurementProblem:
 
     def predict(self, g=None, f=None, rows=None) -> np.ndarray:
         """Model prediction ``h`` for the rows, shape (n, n_out)."""
-        rows = np.arange(self.n_rows) if rows is None else np.asarray(rows)
+        rows = None if rows is None else np.asarray(rows)
         return self._evaluate_rows(g, f, rows, jacobians=False).y
 
     def _full_for_frames(self, g, f, frames: np.ndarray) -> np.ndarray:
@@ -327,24 +329,28 @@ class MeasurementProblem:
             return None
         return fr[::size], size
 
-    def _evaluate_rows(self, g, f, rows: np.ndarray, *, jacobians: bool,
+    def _evaluate_rows(self, g, f, rows: np.ndarray | None, *, jacobians: bool,
                        second: bool = False, input_jacobian: bool = True):
-        """Evaluate the model on ``rows`` (flat row axis in the returned Evaluation).
+        """Evaluate the model on ``rows`` (None: all rows; flat row axis in the returned
+        Evaluation).
 
         Models declaring ``rows_reshapable`` are evaluated on rows grouped by frame,
         shape ``(frames, stars, n_in)`` with parameters ``(frames, 1, n_full)``, so
         that parameter-only work is done once per frame; the outputs are the same.
         """
-        model = self._model_for(rows)
+        model = self.model if rows is None else self._model_for(rows)
         kw = {"jacobians": jacobians, "second": second}
         fast = getattr(type(model), "_evaluate_parameter_jacobian", None)
         if not input_jacobian and fast is not None and \
                 fast is not Transform._evaluate_parameter_jacobian:
             kw["input_jacobian"] = False  # the model has a faster path without dy_dx
-        blocks = self._row_blocks(rows) if getattr(model, "rows_reshapable", False) else None
+        blocks = None
+        if getattr(model, "rows_reshapable", False):
+            rows = np.arange(self.n_rows) if rows is None else rows
+            blocks = self._row_blocks(rows)
         if blocks is None:
             p = self.full_params(g, f, rows)
-            return model.evaluate(self.inputs[rows], p, **kw)
+            return model.evaluate(self.inputs if rows is None else self.inputs[rows], p, **kw)
         frames, size = blocks
         p = self._full_for_frames(g, f, frames)[:, None, :]
         x = _take_rows(self.inputs, rows).reshape(len(frames), size, model.n_in)
@@ -387,20 +393,21 @@ class MeasurementProblem:
 
     def residuals(self, g=None, f=None, rows=None, *, whitened: bool = True) -> np.ndarray:
         """``z - h`` (whitened by default), shape (n, n_out)."""
-        rows = np.arange(self.n_rows) if rows is None else np.asarray(rows)
-        res = self.measurements[rows] - self.predict(g, f, rows)
-        return self._apply_whiten(res, rows) if whitened else res
+        rows = None if rows is None else np.asarray(rows)
+        z = self.measurements if rows is None else self.measurements[rows]
+        res = z - self._evaluate_rows(g, f, rows, jacobians=False).y
+        return self._apply_whiten(res, rows, inplace=True) if whitened else res
 
     def linearize(self, g=None, f=None, rows=None, *, second: bool = False) -> Linearization:
         """Whitened residuals and Jacobians for ``rows`` (default all)."""
-        rows = np.arange(self.n_rows) if rows is None else np.asarray(rows)
+        rows = None if rows is None else np.asarray(rows)
         ev = self._evaluate_rows(g, f, rows, jacobians=True, second=second,
                                  input_jacobian=False)
         lay = self.layout
         nf, ng = lay.n_free_frame, lay.n_free_global
         # [jf | jg | r] built in one buffer and whitened in place; component-major
         # (row axis last in memory) when the model's Jacobian is laid out that way
-        n, no, q = len(rows), self.model.n_out, nf + ng + 1
+        n, no, q = self.n_rows if rows is None else len(rows), self.model.n_out, nf + ng + 1
         if ev.dy_dp.ndim == 3 and ev.dy_dp.strides[0] == ev.dy_dp.itemsize and n > 1:
             packed = np.moveaxis(np.empty((no, q, n)), -1, 0)
         else:
@@ -408,12 +415,15 @@ class MeasurementProblem:
         ws = self._whiten_scalar
         lay.split_jacobian(ev.dy_dp, out=(packed[..., nf:nf + ng], packed[..., :nf]),
                            scale=1.0 if ws is None else ws)
-        np.subtract(self.measurements[rows], ev.y, out=packed[..., -1])
+        np.subtract(self.measurements if rows is None else self.measurements[rows], ev.y,
+                    out=packed[..., -1])
         if ws is None:
             packed = self._apply_whiten(packed, rows, inplace=True)
         else:  # one sigma: the Jacobian columns are whitened by the split already
             packed[..., -1] *= ws
         r, jg, jf = packed[..., -1], packed[..., nf:nf + ng], packed[..., :nf]
+        if rows is None:
+            rows = np.arange(n)
         if not second:
             return Linearization(rows, r, jg, jf, packed=packed)
         hw = self._apply_whiten(ev.d2y_dp2, rows)  # (n, n_out, n_full, n_full)

@@ -72,6 +72,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -176,6 +177,10 @@ class JunoCamConfig:
         return ("p1", "p2", "p3", "p4", "p5", "p6", "p7") + self.radial().coefficient_names
 
 
+#: d(p6, p7) of the swath pixel
+_EYE2 = np.eye(2)
+
+
 def _b1(B1) -> np.ndarray:
     if B1 is None:
         return np.eye(3)
@@ -276,12 +281,18 @@ class JunoCamModel(Transform):
         self.subframe.setflags(write=False)
         self.B1 = np.array(_b1(B1), dtype=float)
         self.B1.setflags(write=False)
-        self.chain = junocam_chain(self.config, self.subframe, self.B1)
-        self.param_names = self.chain.param_names
+        self.param_names = self.config.param_names
         self._closed_form = self.config.distortion == "brown"
         c = self.config
         self._y_offset = (c.framelet_lines * self.subframe.astype(float) - c.readout_start_line
                           + TDIShift(c.tdi_steps).shift)
+        self._subframe_f = self.subframe.astype(float)
+
+    @cached_property
+    def chain(self) -> Chain:
+        """:func:`junocam_chain` of this model (built when first needed: the closed
+        forms of a calibration do not use it)."""
+        return junocam_chain(self.config, self.subframe, self.B1)
 
     def select_rows(self, rows) -> JunoCamModel:
         """The model for the rows ``rows`` (indices into ``subframe``)."""
@@ -312,64 +323,88 @@ class JunoCamModel(Transform):
         q = self._shared_params(x, p)
         if q is None:
             return None
-        p1, p2, p3, p4, p5, p6, p7 = (float(t) for t in q[:7])
+        p1, p2, p3, p4, p5, p6, p7 = q[:7].tolist()
         K1 = float(q[7])
         K2 = float(q[8]) if len(q) > 8 else 0.0
-        b2 = elementary_matrix("z", p1)
-        b3 = elementary_matrix("y", p2)
-        b4 = elementary_matrix("x", p3)
-        b32 = b3 @ b2
-        if jacobian:
-            m = np.stack([b4 @ b32,
-                          b4 @ b3 @ elementary_matrix("z", p1, 1),
-                          b4 @ elementary_matrix("y", p2, 1) @ b2,
-                          elementary_matrix("x", p3, 1) @ b32]) @ self.B1
-            u = np.einsum("kij,nj->kin", m, x)  # (4, 3, n): R0 v and dR0/dp_k v
-        else:
-            u = ((b4 @ b32 @ self.B1) @ x.T)[None]
-        a = self.subframe * p4
+        # B2, B3, B4 (eqs 53, 60, 66) and their derivatives, entry by entry
+        (c1, c2, c3), (s1, s2, s3) = np.cos(q[:3]).tolist(), np.sin(q[:3]).tolist()
+        mats = np.array([
+            [[c1, -s1, 0.0], [s1, c1, 0.0], [0.0, 0.0, 1.0]],
+            [[c2, 0.0, -s2], [0.0, 1.0, 0.0], [s2, 0.0, c2]],
+            [[1.0, 0.0, 0.0], [0.0, c3, -s3], [0.0, s3, c3]],
+            [[-s1, -c1, 0.0], [c1, -s1, 0.0], [0.0, 0.0, 0.0]],
+            [[-s2, 0.0, -c2], [0.0, 0.0, 0.0], [c2, 0.0, -s2]],
+            [[0.0, 0.0, 0.0], [0.0, -s3, -c3], [0.0, c3, -s3]]])
+        b2, b3, b4 = mats[0], mats[1], mats[2]
+        u = ((b4 @ (b3 @ b2)) @ self.B1) @ x.T  # R0 v, (3, n)
+        a = self._subframe_f * p4
         ca, sa = np.cos(a), np.sin(a)
-        cx = u[:, 0]
-        cy = ca * u[:, 1] - sa * u[:, 2]
-        cz = sa * u[:, 1] + ca * u[:, 2]
-        z = cz[0]
-        if not np.all(z < 0.0):
+        cx = u[0]
+        cy = ca * u[1] - sa * u[2]
+        cz = sa * u[1] + ca * u[2]
+        if not cz.max(initial=-1.0) < 0.0:
             return None  # the general path raises or masks, naming the rows
-        w = -1.0 / z
-        X = cx[0] * w
-        Y = cy[0] * w
-        rho = p5 * p5 * (X * X + Y * Y)
-        f = 1.0 + rho * (K1 + K2 * rho)
-        y = np.empty((x.shape[0], 2))
-        y[:, 0] = p6 + p5 * f * X
-        y[:, 1] = p7 + p5 * f * Y + self._y_offset
+        n = x.shape[0]
+        w = -1.0 / cz
+        X = cx * w
+        Y = cy * w
+        rho = (X * X + Y * Y) * (p5 * p5)
+        f = rho * K1 if K2 == 0.0 else rho * (K1 + K2 * rho)
+        f += 1.0
+        pf = f * p5
+        y = np.empty((n, 2))
+        np.multiply(pf, X, out=y[:, 0])
+        y[:, 0] += p6
+        yy = np.multiply(pf, Y, out=y[:, 1])
+        yy += p7
+        yy += self._y_offset
         if not jacobian:
             return Evaluation(y=y)
-        fp = K1 + 2.0 * K2 * rho
-        g = 2.0 * p5 * p5 * fp
-        s = self.subframe
-        dX = np.empty((4, x.shape[0]))
-        dY = np.empty((4, x.shape[0]))
-        dX[:3] = w * (cx[1:] + X * cz[1:])
-        dY[:3] = w * (cy[1:] + Y * cz[1:])
-        dX[3] = w * X * s * cy[0]  # dc/dp4 = s (0, -c_z, c_y)
-        dY[3] = w * s * (Y * cy[0] - cz[0])
-        a11 = p5 * (f + g * X * X)
-        a12 = p5 * g * X * Y
-        a22 = p5 * (f + g * Y * Y)
-        jac = np.zeros((x.shape[0], 2, self.n_params))
-        jac[:, 0, :4] = (a11 * dX + a12 * dY).T
-        jac[:, 1, :4] = (a12 * dX + a22 * dY).T
-        h = f + 2.0 * rho * fp
-        jac[:, 0, 4] = X * h
-        jac[:, 1, 4] = Y * h
-        jac[:, 0, 5] = 1.0
-        jac[:, 1, 6] = 1.0
-        jac[:, 0, 7] = p5 * rho * X
-        jac[:, 1, 7] = p5 * rho * Y
+        # dR0/dp_k v for k = 1, 2, 3, and through B5(s p4): dc/dp_k, (3, 3, n)
+        left = mats[[2, 2, 5]]
+        mid = mats[[1, 4, 1]]
+        right = mats[[3, 0, 0]]
+        du = (((left @ mid) @ right) @ self.B1).reshape(9, 3) @ x.T
+        du = du.reshape(3, 3, n)
+        dcx = du[:, 0]
+        dcy = ca * du[:, 1] - sa * du[:, 2]
+        dcz = sa * du[:, 1] + ca * du[:, 2]
+        # d(X, Y)/d(p1 .. p4): D[k, 0] = dX/dp_k, D[k, 1] = dY/dp_k
+        D = np.empty((4, 2, n))
+        np.multiply(X, dcz, out=D[:3, 0])
+        D[:3, 0] += dcx
+        D[:3, 0] *= w
+        np.multiply(Y, dcz, out=D[:3, 1])
+        D[:3, 1] += dcy
+        D[:3, 1] *= w
+        ws = w * self._subframe_f  # dc/dp4 = s (0, -c_z, c_y)
+        np.multiply(ws * X, cy, out=D[3, 0])
+        t = Y * cy
+        t -= cz
+        np.multiply(ws, t, out=D[3, 1])
+        # pixel = p5 f (X, Y) + ...: d/dq = p5 f D + p5 g (X, Y) ((X, Y) . D),
+        # g = 2 p5^2 f', f' = K1 + 2 K2 rho
+        fp = K1 if K2 == 0.0 else K1 + (2.0 * K2) * rho
+        pg = fp * (2.0 * p5 * p5 * p5)
+        proj = D[:, 0] * X
+        proj += D[:, 1] * Y
+        J = D * pf
+        J[:, 0] += proj * (X * pg)
+        J[:, 1] += proj * (Y * pg)
+        jac = np.empty((n, 2, self.n_params))
+        jac[:, :, :4] = J.transpose(2, 1, 0)
+        h = rho * (2.0 * fp)
+        h += f
+        np.multiply(X, h, out=jac[:, 0, 4])
+        np.multiply(Y, h, out=jac[:, 1, 4])
+        jac[:, :, 5:7] = _EYE2
+        p5rho = rho * p5
+        np.multiply(X, p5rho, out=jac[:, 0, 7])
+        np.multiply(Y, p5rho, out=jac[:, 1, 7])
         if self.n_params > 8:
-            jac[:, 0, 8] = p5 * rho * rho * X
-            jac[:, 1, 8] = p5 * rho * rho * Y
+            p5rho *= rho
+            np.multiply(X, p5rho, out=jac[:, 0, 8])
+            np.multiply(Y, p5rho, out=jac[:, 1, 8])
         return Evaluation(y=y, dy_dx=None, dy_dp=jac)
 
     def _evaluate_parameter_jacobian(self, x, p, on_invalid) -> Evaluation | None:

@@ -17,7 +17,13 @@ import alignest.estimation.batch as batch
 from alignest.calibration.junocam import calibrate_junocam
 from alignest.calibration.junocam_settings import load_settings
 from alignest.errors import UnobservableError
-from alignest.estimation.batch import _SmallDenseBackend, solve_batch
+from alignest.estimation._common import priors_of
+from alignest.estimation.batch import (
+    _DenseBackend,
+    _sequential_gram,
+    _SmallDenseBackend,
+    solve_batch,
+)
 from alignest.estimation.problem import MeasurementProblem
 from alignest.simulation.synthetic import focal_plane_problem
 from alignest.stars.starlist import read_starlist
@@ -172,3 +178,31 @@ def test_junocam_calibration(monkeypatch):
     np.testing.assert_allclose(fast.estimate.covariance, slow.estimate.covariance, rtol=RTOL,
                                atol=RTOL * np.abs(slow.estimate.covariance).max())
     assert fast.rms_px == pytest.approx(slow.rms_px, rel=RTOL)
+
+
+@pytest.mark.parametrize("m, q", [(2, 2), (7, 3), (152, 9), (240, 16), (1000, 33), (500, 65)])
+def test_gram_sums_rows_in_order(m, q):
+    rng = np.random.default_rng(m + q)
+    P = rng.normal(size=(m, q)) * np.exp(4 * rng.normal(size=q))
+    ref = np.zeros((q, q))
+    for k in range(m):  # the order of the sparse product: row after row
+        ref += np.outer(P[k], P[k])
+    np.testing.assert_array_equal(_sequential_gram(P), ref)
+
+
+@pytest.mark.parametrize("name", list(PROBLEMS))
+@pytest.mark.parametrize("loss", ["linear", "huber"])
+def test_normal_equations_bit_identical(name, loss):
+    problem = PROBLEMS[name]()
+    pr = priors_of(problem)
+    lay = problem.layout
+    x = np.concatenate([lay.initial_global(), lay.initial_frame(problem.n_frames).ravel()
+                        if lay.n_free_frame else []])
+    x = x + 1e-4 * np.random.default_rng(0).normal(size=x.size)
+    a = _DenseBackend(problem, pr, "gauss-newton", loss, 3.0).evaluate(x)
+    b = _SmallDenseBackend(problem, pr, "gauss-newton", loss, 3.0).evaluate(x)
+    np.testing.assert_array_equal(b.data["N"], a.data["N"])
+    np.testing.assert_array_equal(b.b, a.b)
+    assert b.cost == a.cost
+    if loss != "linear":
+        np.testing.assert_array_equal(b.data["weights"], a.data["weights"])

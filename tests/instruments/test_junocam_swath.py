@@ -143,3 +143,12 @@ def test_general_path_where_the_closed_form_does_not_apply():
     mt = JunoCamModel(JunoCamConfig(distortion="taylor", taylor_powers=(1, 2)), s, B1)
     pt = np.r_[P[:7], 1e-6, -3e-8]
     assert mt.evaluate(v, pt, input_jacobian=False).dy_dx is not None
+
+
+@pytest.mark.parametrize("cfg", [JunoCamConfig(), JunoCamConfig(k2=False),
+                                 JunoCamConfig(distortion="taylor", taylor_powers=(1, 2, 3))])
+def test_model_names_are_the_chains(cfg):
+    """The model names its parameters without building the chain (built lazily)."""
+    m = JunoCamModel(cfg, [0, 3, 7], B1)
+    assert "chain" not in vars(m)
+    assert m.param_names == m.chain.param_names == cfg.param_names
