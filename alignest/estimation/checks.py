@@ -251,7 +251,10 @@ def information_full_rank(information: np.ndarray, *,
     finds full rank too. False means "not certain": the caller then runs
     :func:`check_observability`, which decides and names any null direction.
     """
-    ratio, dead = _scaled_min_ratio(np.asarray(information, dtype=float))
+    information = np.asarray(information, dtype=float)
+    if not information.size:
+        return False
+    ratio, dead = _scaled_min_ratio(information)
     return bool(not dead.any() and np.isfinite(ratio) and ratio > FULL_RANK_MARGIN * tolerance)
 
 

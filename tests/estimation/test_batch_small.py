@@ -206,3 +206,12 @@ def test_normal_equations_bit_identical(name, loss):
     assert b.cost == a.cost
     if loss != "linear":
         np.testing.assert_array_equal(b.data["weights"], a.data["weights"])
+
+
+def test_full_rank_test_is_never_certain_of_an_empty_matrix():
+    from alignest.estimation.checks import information_full_rank
+
+    assert not information_full_rank(np.zeros((0, 0)))
+    assert not information_full_rank(np.diag([1.0, 0.0]))
+    assert not information_full_rank(np.array([[1.0, 1.0], [1.0, 1.0]]))
+    assert information_full_rank(np.diag([1.0, 1e-6]))
