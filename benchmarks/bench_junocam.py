@@ -7,42 +7,79 @@ corrected calibration keeps, ``B1`` from its three-star start, and every
 parameter starting from the settings' ``[initial]`` values (``p1 .. p3 = 0``).
 Setting the problem up (catalog, start attitude, which rows) is not timed.
 
-* **ours**: ``solve_batch(problem, method="levenberg-marquardt")`` -- the
-  model's analytic Jacobian (``JunoCamModel``, the chain rule over the transforms).
-* **scipy** (baseline): ``scipy.optimize.least_squares`` on the same residual
-  function (``problem.residuals``, the same model evaluated without
+The headline (the JSON line) times **the solve** of that problem, each side
+delivering an estimate and its covariance:
+
+* **ours**: ``solve_batch(problem, method="levenberg-marquardt")`` with its
+  defaults (``step_tolerance=1e-6`` sigma, ``cost_tolerance=1e-10``) -- exactly
+  the call the calibration makes: the analytic Jacobian of ``JunoCamModel``
+  (closed form), the small dense path, its data and observability checks, the
+  covariance and the result object.
+* **scipy** (baseline): ``scipy.optimize.least_squares`` (``method="trf"``) on the
+  same residual function (``problem.residuals``, the same model evaluated without
   derivatives) from the same start, with a forward-difference Jacobian
-  (``jac="2-point"``) and ``x_scale="jac"`` (without it the numeric Jacobian of
-  parameters as different as ``p5`` ~ 1e3 px and ``K1`` ~ 1e-8 px^-2 does not
-  reach the minimum), tolerances ``1e-12``.
+  (``jac="2-point"``, ``n_free`` extra evaluations per Jacobian), ``x_scale="jac"``
+  (without it the numeric Jacobian of parameters as different as ``p5`` ~ 1e3 px
+  and ``K1`` ~ 1e-8 px^-2 does not reach the minimum) and scipy's default
+  tolerances ``ftol = xtol = gtol = 1e-8``, then the covariance
+  ``(J^T J)^-1`` from the Jacobian it returns.
 
-Both must reach the same cost (``0.5 sum r^2``) to a relative ``1e-9``; the
-script exits with an error otherwise. Times are the best of ``--repeat`` runs
-after one warm-up. Pin the BLAS threads for stable figures
-(``OPENBLAS_NUM_THREADS=1``).
+Fairness: both must reach the reference minimum cost ``c* = 1/2 sum r^2`` (a
+Gauss-Newton solve at ``step_tolerance=1e-10``, not timed) to a relative
+``1e-9``; the script exits with an error otherwise. Each side runs at its library
+defaults, which meet that; tighter scipy tolerances only cost it iterations
+(shown by the tolerance table, which also gives its cost error). Both are timed
+the same way: one warm-up each, then ``--repeat`` runs alternating between the two
+(so both see the same machine load), the **median** reported. The clock is the
+process CPU time (``time.process_time``; BLAS pinned to one thread by
+``--blas-threads``, default 1): on a quiet machine it equals the wall time, on a
+shared one it leaves out the time spent waiting for a core, which makes the wall
+times of these millisecond runs noisy (their medians are printed too).
 
-The script also prints where the time goes: one analytic Jacobian
-(``problem.linearize``) against one forward-difference Jacobian of the same
-residuals (``n_free + 1`` evaluations). For a problem this small (76 stars, 8
-parameters) the numeric Jacobian costs only 9 cheap evaluations, so the whole
-solve can gain at most about that factor over scipy, less the solvers' own
-per-iteration overheads.
+Second comparison, printed but not in the JSON line: **the full calibration**
+(``calibrate_junocam``: catalogue directions, three-star start, fit with the
+3 x RMS outlier rule -- here three solves, two rejections --, seam check,
+observability report), once with the default solver and once with
+``solver=`` scipy as above (its result built with ``build_result``), timed the
+same way; both must keep and discard the same stars and reach the same RMS.
+
+The script also prints where the time goes, per iteration: one analytic
+linearisation (``problem.linearize``) against one residual evaluation, scipy's
+Jacobian of ``n_free`` evaluations, the time scipy spends inside the residual
+function and in its own linear algebra, and an upper bound of the ratio: scipy's
+time over our linearisations alone (a solver loop that cost nothing).
 
     python benchmarks/bench_junocam.py            # ratio = scipy_s / ours_s
     python benchmarks/bench_junocam.py --json     # last line: one JSON object
-    python benchmarks/bench_junocam.py --quick    # one timed run each
+    python benchmarks/bench_junocam.py --quick    # one timed run each (smoke test)
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
+import statistics
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
+
+def _blas_threads(argv) -> str:
+    """``--blas-threads`` must act before numpy loads OpenBLAS."""
+    for i, a in enumerate(argv):
+        if a == "--blas-threads" and i + 1 < len(argv):
+            return argv[i + 1]
+        if a.startswith("--blas-threads="):
+            return a.split("=", 1)[1]
+    return "1"
+
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = _blas_threads(sys.argv[1:])
+
+import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:  # use the alignest of this checkout, installed or not
@@ -54,16 +91,20 @@ from alignest.calibration.junocam import build_layout, calibrate_junocam  # noqa
 from alignest.calibration.junocam_settings import load_settings  # noqa: E402
 from alignest.estimation.batch import solve_batch  # noqa: E402
 from alignest.estimation.problem import MeasurementProblem  # noqa: E402
+from alignest.estimation.result import build_result  # noqa: E402
 from alignest.instruments.junocam import JunoCamModel  # noqa: E402
 from alignest.stars.readers import read_hipparcos  # noqa: E402
 from alignest.stars.starlist import read_starlist  # noqa: E402
 
 SCENARIO = REPO / "scenarios" / "junocam" / "JNCE_2014038_00R117_V01"
 COST_RTOL = 1e-9
+#: scipy's own defaults; they reach the reference cost to ~1e-13 here
+SCIPY_TOL = 1e-8
+SCIPY_KW = dict(method="trf", jac="2-point", x_scale="jac")
 
 
-def make_problem() -> MeasurementProblem:
-    """The benchmark problem (module docstring); not timed."""
+def make_problem():
+    """The benchmark problem (module docstring) and what the calibration needs; not timed."""
     starlist = read_starlist(SCENARIO.with_suffix(".csv"))
     settings = load_settings(SCENARIO.with_suffix(".toml"))
     cat = read_hipparcos()
@@ -73,86 +114,194 @@ def make_problem() -> MeasurementProblem:
     v = cat.unit_vectors(cal.epoch, indices=cat.lookup([r.catalog_id for r in used]))
     model = JunoCamModel(settings.config, [r.subframe for r in used], cal.B1)
     layout = build_layout(settings.initial)
-    return MeasurementProblem(model, layout, v, starlist.xy[rows])
+    return MeasurementProblem(model, layout, v, starlist.xy[rows]), (starlist, settings, cat)
 
 
 def run_ours(problem: MeasurementProblem):
-    res = solve_batch(problem, method="levenberg-marquardt")
-    r = problem.residuals(res.x)
-    return res, 0.5 * float(np.sum(r * r)), res.iterations
+    return solve_batch(problem, method="levenberg-marquardt")
+
+
+def scipy_fit(problem: MeasurementProblem, g0, tol: float = SCIPY_TOL, fun=None):
+    """least_squares on ``problem.residuals`` and the covariance from its Jacobian."""
+    if fun is None:
+        def fun(g):
+            return problem.residuals(g).ravel()
+
+    res = least_squares(fun, g0, xtol=tol, ftol=tol, gtol=tol, **SCIPY_KW)
+    cov = np.linalg.inv(res.jac.T @ res.jac)
+    return res, cov
 
 
 def run_scipy(problem: MeasurementProblem):
-    g0 = problem.layout.initial_global()
-
-    def fun(g):
-        return problem.residuals(g).ravel()
-
-    res = least_squares(fun, g0, jac="2-point", x_scale="jac", xtol=1e-12, ftol=1e-12,
-                        gtol=1e-12)
-    return res.x, float(res.cost), int(res.nfev)
+    return scipy_fit(problem, problem.layout.initial_global())
 
 
-def _best(fn, number: int) -> float:
-    best = np.inf
+def scipy_solver(problem: MeasurementProblem, *, initial_global=None, initial_frame=None,
+                 **_):
+    """scipy as the calibration's solver: ``solver(problem, **kwargs) -> EstimationResult``."""
+    g0 = problem.layout.initial_global() if initial_global is None else initial_global
+    res, cov = scipy_fit(problem, np.asarray(g0, dtype=float))
+    residuals = None  # z - h at the estimate, from scipy's last residual vector
+    sig = problem.sigma
+    if sig is None or np.ndim(sig) == 0:
+        residuals = res.fun.reshape(problem.n_rows, -1) * (1.0 if sig is None else float(sig))
+    return build_result(problem, method="scipy-trf-2-point", g=res.x, cov_g=cov,
+                        iterations=int(res.njev), converged=res.status > 0,
+                        status="converged" if res.status > 0 else "stalled",
+                        message=res.message, extra={"cost": float(res.cost)},
+                        residuals=residuals)
+
+
+def compare(fa, fb, repeat: int):
+    """Alternate ``fa`` and ``fb`` ``repeat`` times after one warm-up each.
+
+    Returns the (cpu, wall) times of each, lists of seconds, and the last outputs.
+    """
+    out_a, out_b = fa(), fb()
+    times = {"a": ([], []), "b": ([], [])}
+    for _ in range(repeat):
+        for key, fn in (("a", fa), ("b", fb)):
+            w0, c0 = time.perf_counter(), time.process_time()
+            out = fn()
+            c1, w1 = time.process_time(), time.perf_counter()
+            times[key][0].append(c1 - c0)
+            times[key][1].append(w1 - w0)
+            if key == "a":
+                out_a = out
+            else:
+                out_b = out
+    return times["a"], times["b"], out_a, out_b
+
+
+def per_call(fn, number: int) -> float:
+    """Median CPU time of one call over 5 batches of ``number`` calls."""
+    out = []
     for _ in range(5):
-        t0 = time.perf_counter()
+        c0 = time.process_time()
         for _ in range(number):
             fn()
-        best = min(best, (time.perf_counter() - t0) / number)
-    return best
+        out.append((time.process_time() - c0) / number)
+    return statistics.median(out)
 
 
-def best_time(fn, problem, repeat: int):
-    fn(problem)  # warm-up
-    best = np.inf
-    out = None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn(problem)
-        best = min(best, time.perf_counter() - t0)
-    return best, out
+def med(v) -> float:
+    return float(statistics.median(v))
 
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--repeat", type=int, default=5, help="timed runs per method (best kept)")
+    ap.add_argument("--repeat", type=int, default=21,
+                    help="timed runs per side, alternating (median kept)")
     ap.add_argument("--quick", action="store_true", help="one timed run each (a smoke test)")
     ap.add_argument("--json", action="store_true", help="end with one JSON line")
+    ap.add_argument("--blas-threads", default="1", help="BLAS threads (default 1)")
     args = ap.parse_args(argv)
     if args.quick:
         args.repeat = 1
-    problem = make_problem()
-    t_ours, (res_ours, cost_ours, it_ours) = best_time(run_ours, problem, args.repeat)
-    x_ours = res_ours.x
-    t_sp, (x_sp, cost_sp, nfev) = best_time(run_scipy, problem, args.repeat)
-    if abs(cost_sp - cost_ours) > COST_RTOL * cost_ours:
-        raise SystemExit(f"the two solutions differ: cost {cost_ours!r} (ours) vs {cost_sp!r} "
-                         "(scipy)")
+    problem, (starlist, settings, cat) = make_problem()
     names = problem.layout.free_global
-    ratio = t_sp / t_ours
-    g = x_ours
-    number = 10 if args.quick else 200
-    t_lin = _best(lambda: problem.linearize(g), number)
-    t_res = _best(lambda: problem.residuals(g), number)
     n = len(names)
-    print(f"JunoCam single-swath calibration: {problem.n_rows} stars, free "
-          f"{', '.join(names)} (python {platform.python_version()}, numpy {np.__version__})")
-    print(f"  ours  (solve_batch LM, analytic Jacobian): {t_ours * 1e3:8.2f} ms, "
-          f"{it_ours} iterations, cost {cost_ours:.12g}")
-    print(f"  scipy (least_squares, 2-point Jacobian):   {t_sp * 1e3:8.2f} ms, "
-          f"{nfev} residual evaluations, cost {cost_sp:.12g}")
-    scatter = np.sqrt(2.0 * cost_ours / (2 * problem.n_rows - len(x_ours)))  # px per axis
-    print(f"  same minimum: max |x_ours - x_scipy| = "
-          f"{np.max(np.abs(x_ours - x_sp) / (res_ours.x_sigma * scatter)):.2e} sigma")
-    print(f"  one Jacobian: analytic {t_lin * 1e6:.0f} us; forward differences "
-          f"{(n + 1) * t_res * 1e6:.0f} us ({n + 1} residual evaluations of {t_res * 1e6:.0f} us): "
-          f"{(n + 1) * t_res / t_lin:.1f}x")
-    print(f"  per iteration: ours {t_ours / max(it_ours, 1) * 1e6:.0f} us "
-          f"(of which the Jacobian {t_lin * 1e6:.0f} us), scipy "
-          f"{t_sp / max(nfev, 1) * 1e6:.0f} us")
-    print(f"  ratio scipy / ours: {ratio:.1f}x (target >= 10x)")
-    out = {"benchmark": "junocam", "ours_s": t_ours, "scipy_s": t_sp, "ratio": ratio}
+    g0 = problem.layout.initial_global()
+
+    # reference minimum (not timed)
+    ref = solve_batch(problem, method="gauss-newton", step_tolerance=1e-10, cost_tolerance=0.0)
+    c_ref = ref.extra["cost"]
+
+    # -- the solve -------------------------------------------------------------------------
+    (cpu_o, wall_o), (cpu_s, wall_s), res_o, (res_s, cov_s) = compare(
+        lambda: run_ours(problem), lambda: run_scipy(problem), args.repeat)
+    cost_o, cost_s = res_o.extra["cost"], float(res_s.cost)
+    for who, c in (("ours", cost_o), ("scipy", cost_s)):
+        if abs(c - c_ref) > COST_RTOL * c_ref:
+            raise SystemExit(f"{who} did not reach the reference cost: {c!r} vs {c_ref!r} "
+                             f"(relative {abs(c - c_ref) / c_ref:.2e} > {COST_RTOL:g})")
+    t_o, t_s = med(cpu_o), med(cpu_s)
+    ratio = t_s / t_o
+
+    # -- where the time goes (not part of the timed runs) ------------------------------------
+    number = 20 if args.quick else 300
+    x = res_o.x
+    t_lin = per_call(lambda: problem.linearize(x), number)
+    t_res = per_call(lambda: problem.residuals(x), number)
+    calls = [0, 0.0]
+
+    def counted(g):
+        c0 = time.process_time()
+        r = problem.residuals(g).ravel()
+        calls[0] += 1
+        calls[1] += time.process_time() - c0
+        return r
+
+    c0 = time.process_time()
+    scipy_fit(problem, g0, fun=counted)
+    t_counted = time.process_time() - c0
+    n_calls, in_fun = calls
+    share = in_fun / t_counted  # of scipy's time, inside the residual function
+    it_o, ev_o = res_o.iterations, res_o.extra["evaluations"]
+    njev = int(res_s.njev)
+
+    scatter = np.sqrt(2.0 * cost_o / (2 * problem.n_rows - n))  # px per axis
+    dx = np.max(np.abs(res_o.x - res_s.x) / (res_o.x_sigma * scatter))
+    dcov = np.max(np.abs(cov_s - res_o.covariance) / np.outer(res_o.x_sigma, res_o.x_sigma))
+    print(f"JunoCam single-swath calibration: {problem.n_rows} stars, free {', '.join(names)} "
+          f"(python {platform.python_version()}, numpy {np.__version__}, BLAS threads "
+          f"{os.environ['OPENBLAS_NUM_THREADS']})")
+    print(f"  times: process CPU, median of {args.repeat} alternating run(s) after a warm-up")
+    print(f"  ours  (solve_batch LM, analytic Jacobian, defaults): {t_o * 1e3:8.3f} ms "
+          f"(wall {med(wall_o) * 1e3:.3f} ms), {it_o} iterations, {ev_o} linearisations, "
+          f"cost {cost_o:.12g}")
+    print(f"  scipy (least_squares trf, 2-point, x_scale='jac', tol {SCIPY_TOL:g}): "
+          f"{t_s * 1e3:8.3f} ms (wall {med(wall_s) * 1e3:.3f} ms), {njev} Jacobians, "
+          f"{n_calls} residual evaluations, cost {cost_s:.12g}")
+    print(f"  same minimum: reference cost {c_ref:.12g}; relative error ours "
+          f"{abs(cost_o - c_ref) / c_ref:.1e}, scipy {abs(cost_s - c_ref) / c_ref:.1e}; "
+          f"max |x_ours - x_scipy| = {dx:.2e} sigma; covariances differ by {dcov:.1e} "
+          "(in sigma_i sigma_j)")
+    print(f"  one residual evaluation {t_res * 1e6:.0f} us; one analytic linearisation "
+          f"{t_lin * 1e6:.0f} us ({t_lin / t_res:.1f} residual evaluations); a forward-"
+          f"difference Jacobian {n} evaluations = {n * t_res * 1e6:.0f} us "
+          f"({n * t_res / t_lin:.1f}x the analytic one)")
+    print(f"  per iteration: ours {t_o / max(it_o, 1) * 1e6:.0f} us (linearisation "
+          f"{t_lin * 1e6:.0f} us, the rest {(t_o - ev_o * t_lin) / max(it_o, 1) * 1e6:.0f} us "
+          f"incl. the one-off checks and result); scipy {t_s / max(njev, 1) * 1e6:.0f} us "
+          f"per Jacobian, {share:.0%} of it in {n_calls / njev:.0f} residual evaluations, "
+          f"the rest in least_squares itself")
+    bound = t_s / (ev_o * t_lin)
+    print(f"  bound: a solver loop costing nothing would leave our {ev_o} linearisations, "
+          f"{ev_o * t_lin * 1e3:.2f} ms: ratio <= {bound:.1f}x")
+    need = t_s / 10.0 / ev_o
+    print(f"  10x would need our whole solve in {t_s / 10 * 1e3:.2f} ms: {need * 1e6:.0f} us per "
+          f"linearisation and iteration together, {need / t_res:.1f} residual evaluations "
+          f"(one linearisation alone is {t_lin / t_res:.1f})")
+    print(f"  ratio scipy / ours: {ratio:.2f}x (target >= 10x)")
+
+    if not args.quick:
+        print("  scipy tolerances (ftol = xtol = gtol), one run each:")
+        for tol in (1e-8, 1e-10, 1e-12):
+            c0 = time.process_time()
+            r, _ = scipy_fit(problem, g0, tol)
+            dt = time.process_time() - c0
+            print(f"    {tol:g}: {int(r.njev)} Jacobians, {int(r.nfev)} trial evaluations, "
+                  f"cost error {abs(r.cost - c_ref) / c_ref:.1e}, {dt * 1e3:.2f} ms")
+
+    # -- the full calibration ----------------------------------------------------------------
+    reps = 1 if args.quick else max(5, args.repeat // 3)
+    (cpu_co, wall_co), (cpu_cs, wall_cs), cal_o, cal_s = compare(
+        lambda: calibrate_junocam(starlist, settings, catalog=cat),
+        lambda: calibrate_junocam(starlist, settings, catalog=cat, solver=scipy_solver), reps)
+    kept_o = [r.row for r in cal_o.residuals if not r.discarded]
+    kept_s = [r.row for r in cal_s.residuals if not r.discarded]
+    if kept_o != kept_s or abs(cal_o.rms_px - cal_s.rms_px) > COST_RTOL * cal_o.rms_px:
+        raise SystemExit(f"the two calibrations differ: {len(kept_o)} vs {len(kept_s)} stars "
+                         f"kept, RMS {cal_o.rms_px!r} vs {cal_s.rms_px!r} px")
+    t_co, t_cs = med(cpu_co), med(cpu_cs)
+    print(f"  full calibration (start, {len(cal_o.estimate.rejected) + 1} solves with "
+          f"{len(cal_o.estimate.rejected)} rejections, seam check, observability; median of "
+          f"{reps}): ours {t_co * 1e3:.2f} ms (wall {med(wall_co) * 1e3:.2f}), scipy as the "
+          f"solver {t_cs * 1e3:.2f} ms (wall {med(wall_cs) * 1e3:.2f}): {t_cs / t_co:.2f}x; "
+          f"same {len(kept_o)} stars kept, RMS {cal_o.rms_px:.6f} px")
+
+    out = {"benchmark": "junocam", "ours_s": t_o, "scipy_s": t_s, "ratio": ratio}
     if args.json:
         print(json.dumps(out))
     return out
