@@ -50,11 +50,21 @@ schedule's groups govern the global (distortion) parameters.
 Prediction
 ----------
 For every method the engine propagates the covariance linearly through the
-updates (:meth:`FocalPlaneEngine.predict`), at the truth, with each experiment's
-own star geometry:
-``s_k = A_k s_{k-1} + B_k v_k`` (``A_k``, ``B_k`` from the Gauss-Newton normal
-equations of the update), ``P_k = A_k P_{k-1} A_k^T + B_k B_k^T`` (whitened
-noise). The harness averages ``P_k`` over experiments (``predicted_std``).
+updates (:meth:`FocalPlaneEngine.propagate`) with each experiment's own star
+geometry: ``s_k = A_k s_{k-1} + B_k v_k`` (``A_k``, ``B_k`` from the Gauss-Newton
+normal equations of the update), ``P_k = A_k P_{k-1} A_k^T + B_k B_k^T`` (whitened
+noise), twice: linearised at the truth (:meth:`FocalPlaneEngine.predict`) and at
+each experiment's current estimates (every update's result, where the estimator
+linearises, as an extended Kalman filter does). The reported prediction is the
+mean of the two: for an error ``s = g e + e^T H e / 2`` passed on from a walked
+error ``e ~ N(0, P)``, ``Var s = g P g^T + tr(HPHP) / 2``, which the truth's
+linearisation misses and the estimates' counts twice (``E[A(e) P A(e)^T]`` with
+``A(e) = g + e^T H``). The harness averages over experiments (``predicted_std``,
+``predicted_std_at_truth``, ``predicted_std_at_estimates``).
+
+With ``[solver] model = "linearised"`` the estimators fit the paper's linear
+model (eq 53, :meth:`FocalPlaneEngine.linearised_model`): every update is one
+linear least-squares step and both linearisations are its constant Jacobian.
 """
 
 from __future__ import annotations
@@ -431,6 +441,7 @@ class FocalPlaneEngine:
         self.distribution = s.star_distribution
         self.tolerance = scenario.solver.tolerance
         self.max_iterations = scenario.solver.max_iterations
+        self.model = scenario.solver.model
         self.chain = sensor_chain(self.order)
         self.names = self.chain.param_names
         self._n_terms = (len(self.names) - 3) // 2
@@ -583,7 +594,8 @@ class FocalPlaneEngine:
         return xy, z
 
     # -- estimation ------------------------------------------------------------------
-    def _solve(self, plan: MethodPlan, g, f, sel, frames, xy, z, prior=None, label=""):
+    def _solve(self, plan: MethodPlan, g, f, sel, frames, xy, z, prior=None, label="",
+               lin0=None):
         """Gauss-Newton on the free globals ``sel`` (and the frame parameters of
         ``frames``), each experiment until its largest step is below tolerance.
 
@@ -614,7 +626,8 @@ class FocalPlaneEngine:
         has_theta = bool(np.any(tgs[:3])) or nf > 0
         has_dist = bool(np.any(tgs[3:]))
         blocks = "all" if (has_theta and has_dist) else ("theta" if has_theta else "distortion")
-        linear = nf == 0 and prior is None and not has_theta
+        # the linearised model (eq 53) is linear in every parameter
+        linear = lin0 is not None or (nf == 0 and prior is None and not has_theta)
         info = np.zeros((n_exp, ns, ns))
         active = np.arange(n_exp)
         last = np.full(n_exp, np.inf)  # previous step of each experiment
@@ -627,7 +640,12 @@ class FocalPlaneEngine:
             else:
                 p = np.broadcast_to(p, (len(active), len(fr), p.shape[-1]))
             ix = (active[:, None], fr[None, :])
-            nfull, gfull = self.normal_equations(xy[ix], z[ix], p, blocks)
+            if lin0 is None:
+                nfull, gfull = self.normal_equations(xy[ix], z[ix], p, blocks)
+            else:
+                n0, b0, p0 = lin0
+                nfull = n0[ix]
+                gfull = b0[ix] - (nfull @ (p - p0)[..., None])[..., 0]
             ngg = _project(nfull.sum(axis=1), tgs)
             bg = gfull.sum(axis=1) @ tgs
             if nf:
@@ -674,37 +692,85 @@ class FocalPlaneEngine:
             info[active] = ngg[~done]
         return iterations, len(active), info
 
+    def linearised_model(self, xy: np.ndarray, z: np.ndarray, p0: np.ndarray):
+        """The paper's linearised model (eq 53) of every frame, about the a priori ``p0``.
+
+        ``z = h(p0) + H (p - p0) + v`` with ``H`` the exact model's Jacobian at
+        ``p0`` (eqs 58-60; ``h(p0) = z0 = x`` for the paper's zero a priori, eq 54).
+        Its normal equations at any ``p`` are ``N0`` and ``b0 - N0 (p - p0)``.
+
+        Returns
+        -------
+        n0 : ndarray, shape (E, K, n_full, n_full)
+        b0 : ndarray, shape (E, K, n_full)
+        """
+        p = np.broadcast_to(p0, xy.shape[:2] + p0.shape)
+        return self.normal_equations(xy, z, p)
+
     def run(self, streams: Sequence[np.random.SeedSequence]) -> ChunkEstimates:
-        """Simulate the experiments, run every method, and propagate the covariances."""
+        """Simulate the experiments, run every method, and propagate the covariances.
+
+        The prediction is propagated twice, linearised at the truth and at each
+        experiment's current estimates (every update's result, where the
+        estimator itself linearises, as an extended Kalman filter does); the
+        reported one is their mean (see :meth:`propagate`).
+        """
         xy, z = self.simulate(streams)
         n_exp, n_k = len(streams), self.n_frames
         n_full = len(self.names)
-        est = np.empty((len(self.plans), n_exp, n_k, n_full))
-        iters = np.zeros(len(self.plans), dtype=np.int64)
-        nconv = np.zeros(len(self.plans), dtype=np.int64)
+        n_m = len(self.plans)
+        est = np.empty((n_m, n_exp, n_k, n_full))
+        iters = np.zeros(n_m, dtype=np.int64)
+        nconv = np.zeros(n_m, dtype=np.int64)
+        cov_est = np.zeros((n_m, n_k, n_full, n_full))
+        linear_models: dict = {}  # a priori point -> its linearised model (eq 53)
         for m, plan in enumerate(self.plans):
             lay = plan.layout
             g = np.tile(lay.initial_global(), (n_exp, 1))
             f = np.zeros((n_exp, n_k, lay.n_free_frame))
             lam = np.zeros((n_exp, lay.n_free_global, lay.n_free_global))
+            lin0 = None
+            if self.model == "linearised":
+                p0 = lay.initial_global() @ plan.tg.T + plan.offset
+                key = p0.tobytes()
+                if key not in linear_models:
+                    linear_models[key] = self.linearised_model(xy, z, p0) + (p0,)
+                lin0 = linear_models[key]
+            t_all = np.concatenate([plan.tg, plan.tf], axis=1)
+            pcov = np.zeros((n_exp, t_all.shape[1], t_all.shape[1]))
+            pinfo = np.zeros((n_exp, lay.n_free_global, lay.n_free_global))
             for k in range(n_k):
                 label = f" frame {k + 1}"
                 sel = plan.group(k)
                 if plan.estimator in ("alternating", "simultaneous"):
-                    it, nc, _ = self._solve(plan, g, f, sel, [k], xy, z, label=label)
+                    it, nc, _ = self._solve(plan, g, f, sel, [k], xy, z, label=label,
+                                            lin0=lin0)
                 elif plan.estimator == "batch":
                     it, nc, _ = self._solve(plan, g, f, sel, list(range(k + 1)), xy, z,
-                                            label=label)
+                                            label=label, lin0=lin0)
                 elif plan.estimator == "kalman":
                     it, nc, inf = self._solve(plan, g, f, sel, [k], xy, z,
-                                              prior=(lam, g.copy()), label=label)
+                                              prior=(lam, g.copy()), label=label, lin0=lin0)
                     lam = lam + inf
                 else:  # pragma: no cover - validated by the scenario
                     raise InputError(f"unknown estimator {plan.estimator!r}")
                 iters[m] += it
                 nconv[m] += nc
                 est[m, :, k] = g @ plan.tg.T + f[:, k] @ plan.tf.T + plan.offset
-        return ChunkEstimates(est, self.predict(xy), iters, nconv)
+                # the prediction linearised where the estimator is: this update's estimate
+                if lin0 is None:
+                    nk = self.normal_equations(xy[:, k:k + 1], None,
+                                               est[m, :, k:k + 1])[0][:, 0]
+                else:  # the linearised model's Jacobian is the same everywhere
+                    nk = lin0[0][:, k]
+                pcov, pinfo = self.propagate(plan, k, nk, pcov, pinfo)
+                cov_est[m, k] = t_all @ pcov.sum(axis=0) @ t_all.T
+        if self.model == "linearised":
+            cov_truth = cov_est.copy()
+        else:
+            cov_truth = self.predict(xy)
+        return ChunkEstimates(est, 0.5 * (cov_truth + cov_est), iters, nconv,
+                              {"at_truth": cov_truth, "at_estimates": cov_est})
 
     # -- prediction ------------------------------------------------------------------
     def truth_information(self, xy: np.ndarray) -> np.ndarray:
@@ -755,7 +821,8 @@ class FocalPlaneEngine:
         plan : MethodPlan
         k : int
         nk : ndarray, shape (E, n_full, n_full)
-            Frame information ``J^T J`` (whitened) at the truth.
+            Frame information ``J^T J`` (whitened) at the linearisation point (the
+            truth, or the experiment's estimate after this update).
         cov : ndarray, shape (E, n_s, n_s)
             Covariance of the state ``[g, f]`` before the frame.
         info : ndarray, shape (E, n_g, n_g)

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -52,12 +52,17 @@ class ChunkEstimates:
         Gauss-Newton iterations summed over experiments and frames.
     not_converged : ndarray of int, shape (n_methods,)
         Frame updates that hit the iteration limit.
+    other_covariance_sums : dict of str to ndarray
+        Further predictions, the same shape as ``covariance_sum`` (for instance
+        the linearisations it combines); ``NAME`` is reported in ``summary.json``
+        as ``predicted_std_NAME``.
     """
 
     estimates: np.ndarray
     covariance_sum: np.ndarray
     iterations: np.ndarray
     not_converged: np.ndarray
+    other_covariance_sums: dict = field(default_factory=dict)
 
 
 class Engine(Protocol):

@@ -69,7 +69,8 @@ __all__ = [
 CHUNK_SIZE = 500
 MANIFEST = "manifest.json"
 CHUNK_DIR = "chunks"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+_OTHER = "var_sum_"  # chunk keys of a kind's further predictions (predicted_std_NAME)
 _OPEN_FILES = 200  # estimates.npz arrays written per pass over the chunks
 _CONNECT_TIMEOUT = 30  # seconds to reach a dask scheduler given by address
 
@@ -218,10 +219,13 @@ def run_chunk(scenario: Scenario, start: int, stop: int) -> dict:
     mean = q.mean(axis=1)
     m2 = np.sum((q - mean[:, None]) ** 2, axis=1)
     var_sum = np.einsum("qi,mkij,qj->mkq", qm, res.covariance_sum, qm)
-    return {"start": np.int64(start), "stop": np.int64(stop), "n": np.int64(stop - start),
-            "q": q, "mean": mean, "m2": m2, "var_sum": var_sum,
-            "iterations": np.asarray(res.iterations, dtype=np.int64),
-            "not_converged": np.asarray(res.not_converged, dtype=np.int64)}
+    out = {"start": np.int64(start), "stop": np.int64(stop), "n": np.int64(stop - start),
+           "q": q, "mean": mean, "m2": m2, "var_sum": var_sum,
+           "iterations": np.asarray(res.iterations, dtype=np.int64),
+           "not_converged": np.asarray(res.not_converged, dtype=np.int64)}
+    for name, cov in sorted(res.other_covariance_sums.items()):
+        out[_OTHER + name] = np.einsum("qi,mkij,qj->mkq", qm, cov, qm)
+    return out
 
 
 def _chunk_path(out: Path, index: int) -> Path:
@@ -413,8 +417,12 @@ class _Stats:
         self.mean = np.zeros(shape)
         self.m2 = np.zeros(shape)
         self.var_sum = np.zeros(shape)
+        self.other: dict[str, np.ndarray] = {}  # further predictions' variance sums
 
-    def add(self, n: int, mean: np.ndarray, m2: np.ndarray, var_sum: np.ndarray) -> None:
+    def add(self, n: int, mean: np.ndarray, m2: np.ndarray, var_sum: np.ndarray,
+            other: dict | None = None) -> None:
+        for name, v in (other or {}).items():
+            self.other[name] = self.other[name] + v if name in self.other else v.copy()
         if self.n == 0:
             self.n, self.mean, self.m2 = n, mean.copy(), m2.copy()
         else:
@@ -462,7 +470,9 @@ def _finalize(out: Path, scenario: Scenario, quantities: Quantities, bounds, inf
             for i, _ in enumerate(bounds):
                 ch = _read_chunk(out, i)
                 if g0 == 0:  # statistics merged once, in chunk order
-                    stats.add(int(ch["n"]), ch["mean"], ch["m2"], ch["var_sum"])
+                    stats.add(int(ch["n"]), ch["mean"], ch["m2"], ch["var_sum"],
+                              {k[len(_OTHER):]: v for k, v in ch.items()
+                               if k.startswith(_OTHER)})
                     iters += ch["iterations"]
                     nconv += ch["not_converged"]
                 q = ch["q"]  # (n_m, n, K, nQ)
@@ -474,7 +484,10 @@ def _finalize(out: Path, scenario: Scenario, quantities: Quantities, bounds, inf
     if stats.n != n_exp:
         raise AlignestError(f"{out}: merged {stats.n} experiments, expected {n_exp}")
     std = np.sqrt(stats.m2 / (n_exp - 1))  # sample std about the mean, ddof = 1
-    pred = np.sqrt(stats.var_sum / n_exp)
+    # (a combination that a constraint set makes identically zero, such as a01 - b10,
+    # can sum to a rounding-sized negative variance: it is zero)
+    pred = np.sqrt(np.maximum(stats.var_sum, 0.0) / n_exp)
+    others = {name: np.sqrt(np.maximum(v, 0.0) / n_exp) for name, v in sorted(stats.other.items())}
     summary = {
         "scenario": scenario.name,
         "experiments": n_exp,
@@ -487,6 +500,9 @@ def _finalize(out: Path, scenario: Scenario, quantities: Quantities, bounds, inf
                          for j, q in enumerate(quantities.names)},
                 "predicted_std": {q: pred[m, :, j].tolist()
                                   for j, q in enumerate(quantities.names)},
+                **{f"predicted_std_{name}": {q: p[m, :, j].tolist()
+                                             for j, q in enumerate(quantities.names)}
+                   for name, p in others.items()},
             } for m, meth in enumerate(scenario.methods)
         },
         "units": dict(quantities.units),
@@ -572,10 +588,13 @@ def run_scenario(
     -----
     ``summary.json`` is ``{"scenario": NAME, "experiments": N, "seed": S,
     "frames": K, "methods": {METHOD_NAME: {"std": {Q: [K floats]}, "mean": {Q:
-    [K floats]}, "predicted_std": {Q: [K floats]}}}, "units": {Q: unit}}``;
+    [K floats]}, "predicted_std": {Q: [K floats]}, ...}}, "units": {Q: unit}}``;
     index 0 is frame 1, ``std`` is the sample standard deviation about the mean
     (ddof = 1), ``predicted_std`` the analytic one (linear propagation averaged
-    over the experiments' geometries), values in the parameters' own units.
+    over the experiments' geometries), values in the parameters' own units. A
+    kind's further predictions are added as ``predicted_std_NAME`` (focal-plane:
+    ``predicted_std_at_truth``, ``predicted_std_at_estimates``, the two
+    linearisations whose mean ``predicted_std`` is).
     """
     if workers is not None and scheduler is not None:
         raise InputError("give --workers or --scheduler, not both")
@@ -599,6 +618,7 @@ def run_scenario(
     if existing is not None and existing.get("complete") and (out / "summary.json").exists():
         summary = json.loads((out / "summary.json").read_text())
         info = json.loads((out / "run.json").read_text()) if (out / "run.json").exists() else {}
+        shutil.rmtree(out / CHUNK_DIR, ignore_errors=True)  # made empty by _prepare_dir
         return RunOutcome(out, summary, 0, info)
     bounds = chunk_bounds(scenario.experiments, chunk_size)
     todo = [i for i in range(len(bounds)) if not _chunk_path(out, i).exists()]
@@ -625,6 +645,7 @@ def run_scenario(
         "source": scenario.source,
         "executor": ("dask " + scheduler) if scheduler else (
             f"processes x{workers}" if workers and workers > 1 else "serial"),
+        "model": scenario.solver.model,
         "chunks": len(bounds),
         "chunk_size": chunk_size,
         "computed_chunks": len(todo),

@@ -234,6 +234,10 @@ class OutputSpec:
     figures: tuple[FigureSpec, ...] = ()
 
 
+#: the estimators' measurement models (``[solver] model``)
+SOLVER_MODELS = ("exact", "linearised")
+
+
 @dataclass(frozen=True)
 class SolverSpec:
     """The ``[solver]`` table: Gauss-Newton stopping rule for each experiment.
@@ -245,10 +249,17 @@ class SolverSpec:
         is below this (parameter units: rad or focal-plane units); 1e-10.
     max_iterations : int
         Iteration limit per frame update (30).
+    model : {"exact", "linearised"}
+        The estimators' measurement model: the exact nonlinear one (default), or
+        the paper's linearised one (eq 53, ``z = z0 + H lambda`` with ``H`` at the
+        a priori point, eqs 58-60), with which every update is a linear least
+        squares solved in one step. The data are always simulated with the exact
+        model.
     """
 
     tolerance: float = 1e-10
     max_iterations: int = 30
+    model: str = "exact"
 
 
 @dataclass(frozen=True)
@@ -463,7 +474,8 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     if top.has("solver"):
         st = top.table("solver")
         solver = SolverSpec(st.number("tolerance", 1e-10, positive=True),
-                            st.integer("max_iterations", 30, minimum=1, maximum=1000))
+                            st.integer("max_iterations", 30, minimum=1, maximum=1000),
+                            st.string("model", "exact", choices=SOLVER_MODELS))
         st.finish()
     else:
         solver = SolverSpec()

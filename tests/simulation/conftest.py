@@ -32,6 +32,15 @@ def paper_2000(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def paper_2000_linearised(tmp_path_factory):
+    """The paper scenario with the paper's linearised measurement model (eq 53)."""
+    text = PAPER.read_text().replace("[frames]", '[solver]\nmodel = "linearised"\n\n[frames]')
+    sc = parse_scenario(text, "linearised.toml").with_overrides(experiments=2000)
+    out = tmp_path_factory.mktemp("paper_linearised") / "run"
+    return run_scenario(sc, out, workers=2, quiet=True)
+
+
+@pytest.fixture(scope="session")
 def order3_2000(tmp_path_factory):
     sc = parse_scenario(order3_text(), "order3.toml").with_overrides(experiments=2000)
     out = tmp_path_factory.mktemp("order3") / "run"

@@ -41,16 +41,17 @@ def test_methods_2_and_3_barely_differ(paper_2000):
     assert 1.00 <= r <= 1.10
 
 
-LEAK = ("Method 1's a10 exceeds its linear prediction by 6.9 % at frames 14-15 (b01 by "
-        "5.2 %), and Figure 4's spread reaches 6.5 %: Method 1 has walked theta3 to ~4 deg "
-        "and the distortion coefficients of the "
-        "rotation-like directions to the same size, and at that operating point the "
-        "second-order terms raise the a10 error (linearising at each experiment's estimates "
-        "instead of the truth predicts +7 % by frame 16); see "
-        "docs/reproductions/shuster_lopes_1994.md")
+SPREAD = ("With the exact model Figure 4's spread of the a10 std over the three methods "
+          "reaches 6.5 % at frame 15 (Method 1 28.33e-3, holding its frame-14 estimate, "
+          "against Method 3's 26.61e-3 from frame 15), not 5 %: about 3 % is Method 1's "
+          "genuine excess (theta walked by degrees, so its distortion steps fit the "
+          "polynomial at shifted points; the prediction's spread is 3.1 %) and the rest "
+          "the sampling error of a ratio of two independent stds (2.2 %). Under the "
+          "paper's linearised model it holds (test below); see "
+          "docs/reproductions/shuster_lopes_1994.md")
 
 
-@pytest.mark.xfail(strict=True, reason=LEAK)
+@pytest.mark.xfail(strict=True, reason=SPREAD)
 def test_figure4_a10_the_same_for_all_methods(paper_2000):
     a10 = np.array([std(paper_2000, m, "a10") for m in ("Method 1", "Method 2", "Method 3")])
     frames = a10[:, 1:16]  # frames 2-16 (on frame 1 Methods 1 and 2 have not estimated it)
@@ -66,29 +67,56 @@ def test_figure4_a10_nearly_the_same_for_all_methods(paper_2000):
     assert np.all(a10[:, 1:16].max(axis=0) / a10[:, 1:16].min(axis=0) <= 1.08)  # all: 2-16
 
 
-def _deviations(run):
+def test_figure4_holds_under_the_linearised_model(paper_2000_linearised):
+    """With the paper's own measurement model (eq 53, H at the a priori point) every
+    update is linear: Method 1's a10 does not grow and Figure 4's claim holds."""
+    run = paper_2000_linearised
+    a10 = np.array([std(run, m, "a10") for m in ("Method 1", "Method 2", "Method 3")])
+    frames = a10[:, 1:16]
+    assert np.all(frames.max(axis=0) / frames.min(axis=0) <= 1.05)
+    assert run.info["iterations_per_update"] == {"Method 1": 1.0, "Method 2": 1.0,
+                                                 "Method 3": 1.0}
+    p = np.array([pred(run, m, "a10") for m in ("Method 1", "Method 2", "Method 3")])
+    assert np.all(p[:, 1:16].max(axis=0) / p[:, 1:16].min(axis=0) <= 1.01)
+    worst = _deviations(run)
+    assert worst[0][0] <= 0.06, worst[:5]
+
+
+def _deviations(run, key="predicted_std"):
     out = []
     for m, res in run.summary["methods"].items():
         for q in res["std"]:
-            s, p = np.asarray(res["std"][q]), np.asarray(res["predicted_std"][q])
+            s, p = np.asarray(res["std"][q]), np.asarray(res[key][q])
             for k in np.flatnonzero(p > 0):
                 out.append((abs(s[k] / p[k] - 1.0), m, q, int(k) + 1))
     return sorted(out, reverse=True)
 
 
-@pytest.mark.xfail(strict=True, reason=LEAK)
 def test_every_std_within_6_percent_of_prediction(paper_2000):
     worst = _deviations(paper_2000)
+    assert len(worst) > 600
     assert worst[0][0] <= 0.06, worst[:5]
 
 
-def test_std_within_6_percent_of_prediction_except_method1_a10_b01(paper_2000):
-    dev = _deviations(paper_2000)
-    leak = [d for d in dev if d[1] == "Method 1" and d[2] in ("a10", "b01")]
-    rest = [d for d in dev if d not in leak]
-    assert len(rest) > 500
-    assert rest[0][0] <= 0.06, rest[:5]
-    assert leak[0][0] <= 0.08, leak[:5]
+def test_prediction_is_second_order_consistent(paper_2000):
+    """Why the reported prediction is the mean of the two linearisations.
+
+    Method 1's a10 grows through second-order terms. Linearised at the truth the
+    propagation misses them (6.9 % low at frames 14-15); linearised at each
+    experiment's estimates (the extended Kalman filter's choice) it counts them
+    twice (for s = g e + e^T H e / 2 with e ~ N(0, P): Var s = g P g^T + tr(HPHP) / 2,
+    while E[A(e) P A(e)^T] with A(e) = g + e^T H gives g P g^T + tr(HPHP)). The
+    tight statistic is the ratio of Methods 1 and 2 on the same data (bootstrap
+    standard deviation 0.8 % at frame 16)."""
+    def ratio(key):
+        res = paper_2000.summary["methods"]
+        return res["Method 1"][key]["a10"][15] / res["Method 2"][key]["a10"][15]
+
+    mc = ratio("std")
+    assert abs(ratio("predicted_std") / mc - 1.0) <= 0.01
+    assert ratio("predicted_std_at_truth") / mc - 1.0 <= -0.025  # misses the growth
+    assert ratio("predicted_std_at_estimates") / mc - 1.0 >= 0.025  # counts it twice
+    assert _deviations(paper_2000, "predicted_std_at_truth")[0][1:3] == ("Method 1", "a10")
 
 
 def test_order3_orthogonal_stops_the_walk(order3_2000):

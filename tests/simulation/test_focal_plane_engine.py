@@ -167,11 +167,12 @@ def test_estimated_attitude_single_frame_equals_known():
 def test_kalman_is_the_sequential_form_of_batch(attitude):
     eng = engine(scenario(("batch", "kalman"), frames=5, attitude=attitude, noise=0.005))
     res = eng.run(streams(5))
-    assert np.allclose(res.covariance_sum[0], res.covariance_sum[1], rtol=1e-9, atol=0)
+    at_truth = res.other_covariance_sums["at_truth"]
+    assert np.allclose(at_truth[0], at_truth[1], rtol=1e-9, atol=0)
     # the estimates differ only by the filter's linearisation of past frames at their
     # earlier estimates, a second-order effect: a fraction of the standard deviation
     # proportional to the noise (2.6e-3 at 0.005 deg, 2.6e-2 at 0.05 deg)
-    std = np.sqrt(res.covariance_sum[0].diagonal(axis1=-2, axis2=-1) / 5)  # (K, n_full)
+    std = np.sqrt(at_truth[0].diagonal(axis1=-2, axis2=-1) / 5)  # (K, n_full)
     diff = np.abs(res.estimates[0] - res.estimates[1])
     free = std > 0
     assert np.all(diff[:, free] < 0.01 * std[free])
@@ -191,6 +192,61 @@ def test_prediction_of_a_single_frame_is_the_inverse_information():
             j = j.reshape(-1, j.shape[-1]) @ lay.T_global
             tot = tot + lay.T_global @ np.linalg.inv(j.T @ j) @ lay.T_global.T
         assert np.allclose(pred[k], tot, rtol=1e-9, atol=1e-12 * np.abs(tot).max())
+
+
+def test_prediction_at_the_estimates_of_a_single_frame():
+    """Simultaneous: the at-estimates prediction is the inverse information at each
+    update's estimate; the reported one is the mean of it and the truth's."""
+    eng = engine(scenario(("sim",), frames=2))
+    ss = streams(4)
+    res = eng.run(ss)
+    xy, _ = eng.simulate(ss)
+    lay = eng.plans[0].layout
+    for k in range(2):
+        tot = 0.0
+        for e in range(4):
+            j = eng.chain.evaluate(xy[e, k], res.estimates[0, e, k]).dy_dp / eng.sigma
+            j = j.reshape(-1, j.shape[-1]) @ lay.T_global
+            tot = tot + lay.T_global @ np.linalg.inv(j.T @ j) @ lay.T_global.T
+        got = res.other_covariance_sums["at_estimates"][0, k]
+        assert np.allclose(got, tot, rtol=1e-9, atol=1e-12 * np.abs(tot).max())
+    both = res.other_covariance_sums
+    assert np.array_equal(res.covariance_sum, 0.5 * (both["at_truth"] + both["at_estimates"]))
+    assert np.array_equal(both["at_truth"], eng.predict(xy))
+
+
+def linearised(sc):
+    from dataclasses import replace
+
+    return replace(sc, solver=replace(sc.solver, model="linearised"))
+
+
+def test_linearised_model_is_eq53_solved_in_one_step():
+    """[solver] model = "linearised": z = z0 + H lambda with H at the a priori point
+    (eq 53); every update is that linear least squares, in one step."""
+    sc = linearised(scenario(("alt", "sim"), frames=3))
+    eng = engine(sc)
+    ss = streams(3)
+    res = eng.run(ss)
+    assert np.all(res.iterations == 3 * 3)  # one per experiment and frame
+    xy, z = eng.simulate(ss)
+    p0 = np.zeros(len(eng.names))  # the a priori point (a priori zero)
+    for m, plan in enumerate(eng.plans):
+        lay = plan.layout
+        for e in range(3):
+            g = lay.initial_global()
+            for k in range(3):
+                h0 = eng.chain(xy[e, k], p0)  # z0 = x (eq 54)
+                jac = eng.chain.evaluate(xy[e, k], p0).dy_dp.reshape(-1, len(p0))
+                sel = plan.group(k)
+                rhs = (z[e, k] - h0).ravel() - jac @ (lay.full(g) - p0)
+                a = jac @ plan.tg[:, sel]
+                g = g.copy()
+                g[sel] += np.linalg.lstsq(a, rhs, rcond=None)[0]
+                assert np.allclose(res.estimates[m, e, k], lay.full(g), rtol=0, atol=1e-12)
+    # the linearised model's Jacobian is the same everywhere: both linearisations agree
+    both = res.other_covariance_sums
+    assert np.array_equal(both["at_truth"], both["at_estimates"])
 
 
 def test_redundant_joint_estimation_is_refused():

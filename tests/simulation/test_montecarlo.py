@@ -85,7 +85,12 @@ def test_outputs(tmp_path):
         == ("small", 40, 5, 3)
     assert list(summary["methods"]) == ["alt full", "sim"]
     for res_m in summary["methods"].values():
-        assert set(res_m) == {"std", "mean", "predicted_std"}
+        assert set(res_m) == {"std", "mean", "predicted_std", "predicted_std_at_truth",
+                              "predicted_std_at_estimates"}
+        for q, p in res_m["predicted_std"].items():  # the mean of the two linearisations
+            t = np.asarray(res_m["predicted_std_at_truth"][q])
+            e = np.asarray(res_m["predicted_std_at_estimates"][q])
+            assert np.allclose(p, np.sqrt((t**2 + e**2) / 2), rtol=1e-12, atol=0)
         assert all(len(v) == 3 for v in res_m["std"].values())
     sim = summary["methods"]["sim"]
     assert sim["std"]["a00"] == [0.0] * 3 and sim["predicted_std"]["b00"] == [0.0] * 3

@@ -53,6 +53,15 @@ def test_defaults():
     assert sc.kind == "focal-plane" and sc.seed == 0 and sc.attitude == "known"
     assert sc.sensor.star_distribution == "uniform-angle"
     assert sc.solver.tolerance == 1e-10
+    assert sc.solver.model == "exact"
+
+
+def test_solver_model():
+    sc = parse_scenario(MINIMAL + '\n[solver]\nmodel = "linearised"\n', "tiny.toml")
+    assert sc.solver.model == "linearised"
+    with pytest.raises(InputError, match=r"tiny.toml: \[solver\] model must be one of "
+                                         r"\['exact', 'linearised'\], got 'linear'"):
+        parse_scenario(MINIMAL + '\n[solver]\nmodel = "linear"\n', "tiny.toml")
 
 
 @pytest.mark.parametrize("old,new,message", [
