@@ -129,12 +129,48 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None, metavar="DIR",
                    help="output directory (default: runs/reproduce/TARGET-N); a finished run "
                         "there is re-used")
+    p.add_argument("--model", choices=("exact", "linearised"), default=None,
+                   help="the estimators' measurement model ([solver] model; default: the "
+                        "scenario's, exact): 'linearised' is the paper's eq 53")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _with_model(text: str, model: str) -> str:
+    """The scenario text with ``[solver] model`` set (so that the run, its checkpoints
+    and ``--resume`` see the change)."""
+    lines = text.splitlines()
+    if "[solver]" in (ln.strip() for ln in lines):
+        i = [ln.strip() for ln in lines].index("[solver]")
+        j = i + 1
+        while j < len(lines) and not lines[j].strip().startswith("["):
+            j += 1
+        body = [ln for ln in lines[i + 1:j] if ln.split("=")[0].strip() != "model"]
+        lines[i + 1:j] = [f'model = "{model}"'] + body
+        return "\n".join(lines) + "\n"
+    return text.rstrip("\n") + f'\n\n[solver]\nmodel = "{model}"\n'
+
+
+def prediction_check(summary: dict) -> dict:
+    """Every Monte Carlo std against the analytic prediction (where it is non-zero):
+    the number of comparisons and the largest relative deviation, with where it is."""
+    worst, n = (0.0, "", "", 0), 0
+    for meth, res in summary["methods"].items():
+        for q, s in res["std"].items():
+            for k, (sk, pk) in enumerate(zip(s, res["predicted_std"][q], strict=True)):
+                if pk > 0:
+                    n += 1
+                    d = abs(sk / pk - 1.0)
+                    if d > worst[0]:
+                        worst = (d, meth, q, k + 1)
+    return {"comparisons": n, "largest_deviation": worst[0], "method": worst[1],
+            "quantity": worst[2], "frame": worst[3], "criterion": "<= 0.06",
+            "agrees": worst[0] <= 0.06}
+
+
 def reproduce(target: str, *, experiments: int | None = None, workers: int | None = None,
-              scenario: str | None = None, out: str | None = None, quiet: bool = False):
+              scenario: str | None = None, out: str | None = None, quiet: bool = False,
+              model: str | None = None):
     """Run a target and evaluate its claims.
 
     Returns
@@ -142,14 +178,19 @@ def reproduce(target: str, *, experiments: int | None = None, workers: int | Non
     (Target, RunOutcome, list of Claim)
     """
     from ..simulation.montecarlo import MANIFEST, run_scenario
-    from ..simulation.scenario import load_scenario
+    from ..simulation.scenario import load_scenario, parse_scenario
 
     if target not in TARGETS:
         raise InputError(f"unknown target {target!r}; known: {list(TARGETS)}")
     tgt = TARGETS[target]
     path = Path(scenario) if scenario else SCENARIO_DIR / tgt.scenario
-    scen = load_scenario(path).with_overrides(experiments=experiments)
-    outdir = Path(out) if out else Path("runs") / "reproduce" / f"{target}-{scen.experiments}"
+    scen = load_scenario(path)
+    if model is not None and model != scen.solver.model:
+        scen = parse_scenario(_with_model(scen.text, model), scen.source)
+    scen = scen.with_overrides(experiments=experiments)
+    tag = "" if scen.solver.model == "exact" else f"-{scen.solver.model}"
+    outdir = Path(out) if out else (Path("runs") / "reproduce"
+                                    / f"{target}-{scen.experiments}{tag}")
     res = run_scenario(scen, outdir, workers=workers, quiet=quiet,
                        resume=(outdir / MANIFEST).exists())
     return tgt, res, tgt.claims(res.summary)
@@ -158,22 +199,30 @@ def reproduce(target: str, *, experiments: int | None = None, workers: int | Non
 def run(args: argparse.Namespace) -> int:
     tgt, res, claims = reproduce(args.target, experiments=args.experiments,
                                  workers=args.workers, scenario=args.scenario, out=args.out,
-                                 quiet=args.quiet or args.json)
+                                 quiet=args.quiet or args.json, model=args.model)
     n = res.summary["experiments"]
+    check = prediction_check(res.summary)
+    model = res.info.get("model", args.model or "exact")
     if args.json:
         print(json.dumps({
             "target": tgt.name, "reference": tgt.reference, "experiments": n,
-            "seed": res.summary["seed"], "out": str(res.out),
+            "seed": res.summary["seed"], "model": model, "out": str(res.out),
             "claims": [c.__dict__ for c in claims],
             "agree": sum(c.agrees for c in claims), "total": len(claims),
+            "prediction_check": check,
         }, indent=2))
         return 0
     print(f"{tgt.reference}: {n} experiments (the paper used 10), seed "
-          f"{res.summary['seed']}; results in {res.out}")
+          f"{res.summary['seed']}, the {model} model; results in {res.out}")
     for c in claims:
         mark = "agrees" if c.agrees else "DIFFERS"
         print(f"\n[{c.figure}] paper: {c.paper}")
         print(f"    ours: {c.quantity} = {c.measured:.3f} (predicted {c.predicted:.3f}); "
               f"criterion {c.test}: {mark}")
     print(f"\n{sum(c.agrees for c in claims)} of {len(claims)} statements supported.")
+    mark = "agrees" if check["agrees"] else "DIFFERS"
+    print(f"Monte Carlo std against the analytic prediction: {check['comparisons']} "
+          f"comparisons, largest deviation {100 * check['largest_deviation']:.1f} % "
+          f"({check['method']}, {check['quantity']}, frame {check['frame']}); criterion "
+          f"{check['criterion']}: {mark}")
     return 0

@@ -112,6 +112,28 @@ def test_reproduce_prints_paper_beside_ours(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "paper: Methods 2 and 3 are barely distinguishable" in text
     assert "statements supported" in text
+    assert "the exact model" in text
+    assert "Monte Carlo std against the analytic prediction:" in text
+    assert rep["model"] == "exact" and rep["prediction_check"]["comparisons"] > 600
+
+
+def test_reproduce_with_the_linearised_model(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["reproduce", "shuster-lopes-1994", "--experiments", "20", "--model",
+                 "linearised", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["model"] == "linearised"
+    assert rep["out"] == str(Path("runs") / "reproduce" / "shuster-lopes-1994-20-linearised")
+    text = (tmp_path / rep["out"] / "scenario.toml").read_text()
+    assert text.rstrip().endswith('[solver]\nmodel = "linearised"')
+
+
+def test_with_model_replaces_an_existing_setting():
+    from alignest.commands.reproduce import _with_model
+
+    text = '[solver]\ntolerance = 1e-9\nmodel = "exact"\n\n[frames]\ncount = 2\n'
+    assert _with_model(text, "linearised") == \
+        '[solver]\nmodel = "linearised"\ntolerance = 1e-9\n\n[frames]\ncount = 2\n'
 
 
 def test_reproduce_unknown_target(capsys):
