@@ -80,6 +80,7 @@ from ..errors import ConvergenceError, InputError, UnobservableError
 from ..geometry.monomials import MAX_ORDER, coefficient_names, exponents
 from ..instruments.shuster_lopes import THETA_NAMES, sensor_chain, sensor_layout
 from ..params import Layout
+from . import _fp_kernels as _k
 from .kinds import ChunkEstimates, ScenarioKind, register_kind
 from .scenario import parse_quantity
 from .star_field import STAR_DISTRIBUTIONS, sample_focal_plane
@@ -301,6 +302,22 @@ def _solve(n: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.linalg.solve(n, b)
 
 
+def _spd_inverse(n: np.ndarray) -> np.ndarray:
+    """Inverses of a stack of symmetric positive definite matrices (Cholesky; cofactors
+    for 3x3 and smaller)."""
+    m = n.shape[-1]
+    if m <= 3:
+        return _solve(n, np.broadcast_to(np.eye(m), n.shape))
+    low = np.linalg.cholesky(n)
+    # L^-1 row by row (forward substitution on the identity), then N^-1 = L^-T L^-1
+    linv = np.zeros_like(n)
+    for i in range(m):
+        row = -(low[:, i:i + 1, :i] @ linv[:, :i, :])[:, 0]
+        row[:, i] += 1.0
+        linv[:, i, :] = row / low[:, i, i, None]
+    return np.swapaxes(linv, -1, -2) @ linv
+
+
 def _derivative_maps(order: int) -> tuple[np.ndarray, np.ndarray]:
     """Constant matrices with ``d m / dx = S_x m`` and ``d m / dy = S_y m`` for the
     monomial vector ``m`` (``d x^i y^j / dx = i x^(i-1) y^j``), shape (n, n)."""
@@ -446,6 +463,7 @@ class FocalPlaneEngine:
         self.names = self.chain.param_names
         self._n_terms = (len(self.names) - 3) // 2
         self._dmaps = _derivative_maps(self.order)
+        self._exps = tuple(exponents(self.order))
         truth = dict(scenario.truth.distortion)
         self.truth_full = np.array(
             [math.radians(v) for v in scenario.truth.theta_deg]
@@ -484,70 +502,70 @@ class FocalPlaneEngine:
         grad : ndarray, shape (A, F, n_full) or None
             ``sum_stars J^T (z - h) / sigma^2``.
         """
-        r_mat, m_left = _rotation_and_left_jacobian(p[..., :3])  # (A,F,3,3) each
-        xm, ym = self._collinearity(xy, r_mat)
-        s = 1.0 / self.sigma
-        nt = self._n_terms
-        mono = _monomial_stack(xm, ym, self.order)  # (A, F, nt, n)
-        # one product gives the distortion F = (F1, F2) (eq 10) and its x_m-, y_m-
-        # derivatives (eq 58, with the factors i, j): rows [F1, F2, dF/dx_m, dF/dy_m]
-        coef = p[..., 3:].reshape(p.shape[:-1] + (2, nt))  # rows a_.., b_..
-        sx, sy = self._dmaps
-        q6 = np.concatenate([coef, coef @ sx, coef @ sy], axis=-2)  # (A, F, 6, nt)
-        fd = q6 @ mono  # (A, F, 6, n)
+        lead, n = p.shape[:-1], xy.shape[-2]
+        xyf = np.broadcast_to(xy, lead + xy.shape[-2:]).reshape((-1, n, 2))
+        zf = None if z is None else np.broadcast_to(z, lead + z.shape[-2:]).reshape((-1, n, 2))
+        info, grad = self._equations(
+            np.ascontiguousarray(xyf[..., 0]), np.ascontiguousarray(xyf[..., 1]),
+            None if zf is None else zf[..., 0], None if zf is None else zf[..., 1],
+            p.reshape((-1, p.shape[-1])), blocks)
+        info = info.reshape(lead + info.shape[-2:])
+        return info, (None if grad is None else grad.reshape(lead + grad.shape[-1:]))
+
+    def _equations(self, xs, ys, zx, zy, p, blocks="all"):
+        """:meth:`normal_equations` on a flat stack: points ``xs``, ``ys`` (P, n),
+        measurements ``zx``, ``zy`` (P, n) or ``None``, parameters ``p`` (P, n_full)."""
+        r_mat, m_left = _rotation_and_left_jacobian(p[:, :3])  # (P, 3, 3) each
+        xm, ym = _k.collinearity(xs, ys, r_mat)
+        nt, npt, n = self._n_terms, p.shape[0], xs.shape[-1]
         want_t, want_d = blocks in ("all", "theta"), blocks in ("all", "distortion")
         c0 = 0 if want_t else 6  # first row of w
         ncol = (6 if want_t else 0) + (nt if want_d else 0)
-        extra = 0 if z is None else 2  # the whitened residuals ride along as two more rows
-        w = np.empty(xm.shape[:-1] + (ncol + extra, xm.shape[-1]))  # (A, F, ., n): J^T, r
+        extra = 0 if zx is None else 2  # the residuals ride along as two more rows
+        # rows [dz_x/d delta (3), dz_y/d delta (3), monomials (nt), r_x, r_y] x stars
+        w = np.empty((npt, ncol + extra, n))
+        mono = _k.monomials(xm, ym, self._exps, out=w[:, 6 - c0:6 - c0 + nt] if want_d
+                            else None)
+        coef = p[:, 3:].reshape((npt, 2, nt))  # rows a_.., b_..
         if want_t:
-            zx_x, zy_x = 1.0 + fd[..., 2, :], fd[..., 3, :]
-            zx_y, zy_y = fd[..., 4, :], 1.0 + fd[..., 5, :]
-            # d(x_m, y_m)/d(delta) for a small extra rotation delta after R (eq 59 at
-            # x_m): dx_m = (x_m y_m, -1 - x_m^2, y_m), dy_m = (1 + y_m^2, -x_m y_m, -x_m);
-            # d theta -> delta through the left Jacobian m_left, applied after the sums.
-            xy_m = xm * ym
-            ex = (xy_m, -1.0 - xm * xm, ym)
-            ey = (1.0 + ym * ym, -xy_m, -xm)
-            for k in range(3):
-                np.multiply(zx_x, ex[k], out=w[..., k, :])
-                w[..., k, :] += zx_y * ey[k]
-                np.multiply(zy_x, ex[k], out=w[..., 3 + k, :])
-                w[..., 3 + k, :] += zy_y * ey[k]
-        if want_d:
-            w[..., 6 - c0:ncol, :] = mono
-        if z is not None:
-            np.subtract(z[..., 0], xm, out=w[..., ncol, :])
-            w[..., ncol, :] -= fd[..., 0, :]
-            np.subtract(z[..., 1], ym, out=w[..., ncol + 1, :])
-            w[..., ncol + 1, :] -= fd[..., 1, :]
-        w *= s
-        # [J_delta x rows, y rows, monomials, r_x, r_y] x the same: information and gradient
-        gram = w @ np.swapaxes(w, -1, -2)
+            # one product gives the distortion F = (F1, F2) (eq 10) and its x_m-, y_m-
+            # derivatives (eq 58, with the factors i, j): rows [F, dF/dx_m, dF/dy_m]
+            sx, sy = self._dmaps
+            fd = np.concatenate([coef, coef @ sx, coef @ sy], axis=-2) @ mono  # (P, 6, n)
+            _k.rotation_rows(xm, ym, fd, w[:, 0:3], w[:, 3:6])
+        elif extra:
+            fd = coef @ mono
+        if extra:
+            np.subtract(zx, xm, out=w[:, ncol])
+            w[:, ncol] -= fd[:, 0]
+            np.subtract(zy, ym, out=w[:, ncol + 1])
+            w[:, ncol + 1] -= fd[:, 1]
+        gram = _k.gram(w)
+        gram *= 1.0 / (self.sigma * self.sigma)  # whitened
         n_full = 3 + 2 * nt
-        info = np.zeros(p.shape[:-1] + (n_full, n_full))
+        info = np.zeros((npt, n_full, n_full))
         th, mo = slice(0, 3), slice(6 - c0, 6 - c0 + nt)
         sa, sb = slice(3, 3 + nt), slice(3 + nt, n_full)
         mt = np.swapaxes(m_left, -1, -2)
         if want_t:
-            info[..., th, th] = mt @ (gram[..., 0:3, 0:3] + gram[..., 3:6, 3:6]) @ m_left
+            info[:, th, th] = mt @ (gram[:, 0:3, 0:3] + gram[:, 3:6, 3:6]) @ m_left
         if want_t and want_d:
-            info[..., th, sa] = mt @ gram[..., 0:3, mo]
-            info[..., th, sb] = mt @ gram[..., 3:6, mo]
-            info[..., sa, th] = np.swapaxes(info[..., th, sa], -1, -2)
-            info[..., sb, th] = np.swapaxes(info[..., th, sb], -1, -2)
+            info[:, th, sa] = mt @ gram[:, 0:3, mo]
+            info[:, th, sb] = mt @ gram[:, 3:6, mo]
+            info[:, sa, th] = np.swapaxes(info[:, th, sa], -1, -2)
+            info[:, sb, th] = np.swapaxes(info[:, th, sb], -1, -2)
         if want_d:
-            info[..., sa, sa] = gram[..., mo, mo]
-            info[..., sb, sb] = gram[..., mo, mo]
-        if z is None:
+            info[:, sa, sa] = gram[:, mo, mo]
+            info[:, sb, sb] = gram[:, mo, mo]
+        if zx is None:
             return info, None
-        q = gram[..., :ncol, ncol:]  # (A, F, ncol, 2): J-rows times (r_x, r_y)
-        grad = np.zeros(p.shape[:-1] + (n_full,))
+        q = gram[:, :ncol, ncol:]  # (P, ncol, 2): J-rows times (r_x, r_y)
+        grad = np.zeros((npt, n_full))
         if want_t:
-            grad[..., th] = ((q[..., 0:3, 0] + q[..., 3:6, 1])[..., None, :] @ m_left)[..., 0, :]
+            grad[:, th] = ((q[:, 0:3, 0] + q[:, 3:6, 1])[:, None, :] @ m_left)[:, 0, :]
         if want_d:
-            grad[..., sa] = q[..., mo, 0]
-            grad[..., sb] = q[..., mo, 1]
+            grad[:, sa] = q[:, mo, 0]
+            grad[:, sb] = q[:, mo, 1]
         return info, grad
 
     @staticmethod
@@ -595,7 +613,7 @@ class FocalPlaneEngine:
 
     # -- estimation ------------------------------------------------------------------
     def _solve(self, plan: MethodPlan, g, f, sel, frames, xy, z, prior=None, label="",
-               lin0=None):
+               lin0=None, first=None, full_info=None, rows_per_experiment=0):
         """Gauss-Newton on the free globals ``sel`` (and the frame parameters of
         ``frames``), each experiment until its largest step is below tolerance.
 
@@ -617,6 +635,13 @@ class FocalPlaneEngine:
         info : ndarray, shape (E, |sel|, |sel|)
             Information on ``sel`` from these frames (frame parameters
             eliminated), at the last linearisation point.
+
+        ``first`` = ``(info, grad)`` (E, F, n_full[, n_full]): the normal equations
+        at the starting point, used for the first iteration instead of evaluating
+        them. ``full_info`` (E, n_full, n_full), general path only: filled with the
+        full-space information of the frames at each experiment's last
+        linearisation point. ``rows_per_experiment``: the rows are experiment-frame
+        pairs, that many per experiment (for messages).
         """
         n_exp = g.shape[0]
         tg, tf, c = plan.tg, plan.tf, plan.offset
@@ -628,26 +653,45 @@ class FocalPlaneEngine:
         blocks = "all" if (has_theta and has_dist) else ("theta" if has_theta else "distortion")
         # the linearised model (eq 53) is linear in every parameter
         linear = lin0 is not None or (nf == 0 and prior is None and not has_theta)
+        # fast paths for one frame of known attitude: the rotation alone (distortion
+        # held) or the distortion alone (rotation held); otherwise the general one
+        fast = None
+        if lin0 is None and nf == 0 and prior is None and len(fr) == 1:
+            if not has_dist and np.array_equal(tgs[:3], np.eye(3)):
+                fast = "theta"
+            elif not has_theta:
+                fast = "distortion"
+        if fast is not None:
+            pts = self._frame_arrays(xy, z, int(fr[0]))
+            p_all = g @ tg.T + c  # the held parameters do not change during the update
         info = np.zeros((n_exp, ns, ns))
         active = np.arange(n_exp)
         last = np.full(n_exp, np.inf)  # previous step of each experiment
         iterations = 0
         for _ in range(self.max_iterations):
             iterations += len(active)
-            p = (g[active] @ tg.T + c)[:, None, :]
-            if nf:
-                p = p + f[active[:, None], fr[None, :]] @ tf.T
+            if fast == "theta":
+                th = (g[active] @ tg[:3].T + c[:3])
+                ngg, bg = self._theta_equations(pts, active, th, p_all[active, 3:])
+            elif fast == "distortion":
+                ngg, bg = self._distortion_equations(pts, active, p_all[active], tgs)
             else:
-                p = np.broadcast_to(p, (len(active), len(fr), p.shape[-1]))
-            ix = (active[:, None], fr[None, :])
-            if lin0 is None:
-                nfull, gfull = self.normal_equations(xy[ix], z[ix], p, blocks)
-            else:
-                n0, b0, p0 = lin0
-                nfull = n0[ix]
-                gfull = b0[ix] - (nfull @ (p - p0)[..., None])[..., 0]
-            ngg = _project(nfull.sum(axis=1), tgs)
-            bg = gfull.sum(axis=1) @ tgs
+                p = (g[active] @ tg.T + c)[:, None, :]
+                if nf:
+                    p = p + f[active[:, None], fr[None, :]] @ tf.T
+                else:
+                    p = np.broadcast_to(p, (len(active), len(fr), p.shape[-1]))
+                ix = (active[:, None], fr[None, :])
+                if first is not None and iterations == len(active) == n_exp:
+                    nfull, gfull = first
+                elif lin0 is None:
+                    nfull, gfull = self.normal_equations(xy[ix], z[ix], p, blocks)
+                else:
+                    n0, b0, p0 = lin0
+                    nfull = n0[ix]
+                    gfull = b0[ix] - (nfull @ (p - p0)[..., None])[..., 0]
+                ngg = _project(nfull.sum(axis=1), tgs)
+                bg = gfull.sum(axis=1) @ tgs
             if nf:
                 nff = _project(nfull, tf)  # (A, F, nf, nf)
                 nfg = _project(nfull, tf, tgs)  # (A, F, nf, ns)
@@ -671,6 +715,9 @@ class FocalPlaneEngine:
                 f[active[:, None], fr[None, :]] += df
             if not np.all(np.isfinite(step)):
                 bad = int(active[np.argmax(~np.isfinite(step))])
+                if rows_per_experiment:
+                    label = f" frame {bad % rows_per_experiment + 1}"
+                    bad //= rows_per_experiment
                 raise ConvergenceError(f"method {plan.name!r}{label}: the update of experiment "
                                        f"{bad} of the chunk is not finite (singular normal "
                                        "equations)")
@@ -685,12 +732,74 @@ class FocalPlaneEngine:
                 done = (step < self.tolerance) | (bound < self.tolerance)
                 last[active] = step
             info[active[done]] = ngg[done]
+            if full_info is not None:
+                full_info[active[done]] = nfull[done].sum(axis=1)
             active = active[~done]
             if not len(active):
                 break
         else:
             info[active] = ngg[~done]
+            if full_info is not None:
+                full_info[active] = nfull[~done].sum(axis=1)
         return iterations, len(active), info
+
+    def _frame_arrays(self, xy, z, k):
+        """Contiguous ``(x, y, z_x, z_y)`` of frame ``k``, each (E, n) (cached per array)."""
+        key = (id(xy), id(z), k)
+        cache = self.__dict__.setdefault("_frame_cache", {})
+        if key not in cache:
+            if len(cache) > 64:
+                cache.clear()
+            cache[key] = tuple(np.ascontiguousarray(a[:, k, :, i]) for a in (xy, z)
+                               for i in (0, 1))
+        return cache[key]
+
+    def _theta_equations(self, pts, active, th, coef):
+        """Normal equations of the rotation alone (distortion held), in theta.
+
+        Rows over the stars' x then y components: the rotation rows of the Jacobian
+        and the residual, so one 4x4 Gram product gives ``N`` and ``J^T r``."""
+        xs, ys, zx, zy = (a[active] for a in pts)
+        nt, npt, n = self._n_terms, len(active), xs.shape[-1]
+        r_mat, m_left = _rotation_and_left_jacobian(th)
+        xm, ym = _k.collinearity(xs, ys, r_mat)
+        mono = _k.monomials(xm, ym, self._exps)
+        cf = coef.reshape((npt, 2, nt))
+        sx, sy = self._dmaps
+        fd = np.concatenate([cf, cf @ sx, cf @ sy], axis=-2) @ mono  # (P, 6, n)
+        w = np.empty((npt, 4, 2 * n))
+        _k.rotation_rows(xm, ym, fd, w[:, 0:3, :n], w[:, 0:3, n:])
+        np.subtract(zx, xm, out=w[:, 3, :n])
+        w[:, 3, :n] -= fd[:, 0]
+        np.subtract(zy, ym, out=w[:, 3, n:])
+        w[:, 3, n:] -= fd[:, 1]
+        gram = _k.gram(w)
+        gram *= 1.0 / (self.sigma * self.sigma)
+        mt = np.swapaxes(m_left, -1, -2)
+        return mt @ gram[:, :3, :3] @ m_left, (gram[:, 3:4, :3] @ m_left)[:, 0]
+
+    def _distortion_equations(self, pts, active, p, tgs):
+        """Normal equations of distortion coefficients alone (rotation held) on the
+        free parameters ``tgs``: ``N = T_a^T G T_a + T_b^T G T_b`` with ``G`` the Gram
+        matrix of the monomials (the a- and b-blocks share it)."""
+        xs, ys, zx, zy = (a[active] for a in pts)
+        nt, npt, n = self._n_terms, len(active), xs.shape[-1]
+        r_mat, _ = _rotation_and_left_jacobian(p[:, :3])
+        xm, ym = _k.collinearity(xs, ys, r_mat)
+        w = np.empty((npt, nt + 2, n))
+        mono = _k.monomials(xm, ym, self._exps, out=w[:, :nt])
+        fd = p[:, 3:].reshape((npt, 2, nt)) @ mono
+        np.subtract(zx, xm, out=w[:, nt])
+        w[:, nt] -= fd[:, 0]
+        np.subtract(zy, ym, out=w[:, nt + 1])
+        w[:, nt + 1] -= fd[:, 1]
+        gram = _k.gram(w)
+        gram *= 1.0 / (self.sigma * self.sigma)
+        ta, tb = tgs[3:3 + nt], tgs[3 + nt:]
+        gmm = gram[:, :nt, :nt]
+        ngg = ta.T @ gmm @ ta + tb.T @ gmm @ tb
+        bg = gram[:, nt, :nt] @ ta + gram[:, nt + 1, :nt] @ tb
+        return ngg, bg
 
     def linearised_model(self, xy: np.ndarray, z: np.ndarray, p0: np.ndarray):
         """The paper's linearised model (eq 53) of every frame, about the a priori ``p0``.
@@ -713,7 +822,9 @@ class FocalPlaneEngine:
         The prediction is propagated twice, linearised at the truth and at each
         experiment's current estimates (every update's result, where the
         estimator itself linearises, as an extended Kalman filter does); the
-        reported one is their mean (see :meth:`propagate`).
+        reported one is their mean (see the module notes). A ``simultaneous``
+        method with known attitude (frames independent: each frame alone) is
+        solved for all frames at once, every frame from the a priori point.
         """
         xy, z = self.simulate(streams)
         n_exp, n_k = len(streams), self.n_frames
@@ -723,22 +834,39 @@ class FocalPlaneEngine:
         iters = np.zeros(n_m, dtype=np.int64)
         nconv = np.zeros(n_m, dtype=np.int64)
         cov_est = np.zeros((n_m, n_k, n_full, n_full))
-        linear_models: dict = {}  # a priori point -> its linearised model (eq 53)
+        cov_truth = np.zeros_like(cov_est)
+        exact = self.model == "exact"
+        at_point: dict = {}  # a priori point -> normal equations of every frame there
+
+        def equations_at(p0):
+            key = p0.tobytes()
+            if key not in at_point:
+                at_point[key] = self.normal_equations(
+                    xy, z, np.broadcast_to(p0, (n_exp, n_k, n_full)))
+            return at_point[key]
+
+        if exact:
+            truth_info = equations_at(self.truth_full)[0]
         for m, plan in enumerate(self.plans):
             lay = plan.layout
-            g = np.tile(lay.initial_global(), (n_exp, 1))
+            g0 = lay.initial_global()
+            p0 = g0 @ plan.tg.T + plan.offset
+            lin0 = None if exact else equations_at(p0) + (p0,)
+            nk_truth = truth_info if exact else lin0[0]
+            if (plan.estimator == "simultaneous" and lay.n_free_frame == 0):
+                est[m], iters[m], nconv[m], nk_est = self._simultaneous_all_frames(
+                    plan, xy, z, equations_at(p0) if exact else None, lin0)
+                cov_truth[m] = self._simultaneous_covariance(plan, nk_truth)
+                cov_est[m] = (cov_truth[m] if nk_est is nk_truth
+                              else self._simultaneous_covariance(plan, nk_est))
+                continue
+            g = np.tile(g0, (n_exp, 1))
             f = np.zeros((n_exp, n_k, lay.n_free_frame))
             lam = np.zeros((n_exp, lay.n_free_global, lay.n_free_global))
-            lin0 = None
-            if self.model == "linearised":
-                p0 = lay.initial_global() @ plan.tg.T + plan.offset
-                key = p0.tobytes()
-                if key not in linear_models:
-                    linear_models[key] = self.linearised_model(xy, z, p0) + (p0,)
-                lin0 = linear_models[key]
             t_all = np.concatenate([plan.tg, plan.tf], axis=1)
-            pcov = np.zeros((n_exp, t_all.shape[1], t_all.shape[1]))
-            pinfo = np.zeros((n_exp, lay.n_free_global, lay.n_free_global))
+            n_rep = 2 if exact else 1  # the truth's and the estimates' propagations, stacked
+            pcov = np.zeros((n_rep * n_exp, t_all.shape[1], t_all.shape[1]))
+            pinfo = np.zeros((n_rep * n_exp, lay.n_free_global, lay.n_free_global))
             for k in range(n_k):
                 label = f" frame {k + 1}"
                 sel = plan.group(k)
@@ -757,20 +885,73 @@ class FocalPlaneEngine:
                 iters[m] += it
                 nconv[m] += nc
                 est[m, :, k] = g @ plan.tg.T + f[:, k] @ plan.tf.T + plan.offset
-                # the prediction linearised where the estimator is: this update's estimate
-                if lin0 is None:
-                    nk = self.normal_equations(xy[:, k:k + 1], None,
-                                               est[m, :, k:k + 1])[0][:, 0]
+                if exact:  # the estimates' linearisation: this update's result
+                    nk = np.concatenate([nk_truth[:, k], self.normal_equations(
+                        xy[:, k:k + 1], None, est[m, :, k:k + 1])[0][:, 0]])
                 else:  # the linearised model's Jacobian is the same everywhere
-                    nk = lin0[0][:, k]
+                    nk = nk_truth[:, k]
                 pcov, pinfo = self.propagate(plan, k, nk, pcov, pinfo)
-                cov_est[m, k] = t_all @ pcov.sum(axis=0) @ t_all.T
-        if self.model == "linearised":
-            cov_truth = cov_est.copy()
-        else:
-            cov_truth = self.predict(xy)
+                cov_truth[m, k] = t_all @ pcov[:n_exp].sum(axis=0) @ t_all.T
+                cov_est[m, k] = (t_all @ pcov[n_exp:].sum(axis=0) @ t_all.T if exact
+                                 else cov_truth[m, k])
         return ChunkEstimates(est, 0.5 * (cov_truth + cov_est), iters, nconv,
                               {"at_truth": cov_truth, "at_estimates": cov_est})
+
+    #: experiment-frame pairs solved together by :meth:`_simultaneous_all_frames`
+    FRAME_BLOCK = 2000
+
+    def _simultaneous_all_frames(self, plan, xy, z, at_p0, lin0):
+        """Every frame of a ``simultaneous`` method at once (each from frame k alone).
+
+        The experiment-frame pairs are the rows of one problem, in blocks of
+        :attr:`FRAME_BLOCK`; every row starts from the a priori point, whose normal
+        equations ``at_p0`` (E, K, ...) give the first iteration.
+
+        Returns
+        -------
+        est : (E, K, n_full); iterations, not_converged : int
+        info : (E, K, n_full, n_full) information at each row's last linearisation
+            point (the estimates' linearisation; ``lin0``'s for the linearised model)
+        """
+        lay = plan.layout
+        n_exp, n_k = xy.shape[:2]
+        rows = n_exp * n_k
+        xyf = xy.reshape((rows, 1) + xy.shape[2:])
+        zf = z.reshape((rows, 1) + z.shape[2:])
+        g = np.tile(lay.initial_global(), (rows, 1))
+        f = np.zeros((rows, 1, 0))
+        sel = plan.group(0)
+        n_full = len(self.names)
+        info = np.empty((rows, n_full, n_full)) if lin0 is None else None
+        it = nc = 0
+        for a in range(0, rows, self.FRAME_BLOCK):
+            b = min(a + self.FRAME_BLOCK, rows)
+            blk = slice(a, b)
+            gb, fb = g[blk], f[blk]
+            first = None
+            if at_p0 is not None:
+                first = (at_p0[0].reshape((rows, 1, n_full, n_full))[blk],
+                         at_p0[1].reshape((rows, 1, n_full))[blk])
+            lin = None
+            if lin0 is not None:
+                lin = (lin0[0].reshape((rows, 1, n_full, n_full))[blk],
+                       lin0[1].reshape((rows, 1, n_full))[blk], lin0[2])
+            i1, n1, _ = self._solve(plan, gb, fb, sel, [0], xyf[blk], zf[blk], lin0=lin,
+                                    first=first, rows_per_experiment=n_k,
+                                    full_info=None if info is None else info[blk])
+            g[blk] = gb
+            it, nc = it + i1, nc + n1
+        est = (g @ plan.tg.T + plan.offset).reshape((n_exp, n_k, n_full))
+        if info is None:
+            return est, it, nc, lin0[0]
+        return est, it, nc, info.reshape((n_exp, n_k, n_full, n_full))
+
+    def _simultaneous_covariance(self, plan, nk):
+        """Sum over experiments of ``T N^-1 T^T`` for every frame: (K, n_full, n_full)."""
+        ngg = _project(nk, plan.tg)  # (E, K, ns, ns)
+        inv = _spd_inverse(ngg.reshape((-1,) + ngg.shape[-2:])).reshape(ngg.shape)
+        tg = plan.tg
+        return tg @ inv.sum(axis=0) @ tg.T
 
     # -- prediction ------------------------------------------------------------------
     def truth_information(self, xy: np.ndarray) -> np.ndarray:

@@ -196,7 +196,8 @@ def test_prediction_of_a_single_frame_is_the_inverse_information():
 
 def test_prediction_at_the_estimates_of_a_single_frame():
     """Simultaneous: the at-estimates prediction is the inverse information at each
-    update's estimate; the reported one is the mean of it and the truth's."""
+    update's estimate (its last linearisation point, within the solver tolerance);
+    the reported one is the mean of it and the truth's."""
     eng = engine(scenario(("sim",), frames=2))
     ss = streams(4)
     res = eng.run(ss)
@@ -209,10 +210,11 @@ def test_prediction_at_the_estimates_of_a_single_frame():
             j = j.reshape(-1, j.shape[-1]) @ lay.T_global
             tot = tot + lay.T_global @ np.linalg.inv(j.T @ j) @ lay.T_global.T
         got = res.other_covariance_sums["at_estimates"][0, k]
-        assert np.allclose(got, tot, rtol=1e-9, atol=1e-12 * np.abs(tot).max())
+        assert np.allclose(got, tot, rtol=1e-6, atol=1e-7 * np.abs(tot).max())
     both = res.other_covariance_sums
     assert np.array_equal(res.covariance_sum, 0.5 * (both["at_truth"] + both["at_estimates"]))
-    assert np.array_equal(both["at_truth"], eng.predict(xy))
+    ref = eng.predict(xy)
+    assert np.allclose(both["at_truth"], ref, rtol=1e-10, atol=1e-12 * np.abs(ref).max())
 
 
 def linearised(sc):
