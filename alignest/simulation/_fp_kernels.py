@@ -62,14 +62,14 @@ def monomials(xm: np.ndarray, ym: np.ndarray, exps, out: np.ndarray | None = Non
     return out
 
 
-def rotation_rows(xm, ym, fd, out_x, out_y):
+def rotation_rows(xm, ym, fd, out_x, out_y, first=2):
     """Whitening-free rotation rows of the Jacobian, written into ``out_x``, ``out_y``.
 
     ``out_x[..., k, :] = dz_x/d delta_k`` and ``out_y[..., k, :] = dz_y/d delta_k``:
     eq 59 at the rotated point, ``dx_m/d delta = (x_m y_m, -1 - x_m^2, y_m)``,
     ``dy_m/d delta = (1 + y_m^2, -x_m y_m, -x_m)``, times ``dz/dx_m`` (eq 58) from the
-    distortion's derivative rows ``fd[..., 2:6, :] = (dF1/dx, dF2/dx, dF1/dy, dF2/dy)``.
-    ``fd`` may be ``None`` (no distortion: ``dz/dx_m = I``).
+    distortion's derivative rows ``fd[..., first:first + 4, :] = (dF1/dx, dF2/dx, dF1/dy,
+    dF2/dy)``. ``fd`` may be ``None`` (no distortion: ``dz/dx_m = I``).
     """
     xy_m = xm * ym
     ex1 = xm * xm
@@ -86,7 +86,7 @@ def rotation_rows(xm, ym, fd, out_x, out_y):
         np.negative(xy_m, out=out_y[..., 1, :])
         np.negative(xm, out=out_y[..., 2, :])
         return
-    fxx, fyx, fxy, fyy = fd[..., 2, :], fd[..., 3, :], fd[..., 4, :], fd[..., 5, :]
+    fxx, fyx, fxy, fyy = (fd[..., first + i, :] for i in range(4))
     # ey = (ey0, -xy_m, -xm): the minus signs are folded into subtractions
     for k in range(3):
         ox, oy = out_x[..., k, :], out_y[..., k, :]

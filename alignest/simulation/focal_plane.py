@@ -668,13 +668,13 @@ class FocalPlaneEngine:
         active = np.arange(n_exp)
         last = np.full(n_exp, np.inf)  # previous step of each experiment
         iterations = 0
-        for _ in range(self.max_iterations):
+        for it_no in range(self.max_iterations):
             iterations += len(active)
             if fast == "theta":
                 th = (g[active] @ tg[:3].T + c[:3])
-                ngg, bg = self._theta_equations(pts, active, th, p_all[active, 3:])
+                ngg, bg, geo = self._theta_equations(pts, active, th, p_all[active, 3:])
             elif fast == "distortion":
-                ngg, bg = self._distortion_equations(pts, active, p_all[active], tgs)
+                ngg, bg, geo = self._distortion_equations(pts, active, p_all[active], tgs)
             else:
                 p = (g[active] @ tg.T + c)[:, None, :]
                 if nf:
@@ -690,8 +690,12 @@ class FocalPlaneEngine:
                     n0, b0, p0 = lin0
                     nfull = n0[ix]
                     gfull = b0[ix] - (nfull @ (p - p0)[..., None])[..., 0]
-                ngg = _project(nfull.sum(axis=1), tgs)
-                bg = gfull.sum(axis=1) @ tgs
+                if len(fr) == 1:
+                    ngg = _project(nfull[:, 0], tgs)
+                    bg = gfull[:, 0] @ tgs
+                else:
+                    ngg = _project(nfull.sum(axis=1), tgs)
+                    bg = gfull.sum(axis=1) @ tgs
             if nf:
                 nff = _project(nfull, tf)  # (A, F, nf, nf)
                 nfg = _project(nfull, tf, tgs)  # (A, F, nf, ns)
@@ -733,15 +737,57 @@ class FocalPlaneEngine:
                 last[active] = step
             info[active[done]] = ngg[done]
             if full_info is not None:
-                full_info[active[done]] = nfull[done].sum(axis=1)
+                keep = done if it_no < self.max_iterations - 1 else np.ones_like(done)
+                if fast == "theta":  # at the last linearisation point (coefficients held)
+                    full_info[active[keep]] = self._information_from_geometry(
+                        *(a[keep] for a in geo), p_all[active[keep], 3:])
+                elif fast == "distortion":  # at the result (rotation held)
+                    full_info[active[keep]] = self._information_from_geometry(
+                        *(a[keep] for a in geo), (g[active[keep]] @ tg.T + c)[:, 3:])
+                else:
+                    full_info[active[keep]] = nfull[keep].sum(axis=1) if len(fr) > 1 \
+                        else nfull[keep, 0]
             active = active[~done]
             if not len(active):
                 break
         else:
             info[active] = ngg[~done]
-            if full_info is not None:
-                full_info[active] = nfull[~done].sum(axis=1)
         return iterations, len(active), info
+
+    def _information_from_geometry(self, m_left, xm, ym, mono, coef):
+        """Whitened full-space information of one frame from its rotated points
+        (P, n), monomials (P, nt, n), left Jacobians (P, 3, 3) and coefficients
+        (P, 2 nt): the rows of :meth:`_equations` without re-evaluating the geometry."""
+        nt, npt, n = self._n_terms, xm.shape[0], xm.shape[-1]
+        cf = coef.reshape((npt, 2, nt))
+        sx, sy = self._dmaps
+        fd = np.concatenate([cf @ sx, cf @ sy], axis=-2) @ mono  # (P, 4, n)
+        w = np.empty((npt, 6 + nt, n))
+        _k.rotation_rows(xm, ym, fd, w[:, 0:3], w[:, 3:6], first=0)
+        w[:, 6:] = mono
+        gram = _k.gram(w)
+        gram *= 1.0 / (self.sigma * self.sigma)
+        return self._assemble_information(gram, m_left)
+
+    def _assemble_information(self, gram, m_left):
+        """Full-space information from the Gram matrix of rows [dz_x/d delta (3),
+        dz_y/d delta (3), monomials (nt)] and the left Jacobians (delta -> theta)."""
+        nt = self._n_terms
+        n_full = 3 + 2 * nt
+        info = np.empty(gram.shape[:1] + (n_full, n_full))
+        th, mo = slice(0, 3), slice(6, 6 + nt)
+        sa, sb = slice(3, 3 + nt), slice(3 + nt, n_full)
+        mt = np.swapaxes(m_left, -1, -2)
+        info[:, th, th] = mt @ (gram[:, 0:3, 0:3] + gram[:, 3:6, 3:6]) @ m_left
+        info[:, th, sa] = mt @ gram[:, 0:3, mo]
+        info[:, th, sb] = mt @ gram[:, 3:6, mo]
+        info[:, sa, th] = np.swapaxes(info[:, th, sa], -1, -2)
+        info[:, sb, th] = np.swapaxes(info[:, th, sb], -1, -2)
+        info[:, sa, sa] = gram[:, mo, mo]
+        info[:, sb, sb] = gram[:, mo, mo]
+        info[:, sa, sb] = 0.0
+        info[:, sb, sa] = 0.0
+        return info
 
     def _frame_arrays(self, xy, z, k):
         """Contiguous ``(x, y, z_x, z_y)`` of frame ``k``, each (E, n) (cached per array)."""
@@ -776,7 +822,8 @@ class FocalPlaneEngine:
         gram = _k.gram(w)
         gram *= 1.0 / (self.sigma * self.sigma)
         mt = np.swapaxes(m_left, -1, -2)
-        return mt @ gram[:, :3, :3] @ m_left, (gram[:, 3:4, :3] @ m_left)[:, 0]
+        return (mt @ gram[:, :3, :3] @ m_left, (gram[:, 3:4, :3] @ m_left)[:, 0],
+                (m_left, xm, ym, mono))
 
     def _distortion_equations(self, pts, active, p, tgs):
         """Normal equations of distortion coefficients alone (rotation held) on the
@@ -784,7 +831,7 @@ class FocalPlaneEngine:
         matrix of the monomials (the a- and b-blocks share it)."""
         xs, ys, zx, zy = (a[active] for a in pts)
         nt, npt, n = self._n_terms, len(active), xs.shape[-1]
-        r_mat, _ = _rotation_and_left_jacobian(p[:, :3])
+        r_mat, m_left = _rotation_and_left_jacobian(p[:, :3])
         xm, ym = _k.collinearity(xs, ys, r_mat)
         w = np.empty((npt, nt + 2, n))
         mono = _k.monomials(xm, ym, self._exps, out=w[:, :nt])
@@ -799,7 +846,7 @@ class FocalPlaneEngine:
         gmm = gram[:, :nt, :nt]
         ngg = ta.T @ gmm @ ta + tb.T @ gmm @ tb
         bg = gram[:, nt, :nt] @ ta + gram[:, nt + 1, :nt] @ tb
-        return ngg, bg
+        return ngg, bg, (m_left, xm, ym, mono)
 
     def linearised_model(self, xy: np.ndarray, z: np.ndarray, p0: np.ndarray):
         """The paper's linearised model (eq 53) of every frame, about the a priori ``p0``.
@@ -839,7 +886,7 @@ class FocalPlaneEngine:
         at_point: dict = {}  # a priori point -> normal equations of every frame there
 
         def equations_at(p0):
-            key = p0.tobytes()
+            key = (p0 + 0.0).tobytes()  # (-0.0 and 0.0 alike)
             if key not in at_point:
                 at_point[key] = self.normal_equations(
                     xy, z, np.broadcast_to(p0, (n_exp, n_k, n_full)))
@@ -870,9 +917,12 @@ class FocalPlaneEngine:
             for k in range(n_k):
                 label = f" frame {k + 1}"
                 sel = plan.group(k)
+                fi = None
                 if plan.estimator in ("alternating", "simultaneous"):
+                    fi = np.empty((n_exp, n_full, n_full)) if exact and not lay.n_free_frame \
+                        else None
                     it, nc, _ = self._solve(plan, g, f, sel, [k], xy, z, label=label,
-                                            lin0=lin0)
+                                            lin0=lin0, full_info=fi)
                 elif plan.estimator == "batch":
                     it, nc, _ = self._solve(plan, g, f, sel, list(range(k + 1)), xy, z,
                                             label=label, lin0=lin0)
@@ -886,8 +936,10 @@ class FocalPlaneEngine:
                 nconv[m] += nc
                 est[m, :, k] = g @ plan.tg.T + f[:, k] @ plan.tf.T + plan.offset
                 if exact:  # the estimates' linearisation: this update's result
-                    nk = np.concatenate([nk_truth[:, k], self.normal_equations(
-                        xy[:, k:k + 1], None, est[m, :, k:k + 1])[0][:, 0]])
+                    if fi is None:
+                        fi = self.normal_equations(xy[:, k:k + 1], None,
+                                                   est[m, :, k:k + 1])[0][:, 0]
+                    nk = np.concatenate([nk_truth[:, k], fi])
                 else:  # the linearised model's Jacobian is the same everywhere
                     nk = nk_truth[:, k]
                 pcov, pinfo = self.propagate(plan, k, nk, pcov, pinfo)
@@ -898,7 +950,7 @@ class FocalPlaneEngine:
                               {"at_truth": cov_truth, "at_estimates": cov_est})
 
     #: experiment-frame pairs solved together by :meth:`_simultaneous_all_frames`
-    FRAME_BLOCK = 2000
+    FRAME_BLOCK = 500
 
     def _simultaneous_all_frames(self, plan, xy, z, at_p0, lin0):
         """Every frame of a ``simultaneous`` method at once (each from frame k alone).
@@ -1014,16 +1066,14 @@ class FocalPlaneEngine:
         cov, info : the same after the frame
         """
         tg, tf = plan.tg, plan.tf
-        n_exp = nk.shape[0]
         ng, nf = tg.shape[1], tf.shape[1]
         if plan.estimator in ("alternating", "simultaneous"):
             sel, rest, upd = plan.split(k)
             tu = np.concatenate([tg[:, sel], tf], axis=1)
             nu = _project(nk, tu)
             nur = _project(nk, tu, tg[:, rest])
-            eye = np.broadcast_to(np.eye(len(upd)), (n_exp, len(upd), len(upd)))
-            sol = _solve(nu, np.concatenate([eye, nur], axis=-1))
-            nu_inv, gmat = sol[..., :len(upd)], -sol[..., len(upd):]
+            nu_inv = _spd_inverse(nu)
+            gmat = -(nu_inv @ nur)
             new = np.zeros_like(cov)
             prr = cov[:, rest[:, None], rest[None, :]]
             new[:, rest[:, None], rest[None, :]] = prr
