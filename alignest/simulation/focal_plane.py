@@ -887,9 +887,12 @@ class FocalPlaneEngine:
 
         def equations_at(p0):
             key = (p0 + 0.0).tobytes()  # (-0.0 and 0.0 alike)
-            if key not in at_point:
-                at_point[key] = self.normal_equations(
-                    xy, z, np.broadcast_to(p0, (n_exp, n_k, n_full)))
+            if key not in at_point:  # frame by frame (arrays of one frame stay in cache)
+                nk, gk = np.empty((n_exp, n_k, n_full, n_full)), np.empty((n_exp, n_k, n_full))
+                for k in range(n_k):
+                    nk[:, k:k + 1], gk[:, k:k + 1] = self.normal_equations(
+                        xy[:, k:k + 1], z[:, k:k + 1], np.broadcast_to(p0, (n_exp, 1, n_full)))
+                at_point[key] = (nk, gk)
             return at_point[key]
 
         if exact:
@@ -1000,10 +1003,11 @@ class FocalPlaneEngine:
 
     def _simultaneous_covariance(self, plan, nk):
         """Sum over experiments of ``T N^-1 T^T`` for every frame: (K, n_full, n_full)."""
-        ngg = _project(nk, plan.tg)  # (E, K, ns, ns)
-        inv = _spd_inverse(ngg.reshape((-1,) + ngg.shape[-2:])).reshape(ngg.shape)
         tg = plan.tg
-        return tg @ inv.sum(axis=0) @ tg.T
+        out = np.zeros((nk.shape[1],) + (tg.shape[0],) * 2)
+        for k in range(nk.shape[1]):  # frame by frame (arrays of one frame stay in cache)
+            out[k] = tg @ _spd_inverse(_project(nk[:, k], tg)).sum(axis=0) @ tg.T
+        return out
 
     # -- prediction ------------------------------------------------------------------
     def truth_information(self, xy: np.ndarray) -> np.ndarray:
