@@ -24,14 +24,28 @@ rather than going through the generic :class:`~alignest.transforms.base.Chain`;
 the tests check them against the chain's output and Jacobians to rounding. An
 experiment stops iterating as soon as it has converged to the solver tolerance
 (1e-10 rad by default; see :meth:`FocalPlaneEngine._solve`); the others go on.
-The harness runs it with one BLAS thread (its matrices are small). The
-estimators:
+The harness runs it with one BLAS thread (its matrices are small).
+
+Where the work goes (the array kernels are in
+:mod:`alignest.simulation._fp_kernels`): an update of the rotation alone
+(distortion held) builds only the rotation rows and the residual over the stars'
+x and y components and one 4x4 Gram product per experiment; an update of the
+distortion alone (rotation held) is linear, one Gram product of the monomials and
+the residual and one solve, with no verification iteration; a ``simultaneous``
+method with known attitude has independent frames, so all its experiment-frame
+pairs are solved as one problem (in cache-sized blocks), every frame from the a
+priori point, where the normal equations are evaluated once for all methods
+(and are the truth's when the a priori point is the truth). The prediction at
+the estimates re-uses each update's own rows (rotated points, monomials), and the
+two propagations run stacked. The estimators:
 
 ``alternating``
     frame ``k`` updates the schedule's group ``(k - 1) mod len`` from frame ``k``
     alone, holding the other parameters at their latest estimates (eqs 62-63).
 ``simultaneous``
-    every free parameter from frame ``k`` alone (Method 3).
+    every free parameter from frame ``k`` alone (Method 3); with known attitude
+    every frame starts from the a priori point (the result does not depend on
+    the start, to the tolerance).
 ``batch``
     every free parameter from frames ``1..k`` jointly (re-solved each frame).
 ``kalman``
@@ -55,8 +69,9 @@ geometry: ``s_k = A_k s_{k-1} + B_k v_k`` (``A_k``, ``B_k`` from the Gauss-Newto
 normal equations of the update), ``P_k = A_k P_{k-1} A_k^T + B_k B_k^T`` (whitened
 noise), twice: linearised at the truth (:meth:`FocalPlaneEngine.predict`) and at
 each experiment's current estimates (every update's result, where the estimator
-linearises, as an extended Kalman filter does). The reported prediction is the
-mean of the two: for an error ``s = g e + e^T H e / 2`` passed on from a walked
+linearises, as an extended Kalman filter does; for an iterated update its last
+linearisation point, within the solver tolerance of the result). The reported
+prediction is the mean of the two: for an error ``s = g e + e^T H e / 2`` passed on from a walked
 error ``e ~ N(0, P)``, ``Var s = g P g^T + tr(HPHP) / 2``, which the truth's
 linearisation misses and the estimates' counts twice (``E[A(e) P A(e)^T]`` with
 ``A(e) = g + e^T H``). The harness averages over experiments (``predicted_std``,
