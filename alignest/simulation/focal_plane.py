@@ -679,6 +679,21 @@ class FocalPlaneEngine:
         if fast is not None:
             pts = self._frame_arrays(xy, z, int(fr[0]))
             p_all = g @ tg.T + c  # the held parameters do not change during the update
+        shared = None
+        if fast == "theta":
+            # the same rotation update from the same point and data (e.g. frame 1 of
+            # two alternating methods, both from the a priori point) is solved once
+            shared = (int(fr[0]), id(xy), id(z), p_all.tobytes())
+            cache = self.__dict__.setdefault("_theta_cache", {})
+            if shared in cache and (full_info is None or cache[shared][4] is not None):
+                th_c, it_c, nc_c, info_c, full_c = cache[shared]
+                g[:, sel] = th_c
+                if full_info is not None:
+                    full_info[...] = full_c
+                return it_c, nc_c, info_c.copy()
+            n = xy.shape[-2]
+            geo_buf = (np.empty((n_exp, 3, 3)), np.empty((n_exp, n)), np.empty((n_exp, n)),
+                       np.empty((n_exp, self._n_terms, n)))
         info = np.zeros((n_exp, ns, ns))
         active = np.arange(n_exp)
         last = np.full(n_exp, np.inf)  # previous step of each experiment
@@ -754,8 +769,8 @@ class FocalPlaneEngine:
             if full_info is not None:
                 keep = done if it_no < self.max_iterations - 1 else np.ones_like(done)
                 if fast == "theta":  # at the last linearisation point (coefficients held)
-                    full_info[active[keep]] = self._information_from_geometry(
-                        *(a[keep] for a in geo), p_all[active[keep], 3:])
+                    for buf, a in zip(geo_buf, geo, strict=True):
+                        buf[active[keep]] = a[keep]
                 elif fast == "distortion":  # at the result (rotation held)
                     full_info[active[keep]] = self._information_from_geometry(
                         *(a[keep] for a in geo), (g[active[keep]] @ tg.T + c)[:, 3:])
@@ -767,6 +782,13 @@ class FocalPlaneEngine:
                 break
         else:
             info[active] = ngg[~done]
+        if shared is not None:
+            if full_info is not None:
+                full_info[...] = self._information_from_geometry(*geo_buf, p_all[:, 3:])
+            if len(self._theta_cache) > 4:
+                self._theta_cache.clear()
+            self._theta_cache[shared] = (g[:, sel].copy(), iterations, len(active), info.copy(),
+                                         None if full_info is None else full_info.copy())
         return iterations, len(active), info
 
     def _information_from_geometry(self, m_left, xm, ym, mono, coef):
@@ -889,6 +911,7 @@ class FocalPlaneEngine:
         solved for all frames at once, every frame from the a priori point.
         """
         xy, z = self.simulate(streams)
+        self._theta_cache = {}  # shared rotation updates of this chunk's data
         n_exp, n_k = len(streams), self.n_frames
         n_full = len(self.names)
         n_m = len(self.plans)
