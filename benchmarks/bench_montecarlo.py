@@ -79,9 +79,10 @@ def naive(scenario, n_exp: int):
 
 
 def vectorised(scenario):
-    t0 = time.perf_counter()
+    """Wall and CPU (this process) seconds, and the chunks' results."""
+    t0, c0 = time.perf_counter(), time.process_time()
     parts = [run_chunk(scenario, a, b) for a, b in chunk_bounds(scenario.experiments)]
-    return time.perf_counter() - t0, parts
+    return time.perf_counter() - t0, time.process_time() - c0, parts
 
 
 MEMORY_CHILD = r"""
@@ -125,10 +126,11 @@ def main(argv=None) -> int:
 
     sc = base.with_overrides(experiments=n_vec)
     run_chunk(base.with_overrides(experiments=n_naive), 0, n_naive)  # warm-up / build engine
-    t_vec, parts = vectorised(sc)
+    t_vec, cpu_vec, parts = vectorised(sc)
     vec_rate = n_vec / t_vec
     print(f"vectorised, this process: {n_vec} experiments in {t_vec:.2f} s "
-          f"= {vec_rate:.0f} experiments/s")
+          f"= {vec_rate:.0f} experiments/s ({n_vec / cpu_vec:.0f} per CPU second of this "
+          "process: the rate on an unshared core)")
     eng = get_kind(sc.kind).engine(sc)
     streams = [np.random.SeedSequence(sc.seed, spawn_key=(i,)) for i in range(n_naive)]
     est_vec = eng.run(streams).estimates
@@ -156,7 +158,8 @@ def main(argv=None) -> int:
     print(f"(load average at the end: {load:.2f} on {os.cpu_count()} cores)")
     result = {"benchmark": "montecarlo", "naive_exp_per_s": naive_rate,
               "vectorised_exp_per_s": vec_rate, "ratio": ratio, "workers2_exp_per_s": w2_rate,
-              "peak_mib_100k": peak, "naive_max_abs_diff": diff, "load_average": load}
+              "peak_mib_100k": peak, "naive_max_abs_diff": diff, "load_average": load,
+              "vectorised_exp_per_cpu_s": n_vec / cpu_vec}
     if args.json:
         print(json.dumps(result))
     return 0
