@@ -1,7 +1,7 @@
 """Synthetic JunoCam swaths from the star catalog: attitudes, readout regions, visible blips.
 
 Shared by the Monte Carlo kind ``junocam`` (:mod:`alignest.simulation.junocam`),
-``alignest simulate-swath`` (:mod:`alignest.simulation.simulate_swath`) and the
+``alignest simulate-swath`` (:mod:`alignest.calibration.junocam_simulate`) and the
 tests.
 
 Readout regions
