@@ -1,4 +1,11 @@
-"""``alignest calibrate --model junocam``: request -> calibration -> output files."""
+"""``alignest calibrate --model junocam``: request -> calibration -> output files.
+
+One star list gives the single-swath calibration (:func:`calibrate_request`);
+several (``alignest calibrate A.csv B.csv C.csv --model junocam``) the joint
+multi-swath calibration (:func:`calibrate_requests`,
+:mod:`alignest.calibration.junocam_multiswath`). :func:`write_outputs`,
+:func:`format_report` and :func:`warnings` take either result.
+"""
 
 from __future__ import annotations
 
@@ -9,11 +16,13 @@ from pathlib import Path
 from ..errors import InputError
 from ..stars.starlist import read_starlist
 from .junocam import JunoCamCalibration, calibrate_junocam
+from .junocam_multiswath import MultiSwathCalibration, calibrate_junocam_swaths
 from .junocam_report import format_calibration, plot_residuals, write_residuals_csv
 from .junocam_settings import load_settings, settings_beside
 from .request import CalibrationRequest
 
-__all__ = ["calibrate_request", "write_outputs", "format_report", "warnings", "OUTPUT_FILES"]
+__all__ = ["calibrate_request", "calibrate_requests", "write_outputs", "format_report",
+           "warnings", "OUTPUT_FILES"]
 
 OUTPUT_FILES = ("calibration.json", "residuals.csv", "residuals.png", "report.txt")
 """Files written into the output directory."""
@@ -36,7 +45,38 @@ def calibrate_request(request: CalibrationRequest) -> JunoCamCalibration:
         seam_margin_px=request.seam_margin_px, match_radius_px=request.match_radius_px)
 
 
-def write_outputs(cal: JunoCamCalibration, out_dir: str | os.PathLike) -> list[Path]:
+def _settings_of(request: CalibrationRequest):
+    if request.config is not None and not Path(request.config).is_file():
+        raise InputError(f"settings file {str(request.config)!r} does not exist")
+    config = request.config if request.config is not None else settings_beside(request.starlist)
+    return load_settings(config)
+
+
+def calibrate_requests(requests) -> MultiSwathCalibration:
+    """The joint calibration of several star lists, one request per star list.
+
+    Each request's ``config`` (or the TOML file beside its star list, else the
+    built-in defaults) gives that swath's settings; the other options (catalog,
+    epoch, fix, free, outlier factor, seam margin, match radius) are those of the
+    first request and apply to every swath.
+    """
+    requests = list(requests)
+    if not requests:
+        raise InputError("no star list given")
+    first = requests[0]
+    if first.replica_paper:
+        raise InputError("--replica-paper reproduces the paper's single swath: give one star "
+                         "list")
+    starlists = [read_starlist(r.starlist) for r in requests]
+    settings = [_settings_of(r) for r in requests]
+    return calibrate_junocam_swaths(
+        starlists, settings, catalog=first.catalog, epoch=first.epoch, fix=first.fix,
+        free=first.free, reject_k=first.reject_k, seam_margin_px=first.seam_margin_px,
+        match_radius_px=first.match_radius_px)
+
+
+def write_outputs(cal: JunoCamCalibration | MultiSwathCalibration,
+                  out_dir: str | os.PathLike) -> list[Path]:
     """Write :data:`OUTPUT_FILES` into ``out_dir`` (created if needed)."""
     d = Path(out_dir)
     try:
@@ -44,6 +84,16 @@ def write_outputs(cal: JunoCamCalibration, out_dir: str | os.PathLike) -> list[P
     except OSError as exc:
         raise InputError(f"cannot create output directory {str(d)!r}: {exc.strerror}") from None
     paths = [d / name for name in OUTPUT_FILES]
+    if isinstance(cal, MultiSwathCalibration):
+        from .junocam_multiswath_report import (
+            plot_multiswath_residuals,
+            write_multiswath_residuals_csv,
+        )
+        paths[0].write_text(json.dumps(cal.to_json(), indent=2) + "\n", encoding="utf-8")
+        write_multiswath_residuals_csv(cal, paths[1])
+        plot_multiswath_residuals(cal, paths[2])
+        paths[3].write_text(format_report(cal) + "\n", encoding="utf-8")
+        return paths
     paths[0].write_text(json.dumps(cal.to_json(), indent=2) + "\n", encoding="utf-8")
     write_residuals_csv(cal, paths[1])
     plot_residuals(cal, paths[2])
@@ -51,13 +101,18 @@ def write_outputs(cal: JunoCamCalibration, out_dir: str | os.PathLike) -> list[P
     return paths
 
 
-def format_report(cal: JunoCamCalibration) -> str:
+def format_report(cal: JunoCamCalibration | MultiSwathCalibration) -> str:
     """The text report (:func:`~alignest.calibration.junocam_report.format_calibration`)."""
+    if isinstance(cal, MultiSwathCalibration):
+        from .junocam_multiswath_report import format_multiswath
+        return format_multiswath(cal, title="JunoCam calibration, several swaths")
     return format_calibration(cal, title="JunoCam calibration")
 
 
-def warnings(cal: JunoCamCalibration) -> list[str]:
+def warnings(cal: JunoCamCalibration | MultiSwathCalibration) -> list[str]:
     """Messages for stderr: rows not used, seam moves, identifications."""
+    if isinstance(cal, MultiSwathCalibration):
+        return list(cal.exclusions)
     out = list(cal.exclusions)
     out += [f"seam: {s.describe()}" for s in cal.seam_choices if s.chosen != s.floor_subframe]
     out += [f"identified: {m.describe()}" for m in cal.identifications if m.status == "matched"]

@@ -20,6 +20,12 @@ Example (Eichstaedt 2016, Appendix A, with true catalogue positions)::
 JunoCam defaults: free p1, p2, p3, p4, p5, p6, p7, K1; K2 fixed at 0 unless
 ``--free K2``; settings from ``--config`` or the TOML file beside the star list
 (docs/junocam_calibration.md).
+
+Several swaths at once (JunoCam: per-swath attitude and spin, shared intrinsics;
+docs/junocam_calibration.md, "Several swaths")::
+
+    alignest calibrate red.csv green.csv blue.csv --model junocam
+    alignest calibrate A.csv B.csv --model junocam --config A.toml --config B.toml
 """
 
 from __future__ import annotations
@@ -39,11 +45,14 @@ HELP = "calibrate an instrument model (junocam) from a star list"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("starlist", metavar="STARLIST.csv", help="star list (CSV)")
+    p.add_argument("starlist", metavar="STARLIST.csv", nargs="+",
+                   help="star list (CSV); --model junocam takes several, one swath each, "
+                        "calibrated jointly")
     p.add_argument("--model", required=True, choices=sorted(MODELS),
                    help="instrument model")
-    p.add_argument("--config", metavar="FILE.toml", type=Path,
-                   help="model settings (default: the .toml file beside the star list)")
+    p.add_argument("--config", metavar="FILE.toml", type=Path, action="append",
+                   help="model settings (default: the .toml file beside the star list); "
+                        "with several star lists give it once per list, in order")
     p.add_argument("--catalog", default="hipparcos", metavar="SPEC",
                    help="hipparcos (default) | bsc5:PATH | csv:PATH")
     p.add_argument("--epoch", metavar="DATE", help="observation epoch (date or Julian year)")
@@ -70,6 +79,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if not np.isfinite(args.reject_k) or args.reject_k <= 0:
         raise InputError(f"--reject-k must be a positive number, got {args.reject_k}")
+    starlists, configs = list(args.starlist), list(args.config or [])
+    if len(starlists) > 1 or len(configs) > 1:
+        return _run_several(args, starlists, configs)
+    args.starlist, args.config = starlists[0], (configs[0] if configs else None)
     free = []
     for name in args.free:
         free += [n.strip() for n in str(name).split(",") if n.strip()]
@@ -81,6 +94,40 @@ def run(args: argparse.Namespace) -> int:
     model = model_module(args.model)
     result = model.calibrate_request(request)
     out = args.out if args.out is not None else Path("runs") / Path(args.starlist).stem
+    written = model.write_outputs(result, out)
+    for message in model.warnings(result):
+        print(f"alignest: {message}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(result.to_json(), indent=2))
+    else:
+        print(model.format_report(result))
+        print()
+        print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def _run_several(args: argparse.Namespace, starlists: list[str], configs: list[Path]) -> int:
+    """Several star lists: one joint calibration (models with ``calibrate_requests``)."""
+    model = model_module(args.model)
+    if not hasattr(model, "calibrate_requests"):
+        raise InputError(f"--model {args.model} calibrates one star list at a time, got "
+                         f"{len(starlists)}")
+    if configs and len(configs) != len(starlists):
+        raise InputError(f"--config given {len(configs)} times for {len(starlists)} star "
+                         "lists: give it once per star list (in order) or not at all (each "
+                         "list's settings are then the .toml file beside it)")
+    free = []
+    for name in args.free:
+        free += [n.strip() for n in str(name).split(",") if n.strip()]
+    fix = parse_fix(args.fix)
+    requests = [CalibrationRequest(
+        starlist=Path(sl), config=configs[k] if configs else None, catalog=args.catalog,
+        epoch=args.epoch, fix=fix, free=tuple(free), replica_paper=args.replica_paper,
+        reject_k=None if args.no_reject else args.reject_k, seam_margin_px=args.seam_margin,
+        match_radius_px=args.match_radius) for k, sl in enumerate(starlists)]
+    result = model.calibrate_requests(requests)
+    out = args.out if args.out is not None else \
+        Path("runs") / "+".join(Path(s).stem for s in starlists)
     written = model.write_outputs(result, out)
     for message in model.warnings(result):
         print(f"alignest: {message}", file=sys.stderr)
