@@ -6,8 +6,13 @@ deviation of each method's estimate (markers) and the analytic prediction
 (lines), against the frame number, written as PNG and PDF. Quantities that are
 angles at the centre of the field (``theta_i``, ``a00``, ``b00`` and their sums)
 are shown in degrees (1 focal-plane unit = 1 rad there); other coefficients in
-focal-plane units. The Shuster & Lopes scenario reproduces the paper's
-Figures 1-5.
+their unit from ``summary.json`` (focal-plane units; px, px^-2... for JunoCam).
+The Shuster & Lopes scenario reproduces the paper's Figures 1-5.
+
+A figure with ``view = "bias"`` (kinds that report their truth, ``summary.json``
+``"truth"``) shows instead the bias, mean minus truth, with error bars of its
+standard error (Monte Carlo std / sqrt(experiments)), and the predicted standard
+deviation of one estimate as a dotted band for scale.
 """
 
 from __future__ import annotations
@@ -49,14 +54,19 @@ def _label(q: str) -> str:
     return "".join(out)
 
 
-def display_scale(quantities) -> tuple[float, str]:
-    """Scale and unit label for a figure's quantities."""
+def display_scale(quantities, units: dict | None = None) -> tuple[float, str]:
+    """Scale and unit label for a figure's quantities (``units``: summary.json's)."""
     from .simulation.scenario import parse_quantity
 
     angle = all(n.startswith("theta") or n in ("a00", "b00")
                 for q in quantities for n in parse_quantity(q))
     if angle:
         return float(np.degrees(1.0)), "deg"
+    if units:
+        found = {units.get(q) for q in quantities}
+        if len(found) == 1 and None not in found:
+            return 1.0, found.pop()
+        return 1.0, "parameter units"
     return 1.0, "focal-plane units"
 
 
@@ -78,7 +88,10 @@ def write_figures(summary: dict, scenario, out: str | Path) -> list[str]:
     written = []
     for spec in figure_specs(scenario):
         methods = list(spec.methods) or list(summary["methods"])
-        scale, unit = display_scale(spec.quantities)
+        scale, unit = display_scale(spec.quantities, summary.get("units"))
+        if getattr(spec, "view", "std") == "bias":
+            written += _bias_figure(plt, spec, methods, summary, scale, unit, frames, out)
+            continue
         fig, ax = plt.subplots(figsize=(7.0, 4.6), constrained_layout=True)
         series = [(m, q) for m in methods for q in spec.quantities]
         for i, (m, q) in enumerate(series):
@@ -109,4 +122,46 @@ def write_figures(summary: dict, scenario, out: str | Path) -> list[str]:
             fig.savefig(path, dpi=150 if ext == "png" else None)
             written.append(path.name)
         plt.close(fig)
+    return written
+
+
+def _bias_figure(plt, spec, methods, summary, scale, unit, frames, out) -> list[str]:
+    """Mean minus truth against frame (standard-error bars), predicted std band."""
+    truth = summary.get("truth")
+    if truth is None:
+        raise ValueError("a bias figure needs summary['truth']")
+    n = summary["experiments"]
+    fig, ax = plt.subplots(figsize=(7.0, 4.6), constrained_layout=True)
+    series = [(m, q) for m in methods for q in spec.quantities]
+    width = 0.6 / max(len(series), 1)
+    for i, (m, q) in enumerate(series):
+        res = summary["methods"][m]
+        bias = (np.asarray(res["mean"][q]) - truth[q]) * scale
+        se = np.asarray(res["std"][q]) * scale / np.sqrt(n)
+        pred = np.asarray(res["predicted_std"][q]) * scale
+        name = m if len(spec.quantities) == 1 else (
+            _label(q) if len(methods) == 1 else f"{m}, {_label(q)}")
+        color = f"C{i % 10}"
+        x = frames + (i - (len(series) - 1) / 2) * width
+        ax.errorbar(x, bias, yerr=se, linestyle="none", marker=_MARKERS[i % len(_MARKERS)],
+                    color=color, ms=5, capsize=3, label=f"{name}: mean - truth (+- std error)")
+        ax.plot(frames, pred, linestyle=":", color=color, lw=1.2,
+                label=f"{name}: +- predicted std of one estimate")
+        ax.plot(frames, -pred, linestyle=":", color=color, lw=1.2)
+    ax.axhline(0.0, color="0.5", lw=0.8)
+    what = _label(spec.quantities[0]) if len(spec.quantities) == 1 else "estimate"
+    ax.set_xlabel("frame")
+    ax.set_ylabel(f"bias of {what} [{unit}]")
+    ax.set_xlim(0.5, frames[-1] + 0.5)
+    ax.set_xticks(frames if len(frames) <= 20 else None)
+    ax.grid(True, alpha=0.3)
+    title = spec.title or f"Bias of {', '.join(map(_label, spec.quantities))}"
+    ax.set_title(f"{title}\n{n} experiments, {summary['scenario']}", fontsize=10)
+    ax.legend(fontsize=7, loc="best", framealpha=0.9)
+    written = []
+    for ext in ("png", "pdf"):
+        path = out / f"{spec.file}.{ext}"
+        fig.savefig(path, dpi=150 if ext == "png" else None)
+        written.append(path.name)
+    plt.close(fig)
     return written

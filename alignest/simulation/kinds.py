@@ -12,8 +12,10 @@ and a *kind* supplies the rest:
   and returns the full parameter estimates after every frame together with the
   analytic (linearly propagated) covariance of every method.
 
-The built-in kind is ``"focal-plane"`` (the Shuster & Lopes sensor,
-:mod:`alignest.simulation.focal_plane`); others register with
+The built-in kinds are ``"focal-plane"`` (the Shuster & Lopes sensor,
+:mod:`alignest.simulation.focal_plane`) and ``"junocam"`` (single- and
+multi-swath JunoCam calibration, :mod:`alignest.simulation.junocam`); others
+register with
 :func:`register_kind`. A kind must be importable in worker processes (it is
 re-created there from the scenario).
 """
@@ -73,6 +75,8 @@ class ScenarioKind:
     name: str = ""
     #: top-level TOML tables this kind reads
     sections: tuple[str, ...] = ("sensor", "truth")
+    #: ``[[method]] constraints`` when a method gives none
+    default_constraints: str = "shuster-lopes"
 
     def parse(self, tables: Mapping[str, Any], source: str) -> tuple[Any, Any]:
         """Read the kind's tables (``alignest.simulation.scenario.Table`` objects).
@@ -98,9 +102,15 @@ class ScenarioKind:
         """The methods engine (built once per process and scenario)."""
         raise NotImplementedError
 
+    def truth_values(self, scenario) -> dict[str, float] | None:
+        """True value of every full parameter, if the kind knows it (``summary.json``
+        then has ``"truth"``, and figures can show the bias); None otherwise."""
+        return None
+
 
 _REGISTRY: dict[str, ScenarioKind] = {}
-_BUILTIN = {"focal-plane": "alignest.simulation.focal_plane"}
+_BUILTIN = {"focal-plane": "alignest.simulation.focal_plane",
+            "junocam": "alignest.simulation.junocam"}
 
 
 def register_kind(kind: ScenarioKind) -> None:

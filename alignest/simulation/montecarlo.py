@@ -491,6 +491,11 @@ def _finalize(out: Path, scenario: Scenario, quantities: Quantities, bounds, inf
         },
         "units": dict(quantities.units),
     }
+    truth = get_kind(scenario.kind).truth_values(scenario)
+    if truth is not None:  # kinds that know their truth: bias = mean - truth
+        tv = np.array([truth[n] for n in get_kind(scenario.kind).parameter_names(scenario)])
+        summary["truth"] = {q: float(quantities.matrix[j] @ tv)
+                            for j, q in enumerate(quantities.names)}
     _write_npz_streamed(out / "estimates.npz", files)
     shutil.rmtree(tmpdir, ignore_errors=True)
     _atomic_write_bytes(out / "summary.json",

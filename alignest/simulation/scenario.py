@@ -43,6 +43,8 @@ __all__ = [
 
 #: the estimators every kind's methods engine provides
 ESTIMATORS = ("alternating", "simultaneous", "batch", "kalman")
+#: what a figure shows: the standard deviation, or the bias (mean - truth)
+FIGURE_VIEWS = ("std", "bias")
 DEFAULT_SCHEDULE = (("theta",), ("distortion",))
 
 
@@ -209,12 +211,16 @@ class FigureSpec:
     methods : tuple of str
         Method names (empty: every method).
     title : str
+    view : {"std", "bias"}
+        ``std``: sample and predicted standard deviation against frame;
+        ``bias``: mean minus truth against frame (kinds that know their truth).
     """
 
     file: str
     quantities: tuple[str, ...]
     methods: tuple[str, ...] = ()
     title: str = ""
+    view: str = "std"
 
 
 @dataclass(frozen=True)
@@ -344,12 +350,12 @@ def parse_quantity(text: str) -> dict[str, float]:
     return out
 
 
-def _method(t: Table) -> MethodSpec:
+def _method(t: Table, default_constraints: str = "shuster-lopes") -> MethodSpec:
     name = t.string("name")
     if not name.strip():
         raise t.error("name", "must not be empty")
     est = t.string("estimator", choices=ESTIMATORS)
-    cons = t.raw("constraints", "shuster-lopes")
+    cons = t.raw("constraints", default_constraints)
     if isinstance(cons, Mapping):
         from ..constraints import ConstraintSet
 
@@ -401,7 +407,8 @@ def _output(t: Table) -> OutputSpec:
             raise ft.error("file", f"must be a plain file name (letters, digits, _ . -), "
                            f"got {file!r}")
         figs.append(FigureSpec(file, fq, ft.strings("methods", default=()),
-                               ft.string("title", "")))
+                               ft.string("title", ""),
+                               ft.string("view", "std", choices=FIGURE_VIEWS)))
         ft.finish()
     t.finish()
     return OutputSpec(quantities, tuple(figs))
@@ -452,7 +459,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     raw_methods = top.raw("method", None)
     if not isinstance(raw_methods, list) or not raw_methods:
         raise InputError(f"{source}: at least one [[method]] table is required")
-    methods = tuple(_method(Table(m, source, f"[[method]] #{i}"))
+    methods = tuple(_method(Table(m, source, f"[[method]] #{i}"), kind.default_constraints)
                     for i, m in enumerate(raw_methods, 1))
     names = [m.name for m in methods]
     dup = sorted({n for n in names if names.count(n) > 1})
@@ -478,6 +485,10 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
                     sensor=sensor, truth=truth, methods=methods, output=output,
                     solver=solver, source=source, text=text)
     kind.check(scen)
+    if any(f.view == "bias" for f in output.figures) and kind.truth_values(scen) is None:
+        i = next(i for i, f in enumerate(output.figures, 1) if f.view == "bias")
+        raise InputError(f"{source}: [[output.figure]] #{i} view 'bias' needs the truth, which "
+                         f"the {kind_name!r} kind does not report")
     return scen
 
 
