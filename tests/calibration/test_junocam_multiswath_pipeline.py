@@ -124,6 +124,19 @@ def test_cli_errors(lists, tmp_path, capsys):
     assert main(["calibrate", red, green, "--model", "junocam", "--replica-paper",
                  "--out", str(tmp_path / "y")]) == 2
     assert "give one star list" in capsys.readouterr().err
+    # a malformed row in the second list: its file and line
+    lines = lists["green"][0].read_text().splitlines()
+    k = next(i for i, t in enumerate(lines) if t and not t.startswith("#")) + 3
+    fields = lines[k].split(",")
+    fields[2] = "abc"  # the x column (star, mag, x, y, ...)
+    lines[k] = ",".join(fields)
+    bad = tmp_path / "green_bad.csv"
+    bad.write_text("\n".join(lines) + "\n")
+    assert main(["calibrate", red, str(bad), "--model", "junocam", "--config",
+                 str(lists["red"][1]), "--config", str(lists["green"][1]),
+                 "--out", str(tmp_path / "z")]) == 2
+    err = capsys.readouterr().err
+    assert f"green_bad.csv, line {k + 1}" in err and "x" in err and "alignest: error:" in err
 
 
 def _rewrite(src, dst, keep=None, star=None, frame=None, sigma=True):
