@@ -598,7 +598,7 @@ def _kalman_solver(diffuse: Mapping[str, float]):
         first = solve_kalman(problem, **kw)
         second = with_start(problem, first.x,
                             first.frame_values if problem.layout.n_free_frame else None)
-        return solve_kalman(second, **kw)
+        return solve_kalman(second, **kw, check=False)  # checked by the first run
 
     return solve
 

@@ -95,6 +95,7 @@ from numpy.typing import ArrayLike
 
 from .._validation import as_finite_array
 from ..errors import InputError
+from .checks import check_observability
 from .problem import MeasurementProblem
 from .result import EstimationResult, build_result
 
@@ -396,6 +397,14 @@ class KalmanGlobalEstimator:
         between passes, in posterior sigmas. The passes also stop (status
         ``"stalled"``) when the change no longer decreases, which happens at the
         rounding floor of the covariance-form update (about 1e-9 sigma).
+    check : bool
+        Before filtering, check (as the batch and Schur estimators do) that the
+        measurements plus the informative priors (``Param`` priors and the eq-41
+        frame prior; ``diffuse`` is an initialisation, not information) are enough
+        for the free parameters and determine every combination of them: raise
+        :class:`~alignest.errors.InsufficientDataError` or
+        :class:`~alignest.errors.UnobservableError` naming the null-space
+        combination, instead of returning the prior where the data say nothing.
     """
 
     diffuse: float | Mapping[str, float] | None = None
@@ -406,6 +415,7 @@ class KalmanGlobalEstimator:
     update_tol: float = 1e-6
     max_passes: int = 1
     pass_tol: float = 1e-6
+    check: bool = True
 
     def __post_init__(self):
         if isinstance(self.diffuse, Mapping):
@@ -452,6 +462,8 @@ class KalmanGlobalEstimator:
         if lay.n_free_global + lay.n_free_frame == 0:
             raise InputError("the problem has no free parameters to estimate")
         pri = _priors(problem, self.diffuse)
+        if self.check:
+            check_observability(problem)
         qs = _process_noise(problem, self.process_noise, self.process_noise_rate, frame_times)
         kw = dict(iterated=self.iterated, max_update_iterations=self.max_update_iterations,
                   update_tol=self.update_tol)

@@ -17,9 +17,11 @@ import filterpy.kalman
 import numpy as np
 import pytest
 
-from alignest.errors import InputError
+from alignest.errors import InputError, InsufficientDataError, UnobservableError
+from alignest.estimation.batch import solve_batch
 from alignest.estimation.kalman import KalmanGlobalEstimator, solve_kalman
 from alignest.estimation.problem import MeasurementProblem
+from alignest.estimation.schur import solve_schur
 from alignest.params import Layout
 from alignest.simulation.synthetic import focal_plane_problem
 from alignest.transforms.base import Evaluation, Transform
@@ -260,6 +262,31 @@ def test_empty_frame_keeps_its_prior(frame_linear):
     assert_cov_close(res.frame_covariance, split_cov(holed, cov)[1])
 
 
+# -- the library's own batch estimators, not only the dense reference ---------------------------
+LINEAR_TIGHT = dict(step_tolerance=1e-14, cost_tolerance=1e-16)
+
+
+def test_global_filter_equals_solve_batch(global_linear):
+    """(a) equals the library's dense Gauss-Newton batch to 1e-9, estimate and covariance."""
+    ref = solve_batch(global_linear, **LINEAR_TIGHT)
+    res = solve_kalman(global_linear, iterated=False)
+    assert ref.converged and ref.names == res.names
+    assert_estimate_close(res.x, ref.x)
+    assert_cov_close(res.covariance, ref.covariance)
+
+
+def test_frame_filter_equals_solve_schur(frame_linear):
+    """(b) equals the Schur-complement batch to 1e-9: globals, their marginal
+    covariance, every frame's smoothed estimate and covariance."""
+    ref = solve_schur(frame_linear, **LINEAR_TIGHT)
+    res = solve_kalman(frame_linear, iterated=False)
+    assert ref.converged and ref.names == res.names
+    assert_estimate_close(res.x, ref.x)
+    assert_cov_close(res.covariance, ref.covariance)
+    assert_estimate_close(res.frame_values, ref.frame_values)
+    assert_cov_close(res.frame_covariance, ref.frame_covariance)
+
+
 # -- filterpy is really used ------------------------------------------------------------------
 def test_updates_go_through_filterpy(frame_linear, monkeypatch):
     prob = frame_linear
@@ -461,6 +488,29 @@ def test_missing_prior_needs_diffuse():
     s = focal_plane_problem(np.random.default_rng(1), n_frames=2, order=1, attitude="estimated")
     with pytest.raises(InputError, match=r"theta1 \(frame\)"):
         solve_kalman(with_global_priors(s.problem, 1e-2))
+
+
+def test_unobservable_set_raises_naming_the_combination():
+    """A diffuse start is not information: with the redundant ``full`` set the filter
+    refuses, as the batch does, instead of returning the prior along the null space."""
+    s = focal_plane_problem(np.random.default_rng(21), n_frames=4, stars_per_frame=30,
+                            order=2, constraints="full", noise=NOISE)
+    with pytest.raises(UnobservableError, match=r"theta1 - a11 - b00 - b02") as info:
+        solve_kalman(s.problem, diffuse=0.01)
+    assert len(info.value.combinations) == 3
+    # informative priors on the globals make the same set determinable
+    prob = with_global_priors(s.problem, 1e-2)
+    res = solve_kalman(prob)
+    assert res.converged
+    # and check=False filters regardless (the caller takes the responsibility)
+    assert solve_kalman(s.problem, diffuse=0.01, check=False).x.shape == (15,)
+
+
+def test_too_few_measurements_raise_naming_both_counts():
+    s = focal_plane_problem(np.random.default_rng(22), n_frames=1, stars_per_frame=4,
+                            order=3, noise=NOISE)   # 8 scalar measurements, 20 free
+    with pytest.raises(InsufficientDataError, match=r"^8 scalar measurements.* 20 free param"):
+        solve_kalman(s.problem, diffuse=0.01)
 
 
 def test_diffuse_prior_approaches_the_unconstrained_batch(global_linear):
