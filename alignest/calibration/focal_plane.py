@@ -364,9 +364,8 @@ class FocalPlaneCalibration:
                          for k, t in cs.ties.items()}}
 
     def correlation_json(self) -> dict:
-        c = self.observability.correlation
-        return {"names": list(self.observability.names),
-                "matrix": [[None if not np.isfinite(v) else float(v) for v in row] for row in c]}
+        """``{"names", "matrix"}``: the correlation of the free parameters at the solution."""
+        return self.observability.correlation_json()
 
     def to_json(self) -> dict:
         """The ``calibration.json`` object (keys in docs/star_tracker_calibration.md)."""

@@ -10,6 +10,13 @@ import numpy as np
 
 from ..stars.catalog import ARCSEC_PER_RAD
 from .focal_plane import FocalPlaneCalibration
+from .reporting import (
+    draw_residual_vectors,
+    estimator_line,
+    observability_section,
+    residual_vectors,
+)
+from .reporting import format_value as _fmt
 
 __all__ = ["format_report", "format_parameters", "format_frames", "write_residuals_csv",
            "plot_residuals", "RESIDUAL_COLUMNS"]
@@ -17,14 +24,6 @@ __all__ = ["format_report", "format_parameters", "format_frames", "write_residua
 RESIDUAL_COLUMNS = ("frame", "star", "line", "x", "y", "x_model", "y_model", "dx", "dy",
                     "error", "discarded", "reason")
 """Columns of ``residuals.csv`` (``dx, dy`` = measured - model, star-list units)."""
-
-
-def _fmt(value: float | None, digits: int = 12) -> str:
-    if value is None:
-        return "-"
-    if value == 0.0:
-        return "0"
-    return f"{value:.{digits}g}"
 
 
 def format_parameters(cal: FocalPlaneCalibration) -> str:
@@ -85,8 +84,7 @@ def format_report(cal: FocalPlaneCalibration, title: str = "Focal-plane calibrat
                    f"{cal.distribution} stars")
     out.append(f"weights: {cal.sigma_source}")
     est = cal.estimate
-    out.append(f"estimator: {est.method}, {est.iterations} iterations, {est.status}"
-               + (f" ({est.message})" if est.message else ""))
+    out.append(estimator_line(est))
     out.append("")
     out.append(format_parameters(cal))
     out.append("")
@@ -107,10 +105,8 @@ def format_report(cal: FocalPlaneCalibration, title: str = "Focal-plane calibrat
         out.append(f"attitude file vs QUEST of each frame's stars: median {np.median(checks):.3g} "
                    f"deg, largest {max(checks):.3g} deg")
     out.append("")
-    out.append("Observability (global parameters at the solution, frames marginalised):")
-    out += [f"  * {w}" for w in cal.observability_words]
-    out.append("")
-    out.append(cal.observability.format())
+    out += observability_section("Observability (global parameters at the solution, frames "
+                                 "marginalised):", cal.observability_words, cal.observability)
     if cal.exclusions:
         out.append("")
         out.append("Rows and frames not used:")
@@ -151,25 +147,13 @@ def plot_residuals(cal: FocalPlaneCalibration, path: str | os.PathLike,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    res = cal.residuals
-    x = np.array([r.x for r in res])
-    y = np.array([r.y for r in res])
-    d = np.array([[r.x - r.x_model, r.y - r.y_model] for r in res]).reshape(-1, 2)
-    disc = np.array([r.discarded for r in res], dtype=bool)
+    x, y, _, _ = residual_vectors(cal.residuals)
     width = max(float(np.ptp(x)) if x.size else 1.0, float(np.ptp(y)) if y.size else 1.0,
                 1e-12)
     if scale is None:
         scale = 0.04 * width / max(cal.rms, 1e-300)
     fig, ax = plt.subplots(figsize=(7.0, 7.0))
-    if np.any(~disc):
-        ax.quiver(x[~disc], y[~disc], d[~disc, 0], d[~disc, 1], angles="xy",
-                  scale_units="xy", scale=1.0 / scale, color="tab:blue", width=0.002,
-                  label=f"used ({int((~disc).sum())})")
-    if np.any(disc):
-        ax.quiver(x[disc], y[disc], d[disc, 0], d[disc, 1], angles="xy", scale_units="xy",
-                  scale=10.0 / scale, color="tab:red", width=0.003,
-                  label=f"discarded ({int(disc.sum())}, arrows 1/10)")
-    ax.plot(x, y, ".", color="k", ms=1.5)
+    draw_residual_vectors(ax, cal.residuals, scale, width=0.002)
     if x.size:
         ref = 2.0 * cal.rms
         x0, y0 = float(np.min(x)), float(np.max(y)) + 0.03 * width

@@ -384,14 +384,11 @@ class JunoCamCalibration:
 
     def parameters_json(self) -> dict:
         """``{NAME: {"value", "sigma", "fixed"}}``."""
-        return {n: {"value": float(self.values[n]), "sigma": self.sigma[n],
-                    "fixed": bool(self.fixed[n])} for n in self.names}
+        return parameters_json(self.names, self.values, self.sigma, self.fixed)
 
     def correlation_json(self) -> dict:
-        """``{"names": free names, "matrix": correlation}`` (None where undefined)."""
-        c = self.observability.correlation
-        return {"names": list(self.observability.names),
-                "matrix": [[None if not np.isfinite(v) else float(v) for v in row] for row in c]}
+        """``{"names", "matrix"}``: the correlation of the free parameters at the solution."""
+        return self.observability.correlation_json()
 
     def to_json(self) -> dict:
         """The ``calibration.json`` object (exactly the keys of the issue)."""
@@ -414,6 +411,14 @@ class JunoCamCalibration:
 
 
 # ------------------------------------------------------------------------------ helpers
+def parameters_json(names: Iterable[str], values: Mapping[str, float],
+                    sigma: Mapping[str, float | None], fixed: Mapping[str, bool]) -> dict:
+    """``{NAME: {"value", "sigma", "fixed"}}`` for the ``parameters`` key of
+    ``calibration.json`` (sigma ``None`` where a parameter is fixed or undetermined)."""
+    return {n: {"value": float(values[n]), "sigma": sigma[n], "fixed": bool(fixed[n])}
+            for n in names}
+
+
 def nearest_rotation(m: np.ndarray) -> np.ndarray:
     """The proper rotation nearest to ``m`` in the Frobenius norm.
 

@@ -74,6 +74,7 @@ from .junocam import (
     ResidualRow,
     build_layout,
     calibrate_junocam,
+    parameters_json,
 )
 from .junocam_settings import JunoCamSettings
 
@@ -214,8 +215,7 @@ class SwathResult:
         return self.settings.config
 
     def parameters_json(self) -> dict:
-        return {n: {"value": float(self.values[n]), "sigma": self.sigma[n],
-                    "fixed": bool(self.fixed[n])} for n in FRAME_PARAMS}
+        return parameters_json(FRAME_PARAMS, self.values, self.sigma, self.fixed)
 
     def to_json(self) -> dict:
         return {
@@ -297,13 +297,11 @@ class MultiSwathCalibration:
         return self.observability.condition_number
 
     def parameters_json(self) -> dict:
-        return {n: {"value": float(self.values[n]), "sigma": self.sigma[n],
-                    "fixed": bool(self.fixed[n])} for n in self.names}
+        return parameters_json(self.names, self.values, self.sigma, self.fixed)
 
     def correlation_json(self) -> dict:
-        c = self.observability.correlation
-        return {"names": list(self.observability.names),
-                "matrix": [[None if not np.isfinite(v) else float(v) for v in row] for row in c]}
+        """``{"names", "matrix"}``: the correlation of the free parameters at the solution."""
+        return self.observability.correlation_json()
 
     def to_json(self) -> dict:
         """``calibration.json``: the single-swath keys (docs/junocam_calibration.md) plus

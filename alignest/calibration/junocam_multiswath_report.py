@@ -6,12 +6,19 @@ import csv
 import os
 from pathlib import Path
 
-import numpy as np
-
 from ..instruments.junocam_swaths import FRAME_PARAMS, GLOBAL_PARAMS
 from .junocam import PARAM_UNITS
 from .junocam_multiswath import MultiSwathCalibration
-from .junocam_report import RESIDUAL_COLUMNS, _fmt
+from .junocam_report import RESIDUAL_COLUMNS
+from .reporting import (
+    draw_residual_vectors,
+    estimator_line,
+    junocam_residual_fields,
+    junocam_sample_header,
+    junocam_sample_line,
+    observability_section,
+)
+from .reporting import format_value as _fmt
 
 __all__ = ["format_multiswath", "write_multiswath_residuals_csv", "plot_multiswath_residuals",
            "MULTISWATH_RESIDUAL_COLUMNS"]
@@ -61,8 +68,7 @@ def format_multiswath(cal: MultiSwathCalibration, title: str | None = None) -> s
     out.append(f"{len(cal.swaths)} swaths calibrated jointly: per swath the attitude p1, p2, "
                "p3 (on top of its own B1) and the spin p4; shared intrinsics p5, p6, p7, K1, K2")
     est = cal.estimate
-    out.append(f"estimator: {cal.estimator} ({est.method}), {est.iterations} iterations, "
-               f"{est.status}" + (f" ({est.message})" if est.message else ""))
+    out.append(estimator_line(est, cal.estimator))
     out.append(f"weights: {cal.sigma_source}")
     out.append("")
     out.append("Intrinsics (joint; the sigma of each swath calibrated alone beside):")
@@ -81,10 +87,8 @@ def format_multiswath(cal: MultiSwathCalibration, title: str | None = None) -> s
         out += [f"  swath {k + 1}: {r.star} (line {r.line}): error {r.error_px:.3f} px: "
                 f"{r.reason}" for k, r in disc]
     out.append("")
-    out.append("Observability (joint free parameters, at the solution):")
-    out += [f"  * {w}" for w in cal.observability_words]
-    out.append("")
-    out.append(cal.observability.format())
+    out += observability_section("Observability (joint free parameters, at the solution):",
+                                 cal.observability_words, cal.observability)
     if cal.exclusions:
         out.append("")
         out.append("Rows not used, seam moves and identifications (each swath's own fit):")
@@ -92,12 +96,9 @@ def format_multiswath(cal: MultiSwathCalibration, title: str | None = None) -> s
     out.append("")
     out.append("Samples:")
     w = max([len(r.star) for r in cal.residuals] + [8])
-    out.append(f"{'sw':>2}  {'Star':<{w}}  {'Assigned Blip Pos':<22}  {'Simulated Blip Pos':<22}  "
-               f"{'Error':>7}  {'s':>2}  Note")
-    for k, r in zip(cal.residual_swath, cal.residuals, strict=True):
-        out.append(f"{k + 1:>2}  {r.star:<{w}}  {f'({r.x:.3f}, {r.y:.3f})':<22}  "
-                   f"{f'({r.x_model:.3f}, {r.y_model:.3f})':<22}  {r.error_px:7.3f}  "
-                   f"{r.subframe:>2}  {'discarded' if r.discarded else ''}")
+    out.append(f"{'sw':>2}  {junocam_sample_header(w)}")
+    out += [f"{k + 1:>2}  {junocam_sample_line(r, w)}"
+            for k, r in zip(cal.residual_swath, cal.residuals, strict=True)]
     return "\n".join(out)
 
 
@@ -108,11 +109,7 @@ def write_multiswath_residuals_csv(cal: MultiSwathCalibration, path: str | os.Pa
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(MULTISWATH_RESIDUAL_COLUMNS)
         for k, r in zip(cal.residual_swath, cal.residuals, strict=True):
-            w.writerow([int(k) + 1, cal.swaths[k].label, r.star,
-                        "" if r.line is None else r.line, repr(r.x), repr(r.y),
-                        f"{r.x_model:.6f}", f"{r.y_model:.6f}", f"{r.x - r.x_model:.6f}",
-                        f"{r.y - r.y_model:.6f}", f"{r.error_px:.6f}", int(r.discarded),
-                        r.subframe, r.reason])
+            w.writerow([int(k) + 1, cal.swaths[k].label, *junocam_residual_fields(r)])
     return p
 
 
@@ -135,20 +132,9 @@ def plot_multiswath_residuals(cal: MultiSwathCalibration, path: str | os.PathLik
     for s, ax in zip(cal.swaths, axes[0], strict=True):
         c = s.config
         a, b = s.residual_range
-        res = cal.residuals[a:b]
-        x = np.array([r.x for r in res])
-        y = np.array([r.y for r in res])
-        d = np.array([[r.x - r.x_model, r.y - r.y_model] for r in res]).reshape(-1, 2)
-        disc = np.array([r.discarded for r in res], dtype=bool)
         for k in range(1, c.subframes):
             ax.axhline(k * c.framelet_lines, color="0.9", lw=0.5, zorder=0)
-        if np.any(~disc):
-            ax.quiver(x[~disc], y[~disc], d[~disc, 0], d[~disc, 1], angles="xy",
-                      scale_units="xy", scale=1.0 / scale, color="tab:blue", width=0.006)
-        if np.any(disc):
-            ax.quiver(x[disc], y[disc], d[disc, 0], d[disc, 1], angles="xy", scale_units="xy",
-                      scale=10.0 / scale, color="tab:red", width=0.006)
-        ax.plot(x, y, ".", color="k", ms=2)
+        draw_residual_vectors(ax, cal.residuals[a:b], scale, width=0.006, labels=False)
         ax.set_xlim(0, c.width_px)
         ax.set_ylim(0, c.swath_height_px)
         ax.set_aspect("equal")

@@ -10,6 +10,15 @@ from pathlib import Path
 import numpy as np
 
 from .junocam import PARAM_UNITS, JunoCamCalibration
+from .reporting import (
+    draw_residual_vectors,
+    estimator_line,
+    junocam_residual_fields,
+    junocam_sample_header,
+    junocam_sample_line,
+    observability_section,
+)
+from .reporting import format_value as _fmt
 
 __all__ = ["format_parameters", "format_samples", "format_calibration", "write_residuals_csv",
            "plot_residuals", "RESIDUAL_COLUMNS"]
@@ -17,14 +26,6 @@ __all__ = ["format_parameters", "format_samples", "format_calibration", "write_r
 RESIDUAL_COLUMNS = ("star", "line", "x", "y", "x_model", "y_model", "dx", "dy", "error_px",
                     "discarded", "subframe", "reason")
 """Columns of ``residuals.csv`` (``dx, dy`` = measured - model, px)."""
-
-
-def _fmt(value: float | None, digits: int = 12) -> str:
-    if value is None:
-        return "-"
-    if value == 0.0:
-        return "0"
-    return f"{value:.{digits}g}"
 
 
 def format_parameters(cal: JunoCamCalibration,
@@ -57,13 +58,8 @@ def format_parameters(cal: JunoCamCalibration,
 def format_samples(cal: JunoCamCalibration) -> str:
     """The per-star residual table in the layout of the paper's Appendix A."""
     w = max([len(r.star) for r in cal.residuals] + [8])
-    lines = [f"{'Star':<{w}}  {'Assigned Blip Pos':<22}  {'Simulated Blip Pos':<22}  "
-             f"{'Error':>7}  {'s':>2}  Note"]
-    for r in cal.residuals:
-        note = "discarded" if r.discarded else ""
-        lines.append(f"{r.star:<{w}}  {f'({r.x:.3f}, {r.y:.3f})':<22}  "
-                     f"{f'({r.x_model:.3f}, {r.y_model:.3f})':<22}  {r.error_px:7.3f}  "
-                     f"{r.subframe:>2}  {note}")
+    lines = [junocam_sample_header(w)]
+    lines += [junocam_sample_line(r, w) for r in cal.residuals]
     lines.append(f"Number of included samples: {cal.n_used}")
     lines.append(f"Number of discarded samples: {cal.n_discarded}")
     lines.append(f"RMS error: {cal.rms_px:.6f}")
@@ -98,8 +94,7 @@ def format_calibration(cal: JunoCamCalibration, paper: Mapping[str, float] | Non
     out.append(f"start: {cal.start.description}")
     out.append(f"weights: {cal.sigma_source}")
     est = cal.estimate
-    out.append(f"estimator: {est.method}, {est.iterations} iterations, {est.status}"
-               + (f" ({est.message})" if est.message else ""))
+    out.append(estimator_line(est))
     out.append("")
     out.append(format_parameters(cal, paper))
     out.append("")
@@ -119,10 +114,8 @@ def format_calibration(cal: JunoCamCalibration, paper: Mapping[str, float] | Non
     out.append(f"  singular values {s[0]:.8f} {s[1]:.8f} {s[2]:.8f} "
                f"({'orthonormal' if np.allclose(s, 1, atol=1e-9) else 'NOT orthonormal'})")
     out.append("")
-    out.append("Observability (free parameters, at the solution):")
-    out += [f"  * {w}" for w in cal.observability_words]
-    out.append("")
-    out.append(cal.observability.format())
+    out += observability_section("Observability (free parameters, at the solution):",
+                                 cal.observability_words, cal.observability)
     if cal.seam_choices:
         out.append("")
         out.append(f"Blips near a framelet seam (within {st.seam_margin_px:g} px; each tried "
@@ -149,10 +142,7 @@ def write_residuals_csv(cal: JunoCamCalibration, path: str | os.PathLike) -> Pat
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(RESIDUAL_COLUMNS)
         for r in cal.residuals:
-            w.writerow([r.star, "" if r.line is None else r.line, repr(r.x), repr(r.y),
-                        f"{r.x_model:.6f}", f"{r.y_model:.6f}", f"{r.x - r.x_model:.6f}",
-                        f"{r.y - r.y_model:.6f}", f"{r.error_px:.6f}", int(r.discarded),
-                        r.subframe, r.reason])
+            w.writerow(junocam_residual_fields(r))
     return p
 
 
@@ -173,26 +163,12 @@ def plot_residuals(cal: JunoCamCalibration, path: str | os.PathLike,
     import matplotlib.pyplot as plt
 
     c = cal.settings.config
-    res = cal.residuals
-    x = np.array([r.x for r in res])
-    y = np.array([r.y for r in res])
-    d = np.array([[r.x - r.x_model, r.y - r.y_model] for r in res]).reshape(-1, 2)
-    disc = np.array([r.discarded for r in res], dtype=bool)
     if scale is None:
         scale = 60.0 / max(cal.rms_px, 1e-6)
     fig, ax = plt.subplots(figsize=(5.0, 11.0))
     for s in range(1, c.subframes):
         ax.axhline(s * c.framelet_lines, color="0.9", lw=0.5, zorder=0)
-    if np.any(~disc):
-        ax.quiver(x[~disc], y[~disc], d[~disc, 0], d[~disc, 1], angles="xy",
-                  scale_units="xy", scale=1.0 / scale, color="tab:blue", width=0.004,
-                  label=f"used ({int((~disc).sum())})")
-    if np.any(disc):
-        # discarded errors can be 30 px: draw them at 1/10 of the scale
-        ax.quiver(x[disc], y[disc], d[disc, 0], d[disc, 1], angles="xy", scale_units="xy",
-                  scale=10.0 / scale, color="tab:red", width=0.004,
-                  label=f"discarded ({int(disc.sum())}, arrows 1/10)")
-    ax.plot(x, y, ".", color="k", ms=2)
+    draw_residual_vectors(ax, cal.residuals, scale, width=0.004)
     ref = 2.0 * cal.rms_px
     ax.quiver([c.width_px * 0.05], [c.swath_height_px * 1.01], [ref], [0.0], angles="xy",
               scale_units="xy", scale=1.0 / scale, color="k", width=0.004, clip_on=False)

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import os
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,7 +38,7 @@ from ..simulation.junocam_sky import (
     truth_vector,
     visible_blips,
 )
-from ..simulation.scenario import Table
+from ..simulation.scenario import Table, read_text_file
 from ..stars.catalog import julian_year
 from ..stars.readers import load_catalog
 from ..stars.starlist import StarList, write_starlist
@@ -170,11 +169,7 @@ def parse_swath_config(text: str, source: str = "<string>") -> SwathSimulation:
         Naming the file, table and key of the first problem (unknown tables and
         keys are errors).
     """
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{source}: invalid TOML: {exc}") from None
-    top = Table(raw, source, "(top level)")
+    top = Table.from_toml(text, source)
     cam = top.table("camera")
     config = _camera(cam)
     tt = top.table("truth")
@@ -247,14 +242,7 @@ def parse_swath_config(text: str, source: str = "<string>") -> SwathSimulation:
 
 def load_swath_config(path: str | os.PathLike) -> SwathSimulation:
     """Read and validate a ``simulate-swath`` configuration file."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{path}: configuration file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read configuration file: {exc}") from None
-    return parse_swath_config(text, str(path))
+    return parse_swath_config(read_text_file(path, "configuration file"), str(path))
 
 
 def simulate_swath(sim: SwathSimulation, catalog=None) -> SimulatedSwath:

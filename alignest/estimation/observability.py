@@ -163,6 +163,15 @@ class ObservabilityReport:
         out.sort(key=lambda t: -abs(t[2]))
         return out[:n]
 
+    def correlation_json(self) -> dict:
+        """``{"names": determinable names, "matrix": correlation}``, JSON-ready.
+
+        Entries that are undefined (a parameter in the null space) are ``None``.
+        """
+        return {"names": list(self.names),
+                "matrix": [[None if not np.isfinite(v) else float(v) for v in row]
+                           for row in self.correlation]}
+
     def to_json(self) -> dict:
         """The JSON object printed by ``alignest observability --json``.
 
@@ -170,8 +179,6 @@ class ObservabilityReport:
         ``sigma``, ``correlation``, ``tolerance``, plus ``n_measurements``,
         ``names``, ``variance_inflation``, ``near_null_space`` and ``messages``.
         """
-        corr = [[None if not np.isfinite(v) else float(v) for v in row]
-                for row in self.correlation]
         return {
             "rank": int(self.rank),
             "n_parameters": int(self.n_parameters),
@@ -181,7 +188,7 @@ class ObservabilityReport:
             "names": list(self.names),
             "null_space": [{"combination": dict(c)} for c in self.null_space],
             "sigma": dict(self.sigma),
-            "correlation": {"names": list(self.names), "matrix": corr},
+            "correlation": self.correlation_json(),
             "variance_inflation": dict(self.variance_inflation),
             "near_null_space": [{"ratio": d.ratio, "combination": dict(d.combination)}
                                 for d in self.near_null_space],

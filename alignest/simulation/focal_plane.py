@@ -97,7 +97,6 @@ from ..instruments.shuster_lopes import THETA_NAMES, sensor_chain, sensor_layout
 from ..params import Layout
 from . import _fp_kernels as _k
 from .kinds import ChunkEstimates, ScenarioKind, register_kind
-from .scenario import parse_quantity
 from .star_field import STAR_DISTRIBUTIONS, sample_focal_plane
 
 __all__ = ["FocalPlaneSensor", "FocalPlaneTruth", "FocalPlaneKind", "FocalPlaneEngine",
@@ -348,22 +347,7 @@ def _derivative_maps(order: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _monomial_stack(x: np.ndarray, y: np.ndarray, order: int) -> np.ndarray:
     """Monomials ``x^i y^j`` (coefficient-name order) stacked: (..., n_terms, n)."""
-    ex = exponents(order)
-    m = np.empty(x.shape[:-1] + (len(ex), x.shape[-1]))
-    xp, yp = [None, x], [None, y]
-    for _ in range(2, order + 1):
-        xp.append(xp[-1] * x)
-        yp.append(yp[-1] * y)
-    for k, (i, j) in enumerate(ex):
-        if i and j:
-            np.multiply(xp[i], yp[j], out=m[..., k, :])
-        elif i:
-            m[..., k, :] = xp[i]
-        elif j:
-            m[..., k, :] = yp[j]
-        else:
-            m[..., k, :] = 1.0
-    return m
+    return _k.monomials(x, y, exponents(order))
 
 
 class FocalPlaneKind(ScenarioKind):
@@ -432,19 +416,7 @@ class FocalPlaneKind(ScenarioKind):
 
     def check(self, scenario) -> None:
         self.plans(scenario)
-        names = set(self.parameter_names(scenario))
-        for q in scenario.output.quantities + tuple(
-                q for f in scenario.output.figures for q in f.quantities):
-            bad = [n for n in parse_quantity(q) if n not in names]
-            if bad:
-                raise InputError(f"{scenario.source}: [output] quantity {q!r}: unknown "
-                                 f"parameter {bad[0]!r} (parameters: {sorted(names)})")
-        methods = {m.name for m in scenario.methods}
-        for i, f in enumerate(scenario.output.figures, 1):
-            bad = [m for m in f.methods if m not in methods]
-            if bad:
-                raise InputError(f"{scenario.source}: [[output.figure]] #{i} methods: no "
-                                 f"method {bad[0]!r} (methods: {sorted(methods)})")
+        self.check_output(scenario)
         if scenario.attitude == "estimated" and scenario.frames < 1:
             raise InputError(f"{scenario.source}: [frames] count must be >= 1")
 

@@ -87,7 +87,6 @@ from .junocam_sky import (
     visible_blips,
 )
 from .kinds import ChunkEstimates, ScenarioKind, register_kind
-from .scenario import parse_quantity
 
 __all__ = ["JunoCamSensor", "JunoCamTruth", "JunoCamPlan", "JunoCamKind", "JunoCamEngine",
            "PARAMETER_SETS", "ATTITUDES", "MIN_BLIPS"]
@@ -380,19 +379,7 @@ class JunoCamKind(ScenarioKind):
             raise InputError(f"{scenario.source}: [frames] count = {scenario.frames} but "
                              f"[swaths] describes {n} swath(s): a frame is a swath")
         self.plans(scenario)
-        names = set(self.parameter_names(scenario))
-        for q in scenario.output.quantities + tuple(
-                q for f in scenario.output.figures for q in f.quantities):
-            bad = [nm for nm in parse_quantity(q) if nm not in names]
-            if bad:
-                raise InputError(f"{scenario.source}: [output] quantity {q!r}: unknown "
-                                 f"parameter {bad[0]!r} (parameters: {sorted(names)})")
-        methods = {m.name for m in scenario.methods}
-        for i, f in enumerate(scenario.output.figures, 1):
-            bad = [m for m in f.methods if m not in methods]
-            if bad:
-                raise InputError(f"{scenario.source}: [[output.figure]] #{i} methods: no "
-                                 f"method {bad[0]!r} (methods: {sorted(methods)})")
+        self.check_output(scenario)
 
     def engine(self, scenario) -> JunoCamEngine:
         return JunoCamEngine(scenario, self.plans(scenario))

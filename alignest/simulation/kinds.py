@@ -30,6 +30,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..errors import InputError
+from .scenario import parse_quantity
 
 __all__ = ["ChunkEstimates", "Engine", "ScenarioKind", "register_kind", "get_kind",
            "kind_names"]
@@ -94,6 +95,23 @@ class ScenarioKind:
 
     def check(self, scenario) -> None:
         """Cross-check the whole scenario (methods, schedules, quantities)."""
+
+    def check_output(self, scenario) -> None:
+        """Check that every ``[output]`` quantity and figure names known parameters and
+        methods; an :class:`~alignest.errors.InputError` names the file and entry."""
+        names = set(self.parameter_names(scenario))
+        for q in scenario.output.quantities + tuple(
+                q for f in scenario.output.figures for q in f.quantities):
+            bad = [n for n in parse_quantity(q) if n not in names]
+            if bad:
+                raise InputError(f"{scenario.source}: [output] quantity {q!r}: unknown "
+                                 f"parameter {bad[0]!r} (parameters: {sorted(names)})")
+        methods = {m.name for m in scenario.methods}
+        for i, f in enumerate(scenario.output.figures, 1):
+            bad = [m for m in f.methods if m not in methods]
+            if bad:
+                raise InputError(f"{scenario.source}: [[output.figure]] #{i} methods: no "
+                                 f"method {bad[0]!r} (methods: {sorted(methods)})")
 
     def parameter_names(self, scenario) -> tuple[str, ...]:
         """Names of the full parameter vector reported by the engine."""

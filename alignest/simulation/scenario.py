@@ -19,6 +19,7 @@ focal-plane kind), see :mod:`alignest.simulation.kinds`.
 from __future__ import annotations
 
 import math
+import os
 import re
 import tomllib
 from collections.abc import Mapping
@@ -39,6 +40,7 @@ __all__ = [
     "load_scenario",
     "parse_scenario",
     "parse_quantity",
+    "read_text_file",
 ]
 
 #: the estimators every kind's methods engine provides
@@ -71,6 +73,15 @@ class Table:
         self.source = source
         self.label = label
         self._read: set[str] = set()
+
+    @classmethod
+    def from_toml(cls, text: str, source: str) -> Table:
+        """The top-level table of a TOML document; a syntax error names ``source``."""
+        try:
+            raw = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise InputError(f"{source}: invalid TOML: {exc}") from None
+        return cls(raw, source, "(top level)")
 
     def error(self, key: str, message: str) -> InputError:
         """An :class:`InputError` about ``key``."""
@@ -442,11 +453,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     """
     from .kinds import get_kind
 
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{source}: invalid TOML: {exc}") from None
-    top = Table(raw, source, "(top level)")
+    top = Table.from_toml(text, source)
     sc = top.table("scenario")
     name = sc.string("name")
     if not re.fullmatch(r"[\w.+-]+", name):
@@ -512,11 +519,15 @@ def load_scenario(path: str | Path) -> Scenario:
     path : str or Path
         A ``.toml`` file.
     """
-    p = Path(path)
+    return parse_scenario(read_text_file(path, "scenario file"), str(path))
+
+
+def read_text_file(path: str | os.PathLike, what: str) -> str:
+    """The UTF-8 text of a configuration file; a missing or unreadable file raises an
+    :class:`~alignest.errors.InputError` naming the path and ``what`` it should be."""
     try:
-        text = p.read_text(encoding="utf-8")
+        return Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise InputError(f"{path}: scenario file not found") from None
+        raise InputError(f"{path}: {what} not found") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read scenario file: {exc}") from None
-    return parse_scenario(text, str(path))
+        raise InputError(f"{path}: cannot read {what}: {exc}") from None

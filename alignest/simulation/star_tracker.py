@@ -31,7 +31,6 @@ list. Randomness comes only from ``numpy.random.default_rng(seed)``.
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,7 +47,7 @@ from ..instruments.shuster_lopes import THETA_NAMES, sensor_chain, sensor_layout
 from ..stars.attitude_file import matrix_to_quaternion, quaternion_to_matrix
 from ..stars.catalog import Catalog, julian_year, radec_to_unit
 from ..stars.starlist import StarList
-from .scenario import Table
+from .scenario import Table, read_text_file
 from .star_field import STAR_DISTRIBUTIONS
 
 __all__ = ["StarListScenario", "SimulatedStarList", "parse_starlist_scenario",
@@ -175,11 +174,7 @@ def parse_starlist_scenario(text: str, source: str = "<string>") -> StarListScen
     InputError
         Naming the file, the table and the key of the first problem.
     """
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{source}: invalid TOML: {exc}") from None
-    top = Table(raw, source, "(top level)")
+    top = Table.from_toml(text, source)
     sc = top.table("scenario")
     name = sc.string("name")
     description = sc.string("description", "")
@@ -282,14 +277,7 @@ def parse_starlist_scenario(text: str, source: str = "<string>") -> StarListScen
 
 def load_starlist_scenario(path: str | Path) -> StarListScenario:
     """Read and validate a ``simulate-starlist`` scenario file."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{path}: scenario file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read scenario file: {exc}") from None
-    return parse_starlist_scenario(text, str(path))
+    return parse_starlist_scenario(read_text_file(path, "scenario file"), str(path))
 
 
 # ------------------------------------------------------------------------------ attitudes

@@ -1,0 +1,105 @@
+"""Pieces shared by the calibration reports: number formatting, the estimator and
+observability sections, the JunoCam sample rows and residual-vector drawing.
+
+The three report modules (:mod:`.focal_plane_report`, :mod:`.junocam_report`,
+:mod:`.junocam_multiswath_report`) lay out their own documents; what they print
+alike is written once here so that the reports stay consistent.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ..estimation.observability import ObservabilityReport
+from ..estimation.result import EstimationResult
+
+__all__ = ["format_value", "estimator_line", "observability_section", "junocam_residual_fields",
+           "junocam_sample_header", "junocam_sample_line", "residual_vectors",
+           "draw_residual_vectors"]
+
+
+def format_value(value: float | None, digits: int = 12) -> str:
+    """``value`` to ``digits`` significant digits; ``-`` for None, ``0`` for zero."""
+    if value is None:
+        return "-"
+    if value == 0.0:
+        return "0"
+    return f"{value:.{digits}g}"
+
+
+def estimator_line(est: EstimationResult, name: str | None = None) -> str:
+    """``estimator: METHOD, N iterations, STATUS (MESSAGE)``; ``name`` before the method."""
+    what = est.method if name is None else f"{name} ({est.method})"
+    return (f"estimator: {what}, {est.iterations} iterations, {est.status}"
+            + (f" ({est.message})" if est.message else ""))
+
+
+def observability_section(heading: str, words: Sequence[str],
+                          report: ObservabilityReport) -> list[str]:
+    """The observability block: a heading, one bullet per sentence, the full report."""
+    return [heading, *[f"  * {w}" for w in words], "", report.format()]
+
+
+def junocam_residual_fields(r: Any) -> list:
+    """The ``residuals.csv`` fields of one JunoCam row, from ``star`` to ``reason``
+    (:data:`.junocam_report.RESIDUAL_COLUMNS`): measured as read, model to 1e-6 px."""
+    return [r.star, "" if r.line is None else r.line, repr(r.x), repr(r.y),
+            f"{r.x_model:.6f}", f"{r.y_model:.6f}", f"{r.x - r.x_model:.6f}",
+            f"{r.y - r.y_model:.6f}", f"{r.error_px:.6f}", int(r.discarded), r.subframe,
+            r.reason]
+
+
+def junocam_sample_header(width: int) -> str:
+    """Header of the Appendix A sample table (star column ``width`` wide)."""
+    return (f"{'Star':<{width}}  {'Assigned Blip Pos':<22}  {'Simulated Blip Pos':<22}  "
+            f"{'Error':>7}  {'s':>2}  Note")
+
+
+def junocam_sample_line(r: Any, width: int) -> str:
+    """One row of the Appendix A sample table: measured, predicted, error, subframe."""
+    return (f"{r.star:<{width}}  {f'({r.x:.3f}, {r.y:.3f})':<22}  "
+            f"{f'({r.x_model:.3f}, {r.y_model:.3f})':<22}  {r.error_px:7.3f}  "
+            f"{r.subframe:>2}  {'discarded' if r.discarded else ''}")
+
+
+def residual_vectors(rows: Sequence[Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                   np.ndarray]:
+    """Measured ``x``, ``y``, residual vectors ``d`` (measured - model, shape (n, 2)) and
+    the discarded mask of residual rows."""
+    x = np.array([r.x for r in rows], dtype=float)
+    y = np.array([r.y for r in rows], dtype=float)
+    d = np.array([[r.x - r.x_model, r.y - r.y_model] for r in rows], dtype=float).reshape(-1, 2)
+    disc = np.array([r.discarded for r in rows], dtype=bool)
+    return x, y, d, disc
+
+
+def draw_residual_vectors(ax: Any, rows: Sequence[Any], scale: float, width: float,
+                          labels: bool = True) -> None:
+    """Draw residual arrows on a matplotlib axis: used rows in blue at ``scale``,
+    discarded rows in red at a tenth of it, every measured point as a dot.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    rows : sequence of residual rows (``x, y, x_model, y_model, discarded``)
+    scale : float
+        Arrow magnification (data units of arrow per unit of residual).
+    width : float
+        Arrow shaft width, a fraction of the plot width (matplotlib ``quiver``).
+    labels : bool
+        Attach legend labels with the counts.
+    """
+    x, y, d, disc = residual_vectors(rows)
+    if np.any(~disc):
+        ax.quiver(x[~disc], y[~disc], d[~disc, 0], d[~disc, 1], angles="xy",
+                  scale_units="xy", scale=1.0 / scale, color="tab:blue", width=width,
+                  label=f"used ({int((~disc).sum())})" if labels else None)
+    if np.any(disc):
+        # discarded errors can be tens of times the RMS: a tenth of the scale
+        ax.quiver(x[disc], y[disc], d[disc, 0], d[disc, 1], angles="xy", scale_units="xy",
+                  scale=10.0 / scale, color="tab:red", width=width,
+                  label=f"discarded ({int(disc.sum())}, arrows 1/10)" if labels else None)
+    ax.plot(x, y, ".", color="k", ms=2)
