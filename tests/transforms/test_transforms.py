@@ -62,6 +62,35 @@ def test_polynomial_distortion_every_order(order):
     assert_jacobian(PolynomialDistortion(order), xy, p, second=True, rtol=RTOL)
 
 
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 9), arrays(np.float64, (5, 2), elements=st.floats(-0.3, 0.3)),
+       st.integers(0, 2**32 - 1))
+def test_polynomial_distortion_column_by_column(order, xy, seed):
+    """Every coefficient's column against central differences on its own scale: the
+    high-order monomials (0.3^9 ~ 2e-5) are small beside the block's largest entry, so
+    a block-relative check alone would pass a wrong one."""
+    from alignest.testing import numerical_jacobian
+
+    tr = PolynomialDistortion(order)
+    p = np.random.default_rng(seed).normal(0, 0.05, tr.n_params)
+    ev = tr.evaluate(xy, p)
+    num_dp = numerical_jacobian(lambda pp: tr.evaluate(xy, pp, jacobians=False).y,
+                                np.broadcast_to(p, (len(xy), tr.n_params)).copy(),
+                                step=1.0)   # y is linear in p: a unit step differences exactly
+    num_dx = numerical_jacobian(lambda xx: tr.evaluate(xx, p, jacobians=False).y, xy)
+    for name, ana, num in (("dy_dp", ev.dy_dp, num_dp), ("dy_dx", ev.dy_dx, num_dx)):
+        scale = np.maximum(np.max(np.abs(num), axis=(0, 1)), 1e-12)   # per column
+        err = np.max(np.abs(ana - num) / scale, axis=(0, 1))
+        assert np.all(err <= RTOL), (name, order, err.max())
+    # the parameter columns are the monomials x^i y^j of eq 10 (one per output)
+    m = np.stack([xy[:, 0]**i * xy[:, 1]**j
+                  for i, j in ((int(n[1]), int(n[2])) for n in coefficient_names(order)
+                               if n[0] == "a")], -1)
+    k = len(m[0])
+    np.testing.assert_allclose(ev.dy_dp[:, 0, :k], m, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(ev.dy_dp[:, 1, k:], m, rtol=1e-12, atol=0)
+
+
 @settings(max_examples=25, deadline=None)
 @given(points, angles, coeffs(3))
 def test_both_compositions_eq29_eq30(xy, theta, lam):
