@@ -56,12 +56,14 @@ from ..calibration.junocam import (
     PARAM_NAMES,
     JunoCamCalibration,
     calibrate_junocam,
+    nearest_rotation,
     resolve_identifiers,
 )
 from ..calibration.junocam_report import format_parameters, format_samples
 from ..calibration.junocam_settings import load_settings
 from ..errors import InputError
 from ..export.spice import junocam_params_from_ik
+from ..geometry.rotations import rotation_vector_from_matrix
 from ..instruments.junocam import JunoCamModel, subframe_of
 from ..stars.catalog import Catalog
 from ..stars.defects import DEFECT_A, replica_unit_vectors
@@ -71,7 +73,8 @@ from ..stars.starlist import StarList, read_starlist
 __all__ = ["RUNS", "RUN_CONFIGURATIONS", "STUDY", "Reproduction", "RunDetails", "reproduce",
            "format_report", "load_printed", "replica_predictions", "defect_study",
            "naif_parameters", "naif_comparison", "NAIF_V03_RED", "DEFAULT_SCENARIO_DIR",
-           "STARLIST_NAME"]
+           "STARLIST_NAME", "compare_rotation", "format_rotation_comparison",
+           "P123_NOTE"]
 
 RUNS = ("A.1", "A.2", "A.3", "A.4")
 STARLIST_NAME = "JNCE_2014038_00R117_V01"
@@ -245,9 +248,81 @@ def naif_comparison(starlist: StarList, settings, catalog: Catalog,
     return out
 
 
-def _fit_json(cal: JunoCamCalibration) -> dict:
+ARCSEC_PER_RAD = 180.0 / np.pi * 3600.0
+
+#: why the paper column of p1 .. p3 is "-" (in the report's header)
+P123_NOTE = ("paper p1 .. p3 print '-': Appendix A does not print them, only the product "
+             "R0 = B4 B3 B2 B1\n"
+             "  (eqs 53, 60, 66 on top of B1, eq 50) as 'Rotation of frame 0', shown beside "
+             "our R0 in every run;\n"
+             "  our p1 .. p3 are relative to our B1 (replica: A.1's printed matrix; "
+             "corrected: the three-star start),\n"
+             "  the paper's to its own unprinted B1, so compare R0, not p1 .. p3")
+
+
+def compare_rotation(ours, paper) -> dict:
+    """Our frame-0 matrix against the paper's printed "Rotation of frame 0".
+
+    Parameters
+    ----------
+    ours : array_like, shape (3, 3)
+        Our ``R0 = B4 B3 B2 B1`` (eqs 53, 60, 66; J2000 -> camera, subframe 0).
+    paper : array_like, shape (3, 3)
+        The printed matrix (not orthonormal, PAPER DEFECT (b)).
+
+    Returns
+    -------
+    dict
+        ``{"max_abs_diff": max |ours - paper| over the nine elements (dimensionless),
+        "angle_arcsec": rotation angle of N(ours) N(paper)^T, arcsec}``, with ``N`` the
+        nearest proper rotation (:func:`~alignest.calibration.junocam.nearest_rotation`;
+        the corrected ``R0`` is one already, so ``N(ours) = ours`` there).
+    """
+    a = np.asarray(ours, dtype=float)
+    b = np.asarray(paper, dtype=float)
+    if a.shape != (3, 3) or b.shape != (3, 3):
+        raise InputError(f"compare_rotation: ours and paper must be 3 x 3 matrices, got "
+                         f"{a.shape} and {b.shape}")
+    theta = rotation_vector_from_matrix(nearest_rotation(a) @ nearest_rotation(b).T)
+    return {"max_abs_diff": float(np.max(np.abs(a - b))),
+            "angle_arcsec": float(np.linalg.norm(theta) * ARCSEC_PER_RAD)}
+
+
+def format_rotation_comparison(ours, paper) -> str:
+    """Our ``R0`` beside the paper's printed "Rotation of frame 0", with the differences.
+
+    Parameters
+    ----------
+    ours, paper : array_like, shape (3, 3)
+        As in :func:`compare_rotation`.
+
+    Returns
+    -------
+    str
+        Three rows ``ours | paper`` (10 decimals, as printed), then the largest element
+        difference and the angle between the nearest rotations (arcsec).
+    """
+    a = np.asarray(ours, dtype=float)
+    b = np.asarray(paper, dtype=float)
+    c = compare_rotation(a, b)
+    w = 3 * 14 + 2
+    lines = [f"  {'R0 ours':<{w}}   paper: Rotation of frame 0"]
+    for ra, rb in zip(a, b, strict=True):
+        lines.append("  [" + "".join(f"{v:14.10f}" for v in ra) + "]   ["
+                     + "".join(f"{v:14.10f}" for v in rb) + "]")
+    ang = c["angle_arcsec"]
+    ang_text = f"{ang:.3f} arcsec" + (f" ({ang / 3600.0:.3f} deg)" if ang >= 60.0 else "")
+    lines.append(f"  largest |ours - paper| element {c['max_abs_diff']:.3g}; angle between our "
+                 f"R0 and the nearest rotation to the paper's {ang_text}")
+    return "\n".join(lines)
+
+
+def _fit_json(cal: JunoCamCalibration, printed_R) -> dict:
+    c = compare_rotation(cal.R0, printed_R)
     return {"parameters": cal.parameters_json(), "rms_px": float(cal.rms_px),
-            "n_used": int(cal.n_used), "n_discarded": int(cal.n_discarded)}
+            "n_used": int(cal.n_used), "n_discarded": int(cal.n_discarded),
+            "R0": cal.R0.tolist(), "R0_paper_max_abs_diff": c["max_abs_diff"],
+            "R0_angle_to_paper_arcsec": c["angle_arcsec"]}
 
 
 def reproduce(*, scenario_dir: str | os.PathLike | None = None,
@@ -272,10 +347,13 @@ def reproduce(*, scenario_dir: str | os.PathLike | None = None,
     -------
     Reproduction
         ``{"runs": {"A.1": {"paper": {"parameters": {NAME: value}, "rms_px",
-        "n_used", "n_discarded"}, "replica": {"prediction_residual_px":
+        "n_used", "n_discarded", "R0"}, "replica": {"prediction_residual_px":
         {"median", "max"}, "fit": {"parameters": {NAME: {"value", "sigma",
-        "fixed"}}, "rms_px", "n_used", "n_discarded"}}, "corrected":
-        {"parameters": {...}, "rms_px", "n_used", "n_discarded"}}, ...}}``.
+        "fixed"}}, "rms_px", "n_used", "n_discarded", "R0", "R0_paper_max_abs_diff",
+        "R0_angle_to_paper_arcsec"}}, "corrected": {the keys of "fit"}}, ...}}``.
+        ``paper.R0`` is the printed "Rotation of frame 0"; the ``R0_*`` keys are
+        :func:`compare_rotation` of the fit's ``R0`` against it
+        (``docs/reproductions/eichstaedt_2016.md``, "JSON output").
     """
     d = DEFAULT_SCENARIO_DIR if scenario_dir is None else Path(scenario_dir)
     starlist = read_starlist(d / f"{STARLIST_NAME}.csv")
@@ -299,11 +377,12 @@ def reproduce(*, scenario_dir: str | os.PathLike | None = None,
         runs[run] = {
             "paper": {"parameters": {n: float(pr["parameters"][n]) for n in _PAPER_NAMES},
                       "rms_px": float(pr["rms_px"]), "n_used": int(pr["n_used"]),
-                      "n_discarded": int(pr["n_discarded"])},
+                      "n_discarded": int(pr["n_discarded"]),
+                      "R0": [[float(v) for v in row] for row in pr["R"]]},
             "replica": {"prediction_residual_px": {"median": float(np.median(perr)),
                                                    "max": float(np.max(perr))},
-                        "fit": _fit_json(rep)},
-            "corrected": _fit_json(cor),
+                        "fit": _fit_json(rep, pr["R"])},
+            "corrected": _fit_json(cor, pr["R"]),
         }
         details[run] = RunDetails(printed=pr, prediction_error_px=perr, replica=rep,
                                   corrected=cor)
@@ -335,7 +414,7 @@ def format_report(result: dict) -> str:
            "  PAPER DEFECT (b): the printed non-orthonormal 'Rotation of frame 0' applied as "
            "the linear map B1",
            "corrected: Hipparcos at 2014-02-07 with proper motion, proper rotation for "
-           "subframe 0 (three-star start), outlier rule k = 3", ""]
+           "subframe 0 (three-star start), outlier rule k = 3", P123_NOTE, ""]
     for run, entry in result["runs"].items():
         title = f"Run {run}"
         det = details.get(run)
@@ -357,6 +436,7 @@ def format_report(result: dict) -> str:
                                             else det.corrected)
             if cal is not None:
                 out.append(format_parameters(cal, _paper_values(entry)))
+                ours_R = cal.R0
             else:
                 out.append(f"{'param':<6} {'ours':>22} {'1-sigma':>12} {'paper':>22}")
                 for n in PARAM_NAMES:
@@ -365,6 +445,10 @@ def format_report(result: dict) -> str:
                     pv = paper["parameters"].get(n)
                     out.append(f"{n:<6} {p['value']:>22.12g} {s:>12} "
                                f"{'-' if pv is None else f'{pv:.12g}':>22}")
+                ours_R = fit.get("R0")
+            paper_R = det.printed["R"] if det is not None else paper.get("R0")
+            if ours_R is not None and paper_R is not None:
+                out.append(format_rotation_comparison(ours_R, paper_R))
         if det is not None:
             cor = det.corrected
             disc = [r for r in cor.residuals if r.discarded]
