@@ -22,8 +22,13 @@ Usage::
 
 ``--quick`` uses fewer experiments and skips the 100,000-experiment run
 (``peak_mib_100k`` is then null). With ``--json`` the last line is one JSON
-object. Targets (issue 4): ratio >= 300, >= 2000 experiments/s with 2 workers on
-a 2-core machine, peak memory <= 1 GiB for 100,000 experiments.
+object with keys ``benchmark`` (``"montecarlo"``), ``naive_exp_per_s``,
+``vectorised_exp_per_s``, ``ratio`` (vectorised / naive), ``workers2_exp_per_s``,
+``peak_mib_100k`` (MiB), ``naive_max_abs_diff`` (largest difference of the naive
+and vectorised estimates, rad and distortion units), ``load_average`` and
+``vectorised_exp_per_cpu_s``. Targets (issue 4): ratio >= 300, >= 2000
+experiments/s with 2 workers on a 2-core machine, peak memory <= 1 GiB for
+100,000 experiments.
 """
 
 from __future__ import annotations
