@@ -1,6 +1,8 @@
 """'alignest run' and 'alignest reproduce' on the command line."""
 
+import io
 import json
+import sys
 from pathlib import Path
 
 import pytest
@@ -57,6 +59,38 @@ def test_run_writes_outputs_and_prints_a_summary(tiny, tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["experiments"] == 12 and list(summary["methods"]) == ["A", "K"]
     assert (out / "figure1_theta3.png").exists() and (out / "figure2_a01_b10.pdf").exists()
+
+
+class _Terminal(io.StringIO):
+    """A stderr that says it is a terminal (tqdm writes to it like to one)."""
+
+    def isatty(self):
+        return True
+
+
+def _has_bar(err: str) -> bool:
+    return "exp/s" in err or "12/12" in err or "\r" in err
+
+
+@pytest.mark.parametrize("quiet", [False, True])
+def test_no_progress_bar_when_stderr_is_not_a_terminal(tiny, tmp_path, capsys, quiet):
+    """capsys' stderr is not a tty: no bar, with or without --quiet."""
+    assert main(["run", str(tiny), "--out", str(tmp_path / "out")]
+                + (["--quiet"] if quiet else [])) == 0
+    captured = capsys.readouterr()
+    assert not _has_bar(captured.err), captured.err
+    assert "tiny: 12 experiments" in captured.out
+
+
+def test_progress_bar_on_a_terminal_unless_quiet(tiny, tmp_path, capsys, monkeypatch):
+    tty = _Terminal()
+    monkeypatch.setattr(sys, "stderr", tty)
+    assert main(["run", str(tiny), "--out", str(tmp_path / "a")]) == 0
+    assert _has_bar(tty.getvalue()) and "12/12" in tty.getvalue()
+    quiet = _Terminal()
+    monkeypatch.setattr(sys, "stderr", quiet)
+    assert main(["run", str(tiny), "--out", str(tmp_path / "b"), "--quiet"]) == 0
+    assert not _has_bar(quiet.getvalue()), quiet.getvalue()
 
 
 def test_run_overrides_and_json(tiny, tmp_path, capsys):
