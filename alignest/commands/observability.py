@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 
 from ..errors import InputError
 
@@ -44,14 +45,33 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
+def check_arguments(args: argparse.Namespace) -> None:
+    """Check the numeric flags, naming the flag in the error (not the Python argument).
+
+    Raises
+    ------
+    InputError
+        ``--order`` not in 0-9, ``--fov-deg`` not finite in (0, 180) degrees,
+        ``--noise-deg`` not finite and > 0 (degrees), ``--stars`` below 1.
+    """
+    from .._validation import check_fov_deg, check_order
+    from ..geometry.monomials import MAX_ORDER
+
+    check_order(args.order, "--order", maximum=MAX_ORDER)
+    check_fov_deg(args.fov_deg, "--fov-deg")
+    if not math.isfinite(args.noise_deg) or args.noise_deg <= 0:
+        raise InputError(f"--noise-deg must be finite and > 0 (degrees), got {args.noise_deg!r}")
+    if args.stars < 1:
+        raise InputError(f"--stars must be >= 1, got {args.stars}")
+
+
 def run(args: argparse.Namespace) -> int:
     from ..instruments.shuster_lopes import focal_plane_observability
 
     sets = [s.strip() for s in str(args.constraints).split(",") if s.strip()]
     if not sets:
         raise InputError("--constraints needs at least one constraint-set name")
-    if args.stars < 1:
-        raise InputError(f"--stars must be >= 1, got {args.stars}")
+    check_arguments(args)
     reports = {}
     for name in sets:
         reports[name] = focal_plane_observability(

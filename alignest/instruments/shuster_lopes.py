@@ -187,7 +187,7 @@ def focal_plane_observability(
     from ..simulation.star_field import sample_focal_plane
 
     if not np.isfinite(noise_deg) or noise_deg <= 0:
-        raise InputError(f"noise_deg must be > 0, got {noise_deg!r}")
+        raise InputError(f"noise_deg must be finite and > 0, got {noise_deg!r}")
     rng = np.random.default_rng(seed)
     xy = sample_focal_plane(rng, stars, fov_deg, distribution)
     layout = sensor_layout(order, constraints, fov_deg=fov_deg, distribution=distribution)
