@@ -124,5 +124,12 @@ def test_order3_orthogonal_stops_the_walk(order3_2000):
     m3 = std(order3_2000, "Method 3 orthogonal", "theta3")
     assert abs(m2[15] / m2[2] - 1.0) <= 0.10
     assert abs(m2[15] / m3[15] - 1.0) <= 0.10
+    # with shuster-lopes theta3 still walks: 1.9-fold from frame 3 to frame 16
+    # (docs/reproductions/shuster_lopes_1994.md; seed 1994 gives 1.936, the prediction
+    # 1.931). The sampling std of a ratio of two stds from n = 2000 experiments is about
+    # ratio * sqrt(1 / (n - 1)) = 0.043, so 1.75 lies more than 4 of them below both.
     sl = std(order3_2000, "Method 2 shuster-lopes", "theta3")
-    assert sl[15] / sl[2] >= 1.5  # with shuster-lopes theta3 still walks
+    sl_pred = pred(order3_2000, "Method 2 shuster-lopes", "theta3")
+    growth = sl[15] / sl[2]
+    assert growth >= 1.75
+    assert abs(growth / (sl_pred[15] / sl_pred[2]) - 1.0) <= 0.10
