@@ -79,7 +79,9 @@ def test_polynomial_distortion_column_by_column(order, xy, seed):
                                 step=1.0)   # y is linear in p: a unit step differences exactly
     num_dx = numerical_jacobian(lambda xx: tr.evaluate(xx, p, jacobians=False).y, xy)
     for name, ana, num in (("dy_dp", ev.dy_dp, num_dp), ("dy_dx", ev.dy_dx, num_dx)):
-        scale = np.maximum(np.max(np.abs(num), axis=(0, 1)), 1e-12)   # per column
+        # per column; below 1e-9 the check is absolute (1e-15, above the ~1e-17
+        # rounding of differences of outputs of size ~0.1)
+        scale = np.maximum(np.max(np.abs(num), axis=(0, 1)), 1e-9)
         err = np.max(np.abs(ana - num) / scale, axis=(0, 1))
         assert np.all(err <= RTOL), (name, order, err.max())
     # the parameter columns are the monomials x^i y^j of eq 10 (one per output)
