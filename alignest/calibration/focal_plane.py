@@ -962,8 +962,9 @@ def calibrate_focal_plane(
     n_free = layout.n_free_global + (n_frames if per_frame else 1) * layout.n_free_frame
     if 2 * rows.size < n_free:
         raise InsufficientDataError(
-            f"{rows.size} usable star(s) give {2 * rows.size} measurements for {n_free} free "
-            "parameters: lower --order or add frames")
+            f"{starlist.path or 'the star list'}: {rows.size} usable star(s) give "
+            f"{2 * rows.size} measurements for {n_free} free parameters: lower --order or "
+            "add frames")
     warm = {}
     if sig_all is None:
         # no stated noise: the convergence tests are in sigmas, so first find the scatter

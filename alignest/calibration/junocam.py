@@ -501,6 +501,11 @@ def _reject(solver: Solver, problem: MeasurementProblem, k: float | None,
                            max_rejections=max(problem.n_rows - min_rows, 0))
 
 
+def starlist_source(starlist: StarList) -> str:
+    """The star list in messages: its path, or ``"star list (in memory)"`` without one."""
+    return str(starlist.path) if starlist.path is not None else "star list (in memory)"
+
+
 def _row_where(starlist: StarList, i: int) -> str:
     star = starlist.star[i] or "unidentified blip"
     return f"{starlist.where(i)} ({star})"
@@ -636,6 +641,7 @@ class _Rows:
     subframe: np.ndarray        # (n,) current assignment
     floor: np.ndarray           # (n,) floor(y / L)
     alternative: np.ndarray     # (n,) seam neighbour or -1
+    source: str = "star list (in memory)"  # the star list, for messages
 
 
 def _problem(rows: _Rows, sel: np.ndarray, layout: Layout, config, B1) -> MeasurementProblem:
@@ -651,8 +657,8 @@ def _fit_once(rows: _Rows, layout: Layout, config, B1, solver: Solver, reject_k:
     sel = np.flatnonzero(~rows.prior_discard)
     if sel.size < n_free:
         raise InsufficientDataError(
-            f"{sel.size} usable star(s) for {n_free} free parameters: at least as many stars "
-            "as free parameters are needed (fix some with --fix NAME=VALUE)")
+            f"{rows.source}: {sel.size} usable star(s) for {n_free} free parameters: at least "
+            "as many stars as free parameters are needed (fix some with --fix NAME=VALUE)")
     problem = _problem(rows, sel, layout, config, B1)
     try:
         result = _reject(solver, problem, reject_k, n_free)
@@ -978,6 +984,7 @@ def calibrate_junocam(
                           "swath: excluded")
     layout = build_layout(settings.initial, fix=fix, free=free)
     n_free = layout.n_free_global
+    source = starlist_source(starlist)
 
     def make_rows(select: np.ndarray, ids_override: dict[int, str] | None = None) -> _Rows:
         ids_override = ids_override or {}
@@ -1001,15 +1008,15 @@ def calibrate_junocam(
                     else f"{s} (row {i})" for s, i in zip(stars, select, strict=True)],
             catalog_ids=[ids_override.get(int(i), cat_id[i]) for i in select],
             stars=stars, prior_discard=prior, prior_reason=reason,
-            subframe=floor.copy(), floor=floor, alternative=alt)
+            subframe=floor.copy(), floor=floor, alternative=alt, source=source)
 
     identified = np.flatnonzero((cat_index >= 0) & ~outside)
     unidentified = np.flatnonzero((cat_index < 0) & ~outside)
     rows = make_rows(identified)
     if rows.rows.size < 3:
         raise InsufficientDataError(
-            f"{rows.rows.size} identified star(s) inside the swath: at least 3 are needed to "
-            "fix the attitude")
+            f"{source}: {rows.rows.size} identified star(s) inside the swath: at least 3 are "
+            "needed to fix the attitude")
 
     # -- start attitude -------------------------------------------------------------------
     if "b" in chosen:

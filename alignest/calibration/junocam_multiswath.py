@@ -74,6 +74,7 @@ from .junocam import (
     ResidualRow,
     build_layout,
     calibrate_junocam,
+    starlist_source,
 )
 from .junocam_settings import JunoCamSettings
 
@@ -349,10 +350,16 @@ def _alone(starlist, settings, cat, k, n, *, epoch, fix, free, reject_k, seam_ma
     where = _where(starlist, k, n)
     kw = dict(catalog=cat, epoch=epoch, reject_k=reject_k, seam_margin_px=seam_margin_px,
               match_radius_px=match_radius_px)
+    own = f"{starlist_source(starlist)}: "  # the swath's own messages name its star list
+
+    def unprefixed(exc) -> str:
+        text = str(exc)
+        return text[len(own):] if text.startswith(own) else text
+
     try:
         return calibrate_junocam(starlist, settings, fix=fix, free=free, **kw), ""
     except InsufficientDataError as exc:
-        first = str(exc)
+        first = unprefixed(exc)
     except AlignestError as exc:
         _reraise(exc, where)
     held = {name: float(fix[name]) if name in fix else float(settings.initial[name])
@@ -363,8 +370,9 @@ def _alone(starlist, settings, cat, k, n, *, epoch, fix, free, reject_k, seam_ma
                                 free=[m for m in free if m not in held], **kw)
     except InsufficientDataError as exc:
         raise InsufficientDataError(
-            f"{where}: too few stars: {exc}. Each swath needs at least 3 identified stars "
-            "(its start attitude) and at least 4 usable rows (its p1, p2, p3, p4)") from None
+            f"{where}: too few stars: {unprefixed(exc)}. Each swath needs at least 3 "
+            "identified stars (its start attitude) and at least 4 usable rows (its p1, p2, "
+            "p3, p4)") from None
     except AlignestError as exc:
         _reraise(exc, where)
     note = (f"too few stars for all of its own parameters ({first}); calibrated alone with "

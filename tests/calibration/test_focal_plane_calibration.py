@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -268,3 +270,17 @@ def test_report_and_json(simulated, hipparcos):
     text = format_report(cal)
     assert "Observability" in text and "condition number" in text and "theta1" in text
     assert cal.observability_words[0].startswith("All 20 free global parameters")
+
+
+def test_too_few_stars_for_the_free_parameters_names_the_star_list(tmp_path, simulated,
+                                                                   hipparcos):
+    _, sl, att = simulated["shuster-lopes"]
+    rows = np.flatnonzero(np.asarray(sl.frame, dtype=int) == 0)[:4]
+    p = write_starlist(tmp_path / "four.csv", sl.subset(rows))
+    kw = dict(order=3, catalog=hipparcos, epoch=EPOCH, attitude="known", attitude_file=att)
+    with pytest.raises(InsufficientDataError, match=rf"^{re.escape(str(p))}: 4 usable star\(s\) "
+                                                    r"give 8 measurements for \d+ free"):
+        calibrate_focal_plane(read_starlist(p), **kw)
+    with pytest.raises(InsufficientDataError, match=r"^the star list: 4 usable star\(s\)"):
+        calibrate_focal_plane(StarList(x=sl.x[rows], y=sl.y[rows], star=sl.star[rows],
+                                       frame=sl.frame[rows]), **kw)

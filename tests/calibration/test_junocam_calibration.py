@@ -1,5 +1,6 @@
 """The corrected JunoCam calibration of the Appendix A star list, and its bad-input paths."""
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -193,10 +194,17 @@ def test_blips_outside_the_swath_and_stars_behind_the_camera_are_excluded(starli
 
 def test_fewer_stars_than_free_parameters(starlist, settings):
     few = _subset(starlist, np.arange(6))
-    with pytest.raises(InsufficientDataError, match="6 usable star\\(s\\) for 8 free parameters"):
+    where = re.escape(str(starlist.path))
+    with pytest.raises(InsufficientDataError,
+                       match=rf"^{where}: 6 usable star\(s\) for 8 free parameters"):
         calibrate_junocam(few, settings)
-    with pytest.raises(InsufficientDataError, match="at least 3 are needed"):
+    with pytest.raises(InsufficientDataError, match=rf"^{where}: 2 identified star\(s\) inside "
+                                                    "the swath: at least 3 are needed"):
         calibrate_junocam(_subset(starlist, np.arange(2)), settings)
+    # a list built in memory says so
+    with pytest.raises(InsufficientDataError, match=r"^star list \(in memory\): 6 usable"):
+        calibrate_junocam(_subset(starlist, np.arange(6), path=None, line_numbers=None),
+                          settings)
 
 
 def test_build_layout():

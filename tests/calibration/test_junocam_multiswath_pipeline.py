@@ -164,9 +164,10 @@ def test_bad_input_names_file_line_and_swath(lists, tmp_path):
     # a swath with two stars: too few for a start attitude
     few = _rewrite(lists["blue"][0], tmp_path / "blue_few.csv", keep=[0, 1])
     with pytest.raises(InsufficientDataError, match=r"blue_few\.csv \(swath 2 of 2\): too few "
-                                                    r"stars.*at least 3 identified"):
+                                                    r"stars.*at least 3 identified") as info:
         calibrate_junocam_swaths([red, read_starlist(few)],
                                  [sts_red, load_settings(few.with_suffix(".toml"))])
+    assert str(info.value).count("blue_few.csv") == 1  # the swath's own prefix not repeated
     # six stars: too few for 8 parameters alone, enough for its attitude and spin
     six = _rewrite(lists["blue"][0], tmp_path / "blue_six.csv", keep=np.arange(0, 60, 10))
     cal = calibrate_junocam_swaths([red, read_starlist(six)],
