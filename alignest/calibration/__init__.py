@@ -7,7 +7,9 @@ with ``to_json()``, ``residual_rows()``, ``format_report()`` and
 provide ``add_arguments(group)``, adding options of its own to ``alignest
 calibrate`` with ``default=argparse.SUPPRESS``; :func:`model_options` hands the ones
 given to that model as ``CalibrationRequest.options`` and refuses them for the
-other models.
+other models. A model module may list, in ``SHARED_OPTIONS``, the destinations of
+another model's options it accepts too (``--model junocam`` takes
+``--kalman``, an option of ``--model focal-plane``, for several star lists).
 """
 
 from __future__ import annotations
@@ -61,14 +63,16 @@ def model_options(args, model: str) -> dict:
     Raises
     ------
     InputError
-        For an option of another model.
+        For an option of another model (unless ``model`` lists it in its
+        ``SHARED_OPTIONS``).
     """
     given = vars(args)
     out = {}
+    shared = tuple(getattr(model_module(model), "SHARED_OPTIONS", ()))
     for dest, (owner, flag) in _MODEL_OPTIONS.items():
         if dest not in given:
             continue
-        if owner != model:
+        if owner != model and dest not in shared:
             raise InputError(f"{flag} is an option of --model {owner}, not of --model {model}")
         out[dest] = given[dest]
     return out

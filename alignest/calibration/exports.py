@@ -15,6 +15,20 @@
                                   ``--detector-size W,H``
 =============  =================  ============================================================
 
+A joint calibration of several JunoCam star lists (``alignest calibrate A.csv
+B.csv --model junocam``) exports too:
+
+* ``spice``: one ``DIR/junocam.ti`` with the shared intrinsics and one
+  ``INS-615nn`` block per filter of the swaths
+  (:func:`alignest.export.spice.junocam_swaths_ik_keywords`); each swath's
+  filter comes from its readout start line, or from ``--ik-filter F1,F2,...``
+  (one per star list, in order). Swaths of one filter share its block (said in
+  the kernel comments); if their readout regions differ, the export is refused
+  naming both star lists.
+* ``sip``: ``DIR/sip_sK.hdr`` and ``DIR/sip_sK.txt`` for swath ``K`` = 1, 2, ...:
+  one framelet (subframe ``--sip-frame``) of that swath, with the joint
+  intrinsics and that swath's attitude, spin and readout region.
+
 The focal-plane model has no SPICE export (the NAIF keywords written here are
 JunoCam's camera model); ``--export spice`` with it is refused before the fit, as
 is any export whose options are missing. Conventions: ``docs/exports.md``.
@@ -28,7 +42,8 @@ from pathlib import Path
 
 from ..errors import InputError
 
-__all__ = ["EXPORTS", "add_arguments", "check_exports", "write_exports", "JUNOCAM_FILTERS"]
+__all__ = ["EXPORTS", "add_arguments", "check_exports", "write_exports", "JUNOCAM_FILTERS",
+           "ik_filters"]
 
 EXPORTS = ("spice", "sip")
 
@@ -52,7 +67,8 @@ def add_arguments(group) -> None:
                             "px (pixels 0 .. W-1, 0 .. H-1 of the star list)")
     group.add_argument("--ik-filter", metavar="NAME",
                        help="--export spice: JunoCam filter of the swath (RED, GREEN, BLUE, "
-                            "METHANE; default from the readout start line)")
+                            "METHANE; default from the readout start line); with several star "
+                            "lists one per list, comma-separated, in order")
 
 
 def _kinds(args: argparse.Namespace) -> list[str]:
@@ -80,8 +96,55 @@ def _detector_size(text: str) -> tuple[int, int]:
     return vals[0], vals[1]
 
 
-def check_exports(model: str, args: argparse.Namespace, options: dict) -> list[str]:
+def ik_filters(text: str, starlists) -> list[str]:
+    """``--ik-filter F1,F2,...`` of a joint calibration: one known filter per star list.
+
+    Parameters
+    ----------
+    text : str
+        The option's value.
+    starlists : sequence
+        The star lists (their number and names, for the message).
+
+    Returns
+    -------
+    list of str
+        Upper-case filter names, in star-list order.
+
+    Raises
+    ------
+    InputError
+        Another count than one per star list, or an unknown filter name.
+    """
+    from ..export.spice import NAIF_IDS
+
+    names = [t.strip().upper() for t in str(text).split(",")]
+    n = len(starlists)
+    if len(names) != n or not all(names):
+        raise InputError(f"--ik-filter {text!r}: with {n} star lists give one filter per "
+                         f"star list, comma-separated, in order ({', '.join(map(str, starlists))})")
+    known = [k for k in NAIF_IDS if k != "JUNOCAM"]
+    for name, sl in zip(names, starlists, strict=True):
+        if name not in known:
+            raise InputError(f"--ik-filter {text!r}: unknown JunoCam filter {name!r} for {sl}; "
+                             f"known: {', '.join(known)}")
+    return names
+
+
+def check_exports(model: str, args: argparse.Namespace, options: dict,
+                  starlists=None) -> list[str]:
     """Validate the export options before the fit; return the export kinds.
+
+    Parameters
+    ----------
+    model : str
+        ``--model``.
+    args : argparse.Namespace
+    options : dict
+        The model's own options (:func:`alignest.calibration.model_options`).
+    starlists : sequence, optional
+        The star lists of a joint calibration (two or more); checks
+        ``--ik-filter`` as one filter per star list.
 
     Raises
     ------
@@ -113,6 +176,9 @@ def check_exports(model: str, args: argparse.Namespace, options: dict) -> list[s
             if getattr(args, "detector_size", None) is None:
                 raise InputError("--export sip with --model focal-plane needs --detector-size "
                                  "W,H (the pixels the header covers)")
+    if starlists is not None and len(starlists) > 1 and getattr(args, "ik_filter", None) \
+            is not None:
+        ik_filters(args.ik_filter, starlists)
     return kinds
 
 
@@ -158,8 +224,13 @@ def write_exports(model: str, cal, out_dir: str | os.PathLike, args: argparse.Na
     """Write the exports ``kinds`` of a calibration into ``out_dir``; return the paths."""
     d = Path(out_dir)
     written: list[Path] = []
+    joint = model == "junocam" and hasattr(cal, "swaths")  # a MultiSwathCalibration
     for kind in kinds:
-        if model == "focal-plane" and kind == "sip":
+        if joint and kind == "sip":
+            written += _junocam_swaths_sip(cal, d, args)
+        elif joint and kind == "spice":
+            written.append(_junocam_swaths_spice(cal, d, args))
+        elif model == "focal-plane" and kind == "sip":
             written += _focal_plane_sip(cal, d, args)
         elif model == "junocam" and kind == "sip":
             written += _junocam_sip(cal, d, args)
@@ -195,19 +266,22 @@ def _focal_plane_sip(cal, d: Path, args) -> list[Path]:
     return _write_sip(export, d, head)
 
 
+def _sip_subframe(args, config) -> int:
+    text = getattr(args, "sip_frame", None)
+    if text is None:
+        return 0
+    try:
+        return int(str(text).strip())
+    except ValueError:
+        raise InputError(f"--sip-frame {text!r}: for --model junocam give a subframe "
+                         f"number 0 .. {config.subframes - 1}") from None
+
+
 def _junocam_sip(cal, d: Path, args) -> list[Path]:
     from ..export.sip import junocam_sip_header
 
     config = cal.settings.config
-    text = getattr(args, "sip_frame", None)
-    if text is None:
-        s = 0
-    else:
-        try:
-            s = int(str(text).strip())
-        except ValueError:
-            raise InputError(f"--sip-frame {text!r}: for --model junocam give a subframe "
-                             f"number 0 .. {config.subframes - 1}") from None
+    s = _sip_subframe(args, config)
     order = getattr(args, "sip_order", None)
     export = junocam_sip_header(cal.values, config, subframe=s, B1=cal.B1,
                                 sip_order=9 if order is None else order)
@@ -217,6 +291,10 @@ def _junocam_sip(cal, d: Path, args) -> list[Path]:
     return _write_sip(export, d, head)
 
 
+def _filter_of_line(start: float) -> str | None:
+    return JUNOCAM_FILTERS.get(int(start)) if float(start).is_integer() else None
+
+
 def _junocam_spice(cal, d: Path, args) -> Path:
     from ..export.spice import junocam_ik_keywords
 
@@ -224,7 +302,7 @@ def _junocam_spice(cal, d: Path, args) -> Path:
     filt = getattr(args, "ik_filter", None)
     if filt is None:
         start = config.readout_start_line
-        filt = JUNOCAM_FILTERS.get(int(start)) if float(start).is_integer() else None
+        filt = _filter_of_line(start)
         if filt is None:
             known = ", ".join(f"{v} {k}" for k, v in JUNOCAM_FILTERS.items())
             raise InputError(f"--export spice: readout start line {start:g} is none of the "
@@ -237,3 +315,69 @@ def _junocam_spice(cal, d: Path, args) -> Path:
     p = d / "junocam.ti"
     p.write_text(text, encoding="ascii")
     return p
+
+
+# ------------------------------------------------------------------ several star lists
+def _junocam_swaths_spice(cal, d: Path, args) -> Path:
+    """``junocam.ti`` of a joint calibration: the shared intrinsics, one block per filter."""
+    from ..export.spice import junocam_swaths_ik_keywords
+
+    labels = [s.label for s in cal.swaths]
+    given = getattr(args, "ik_filter", None)
+    if given is not None:
+        filters = ik_filters(given, labels)
+    else:
+        filters = []
+        for s in cal.swaths:
+            start = s.config.readout_start_line
+            filt = _filter_of_line(start)
+            if filt is None:
+                known = ", ".join(f"{v} {k}" for k, v in JUNOCAM_FILTERS.items())
+                raise InputError(f"--export spice: {s.label} (swath {s.index + 1} of "
+                                 f"{len(cal.swaths)}): readout start line {start:g} is none "
+                                 f"of the filters' ({known}): give --ik-filter F1,F2,... (one "
+                                 "filter per star list, in order)")
+            filters.append(filt)
+    # every intrinsic the joint model used, a fixed K2 with its value (not 0)
+    params = {n: float(cal.values[n]) for n in ("p5", "p6", "p7", "K1", "K2")}
+    sigmas = {n: s for n, s in cal.sigma.items() if s is not None and n in params}
+    source = (f"alignest calibrate, joint calibration of {len(labels)} star lists "
+              f"(estimator {cal.estimator})")
+    text = junocam_swaths_ik_keywords(
+        params, [(s.label, f, s.config) for s, f in zip(cal.swaths, filters, strict=True)],
+        sigmas=sigmas, fixed=[n for n in params if cal.fixed.get(n, False)], source=source)
+    p = d / "junocam.ti"
+    p.write_text(text, encoding="ascii")
+    return p
+
+
+def _junocam_swaths_sip(cal, d: Path, args) -> list[Path]:
+    """``sip_sK.hdr`` / ``sip_sK.txt`` per swath: its framelet with the joint intrinsics."""
+    from ..export.sip import junocam_sip_header
+
+    order = getattr(args, "sip_order", None)
+    n = len(cal.swaths)
+    shared = {nm: float(cal.values[nm]) for nm in ("p5", "p6", "p7", "K1", "K2")}
+    written: list[Path] = []
+    subframes = [_sip_subframe(args, sw.config) for sw in cal.swaths]
+    for sw, s in zip(cal.swaths, subframes, strict=True):
+        if not 0 <= s < sw.config.subframes:
+            raise InputError(f"--sip-frame {s}: {sw.label} (swath {sw.index + 1} of {n}) has "
+                             f"subframes 0 .. {sw.config.subframes - 1}")
+    for sw, s in zip(cal.swaths, subframes, strict=True):
+        params = {**shared, **{nm: float(v) for nm, v in sw.values.items()}}
+        export = junocam_sip_header(params, sw.config, subframe=s, B1=sw.B1,
+                                    sip_order=9 if order is None else order)
+        k = sw.index + 1
+        head = [f"FITS TAN-SIP header of swath {k} of {n}, {sw.label}, of the joint JunoCam "
+                f"calibration of {', '.join(x.label for x in cal.swaths)} (estimator "
+                f"{cal.estimator})",
+                f"subframe {s} of {sw.config.subframes} (readout from CCD line "
+                f"{sw.config.readout_start_line:g}); one header describes one framelet",
+                "intrinsics p5, p6, p7, K1, K2: the joint fit's, shared by every swath; "
+                f"attitude p1, p2, p3 on top of B1, and spin p4: swath {k}'s own"]
+        hdr, txt = d / f"sip_s{k}.hdr", d / f"sip_s{k}.txt"
+        hdr.write_text(export.header_text + "\n", encoding="ascii")
+        txt.write_text(_notes_text(export, head), encoding="utf-8")
+        written += [hdr, txt]
+    return written

@@ -49,7 +49,8 @@ def add_arguments(group) -> None:
                        help="pixel of the a priori boresight (with --focal-px)")
     group.add_argument("--kalman", action="store_true", default=s,
                        help="estimate with the iterated Kalman filter instead of the batch "
-                            "(Schur) solver")
+                            "(Schur) solver; also --model junocam with several star lists "
+                            "(the swaths filtered one after another)")
     group.add_argument("--fov-deg", type=float, metavar="DEG", default=s,
                        help="full width of the square field (for --constraints orthogonal)")
     group.add_argument("--star-distribution", choices=("uniform-angle", "uniform-focal-plane"),

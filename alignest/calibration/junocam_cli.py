@@ -5,6 +5,13 @@ several (``alignest calibrate A.csv B.csv C.csv --model junocam``) the joint
 multi-swath calibration (:func:`calibrate_requests`,
 :mod:`alignest.calibration.junocam_multiswath`). :func:`write_outputs`,
 :func:`format_report` and :func:`warnings` take either result.
+
+``--kalman`` (an option of ``--model focal-plane`` that this model shares,
+:data:`SHARED_OPTIONS`) selects the sequential Kalman estimator of the joint
+calibration (``calibrate_junocam_swaths(..., estimator="kalman")``); with one
+star list it is refused: a filter over a single swath is one batch update, the
+single-swath pipeline's batch fit does the same with seam choices and
+identification, and the single-swath outputs have no estimator to report.
 """
 
 from __future__ import annotations
@@ -22,7 +29,16 @@ from .junocam_settings import load_settings, settings_beside
 from .request import CalibrationRequest
 
 __all__ = ["calibrate_request", "calibrate_requests", "write_outputs", "format_report",
-           "warnings", "OUTPUT_FILES"]
+           "warnings", "OUTPUT_FILES", "SHARED_OPTIONS"]
+
+SHARED_OPTIONS = ("kalman",)
+"""Options of other models this model accepts too (``--kalman``: several star lists only)."""
+
+#: the refusal of --kalman for one star list
+KALMAN_ONE_LIST = ("--kalman with --model junocam selects the sequential (Kalman) estimator of "
+                   "a joint calibration of several star lists, swath after swath; one star "
+                   "list is calibrated by the batch fit: drop --kalman or give several star "
+                   "lists")
 
 OUTPUT_FILES = ("calibration.json", "residuals.csv", "residuals.png", "report.txt")
 """Files written into the output directory."""
@@ -33,7 +49,15 @@ def calibrate_request(request: CalibrationRequest) -> JunoCamCalibration:
 
     The settings are ``request.config`` or, without it, the TOML file beside the
     star list (``X.csv`` -> ``X.toml``), else the built-in defaults.
+
+    Raises
+    ------
+    InputError
+        ``--kalman`` (``request.options["kalman"]``) with one star list, or bad
+        settings and star-list rows (naming the file and line).
     """
+    if request.options.get("kalman"):
+        raise InputError(f"{request.starlist}: {KALMAN_ONE_LIST}")
     starlist = read_starlist(request.starlist)
     config = request.config if request.config is not None else settings_beside(request.starlist)
     if request.config is not None and not Path(request.config).is_file():
@@ -57,8 +81,9 @@ def calibrate_requests(requests) -> MultiSwathCalibration:
 
     Each request's ``config`` (or the TOML file beside its star list, else the
     built-in defaults) gives that swath's settings; the other options (catalog,
-    epoch, fix, free, outlier factor, seam margin, match radius) are those of the
-    first request and apply to every swath.
+    epoch, fix, free, outlier factor, seam margin, match radius, ``--kalman`` in
+    ``options``) are those of the first request and apply to every swath.
+    ``options["kalman"]`` selects ``estimator="kalman"`` (default ``"schur"``).
     """
     requests = list(requests)
     if not requests:
@@ -72,7 +97,8 @@ def calibrate_requests(requests) -> MultiSwathCalibration:
     return calibrate_junocam_swaths(
         starlists, settings, catalog=first.catalog, epoch=first.epoch, fix=first.fix,
         free=first.free, reject_k=first.reject_k, seam_margin_px=first.seam_margin_px,
-        match_radius_px=first.match_radius_px)
+        match_radius_px=first.match_radius_px,
+        estimator="kalman" if first.options.get("kalman") else "schur")
 
 
 def write_outputs(cal: JunoCamCalibration | MultiSwathCalibration,

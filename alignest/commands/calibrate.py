@@ -26,6 +26,8 @@ docs/junocam_calibration.md, "Several swaths")::
 
     alignest calibrate red.csv green.csv blue.csv --model junocam
     alignest calibrate A.csv B.csv --model junocam --config A.toml --config B.toml
+    alignest calibrate red.csv green.csv blue.csv --model junocam --kalman   # sequentially
+    alignest calibrate red.csv green.csv blue.csv --model junocam --export spice,sip
 
 A framing sensor (star tracker) of the Shuster & Lopes kind, many frames in one
 star list (docs/star_tracker_calibration.md)::
@@ -35,8 +37,10 @@ star list (docs/star_tracker_calibration.md)::
     alignest calibrate STARLIST.csv --model focal-plane --order 3 --epoch 2025-01-01 \
         --attitude estimated [--kalman] --focal-px 2000 --centre 1023.5,1023.5
 
-Exports (docs/exports.md): ``--export spice`` (junocam: DIR/junocam.ti),
-``--export sip`` (DIR/sip.hdr and DIR/sip.txt, junocam and focal-plane).
+Exports (docs/exports.md): ``--export spice`` (junocam: DIR/junocam.ti; several
+star lists: one file, one block per filter), ``--export sip`` (DIR/sip.hdr and
+DIR/sip.txt, junocam and focal-plane; several star lists: DIR/sip_sK.hdr and
+DIR/sip_sK.txt per swath K).
 """
 
 from __future__ import annotations
@@ -149,9 +153,7 @@ def _run_several(args: argparse.Namespace, starlists: list[str], configs: list[P
                          "lists: give it once per star list (in order) or not at all (each "
                          "list's settings are then the .toml file beside it)")
     options = model_options(args, args.model)
-    if _exports.check_exports(args.model, args, options):
-        raise InputError("--export is not available for a joint calibration of several star "
-                         "lists yet: export each swath's own calibration")
+    kinds = _exports.check_exports(args.model, args, options, starlists=starlists)
     fix = parse_fix(args.fix)
     requests = [CalibrationRequest(
         starlist=Path(sl), config=configs[k] if configs else None, catalog=args.catalog,
@@ -162,4 +164,6 @@ def _run_several(args: argparse.Namespace, starlists: list[str], configs: list[P
     result = model.calibrate_requests(requests)
     out = args.out if args.out is not None else \
         Path("runs") / "+".join(Path(s).stem for s in starlists)
-    return _finish(model, result, model.write_outputs(result, out), args)
+    written = model.write_outputs(result, out)
+    written += _exports.write_exports(args.model, result, out, args, kinds)
+    return _finish(model, result, written, args)

@@ -2,7 +2,8 @@
 
 * :mod:`alignest.export.spice`: JunoCam SPICE instrument-kernel keywords
   (``INS-615nn_FOCAL_LENGTH``, ``_PIXEL_SIZE``, ``_DISTORTION_K1/K2/X/Y``) and a
-  reader of SPICE text-kernel assignments.
+  reader of SPICE text-kernel assignments; ``junocam_swaths_ik_keywords`` for a
+  joint calibration of several swaths (one block per filter).
 * :mod:`alignest.export.sip`: FITS WCS ``TAN-SIP`` headers for the polynomial
   focal-plane model and for one JunoCam framelet, with the list of what the
   header cannot represent.
@@ -17,6 +18,7 @@ from .spice import (
     format_kernel_value,
     junocam_ik_keywords,
     junocam_params_from_ik,
+    junocam_swaths_ik_keywords,
     read_ik_keywords,
 )
 
@@ -27,6 +29,7 @@ __all__ = [
     "format_kernel_value",
     "junocam_ik_keywords",
     "junocam_params_from_ik",
+    "junocam_swaths_ik_keywords",
     "read_ik_keywords",
     "SipExport",
     "SipNote",

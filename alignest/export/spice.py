@@ -30,13 +30,17 @@ down (bottom-up). Hence, for a filter whose readout region starts at CCD line
 
 ``docs/exports.md`` gives the derivation, the sources and the assumptions
 (corner-based pixel coordinates in both systems).
+
+:func:`junocam_swaths_ik_keywords` writes a joint calibration of several swaths
+(shared ``p5, p6, p7, K1, K2``): the shared keywords once per filter id and each
+filter's ``DISTORTION_Y`` from its own swath's ``L``, ``H`` and ``t``.
 """
 
 from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 from .. import __version__
 from ..errors import InputError
@@ -46,6 +50,7 @@ __all__ = [
     "NAIF_IDS",
     "NAIF_PIXEL_SIZE_MM",
     "junocam_ik_keywords",
+    "junocam_swaths_ik_keywords",
     "junocam_params_from_ik",
     "read_ik_keywords",
     "format_kernel_value",
@@ -128,6 +133,45 @@ def _tdi_shift(config: JunoCamConfig, fold_tdi: bool) -> float:
     return (config.tdi_steps - 1) / 2.0 if fold_tdi else 0.0
 
 
+def _brown_config(config, what: str) -> JunoCamConfig:
+    config = JunoCamConfig() if config is None else config
+    if not isinstance(config, JunoCamConfig):
+        raise InputError(f"{what} must be a JunoCamConfig, got {config!r}")
+    if config.distortion != "brown":
+        pre = "" if what == "config" else f"{what}: "
+        raise InputError(f"{pre}the NAIF JunoCam model has K1 (r^2) and K2 (r^4) only; a "
+                         "Taylor distortion series (JunoCamConfig(distortion='taylor')) cannot "
+                         "be exported to it")
+    return config
+
+
+def _checked_values(params, sigmas, pixel_size_mm):
+    """Validated ``p5, p6, p7, K1, K2`` (K2 0 when absent), their sigmas and the pixel size."""
+    allowed = {"p5", "p6", "p7", "K1", "K2", *_IGNORED_PARAMS}
+    unknown = sorted(set(params) - allowed)
+    if unknown:
+        raise InputError(f"unknown JunoCam parameter(s) {unknown} for the IK export "
+                         f"(expected p5, p6, p7, K1 and optionally K2; p1..p4 are ignored)")
+    missing = [n for n in ("p5", "p6", "p7", "K1") if n not in params]
+    if missing:
+        raise InputError(f"JunoCam IK export needs {missing}")
+    v = {n: _finite(params[n], n) for n in ("p5", "p6", "p7", "K1")}
+    v["K2"] = _finite(params["K2"], "K2") if "K2" in params else 0.0
+    if v["p5"] <= 0:
+        raise InputError(f"p5 (focal length, px) must be > 0, got {v['p5']!r}")
+    pix = _finite(pixel_size_mm, "pixel_size_mm")
+    if pix <= 0:
+        raise InputError(f"pixel_size_mm must be > 0, got {pixel_size_mm!r}")
+    sig = {}
+    for n, s in (sigmas or {}).items():
+        if n not in allowed:
+            raise InputError(f"sigma given for unknown parameter {n!r}")
+        sig[n] = _finite(s, f"sigma of {n}")
+        if sig[n] < 0:
+            raise InputError(f"sigma of {n} must be >= 0, got {s!r}")
+    return v, sig, pix
+
+
 def junocam_ik_keywords(
     params: Mapping[str, float],
     *,
@@ -191,36 +235,9 @@ def junocam_ik_keywords(
         For missing, unknown or non-finite parameters, an unknown filter, a Taylor
         distortion model, or a non-positive pixel size.
     """
-    config = JunoCamConfig() if config is None else config
-    if not isinstance(config, JunoCamConfig):
-        raise InputError(f"config must be a JunoCamConfig, got {config!r}")
-    if config.distortion != "brown":
-        raise InputError("the NAIF JunoCam model has K1 (r^2) and K2 (r^4) only; a Taylor "
-                         "distortion series (JunoCamConfig(distortion='taylor')) cannot be "
-                         "exported to it")
+    config = _brown_config(config, "config")
     filt = _normalise_filter(filter)
-    allowed = {"p5", "p6", "p7", "K1", "K2", *_IGNORED_PARAMS}
-    unknown = sorted(set(params) - allowed)
-    if unknown:
-        raise InputError(f"unknown JunoCam parameter(s) {unknown} for the IK export "
-                         f"(expected p5, p6, p7, K1 and optionally K2; p1..p4 are ignored)")
-    missing = [n for n in ("p5", "p6", "p7", "K1") if n not in params]
-    if missing:
-        raise InputError(f"JunoCam IK export needs {missing}")
-    v = {n: _finite(params[n], n) for n in ("p5", "p6", "p7", "K1")}
-    v["K2"] = _finite(params["K2"], "K2") if "K2" in params else 0.0
-    if v["p5"] <= 0:
-        raise InputError(f"p5 (focal length, px) must be > 0, got {v['p5']!r}")
-    pix = _finite(pixel_size_mm, "pixel_size_mm")
-    if pix <= 0:
-        raise InputError(f"pixel_size_mm must be > 0, got {pixel_size_mm!r}")
-    sig = {}
-    for n, s in (sigmas or {}).items():
-        if n not in allowed:
-            raise InputError(f"sigma given for unknown parameter {n!r}")
-        sig[n] = _finite(s, f"sigma of {n}")
-        if sig[n] < 0:
-            raise InputError(f"sigma of {n} must be >= 0, got {s!r}")
+    v, sig, pix = _checked_values(params, sigmas, pixel_size_mm)
     regions = {filt: _finite(config.readout_start_line, "config.readout_start_line")}
     for name, line in (other_filters or {}).items():
         key = _normalise_filter(name)
@@ -311,6 +328,202 @@ def junocam_ik_keywords(
             lines.append(_assignment(f"INS{naif}_{kw}", values[kw]))
         if start is not None:
             lines.append(_assignment(f"INS{naif}_DISTORTION_Y", start + h - p7_eff))
+        lines.append("")
+    lines += ["\\begintext", ""]
+    return "\n".join(lines)
+
+
+def junocam_swaths_ik_keywords(
+    params: Mapping[str, float],
+    swaths: Sequence[tuple[str, str, JunoCamConfig]],
+    *,
+    sigmas: Mapping[str, float] | None = None,
+    fixed: Sequence[str] = (),
+    pixel_size_mm: float = NAIF_PIXEL_SIZE_MM,
+    fold_tdi: bool = True,
+    camera_keywords: bool = True,
+    source: str | None = None,
+) -> str:
+    """SPICE IK keywords of a joint calibration of several JunoCam swaths.
+
+    The swaths share the intrinsics ``p5, p6, p7, K1, K2`` (one joint fit,
+    :mod:`alignest.calibration.junocam_multiswath`); each swath was read out from
+    its own filter's region. Every filter of the swaths gets one ``INS-615nn``
+    block with the shared ``FOCAL_LENGTH``, ``PIXEL_SIZE``, ``DISTORTION_K1/K2/X``
+    and its own ``DISTORTION_Y = (L + H) - (p7 - t)`` from that swath's readout
+    start line ``L``, framelet height ``H`` and TDI shift ``t = (w - 1)/2``, as
+    :func:`junocam_ik_keywords` writes for one swath.
+
+    Parameters
+    ----------
+    params : mapping of str to float
+        The joint ``p5`` (px), ``p6``, ``p7`` (px, bottom-up CCD coordinates),
+        ``K1`` (px^-2) and optionally ``K2`` (px^-4; 0 when absent). ``p1 .. p4``
+        may be present and are not exported.
+    swaths : sequence of (label, filter, config)
+        One per swath, in order: the star list (for the comments and messages),
+        the JunoCam filter (RED, GREEN, BLUE, METHANE) and the swath's
+        :class:`~alignest.instruments.junocam.JunoCamConfig` (Brown form).
+    sigmas : mapping of str to float, optional
+        One-sigma uncertainties by parameter (comments only, as for one swath).
+    fixed : sequence of str
+        Parameters the fit held fixed (said in the comments; their values are
+        written as given, e.g. a ``K2`` held at a nonzero value).
+    pixel_size_mm : float
+        ``PIXEL_SIZE``, mm (default 0.0074, NAIF's).
+    fold_tdi : bool
+        Fold each swath's TDI shift into its ``DISTORTION_Y`` (default).
+    camera_keywords : bool
+        Also write the filter-independent keywords for ``JUNO_JUNOCAM`` (-61500).
+    source : str, optional
+        Where the calibration came from (comment header).
+
+    Returns
+    -------
+    str
+        A text kernel (``KPL/IK``, comments, one ``\\begindata`` block, a final
+        ``\\begintext``). Swaths of one filter write its block once, and the
+        comments say which star lists share it.
+
+    Raises
+    ------
+    InputError
+        No swath, bad parameters (as :func:`junocam_ik_keywords`), an unknown
+        filter, a Taylor distortion form, or two swaths of one filter whose
+        readout regions differ (``L``, ``H`` or, with ``fold_tdi``, ``w``):
+        naming both star lists, since one block holds one ``DISTORTION_Y``.
+    """
+    swaths = list(swaths)
+    fixed = {str(n) for n in fixed}
+    if not swaths:
+        raise InputError("junocam_swaths_ik_keywords needs at least one swath")
+    v, sig, pix = _checked_values(params, sigmas, pixel_size_mm)
+    # filter -> (L, H, w, t, [labels]) in order of first appearance
+    regions: dict[str, list] = {}
+    entries: list[tuple[str, str]] = []  # (label, filter) per swath
+    for k, item in enumerate(swaths):
+        if not isinstance(item, tuple | list) or len(item) != 3:
+            raise InputError(f"swath {k + 1}: expected (label, filter, config), got {item!r}")
+        label, filt, config = item
+        label = str(label).encode("ascii", "backslashreplace").decode("ascii")  # kernel text
+        config = _brown_config(config, f"{label} (swath {k + 1})")
+        key = _normalise_filter(filt)
+        entries.append((label, key))
+        start = _finite(config.readout_start_line, f"{label}: readout start line")
+        geom = (start, float(config.framelet_lines), int(config.tdi_steps),
+                _tdi_shift(config, fold_tdi))
+        if key not in regions:
+            regions[key] = [*geom, [label]]
+            continue
+        old = regions[key]
+        same = old[0] == geom[0] and old[1] == geom[1] and (old[2] == geom[2] or not fold_tdi)
+        if not same:
+            raise InputError(
+                f"{old[4][0]} and {label} are both filter {key} but their readout regions "
+                f"differ (L = {old[0]:g}, H = {old[1]:g}, w = {old[2]} against L = "
+                f"{geom[0]:g}, H = {geom[1]:g}, w = {geom[2]}): one INS{NAIF_IDS[key]} block "
+                "holds one DISTORTION_Y; correct the settings or give each swath its own "
+                "filter")
+        old[4].append(label)
+
+    def g(x: float) -> str:
+        return repr(float(x))
+
+    values = {
+        "FOCAL_LENGTH": v["p5"] * pix,
+        "PIXEL_SIZE": pix,
+        "DISTORTION_K1": v["K1"],
+        "DISTORTION_K2": v["K2"],
+        "DISTORTION_X": v["p6"],
+    }
+    lines = [
+        "KPL/IK",
+        "",
+        "JunoCam camera-model keywords exported by alignest (several swaths)",
+        "=" * 78,
+        "",
+        f"   Written by alignest {__version__}, alignest.export.junocam_swaths_ik_keywords.",
+        "   Source of the calibration: "
+        + (str(source).encode("ascii", "backslashreplace").decode("ascii") if source
+           else "not stated"),
+        "",
+        f"   One joint fit of {len(swaths)} swaths: the intrinsics are shared, every swath",
+        "   has its own attitude and spin (not exported). Estimated parameters",
+        "   (Eichstaedt 2016 JunoCam model, U6 and U7; CCD coordinates bottom-up,",
+        "   origin at the lower-left corner, px):",
+        "",
+    ]
+    for n in ("p5", "p6", "p7", "K1", "K2"):
+        if n == "K2" and "K2" not in params:
+            lines.append("      K2 = not estimated (written as 0)")
+            continue
+        unit = {"p5": "px", "p6": "px", "p7": "px", "K1": "px^-2", "K2": "px^-4"}[n]
+        s = f"  +/- {g(sig[n])}" if n in sig else ""
+        s += " (held fixed)" if n in fixed else ""
+        lines.append(f"      {n} = {g(v[n])} {unit}{s}")
+    lines += ["", "   Swaths (star list: filter, NAIF id, readout region from CCD line L",
+              "   bottom-up, framelets of H lines, w TDI steps):", ""]
+    for k, (label, key) in enumerate(entries):
+        L, H, w, _t, _labels = regions[key]
+        lines.append(f"      {k + 1}. {label}")
+        lines.append(f"         {key} ({NAIF_IDS[key]}), L = {g(L)}, H = {g(H)}, w = {w}")
+    shared = [(key, r[4]) for key, r in regions.items() if len(r[4]) > 1]
+    for key, labels in shared:
+        lines += ["", f"   {key} (INS{NAIF_IDS[key]}) is written once for the {len(labels)} "
+                      "swaths of that filter,"]
+        lines += [f"      {lab}" for lab in labels]
+        lines.append("   which share its readout region, hence its DISTORTION_Y.")
+    lines += [
+        "",
+        ("   TDI: the centroid shift t = (w - 1)/2 lines of each swath is folded into its"
+         if fold_tdi else "   TDI: the shift is not folded into DISTORTION_Y (t = 0)."),
+    ]
+    if fold_tdi:
+        lines.append("   filter's DISTORTION_Y.")
+    lines += [
+        "",
+        "   Conversions (docs/exports.md):",
+        "      FOCAL_LENGTH  = p5 * PIXEL_SIZE         mm",
+        f"      PIXEL_SIZE    = {g(pix):<24s} mm",
+        "      DISTORTION_K1 = K1                      px^-2",
+        "      DISTORTION_K2 = K2                      px^-4",
+        "      DISTORTION_X  = p6                      px",
+        "      DISTORTION_Y  = (L + H) - (p7 - t)      px, L, H, t of the filter's swath",
+        "   NAIF's framelet coordinates have their origin at the upper-left corner of",
+        "   the filter's framelet with y downward; both models distort the undistorted",
+        "   pinhole offset from (DISTORTION_X, DISTORTION_Y) by 1 + K1 r^2 + K2 r^4.",
+        "   The JUNO_JUNOCAM frame is Eichstaedt's camera frame turned by 180 degrees",
+        "   about x. Not exported: p1..p4 of every swath (frame/C-kernel).",
+    ]
+    sig_kw = {
+        "FOCAL_LENGTH": sig["p5"] * pix if "p5" in sig else None,
+        "DISTORTION_K1": sig.get("K1"),
+        "DISTORTION_K2": sig.get("K2"),
+        "DISTORTION_X": sig.get("p6"),
+        "DISTORTION_Y": sig.get("p7"),
+    }
+    if any(s is not None for s in sig_kw.values()):
+        lines += ["", "   One-sigma uncertainties of the keywords (not kernel-pool variables;",
+                  "   the same for every filter):"]
+        for kw, s in sig_kw.items():
+            if s is not None:
+                lines.append(f"      {kw:<14} +/- {g(s)}")
+    if camera_keywords:
+        lines += [
+            "",
+            "   JUNO_JUNOCAM (-61500) gets the filter-independent keywords only; its",
+            "   DISTORTION_Y (reference region of the whole camera) is not written.",
+        ]
+    lines += ["", "\\begindata", ""]
+    ids = ([("JUNOCAM", None)] if camera_keywords else []) + list(regions.items())
+    for key, region in ids:
+        naif = NAIF_IDS[key]
+        for kw in ("FOCAL_LENGTH", "PIXEL_SIZE", "DISTORTION_K1", "DISTORTION_K2",
+                   "DISTORTION_X"):
+            lines.append(_assignment(f"INS{naif}_{kw}", values[kw]))
+        if region is not None:
+            L, H, _w, t, _labels = region
+            lines.append(_assignment(f"INS{naif}_DISTORTION_Y", L + H - (v["p7"] - t)))
         lines.append("")
     lines += ["\\begintext", ""]
     return "\n".join(lines)

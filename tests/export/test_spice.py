@@ -10,6 +10,7 @@ from alignest.export import (
     NAIF_IDS,
     junocam_ik_keywords,
     junocam_params_from_ik,
+    junocam_swaths_ik_keywords,
     read_ik_keywords,
 )
 from alignest.instruments.junocam import JunoCamConfig, junocam_chain, parameter_vector
@@ -204,3 +205,64 @@ def test_k2_absent_is_written_as_zero_and_attitude_is_ignored():
     assert kw["INS-61503_DISTORTION_K2"] == 0.0
     assert "K2 = not estimated" in text
     assert not any(k.startswith("INS-61500") for k in kw)
+
+
+# ------------------------------------------------------------------------ several swaths
+@pytest.mark.parametrize("fold_tdi", [True, False])
+def test_swaths_round_trip_with_their_own_readout_regions(fold_tdi):
+    rng = np.random.default_rng(11)
+    cfgs = {"RED": JunoCamConfig(), "GREEN": JunoCamConfig(readout_start_line=461.0,
+                                                           tdi_steps=40),
+            "METHANE": JunoCamConfig(readout_start_line=773.0, framelet_lines=120)}
+    for _ in range(10):
+        p = dict(p5=rng.uniform(1400, 1600), p6=rng.uniform(800, 830),
+                 p7=rng.uniform(400, 700), K1=rng.uniform(-8e-8, -3e-8),
+                 K2=rng.uniform(0, 6e-14))
+        text = junocam_swaths_ik_keywords(
+            p, [(f"{f.lower()}.csv", f, c) for f, c in cfgs.items()], fold_tdi=fold_tdi)
+        kw = read_ik_keywords(text)
+        for f, c in cfgs.items():
+            back = junocam_params_from_ik(kw, filter=f, config=c, fold_tdi=fold_tdi)
+            for k in p:
+                assert back[k] == pytest.approx(p[k], rel=1e-14, abs=1e-12), (f, k)
+            # the same block as the single-swath export of that swath
+            one = read_ik_keywords(junocam_ik_keywords(p, filter=f, config=c,
+                                                       fold_tdi=fold_tdi))
+            naif = NAIF_IDS[f]
+            assert {k: v for k, v in kw.items() if k.startswith(f"INS{naif}_")} == \
+                {k: v for k, v in one.items() if k.startswith(f"INS{naif}_")}
+    assert "INS-61500_DISTORTION_Y" not in kw and "INS-61500_FOCAL_LENGTH" in kw
+
+
+def test_swaths_of_one_filter_and_bad_input():
+    red, red2 = ("a.csv", "RED", JunoCamConfig()), ("b.csv", "red", JunoCamConfig())
+    text = junocam_swaths_ik_keywords(P_V03, [red, red2, ("c.csv", "BLUE", JunoCamConfig(
+        readout_start_line=616.0))], sigmas={"p7": 1.5}, fixed=["K2"])
+    assert text.count("INS-61503_DISTORTION_Y") == 1
+    assert "RED (INS-61503) is written once for the 2 swaths of that filter" in text
+    assert "      a.csv\n      b.csv\n" in text
+    assert "K2 = 2.738191004225615e-14 px^-4 (held fixed)" in text
+    assert "DISTORTION_Y   +/- 1.5" in text
+    assert read_ik_keywords(text)["INS-61503_DISTORTION_Y"] == pytest.approx(-151.52, abs=1e-9)
+    # one filter, two readout regions: both star lists named
+    with pytest.raises(InputError, match=r"a\.csv and b\.csv are both filter RED but their "
+                                         r"readout regions differ \(L = 306, H = 128, w = 80 "
+                                         r"against L = 306, H = 128, w = 40\)"):
+        junocam_swaths_ik_keywords(P_V03, [red, ("b.csv", "RED", JunoCamConfig(tdi_steps=40))])
+    # ... unless the TDI shift is not folded in (then only L and H matter)
+    junocam_swaths_ik_keywords(P_V03, [red, ("b.csv", "RED", JunoCamConfig(tdi_steps=40))],
+                               fold_tdi=False)
+    with pytest.raises(InputError, match=r"b\.csv \(swath 2\): the NAIF JunoCam model has K1"):
+        junocam_swaths_ik_keywords(P_V03, [red, ("b.csv", "GREEN",
+                                                 JunoCamConfig(distortion="taylor"))])
+    with pytest.raises(InputError, match="unknown JunoCam filter 'ORANGE'"):
+        junocam_swaths_ik_keywords(P_V03, [("a.csv", "ORANGE", JunoCamConfig())])
+    with pytest.raises(InputError, match="at least one swath"):
+        junocam_swaths_ik_keywords(P_V03, [])
+    with pytest.raises(InputError, match=r"swath 1: expected \(label, filter, config\)"):
+        junocam_swaths_ik_keywords(P_V03, ["RED"])
+    with pytest.raises(InputError, match="JunoCam IK export needs"):
+        junocam_swaths_ik_keywords({"p5": 1.0}, [red])
+    # a non-ASCII file name stays within the ASCII kernel text
+    text = junocam_swaths_ik_keywords(P_V03, [("r\u00f6t.csv", "RED", JunoCamConfig())])
+    text.encode("ascii")
