@@ -9,9 +9,10 @@ multi-swath calibration (:func:`calibrate_requests`,
 ``--kalman`` (an option of ``--model focal-plane`` that this model shares,
 :data:`SHARED_OPTIONS`) selects the sequential Kalman estimator of the joint
 calibration (``calibrate_junocam_swaths(..., estimator="kalman")``); with one
-star list it is refused: a filter over a single swath is one batch update, the
-single-swath pipeline's batch fit does the same with seam choices and
-identification, and the single-swath outputs have no estimator to report.
+star list it is refused: over a single swath (one frame) the filter updates
+with all rows at once, i.e. an iterated batch fit under a diffuse prior, which
+the single-swath pipeline already does (with seam choices and identification),
+and the single-swath outputs have no estimator to report.
 """
 
 from __future__ import annotations
