@@ -307,10 +307,13 @@ def _junocam_spice(cal, d: Path, args) -> Path:
             known = ", ".join(f"{v} {k}" for k, v in JUNOCAM_FILTERS.items())
             raise InputError(f"--export spice: readout start line {start:g} is none of the "
                              f"filters' ({known}): give --ik-filter NAME")
-    params = {n: v for n, v in cal.values.items()
-              if not (n == "K2" and cal.fixed.get("K2", False))}
+    # every intrinsic the model used: a fixed K2 with its value (0 unless the settings
+    # hold it elsewhere), so that the kernel is the fitted model
+    params = dict(cal.values)
     sigmas = {n: s for n, s in cal.sigma.items() if s is not None and n in params}
     text = junocam_ik_keywords(params, filter=filt, config=config, sigmas=sigmas,
+                               fixed=[n for n in ("p5", "p6", "p7", "K1", "K2")
+                                      if cal.fixed.get(n, False)],
                                source=f"alignest calibrate {cal.starlist.path}")
     p = d / "junocam.ti"
     p.write_text(text, encoding="ascii")

@@ -183,6 +183,7 @@ def junocam_ik_keywords(
     other_filters: Mapping[str, float] | None = None,
     camera_keywords: bool = True,
     source: str | None = None,
+    fixed: Sequence[str] = (),
 ) -> str:
     """SPICE IK keywords (a text-kernel fragment) for a JunoCam calibration.
 
@@ -222,6 +223,11 @@ def junocam_ik_keywords(
     source : str, optional
         Where the calibration came from (run, star list, date); written in the
         comment header.
+    fixed : sequence of str
+        Parameters the fit held fixed: written with their values like the
+        others (a ``K2`` held at a nonzero value is exported as that value, so
+        the kernel is the model that was fitted) and marked "held fixed" in the
+        comments.
 
     Returns
     -------
@@ -238,6 +244,7 @@ def junocam_ik_keywords(
     config = _brown_config(config, "config")
     filt = _normalise_filter(filter)
     v, sig, pix = _checked_values(params, sigmas, pixel_size_mm)
+    fixed = {str(n) for n in fixed}
     regions = {filt: _finite(config.readout_start_line, "config.readout_start_line")}
     for name, line in (other_filters or {}).items():
         key = _normalise_filter(name)
@@ -285,6 +292,7 @@ def junocam_ik_keywords(
             continue
         unit = {"p5": "px", "p6": "px", "p7": "px", "K1": "px^-2", "K2": "px^-4"}[n]
         s = f"  +/- {g(sig[n])}" if n in sig else ""
+        s += " (held fixed)" if n in fixed else ""
         lines.append(f"      {n} = {g(v[n])} {unit}{s}")
     lines += [
         "",

@@ -112,6 +112,24 @@ def test_spice_export_round_trips_the_joint_intrinsics_for_every_swath(lists, rg
     assert "estimator schur" in text and "(held fixed)" in text
 
 
+def test_single_list_spice_export_writes_the_fixed_k2_the_fit_used(lists, tmp_path):
+    """One star list: a K2 held at a nonzero value ([initial] of simulate-swath) is
+    exported as that value (the kernel is the fitted model), marked held fixed."""
+    red = lists["red"][0]
+    out = tmp_path / "one"
+    assert main(["calibrate", str(red), "--model", "junocam", "--out", str(out),
+                 "--export", "spice"]) == 0
+    js = json.loads((out / "calibration.json").read_text())
+    k2 = js["parameters"]["K2"]
+    assert k2["fixed"] and k2["value"] != 0.0
+    text = (out / "junocam.ti").read_text()
+    back = junocam_params_from_ik(read_ik_keywords(text, source="junocam.ti"), filter="RED",
+                                  config=load_settings(lists["red"][1]).config)
+    for n in INTRINSICS:
+        assert back[n] == pytest.approx(js["parameters"][n]["value"], rel=1e-13, abs=1e-25), n
+    assert "(held fixed)" in text and "not estimated" not in text
+
+
 def test_swaths_of_one_filter_share_its_block(lists, tmp_path, capsys):
     out = tmp_path / "rr"
     reds = [str(lists["red"][0]), str(lists["red2"][0])]
