@@ -965,7 +965,7 @@ def calibrate_junocam(
         ep = julian_year(ep_raw)
 
         def directions(c: Catalog, idx):
-            return c.unit_vectors(ep, indices=idx)
+            return c.unit_vectors(ep, settings.velocity_km_s, indices=idx)
     if replica:
         reject_k = None
         seam_margin = 0.0

@@ -383,7 +383,10 @@ def _swath_data(cal: JunoCamCalibration, cat, k: int) -> SwathData:
     sl = cal.starlist
     rows = np.array([r.row for r in cal.residuals], dtype=np.intp)
     idx = np.array([cat.lookup(r.catalog_id) for r in cal.residuals], dtype=np.intp)
-    v = cat.unit_vectors(cal.epoch, indices=idx) if len(idx) else np.zeros((0, 3))
+    # the directions of the swath's own fit: its epoch and, in a corrected run, its
+    # aberration
+    vel = cal.settings.velocity_km_s if cal.epoch is not None else None
+    v = cat.unit_vectors(cal.epoch, vel, indices=idx) if len(idx) else np.zeros((0, 3))
     xy = np.array([[r.x, r.y] for r in cal.residuals], dtype=float).reshape(-1, 2)
     sub = np.array([r.subframe for r in cal.residuals], dtype=np.int64)
     name = sl.path.name if sl.path is not None else f"swath {k + 1}"

@@ -87,6 +87,10 @@ def format_calibration(cal: JunoCamCalibration, paper: Mapping[str, float] | Non
     else:
         where = ("epoch 2000.0 with PAPER DEFECT (a)" if cal.epoch is None
                  else f"epoch {cal.epoch:.4f} (proper motion applied)")
+        v = st.velocity_km_s
+        if v is not None and cal.epoch is not None:
+            where += (f"; stellar aberration for v = ({v[0]:g}, {v[1]:g}, {v[2]:g}) km/s "
+                      "(ICRS, barycentric)")
         out.append(f"mode: corrected; catalog {cal.catalog_name} at {where}")
         if cal.defects:
             out.append("  defects deliberately applied (a study of the paper's setup):")

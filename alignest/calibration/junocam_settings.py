@@ -20,6 +20,8 @@ are errors, so that a typo cannot silently fall back to a default)::
 
     [observation]
     epoch = "2014-02-07"           # date or Julian year of the image (proper motion)
+    velocity_km_s = [vx, vy, vz]   # optional: spacecraft velocity w.r.t. the solar-system
+                                   # barycentre, ICRS axes, km/s (stellar aberration)
 
     [assignment]
     seam_margin_px = 4.0           # blips this close to a seam also try the next subframe
@@ -35,7 +37,11 @@ are errors, so that a typo cannot silently fall back to a default)::
 
 Defaults are the values shown (the red readout region of JunoCam and the
 paper's pre-fit assumptions, section 4.1.1); ``[observation] epoch`` and
-``[replica] B1`` have none. The file is read with :mod:`tomllib`; every error
+``[replica] B1`` have none. Without ``velocity_km_s`` no aberration is applied
+(about 20 arcsec, 0.14 px, at 30 km/s; almost all of it absorbed by the attitude
+over JunoCam's field); with it the catalogue directions are aberrated
+(:func:`alignest.stars.catalog.aberrate`) in corrected runs; the paper's
+replica setup (defect a) ignores it. The file is read with :mod:`tomllib`; every error
 names the file and the key.
 """
 
@@ -50,10 +56,10 @@ import numpy as np
 
 from ..errors import InputError
 from ..instruments.junocam import JunoCamConfig
-from ..stars.catalog import julian_year
+from ..stars.catalog import SPEED_OF_LIGHT_KM_S, julian_year
 
 __all__ = ["JunoCamSettings", "ReplicaSettings", "load_settings", "DEFAULT_INITIAL",
-           "settings_beside"]
+           "settings_beside", "observer_velocity"]
 
 #: start values of the intrinsic parameters: the paper's pre-fit assumptions (sec 4.1.1)
 DEFAULT_INITIAL: dict[str, float] = {
@@ -69,7 +75,7 @@ _CAMERA_KEYS = ("readout_start_line", "framelet_lines", "subframes", "tdi_steps"
 _SECTIONS = {
     "camera": _CAMERA_KEYS,
     "initial": tuple(DEFAULT_INITIAL),
-    "observation": ("epoch",),
+    "observation": ("epoch", "velocity_km_s"),
     "assignment": ("seam_margin_px",),
     "identification": ("match_radius_px", "ratio", "mag_limit"),
     "replica": ("B1", "discard_note"),
@@ -106,6 +112,9 @@ class JunoCamSettings:
         Observation epoch, Julian year.
     epoch_text : str or None
         The epoch as written.
+    velocity_km_s : tuple of 3 float or None
+        Spacecraft velocity relative to the solar-system barycentre (km/s, ICRS
+        axes) for stellar aberration; None: none applied.
     seam_margin_px : float
     match_radius_px, ratio, mag_limit : float
         Identification of unidentified blips.
@@ -118,6 +127,7 @@ class JunoCamSettings:
     initial: dict = field(default_factory=lambda: dict(DEFAULT_INITIAL))
     epoch: float | None = None
     epoch_text: str | None = None
+    velocity_km_s: tuple[float, float, float] | None = None
     seam_margin_px: float = 4.0
     match_radius_px: float = 8.0
     ratio: float = 2.0
@@ -128,6 +138,21 @@ class JunoCamSettings:
     def describe(self) -> str:
         """Where the settings came from, for reports."""
         return str(self.path) if self.path is not None else "built-in defaults (red filter)"
+
+
+def observer_velocity(value, where: str) -> tuple[float, float, float]:
+    """An observer velocity ``[vx, vy, vz]`` (km/s): three finite numbers, slower than
+    light; errors name ``where`` (file and key)."""
+    if not isinstance(value, list | tuple) or len(value) != 3 or any(
+            isinstance(v, bool) or not isinstance(v, int | float) for v in value):
+        raise InputError(f"{where} must be three numbers [vx, vy, vz] (km/s), got {value!r}")
+    v = tuple(float(c) for c in value)
+    if not all(np.isfinite(v)):
+        raise InputError(f"{where} must be finite, got {value!r}")
+    speed = float(np.linalg.norm(v))
+    if speed >= SPEED_OF_LIGHT_KM_S:
+        raise InputError(f"{where}: |v| = {speed:g} km/s is not slower than light")
+    return v  # type: ignore[return-value]
 
 
 def _number(value, where: str, *, integer: bool = False, positive: bool = False,
@@ -212,6 +237,8 @@ def load_settings(path: str | os.PathLike | None = None) -> JunoCamSettings:
             epoch = julian_year(raw)
         except InputError as exc:
             raise InputError(f"{p}: [observation] epoch: {exc}") from None
+    velocity = (observer_velocity(obs["velocity_km_s"], f"{p}: [observation] velocity_km_s")
+                if "velocity_km_s" in obs else None)
     assign = data.get("assignment", {})
     margin = _number(assign.get("seam_margin_px", 4.0), f"{p}: [assignment] seam_margin_px",
                      nonneg=True)
@@ -244,5 +271,6 @@ def load_settings(path: str | os.PathLike | None = None) -> JunoCamSettings:
             raise InputError(f"{p}: [replica] discard_note must be a non-empty string")
         replica = ReplicaSettings(B1=b1, discard_note=note.strip())
     return JunoCamSettings(config=config, initial=initial, epoch=epoch, epoch_text=epoch_text,
-                           seam_margin_px=margin, match_radius_px=radius, ratio=ratio,
-                           mag_limit=mag, replica=replica, path=p)
+                           velocity_km_s=velocity, seam_margin_px=margin,
+                           match_radius_px=radius, ratio=ratio, mag_limit=mag, replica=replica,
+                           path=p)

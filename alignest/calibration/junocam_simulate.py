@@ -42,7 +42,7 @@ from ..simulation.scenario import Table, read_text_file
 from ..stars.catalog import julian_year
 from ..stars.readers import load_catalog
 from ..stars.starlist import StarList, write_starlist
-from .junocam_settings import DEFAULT_INITIAL
+from .junocam_settings import DEFAULT_INITIAL, observer_velocity
 
 __all__ = ["SwathSimulation", "SimulatedSwath", "load_swath_config", "parse_swath_config",
            "simulate_swath", "write_simulated_swath", "DEFAULT_TRUTH", "output_paths"]
@@ -71,6 +71,10 @@ class SwathSimulation:
     epoch : float
         Observation epoch, Julian year.
     epoch_text : str
+    velocity_km_s : tuple of 3 float or None
+        Spacecraft velocity relative to the solar-system barycentre (km/s, ICRS
+        axes): the catalogue directions are aberrated with it (and the settings
+        file beside the star list carries it); None: no aberration.
     catalog : str
     mag_limit : float
     duplicates : bool
@@ -103,6 +107,7 @@ class SwathSimulation:
     unidentified_fraction: float = 0.0
     initial: dict = field(default_factory=lambda: dict(DEFAULT_INITIAL))
     source: str = "<string>"
+    velocity_km_s: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -205,6 +210,8 @@ def parse_swath_config(text: str, source: str = "<string>") -> SwathSimulation:
         epoch = julian_year(raw_epoch)
     except InputError as exc:
         raise ob.error("epoch", f"is not a date or Julian year: {exc}") from None
+    velocity = (observer_velocity(ob.raw("velocity_km_s"), f"{source}: [observation] "
+                                  "velocity_km_s") if ob.has("velocity_km_s") else None)
     st = top.table("stars")
     catalog = st.string("catalog", "hipparcos")
     mag_limit = st.number("mag_limit", 4.0)
@@ -237,7 +244,7 @@ def parse_swath_config(text: str, source: str = "<string>") -> SwathSimulation:
                            epoch_text=str(raw_epoch), catalog=catalog, mag_limit=mag_limit,
                            duplicates=duplicates, edge_margin_px=margin, noise_px=noise,
                            seed=seed, write_sigma=write_sigma, unidentified_fraction=unident,
-                           initial=initial, source=source)
+                           initial=initial, source=source, velocity_km_s=velocity)
 
 
 def load_swath_config(path: str | os.PathLike) -> SwathSimulation:
@@ -262,7 +269,7 @@ def simulate_swath(sim: SwathSimulation, catalog=None) -> SimulatedSwath:
     cat = load_catalog(sim.catalog if catalog is None else catalog)
     with np.errstate(invalid="ignore"):
         bright = np.flatnonzero(np.isfinite(cat.mag) & (cat.mag <= sim.mag_limit))
-    v = cat.unit_vectors(sim.epoch, indices=bright)
+    v = cat.unit_vectors(sim.epoch, sim.velocity_km_s, indices=bright)
     p = truth_vector(sim.config, sim.truth)
     blips = visible_blips(v, sim.config, sim.R0, p, duplicates=sim.duplicates,
                           margin_px=sim.edge_margin_px)
@@ -292,6 +299,7 @@ def simulate_swath(sim: SwathSimulation, catalog=None) -> SimulatedSwath:
                    "framelet_lines": c.framelet_lines, "subframes": c.subframes,
                    "tdi_steps": c.tdi_steps, "width_px": c.width_px},
         "epoch": sim.epoch,
+        "velocity_km_s": None if sim.velocity_km_s is None else list(sim.velocity_km_s),
         "catalog": cat.name,
         "mag_limit": sim.mag_limit,
         "noise_px": sim.noise_px,
@@ -336,6 +344,8 @@ def _settings_text(sim: SwathSimulation) -> str:
         "",
         "[observation]",
         f"epoch = {float(sim.epoch)!r}   # {sim.epoch_text}",
+        *([f"velocity_km_s = {[float(c) for c in sim.velocity_km_s]!r}   # km/s, ICRS, "
+           "barycentric (stellar aberration)"] if sim.velocity_km_s is not None else []),
         "",
     ]
     return "\n".join(lines)

@@ -48,6 +48,11 @@ def test_defaults_without_a_file(tmp_path):
     ("[initial]\np5 = 0\n", "p5 must be non-zero"),
     ("[initial]\nK1 = 'x'\n", "\\[initial\\] K1 must be a number"),
     ("[observation]\nepoch = 'yesterday'\n", "\\[observation\\] epoch: cannot read epoch"),
+    ("[observation]\nvelocity_km_s = [1.0, 2.0]\n",
+     "\\[observation\\] velocity_km_s must be three numbers"),
+    ("[observation]\nvelocity_km_s = [1.0, 2.0, nan]\n",
+     "\\[observation\\] velocity_km_s must be finite"),
+    ("[observation]\nvelocity_km_s = [0.0, 3.1e5, 0.0]\n", "not slower than light"),
     ("[replica]\ndiscard_note = 'x'\n", "\\[replica\\] needs B1"),
     ("[replica]\nB1 = [[1, 0], [0, 1]]\n", "finite 3x3"),
     ("[assignment]\nseam_margin_px = 64\n", "below half a framelet"),
@@ -59,6 +64,14 @@ def test_errors_name_the_file_and_key(tmp_path, text, message):
     with pytest.raises(InputError, match=message) as exc:
         load_settings(p)
     assert str(p) in str(exc.value)
+
+
+def test_velocity_is_read(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text("[observation]\nepoch = 2014.1\nvelocity_km_s = [10, -20.5, 30]\n")
+    assert load_settings(p).velocity_km_s == (10.0, -20.5, 30.0)
+    p.write_text("[observation]\nepoch = 2014.1\n")
+    assert load_settings(p).velocity_km_s is None
 
 
 def test_toml_dates_and_julian_years(tmp_path):

@@ -128,3 +128,74 @@ def test_round_trip_through_the_command_line(tmp_path, capsys):
     assert main(["simulate-swath", str(tmp_path / "missing.toml"), "--out",
                  str(tmp_path / "m.csv")]) == 2
     assert "configuration file not found" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("value, message", [
+    ("[30.0, 0.0]", "three numbers"),
+    ('[30.0, 0.0, "x"]', "three numbers"),
+    ("[3e5, 0.0, 0.0]", "not slower than light"),
+])
+def test_velocity_errors_name_file_and_key(value, message):
+    text = CONFIG.replace('epoch = "2016-08-27"', f'epoch = "2016-08-27"\nvelocity_km_s = {value}')
+    with pytest.raises(InputError, match=rf"c.toml: \[observation\] velocity_km_s.*{message}"):
+        parse_swath_config(text, "c.toml")
+
+
+def test_aberration_round_trip_needs_the_velocity(tmp_path, capsys):
+    """A swath simulated with stellar aberration (a large velocity, so that the
+    differential aberration over the field, ~0.5 beta, is tens of px) calibrates to the
+    truth when the settings carry the velocity, and fails to fit without it."""
+    vel = [3000.0, -2000.0, 1500.0]            # km/s: beta ~ 0.013, 0.7 deg of aberration
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(CONFIG.replace('epoch = "2016-08-27"',
+                                  f'epoch = "2016-08-27"\nvelocity_km_s = {vel}')
+                   .replace("unidentified_fraction = 0.1", "unidentified_fraction = 0.0"))
+    out = tmp_path / "sim" / "green.csv"
+    assert main(["simulate-swath", str(cfg), "--out", str(out)]) == 0
+    capsys.readouterr()
+    truth = json.loads((tmp_path / "sim" / "green.truth.json").read_text())
+    assert truth["velocity_km_s"] == vel
+    settings = (tmp_path / "sim" / "green.toml").read_text()
+    assert "velocity_km_s = [3000.0, -2000.0, 1500.0]" in settings
+    assert main(["calibrate", str(out), "--model", "junocam", "--out", str(tmp_path / "cal"),
+                 "--json", "--no-reject"]) == 0
+    cal = json.loads(capsys.readouterr().out)
+    for n in ("p4", "p5", "p6", "p7", "K1"):
+        par = cal["parameters"][n]
+        assert abs(par["value"] - truth["parameters"][n]) < 4 * par["sigma"], n
+    assert cal["rms_px"] < 0.8          # the blips' noise is 0.4 px per axis
+    assert "stellar aberration for v = (3000, -2000, 1500) km/s" in \
+        (tmp_path / "cal" / "report.txt").read_text()
+    # the same star list with the velocity removed from its settings: the model lacks
+    # the aberration, the attitude and intrinsics cannot absorb it
+    (tmp_path / "sim" / "green.toml").write_text(
+        "\n".join(ln for ln in settings.splitlines() if not ln.startswith("velocity_km_s")))
+    assert main(["calibrate", str(out), "--model", "junocam", "--out", str(tmp_path / "cal2"),
+                 "--json", "--no-reject"]) == 0
+    bad = json.loads(capsys.readouterr().out)
+    assert bad["rms_px"] > 3 * cal["rms_px"]
+
+
+def test_aberration_in_a_joint_calibration_of_two_swaths(tmp_path, capsys):
+    """Each swath's settings carry its own velocity into the joint fit."""
+    paths = []
+    for name, filt, seed, vel in (("red", "red", 3, [2500.0, 1000.0, -500.0]),
+                                  ("blue", "blue", 4, [-1500.0, 2500.0, 800.0])):
+        cfg = tmp_path / f"{name}.toml"
+        cfg.write_text(CONFIG.replace('filter = "green"', f'filter = "{filt}"')
+                       .replace('epoch = "2016-08-27"',
+                                f'epoch = "2016-08-27"\nvelocity_km_s = {vel}')
+                       .replace("unidentified_fraction = 0.1", "unidentified_fraction = 0.0")
+                       .replace("seed = 9", f"seed = {seed}"))
+        out = tmp_path / "sim" / f"{name}.csv"
+        assert main(["simulate-swath", str(cfg), "--out", str(out)]) == 0
+        paths.append(str(out))
+    capsys.readouterr()
+    truth = json.loads((tmp_path / "sim" / "red.truth.json").read_text())
+    assert main(["calibrate", *paths, "--model", "junocam", "--out", str(tmp_path / "j"),
+                 "--json", "--no-reject"]) == 0
+    cal = json.loads(capsys.readouterr().out)
+    assert cal["rms_px"] < 0.8
+    for n in ("p5", "p6", "p7", "K1"):
+        par = cal["parameters"][n]
+        assert abs(par["value"] - truth["parameters"][n]) < 4 * par["sigma"], n
