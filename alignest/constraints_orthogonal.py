@@ -16,7 +16,7 @@ proportional to
     <u, w> = E[u(x) . w(x)]
 
 the expectation over the scenario's star distribution in the actual square
-field (computed by quadrature, :func:`~alignest.simulation.star_field.
+field (computed by quadrature, :func:`~alignest.geometry.star_field.
 population_expectation`, not from any frame's sample). Let ``g_i(x)`` be the
 first-order displacement of ``theta_i`` (eq 20, the columns of eq 59) and
 ``phi_c(x)`` that of coefficient ``c`` (eq 60). The set imposes the three
@@ -92,7 +92,7 @@ def orthogonal_metric(order: int, fov_deg: float, distribution: str = "uniform-a
         Rows ``theta1..3``; columns in ``coefficient_names(order)`` order. Units:
         focal-plane units squared per rad (per star, per unit noise variance).
     """
-    from .simulation.star_field import population_expectation
+    from .geometry.star_field import population_expectation
 
     sig2 = first_order_rotation_signatures(2)  # (n_coeff(2), 3), eq 20
 

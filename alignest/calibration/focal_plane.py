@@ -84,9 +84,9 @@ from ..estimation.result import EstimationResult
 from ..geometry.focal_plane import focal_to_unit, unit_to_focal
 from ..geometry.monomials import coefficient_names, parse_coefficient_name
 from ..geometry.rotations import rotation_matrix, rotation_vector_from_matrix
+from ..geometry.star_field import STAR_DISTRIBUTIONS
 from ..instruments.shuster_lopes import THETA_NAMES, sensor_chain, sensor_layout
 from ..params import Layout
-from ..simulation.star_field import STAR_DISTRIBUTIONS
 from ..stars.attitude_file import AttitudeFile, matrix_to_quaternion, quaternion_to_matrix
 from ..stars.catalog import ARCSEC_PER_RAD, Catalog, julian_year
 from ..stars.readers import load_catalog

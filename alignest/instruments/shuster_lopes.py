@@ -184,7 +184,7 @@ def focal_plane_observability(
     ObservabilityReport
     """
     from ..estimation.observability import DEFAULT_TOLERANCE, observability_report
-    from ..simulation.star_field import sample_focal_plane
+    from ..geometry.star_field import sample_focal_plane
 
     if not np.isfinite(noise_deg) or noise_deg <= 0:
         raise InputError(f"noise_deg must be finite and > 0, got {noise_deg!r}")

@@ -3,7 +3,7 @@
 Simulation
 ----------
 Each experiment draws, from its own random stream, ``stars_per_frame`` a priori
-focal-plane points per frame (:func:`~alignest.simulation.star_field.
+focal-plane points per frame (:func:`~alignest.geometry.star_field.
 sample_focal_plane`) and measures them through the exact nonlinear model
 (eq 29: collinearity rotation, eq 15, then the polynomial distortion, eq 10;
 :func:`~alignest.instruments.shuster_lopes.sensor_chain`) at the truth, with
@@ -93,11 +93,11 @@ import numpy as np
 
 from ..errors import ConvergenceError, InputError, UnobservableError
 from ..geometry.monomials import MAX_ORDER, coefficient_names, exponents
+from ..geometry.star_field import STAR_DISTRIBUTIONS, sample_focal_plane
 from ..instruments.shuster_lopes import THETA_NAMES, sensor_chain, sensor_layout
 from ..params import Layout
 from . import _fp_kernels as _k
 from .kinds import ChunkEstimates, ScenarioKind, register_kind
-from .star_field import STAR_DISTRIBUTIONS, sample_focal_plane
 
 __all__ = ["FocalPlaneSensor", "FocalPlaneTruth", "FocalPlaneKind", "FocalPlaneEngine",
            "MethodPlan"]

@@ -43,12 +43,12 @@ from ..errors import InputError, InsufficientDataError
 from ..geometry.focal_plane import unit_to_focal
 from ..geometry.monomials import coefficient_names
 from ..geometry.rotations import rotation_matrix
+from ..geometry.star_field import STAR_DISTRIBUTIONS
 from ..instruments.shuster_lopes import THETA_NAMES, sensor_chain, sensor_layout
 from ..stars.attitude_file import matrix_to_quaternion, quaternion_to_matrix
 from ..stars.catalog import Catalog, julian_year, radec_to_unit
 from ..stars.starlist import StarList
 from .scenario import Table, read_text_file
-from .star_field import STAR_DISTRIBUTIONS
 
 __all__ = ["StarListScenario", "SimulatedStarList", "parse_starlist_scenario",
            "load_starlist_scenario", "simulate_starlist", "pointing_attitude",

@@ -14,8 +14,8 @@ from typing import Literal
 import numpy as np
 
 from ..estimation.problem import MeasurementProblem
+from ..geometry.star_field import sample_focal_plane
 from ..instruments.shuster_lopes import THETA_NAMES, sensor_chain, sensor_layout
-from .star_field import sample_focal_plane
 
 __all__ = ["SyntheticProblem", "focal_plane_problem"]
 

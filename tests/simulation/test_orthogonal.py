@@ -6,8 +6,8 @@ import pytest
 from alignest.constraints import constraint_set, constraint_set_names
 from alignest.constraints_orthogonal import orthogonal_metric
 from alignest.errors import InputError
+from alignest.geometry.star_field import population_expectation, sample_focal_plane
 from alignest.instruments.shuster_lopes import sensor_layout
-from alignest.simulation.star_field import population_expectation, sample_focal_plane
 
 
 def test_population_expectation_matches_exact_moments():
