@@ -321,26 +321,80 @@ def _junocam_spice(cal, d: Path, args) -> Path:
 
 
 # ------------------------------------------------------------------ several star lists
+def _joint_filters(args, swaths) -> list[str]:
+    """The NAIF filter of each swath ``(label, config)`` of a joint calibration: from
+    ``--ik-filter F1,F2,...`` or from each readout start line."""
+    labels = [label for label, _ in swaths]
+    given = getattr(args, "ik_filter", None)
+    if given is not None:
+        return ik_filters(given, labels)
+    filters = []
+    for k, (label, config) in enumerate(swaths):
+        start = config.readout_start_line
+        filt = _filter_of_line(start)
+        if filt is None:
+            known = ", ".join(f"{v} {kk}" for kk, v in JUNOCAM_FILTERS.items())
+            raise InputError(f"--export spice: {label} (swath {k + 1} of {len(swaths)}): "
+                             f"readout start line {start:g} is none of the filters' ({known}): "
+                             "give --ik-filter F1,F2,... (one filter per star list, in order)")
+        filters.append(filt)
+    return filters
+
+
+def _joint_sip_subframes(args, swaths) -> list[int]:
+    """``--sip-frame`` for every swath ``(label, config)``, checked against its subframes."""
+    out = []
+    for k, (label, config) in enumerate(swaths):
+        s = _sip_subframe(args, config)
+        if not 0 <= s < config.subframes:
+            raise InputError(f"--sip-frame {s}: {label} (swath {k + 1} of {len(swaths)}) has "
+                             f"subframes 0 .. {config.subframes - 1}")
+        out.append(s)
+    return out
+
+
+#: stand-in intrinsics with which the joint SPICE layout is checked before the fit
+_PROBE_INTRINSICS = {"p5": 1500.0, "p6": 800.0, "p7": 600.0, "K1": 0.0, "K2": 0.0}
+
+
+def check_joint_exports(model: str, kinds: list[str], args: argparse.Namespace,
+                        swaths) -> None:
+    """Before a joint fit: every check of the exports that the settings decide.
+
+    Parameters
+    ----------
+    model : str
+    kinds : list of str
+        From :func:`check_exports`.
+    args : argparse.Namespace
+    swaths : sequence of (str, JunoCamConfig)
+        Each star list and its settings' camera configuration, in order.
+
+    Raises
+    ------
+    InputError
+        A swath whose readout region is no filter's (without ``--ik-filter``), one
+        filter with two readout regions, or a ``--sip-frame`` outside a swath, so
+        that the fit is not run for outputs that cannot be written.
+    """
+    if model != "junocam":
+        return
+    if "spice" in kinds:
+        from ..export.spice import junocam_swaths_ik_keywords
+
+        filters = _joint_filters(args, swaths)
+        junocam_swaths_ik_keywords(_PROBE_INTRINSICS, [
+            (label, f, config) for (label, config), f in zip(swaths, filters, strict=True)])
+    if "sip" in kinds:
+        _joint_sip_subframes(args, swaths)
+
+
 def _junocam_swaths_spice(cal, d: Path, args) -> Path:
     """``junocam.ti`` of a joint calibration: the shared intrinsics, one block per filter."""
     from ..export.spice import junocam_swaths_ik_keywords
 
     labels = [s.label for s in cal.swaths]
-    given = getattr(args, "ik_filter", None)
-    if given is not None:
-        filters = ik_filters(given, labels)
-    else:
-        filters = []
-        for s in cal.swaths:
-            start = s.config.readout_start_line
-            filt = _filter_of_line(start)
-            if filt is None:
-                known = ", ".join(f"{v} {k}" for k, v in JUNOCAM_FILTERS.items())
-                raise InputError(f"--export spice: {s.label} (swath {s.index + 1} of "
-                                 f"{len(cal.swaths)}): readout start line {start:g} is none "
-                                 f"of the filters' ({known}): give --ik-filter F1,F2,... (one "
-                                 "filter per star list, in order)")
-            filters.append(filt)
+    filters = _joint_filters(args, [(s.label, s.config) for s in cal.swaths])
     # every intrinsic the joint model used, a fixed K2 with its value (not 0)
     params = {n: float(cal.values[n]) for n in ("p5", "p6", "p7", "K1", "K2")}
     sigmas = {n: s for n, s in cal.sigma.items() if s is not None and n in params}
@@ -362,11 +416,7 @@ def _junocam_swaths_sip(cal, d: Path, args) -> list[Path]:
     n = len(cal.swaths)
     shared = {nm: float(cal.values[nm]) for nm in ("p5", "p6", "p7", "K1", "K2")}
     written: list[Path] = []
-    subframes = [_sip_subframe(args, sw.config) for sw in cal.swaths]
-    for sw, s in zip(cal.swaths, subframes, strict=True):
-        if not 0 <= s < sw.config.subframes:
-            raise InputError(f"--sip-frame {s}: {sw.label} (swath {sw.index + 1} of {n}) has "
-                             f"subframes 0 .. {sw.config.subframes - 1}")
+    subframes = _joint_sip_subframes(args, [(sw.label, sw.config) for sw in cal.swaths])
     for sw, s in zip(cal.swaths, subframes, strict=True):
         params = {**shared, **{nm: float(v) for nm, v in sw.values.items()}}
         export = junocam_sip_header(params, sw.config, subframe=s, B1=sw.B1,

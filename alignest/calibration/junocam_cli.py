@@ -77,6 +77,12 @@ def _settings_of(request: CalibrationRequest):
     return load_settings(config)
 
 
+def request_settings(requests) -> list:
+    """The settings of each request (its ``config``, the TOML file beside its star list,
+    else the built-in defaults), as :func:`calibrate_requests` uses them."""
+    return [_settings_of(r) for r in requests]
+
+
 def calibrate_requests(requests) -> MultiSwathCalibration:
     """The joint calibration of several star lists, one request per star list.
 

@@ -50,6 +50,12 @@ def _swath_table(cal: MultiSwathCalibration) -> list[str]:
                      f"{c.tdi_steps} TDI steps; {s.n_used} used, {s.n_discarded} discarded, "
                      f"RMS {s.rms_px:.4f} px (alone: {s.alone.rms_px:.4f} px over "
                      f"{s.alone.n_used})")
+        ep = s.alone.epoch
+        if ep is not None:
+            v = s.settings.velocity_km_s
+            lines.append(f"  catalog at epoch {ep:.4f} (proper motion applied)" + (
+                f"; stellar aberration for v = ({v[0]:g}, {v[1]:g}, {v[2]:g}) km/s (ICRS, "
+                "barycentric)" if v is not None else ""))
         if s.alone_note:
             lines.append(f"  note: {s.alone_note}")
         for nm in FRAME_PARAMS:

@@ -161,6 +161,10 @@ def _run_several(args: argparse.Namespace, starlists: list[str], configs: list[P
         reject_k=None if args.no_reject else args.reject_k, seam_margin_px=args.seam_margin,
         match_radius_px=args.match_radius, options=options)
         for k, sl in enumerate(starlists)]
+    if kinds and hasattr(model, "request_settings"):
+        _exports.check_joint_exports(args.model, kinds, args, [
+            (str(r.starlist), st.config)
+            for r, st in zip(requests, model.request_settings(requests), strict=True)])
     result = model.calibrate_requests(requests)
     out = args.out if args.out is not None else \
         Path("runs") / "+".join(Path(s).stem for s in starlists)

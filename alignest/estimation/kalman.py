@@ -86,6 +86,7 @@ and covariance are then those at the last frame; the smoothed global track is in
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -95,7 +96,7 @@ from numpy.typing import ArrayLike
 
 from .._validation import as_finite_array
 from ..errors import InputError
-from .checks import check_observability
+from .checks import DENSE_LIMIT, check_observability
 from .problem import MeasurementProblem
 from .result import EstimationResult, build_result
 
@@ -359,6 +360,34 @@ def _pass_step(a: _Pass, b: _Pass) -> float:
     return max(steps)
 
 
+#: above this many Jacobian entries (rows x outputs x free parameters) the check of
+#: :func:`_check_determinable` uses the Schur blocks instead of the dense Jacobian
+_DENSE_CHECK_ENTRIES = 2_000_000
+
+
+def _check_determinable(problem: MeasurementProblem, pri: _Priors) -> None:
+    """The batch estimators' data and observability checks, at the filter's start.
+
+    ``Param`` priors on every free frame parameter (which the filter accepts in
+    place of an eq-41 frame prior) are handed to the check as that frame prior.
+    """
+    lay = problem.layout
+    k = problem.n_frames
+    fidx, _, _ = lay.frame_priors()
+    if len(fidx) and problem.frame_prior_cov is None:
+        if len(fidx) < lay.n_free_frame:
+            return  # a partial frame prior cannot be counted: documented, skipped
+        stripped = lay
+        for n in lay.free_frame:
+            stripped = stripped._replace(n, prior=None)
+        problem = dataclasses.replace(problem, layout=stripped,
+                                      frame_prior_mean=pri.f_mean, frame_prior_cov=pri.f_cov)
+        lay = stripped
+    entries = problem.n_measurements * (lay.n_free_global + k * lay.n_free_frame)
+    check_observability(problem, pri.g_mean, lay.initial_frame(k),
+                        dense_limit=DENSE_LIMIT if entries <= _DENSE_CHECK_ENTRIES else 0)
+
+
 # -- public API --------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class KalmanGlobalEstimator:
@@ -399,12 +428,16 @@ class KalmanGlobalEstimator:
         rounding floor of the covariance-form update (about 1e-9 sigma).
     check : bool
         Before filtering, check (as the batch and Schur estimators do) that the
-        measurements plus the informative priors (``Param`` priors and the eq-41
-        frame prior; ``diffuse`` is an initialisation, not information) are enough
-        for the free parameters and determine every combination of them: raise
-        :class:`~alignest.errors.InsufficientDataError` or
+        measurements plus the informative priors (``Param`` priors, the eq-41
+        frame prior, or ``Param`` priors on *every* frame parameter; ``diffuse`` is
+        an initialisation, not information) are enough for the free parameters and
+        determine every combination of them, linearised where the filter starts:
+        raise :class:`~alignest.errors.InsufficientDataError` or
         :class:`~alignest.errors.UnobservableError` naming the null-space
         combination, instead of returning the prior where the data say nothing.
+        Frames without a prior then need as many scalar measurements as they have
+        parameters. With ``Param`` priors on only some frame parameters the check
+        is skipped (it cannot count a partial frame prior).
     """
 
     diffuse: float | Mapping[str, float] | None = None
@@ -463,7 +496,7 @@ class KalmanGlobalEstimator:
             raise InputError("the problem has no free parameters to estimate")
         pri = _priors(problem, self.diffuse)
         if self.check:
-            check_observability(problem)
+            _check_determinable(problem, pri)
         qs = _process_noise(problem, self.process_noise, self.process_noise_rate, frame_times)
         kw = dict(iterated=self.iterated, max_update_iterations=self.max_update_iterations,
                   update_tol=self.update_tol)
@@ -532,7 +565,7 @@ def solve_kalman(problem: MeasurementProblem, *, frame_times: ArrayLike | None =
     **options
         :class:`KalmanGlobalEstimator` parameters (``diffuse``, ``process_noise``,
         ``process_noise_rate``, ``iterated``, ``max_update_iterations``,
-        ``update_tol``, ``max_passes``, ``pass_tol``).
+        ``update_tol``, ``max_passes``, ``pass_tol``, ``check``).
 
     Returns
     -------

@@ -280,7 +280,9 @@ def junocam_ik_keywords(
         "=" * 78,
         "",
         f"   Written by alignest {__version__}, alignest.export.junocam_ik_keywords.",
-        f"   Source of the calibration: {source if source else 'not stated'}",
+        "   Source of the calibration: "
+        + (str(source).encode("ascii", "backslashreplace").decode("ascii") if source
+           else "not stated"),
         "",
         "   Estimated parameters (Eichstaedt 2016 JunoCam model, U6 and U7; CCD",
         "   coordinates bottom-up, origin at the lower-left corner, px):",

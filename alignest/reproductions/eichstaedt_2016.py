@@ -65,7 +65,7 @@ from ..errors import InputError
 from ..export.spice import junocam_params_from_ik
 from ..geometry.rotations import rotation_vector_from_matrix
 from ..instruments.junocam import JunoCamModel, subframe_of
-from ..stars.catalog import Catalog
+from ..stars.catalog import ARCSEC_PER_RAD, Catalog
 from ..stars.defects import DEFECT_A, replica_unit_vectors
 from ..stars.readers import load_catalog
 from ..stars.starlist import StarList, read_starlist
@@ -247,8 +247,6 @@ def naif_comparison(starlist: StarList, settings, catalog: Catalog,
                     "values": dict(cal.values), "sigma": dict(cal.sigma)})
     return out
 
-
-ARCSEC_PER_RAD = 180.0 / np.pi * 3600.0
 
 #: why the paper column of p1 .. p3 is "-" (in the report's header)
 P123_NOTE = ("paper p1 .. p3 print '-': Appendix A does not print them, only the product "

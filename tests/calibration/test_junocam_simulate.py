@@ -199,3 +199,17 @@ def test_aberration_in_a_joint_calibration_of_two_swaths(tmp_path, capsys):
     for n in ("p5", "p6", "p7", "K1"):
         par = cal["parameters"][n]
         assert abs(par["value"] - truth["parameters"][n]) < 4 * par["sigma"], n
+    for sw, name in zip(cal["swaths"], ("red", "blue"), strict=True):
+        t = json.loads((tmp_path / "sim" / f"{name}.truth.json").read_text())
+        p4 = sw["parameters"]["p4"]
+        assert abs(p4["value"] - t["parameters"]["p4"]) < 4 * p4["sigma"], name
+    report = (tmp_path / "j" / "report.txt").read_text()
+    assert "stellar aberration for v = (2500, 1000, -500) km/s" in report
+    assert "stellar aberration for v = (-1500, 2500, 800) km/s" in report
+    # control: the red swath's settings without its velocity spoil the joint fit
+    red_toml = tmp_path / "sim" / "red.toml"
+    red_toml.write_text("\n".join(ln for ln in red_toml.read_text().splitlines()
+                                   if not ln.startswith("velocity_km_s")))
+    assert main(["calibrate", *paths, "--model", "junocam", "--out", str(tmp_path / "j2"),
+                 "--json", "--no-reject"]) == 0
+    assert json.loads(capsys.readouterr().out)["rms_px"] > 3 * cal["rms_px"]

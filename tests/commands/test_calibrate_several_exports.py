@@ -156,6 +156,28 @@ def test_one_filter_with_two_readout_regions_is_refused_naming_both(lists, tmp_p
     assert rc == 2
     assert f"{red} and {green} are both filter RED but their readout regions differ" in err
     assert "L = 306, H = 128, w = 80 against L = 461" in err
+    assert not (tmp_path / "x").exists()  # decided from the settings, before the fit
+
+
+def test_joint_export_problems_the_settings_decide_are_refused_before_the_fit(
+        lists, tmp_path, capsys):
+    """A readout region that is no filter's (without --ik-filter) and a --sip-frame
+    outside a swath: refused before the fit, nothing written."""
+    red = str(lists["red"][0])
+    odd = tmp_path / "odd.csv"
+    odd.write_text(lists["green"][0].read_text())
+    (tmp_path / "odd.toml").write_text(lists["green"][1].read_text().replace(
+        "readout_start_line = 461.0", "readout_start_line = 470.0"))
+    rc, _, err = _run(capsys, ["calibrate", red, str(odd), "--model", "junocam", "--out",
+                               str(tmp_path / "y"), "--export", "spice"])
+    assert rc == 2
+    assert f"{odd} (swath 2 of 2): readout start line 470 is none of the filters'" in err
+    assert not (tmp_path / "y").exists()
+    rc, _, err = _run(capsys, ["calibrate", red, str(lists["green"][0]), "--model", "junocam",
+                               "--out", str(tmp_path / "z"), "--export", "sip",
+                               "--sip-frame", "40"])
+    assert rc == 2 and f"--sip-frame 40: {red} (swath 1 of 2) has subframes 0 .. 39" in err
+    assert not (tmp_path / "z").exists()
 
 
 def test_ik_filter_of_a_joint_calibration_is_checked_before_the_fit(tmp_path, capsys):

@@ -506,6 +506,50 @@ def test_unobservable_set_raises_naming_the_combination():
     assert solve_kalman(s.problem, diffuse=0.01, check=False).x.shape == (15,)
 
 
+def test_check_uses_the_schur_blocks_on_large_problems(monkeypatch):
+    """Above the dense-size threshold the check runs on the Schur blocks (no dense
+    Jacobian) and still names the null-space combination."""
+    import alignest.estimation.kalman as kalman_module
+
+    calls = []
+    real = kalman_module.check_observability
+
+    def spy(*args, **kw):
+        calls.append(kw.get("dense_limit"))
+        return real(*args, **kw)
+
+    monkeypatch.setattr(kalman_module, "check_observability", spy)
+    monkeypatch.setattr(kalman_module, "_DENSE_CHECK_ENTRIES", 0)
+    s = focal_plane_problem(np.random.default_rng(21), n_frames=4, stars_per_frame=30,
+                            order=2, constraints="full", noise=NOISE)
+    with pytest.raises(UnobservableError, match=r"theta1 - a11 - b00 - b02"):
+        solve_kalman(s.problem, diffuse=0.01)
+    assert calls == [0]
+
+
+def test_param_priors_on_every_frame_parameter_count_as_the_frame_prior():
+    """The filter accepts Param priors on the frame parameters instead of an eq-41
+    frame prior; the check counts them (frames with too few stars for their three
+    angles are then fine), and the result is that of check=False."""
+    s = focal_plane_problem(np.random.default_rng(23), n_frames=4, stars_per_frame=20,
+                            order=2, attitude="estimated", noise=NOISE)
+    lay = s.problem.layout
+    for n in lay.free_frame:
+        lay = lay.with_prior(n, 0.0, 1e-2)
+    prob = dataclasses.replace(s.problem, layout=lay)
+    keep = np.flatnonzero((prob.frame != 2) | (np.arange(prob.n_rows) % 20 == 0))
+    short = dataclasses.replace(prob, inputs=prob.inputs[keep],
+                                measurements=prob.measurements[keep], frame=prob.frame[keep])
+    assert np.sum(short.frame == 2) == 1                 # 2 scalar measurements, 3 angles
+    res = solve_kalman(short, diffuse=0.01)
+    ref = solve_kalman(short, diffuse=0.01, check=False)
+    np.testing.assert_array_equal(res.x, ref.x)
+    # without the priors the same frame is short of data
+    bare = dataclasses.replace(short, layout=s.problem.layout)
+    with pytest.raises(InsufficientDataError, match=r"frame 2 has 2 scalar measurements"):
+        solve_kalman(bare, diffuse=0.01)
+
+
 def test_too_few_measurements_raise_naming_both_counts():
     s = focal_plane_problem(np.random.default_rng(22), n_frames=1, stars_per_frame=4,
                             order=3, noise=NOISE)   # 8 scalar measurements, 20 free

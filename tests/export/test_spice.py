@@ -141,7 +141,7 @@ def test_round_trip_random(fold_tdi):
         back = junocam_params_from_ik(read_ik_keywords(text), filter="GREEN", config=config,
                                       fold_tdi=fold_tdi)
         for k in p:
-            assert back[k] == pytest.approx(p[k], rel=1e-14, abs=1e-12)
+            assert back[k] == pytest.approx(p[k], rel=1e-14, abs=1e-25)
 
 
 def _naif_recipe(kw: dict, naif: int, v: np.ndarray) -> np.ndarray:
@@ -224,7 +224,7 @@ def test_swaths_round_trip_with_their_own_readout_regions(fold_tdi):
         for f, c in cfgs.items():
             back = junocam_params_from_ik(kw, filter=f, config=c, fold_tdi=fold_tdi)
             for k in p:
-                assert back[k] == pytest.approx(p[k], rel=1e-14, abs=1e-12), (f, k)
+                assert back[k] == pytest.approx(p[k], rel=1e-14, abs=1e-25), (f, k)
             # the same block as the single-swath export of that swath
             one = read_ik_keywords(junocam_ik_keywords(p, filter=f, config=c,
                                                        fold_tdi=fold_tdi))
