@@ -172,6 +172,60 @@ def _checked_values(params, sigmas, pixel_size_mm):
     return v, sig, pix
 
 
+def _g(x: float) -> str:
+    return repr(float(x))
+
+
+def _parameter_lines(params, v, sig, fixed) -> list[str]:
+    """Comment lines: each exported parameter, its 1-sigma and whether it was fixed."""
+    lines = []
+    for n in ("p5", "p6", "p7", "K1", "K2"):
+        if n == "K2" and "K2" not in params:
+            lines.append("      K2 = not estimated (written as 0)")
+            continue
+        unit = {"p5": "px", "p6": "px", "p7": "px", "K1": "px^-2", "K2": "px^-4"}[n]
+        s = f"  +/- {_g(sig[n])}" if n in sig else ""
+        s += " (held fixed)" if n in fixed else ""
+        lines.append(f"      {n} = {_g(v[n])} {unit}{s}")
+    return lines
+
+
+def _conversion_lines(pix: float, y_note: str, not_exported: str) -> list[str]:
+    """Comment lines: the conversions of module docstring and ``docs/exports.md``."""
+    return [
+        "   Conversions (docs/exports.md):",
+        "      FOCAL_LENGTH  = p5 * PIXEL_SIZE         mm",
+        f"      PIXEL_SIZE    = {_g(pix):<24s} mm",
+        "      DISTORTION_K1 = K1                      px^-2",
+        "      DISTORTION_K2 = K2                      px^-4",
+        "      DISTORTION_X  = p6                      px",
+        f"      DISTORTION_Y  = (L + H) - (p7 - t)      px{y_note}",
+        "   NAIF's framelet coordinates have their origin at the upper-left corner of",
+        "   the filter's framelet with y downward; both models distort the undistorted",
+        "   pinhole offset from (DISTORTION_X, DISTORTION_Y) by 1 + K1 r^2 + K2 r^4.",
+        "   The JUNO_JUNOCAM frame is Eichstaedt's camera frame turned by 180 degrees",
+        f"   about x. Not exported: p1..p4 {not_exported}.",
+    ]
+
+
+def _keyword_sigmas(sig, pix: float) -> dict:
+    """1-sigma of each keyword from the parameters' (None where not estimated)."""
+    return {
+        "FOCAL_LENGTH": sig["p5"] * pix if "p5" in sig else None,
+        "DISTORTION_K1": sig.get("K1"),
+        "DISTORTION_K2": sig.get("K2"),
+        "DISTORTION_X": sig.get("p6"),
+        "DISTORTION_Y": sig.get("p7"),
+    }
+
+
+_CAMERA_NOTE = [
+    "",
+    "   JUNO_JUNOCAM (-61500) gets the filter-independent keywords only; its",
+    "   DISTORTION_Y (reference region of the whole camera) is not written.",
+]
+
+
 def junocam_ik_keywords(
     params: Mapping[str, float],
     *,
@@ -262,16 +316,9 @@ def junocam_ik_keywords(
         "DISTORTION_K2": v["K2"],
         "DISTORTION_X": v["p6"],
     }
-    sig_kw = {
-        "FOCAL_LENGTH": sig["p5"] * pix if "p5" in sig else None,
-        "DISTORTION_K1": sig.get("K1"),
-        "DISTORTION_K2": sig.get("K2"),
-        "DISTORTION_X": sig.get("p6"),
-        "DISTORTION_Y": sig.get("p7"),
-    }
+    sig_kw = _keyword_sigmas(sig, pix)
 
-    def g(x: float) -> str:
-        return repr(float(x))
+    g = _g
 
     lines = [
         "KPL/IK",
@@ -288,14 +335,7 @@ def junocam_ik_keywords(
         "   coordinates bottom-up, origin at the lower-left corner, px):",
         "",
     ]
-    for n in ("p5", "p6", "p7", "K1", "K2"):
-        if n == "K2" and "K2" not in params:
-            lines.append("      K2 = not estimated (written as 0)")
-            continue
-        unit = {"p5": "px", "p6": "px", "p7": "px", "K1": "px^-2", "K2": "px^-4"}[n]
-        s = f"  +/- {g(sig[n])}" if n in sig else ""
-        s += " (held fixed)" if n in fixed else ""
-        lines.append(f"      {n} = {g(v[n])} {unit}{s}")
+    lines += _parameter_lines(params, v, sig, fixed)
     lines += [
         "",
         f"   Calibrated filter: {filt} (NAIF id {NAIF_IDS[filt]}), readout region from",
@@ -305,18 +345,7 @@ def junocam_ik_keywords(
            if fold_tdi else "the TDI shift is not folded into DISTORTION_Y"),
         "   is folded into DISTORTION_Y." if fold_tdi else "   (t = 0).",
         "",
-        "   Conversions (docs/exports.md):",
-        "      FOCAL_LENGTH  = p5 * PIXEL_SIZE         mm",
-        f"      PIXEL_SIZE    = {g(pix):<24s} mm",
-        "      DISTORTION_K1 = K1                      px^-2",
-        "      DISTORTION_K2 = K2                      px^-4",
-        "      DISTORTION_X  = p6                      px",
-        "      DISTORTION_Y  = (L + H) - (p7 - t)      px",
-        "   NAIF's framelet coordinates have their origin at the upper-left corner of",
-        "   the filter's framelet with y downward; both models distort the undistorted",
-        "   pinhole offset from (DISTORTION_X, DISTORTION_Y) by 1 + K1 r^2 + K2 r^4.",
-        "   The JUNO_JUNOCAM frame is Eichstaedt's camera frame turned by 180 degrees",
-        "   about x. Not exported: p1..p4 (camera attitude and spin; frame/C-kernel).",
+        *_conversion_lines(pix, "", "(camera attitude and spin; frame/C-kernel)"),
     ]
     if sig:
         lines += ["", "   One-sigma uncertainties of the keywords (not kernel-pool variables):"]
@@ -324,11 +353,7 @@ def junocam_ik_keywords(
             if s is not None:
                 lines.append(f"      {kw:<14} +/- {g(s)}")
     if camera_keywords:
-        lines += [
-            "",
-            "   JUNO_JUNOCAM (-61500) gets the filter-independent keywords only; its",
-            "   DISTORTION_Y (reference region of the whole camera) is not written.",
-        ]
+        lines += _CAMERA_NOTE
     lines += ["", "\\begindata", ""]
     ids = ([("JUNOCAM", None)] if camera_keywords else []) + list(regions.items())
     for key, start in ids:
@@ -436,8 +461,7 @@ def junocam_swaths_ik_keywords(
                 "filter")
         old[4].append(label)
 
-    def g(x: float) -> str:
-        return repr(float(x))
+    g = _g
 
     values = {
         "FOCAL_LENGTH": v["p5"] * pix,
@@ -463,14 +487,7 @@ def junocam_swaths_ik_keywords(
         "   origin at the lower-left corner, px):",
         "",
     ]
-    for n in ("p5", "p6", "p7", "K1", "K2"):
-        if n == "K2" and "K2" not in params:
-            lines.append("      K2 = not estimated (written as 0)")
-            continue
-        unit = {"p5": "px", "p6": "px", "p7": "px", "K1": "px^-2", "K2": "px^-4"}[n]
-        s = f"  +/- {g(sig[n])}" if n in sig else ""
-        s += " (held fixed)" if n in fixed else ""
-        lines.append(f"      {n} = {g(v[n])} {unit}{s}")
+    lines += _parameter_lines(params, v, sig, fixed)
     lines += ["", "   Swaths (star list: filter, NAIF id, readout region from CCD line L",
               "   bottom-up, framelets of H lines, w TDI steps):", ""]
     for k, (label, key) in enumerate(entries):
@@ -492,26 +509,10 @@ def junocam_swaths_ik_keywords(
         lines.append("   filter's DISTORTION_Y.")
     lines += [
         "",
-        "   Conversions (docs/exports.md):",
-        "      FOCAL_LENGTH  = p5 * PIXEL_SIZE         mm",
-        f"      PIXEL_SIZE    = {g(pix):<24s} mm",
-        "      DISTORTION_K1 = K1                      px^-2",
-        "      DISTORTION_K2 = K2                      px^-4",
-        "      DISTORTION_X  = p6                      px",
-        "      DISTORTION_Y  = (L + H) - (p7 - t)      px, L, H, t of the filter's swath",
-        "   NAIF's framelet coordinates have their origin at the upper-left corner of",
-        "   the filter's framelet with y downward; both models distort the undistorted",
-        "   pinhole offset from (DISTORTION_X, DISTORTION_Y) by 1 + K1 r^2 + K2 r^4.",
-        "   The JUNO_JUNOCAM frame is Eichstaedt's camera frame turned by 180 degrees",
-        "   about x. Not exported: p1..p4 of every swath (frame/C-kernel).",
+        *_conversion_lines(pix, ", L, H, t of the filter's swath",
+                           "of every swath (frame/C-kernel)"),
     ]
-    sig_kw = {
-        "FOCAL_LENGTH": sig["p5"] * pix if "p5" in sig else None,
-        "DISTORTION_K1": sig.get("K1"),
-        "DISTORTION_K2": sig.get("K2"),
-        "DISTORTION_X": sig.get("p6"),
-        "DISTORTION_Y": sig.get("p7"),
-    }
+    sig_kw = _keyword_sigmas(sig, pix)
     if any(s is not None for s in sig_kw.values()):
         lines += ["", "   One-sigma uncertainties of the keywords (not kernel-pool variables;",
                   "   the same for every filter):"]
@@ -519,11 +520,7 @@ def junocam_swaths_ik_keywords(
             if s is not None:
                 lines.append(f"      {kw:<14} +/- {g(s)}")
     if camera_keywords:
-        lines += [
-            "",
-            "   JUNO_JUNOCAM (-61500) gets the filter-independent keywords only; its",
-            "   DISTORTION_Y (reference region of the whole camera) is not written.",
-        ]
+        lines += _CAMERA_NOTE
     lines += ["", "\\begindata", ""]
     ids = ([("JUNOCAM", None)] if camera_keywords else []) + list(regions.items())
     for key, region in ids:
