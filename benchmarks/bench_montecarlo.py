@@ -11,6 +11,11 @@ order 2, Methods 1-3, 16 frames, 50 stars, converged to 1e-10 rad) is run
   the canonical chunks);
 * vectorised with two worker processes (``run_scenario(workers=2)``, pool start-up
   included);
+* and, for equal work with the naive loop (which estimates and predicts
+  nothing), the same engine on the same chunks computing the estimates alone
+  (``FocalPlaneEngine.run(streams, predictions=False)``: the same estimates bit
+  for bit, without the two analytic covariance propagations the harness adds to
+  every run), in this process and with two worker processes;
 * and, in a fresh subprocess, 100,000 experiments with two workers, reporting
   the peak resident memory (``resource.getrusage`` max RSS) of the main process
   plus twice that of the largest worker (an upper bound of the simultaneous
@@ -25,8 +30,10 @@ Usage::
 object with keys ``benchmark`` (``"montecarlo"``), ``naive_exp_per_s``,
 ``vectorised_exp_per_s``, ``ratio`` (vectorised / naive), ``workers2_exp_per_s``,
 ``peak_mib_100k`` (MiB), ``naive_max_abs_diff`` (largest difference of the naive
-and vectorised estimates, rad and distortion units), ``load_average`` and
-``vectorised_exp_per_cpu_s``. Targets (issue 4): ratio >= 300, >= 2000
+and vectorised estimates, rad and distortion units), ``load_average``,
+``vectorised_exp_per_cpu_s``, and for the estimates alone
+``estimates_only_exp_per_s``, ``ratio_estimates_only`` (estimates alone / naive)
+and ``workers2_estimates_only_exp_per_s``. Targets (issue 4): ratio >= 300, >= 2000
 experiments/s with 2 workers on a 2-core machine, peak memory <= 1 GiB for
 100,000 experiments.
 """
@@ -48,7 +55,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from alignest.simulation.kinds import get_kind  # noqa: E402
-from alignest.simulation.montecarlo import chunk_bounds, run_chunk, run_scenario  # noqa: E402
+from alignest.simulation.montecarlo import (  # noqa: E402
+    _single_threaded_blas,
+    chunk_bounds,
+    run_chunk,
+    run_scenario,
+)
 from alignest.simulation.scenario import load_scenario  # noqa: E402
 
 PAPER = ROOT / "scenarios" / "shuster_lopes_1994.toml"
@@ -88,6 +100,39 @@ def vectorised(scenario):
     t0, c0 = time.perf_counter(), time.process_time()
     parts = [run_chunk(scenario, a, b) for a, b in chunk_bounds(scenario.experiments)]
     return time.perf_counter() - t0, time.process_time() - c0, parts
+
+
+def _estimates_only_chunk(job) -> int:
+    """One canonical chunk, estimates alone (a worker task); returns its size."""
+    scenario, a, b = job
+    key = (scenario.name, scenario.seed)  # one engine per process (the pool's workers too)
+    if key not in _ENGINES:
+        _ENGINES[key] = get_kind(scenario.kind).engine(scenario)
+    eng = _ENGINES[key]
+    streams = [np.random.SeedSequence(scenario.seed, spawn_key=(i,)) for i in range(a, b)]
+    with _single_threaded_blas():
+        eng.run(streams, predictions=False)
+    return b - a
+
+
+_ENGINES: dict = {}
+
+
+def estimates_only(scenario, workers: int = 0) -> tuple[float, float]:
+    """Wall and CPU (this process) seconds of the estimates alone, over the canonical
+    chunks; with ``workers`` a process pool (start-up included)."""
+    jobs = [(scenario, a, b) for a, b in chunk_bounds(scenario.experiments)]
+    t0, c0 = time.perf_counter(), time.process_time()
+    if workers:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+            done = sum(pool.map(_estimates_only_chunk, jobs))
+    else:
+        done = sum(map(_estimates_only_chunk, jobs))
+    assert done == scenario.experiments
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
 MEMORY_CHILD = r"""
@@ -152,6 +197,17 @@ def main(argv=None) -> int:
     print(f"vectorised, 2 worker processes: {n_w2} experiments = {w2_rate:.0f} experiments/s "
           "(target >= 2000)")
 
+    assert np.array_equal(eng.run(streams, predictions=False).estimates, est_vec)
+    t_eo, cpu_eo = estimates_only(sc)
+    eo_rate = n_vec / t_eo
+    ratio_eo = eo_rate / naive_rate
+    t_eo2, _ = estimates_only(base.with_overrides(experiments=n_w2), workers=2)
+    eo2_rate = n_w2 / t_eo2
+    print(f"the same work as the naive loop (estimates alone, no predictions; the same "
+          f"estimates bit for bit): {eo_rate:.0f} experiments/s in this process "
+          f"({n_vec / cpu_eo:.0f} per CPU second), ratio {ratio_eo:.0f}x; "
+          f"2 worker processes {eo2_rate:.0f} experiments/s")
+
     peak = None
     if not args.quick:
         mem = memory_100k()
@@ -164,7 +220,9 @@ def main(argv=None) -> int:
     result = {"benchmark": "montecarlo", "naive_exp_per_s": naive_rate,
               "vectorised_exp_per_s": vec_rate, "ratio": ratio, "workers2_exp_per_s": w2_rate,
               "peak_mib_100k": peak, "naive_max_abs_diff": diff, "load_average": load,
-              "vectorised_exp_per_cpu_s": n_vec / cpu_vec}
+              "vectorised_exp_per_cpu_s": n_vec / cpu_vec,
+              "estimates_only_exp_per_s": eo_rate, "ratio_estimates_only": ratio_eo,
+              "workers2_estimates_only_exp_per_s": eo2_rate}
     if args.json:
         print(json.dumps(result))
     return 0

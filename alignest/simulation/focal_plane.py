@@ -872,7 +872,8 @@ class FocalPlaneEngine:
         p = np.broadcast_to(p0, xy.shape[:2] + p0.shape)
         return self.normal_equations(xy, z, p)
 
-    def run(self, streams: Sequence[np.random.SeedSequence]) -> ChunkEstimates:
+    def run(self, streams: Sequence[np.random.SeedSequence], *,
+            predictions: bool = True) -> ChunkEstimates:
         """Simulate the experiments, run every method, and propagate the covariances.
 
         The prediction is propagated twice, linearised at the truth and at each
@@ -881,6 +882,11 @@ class FocalPlaneEngine:
         reported one is their mean (see the module notes). A ``simultaneous``
         method with known attitude (frames independent: each frame alone) is
         solved for all frames at once, every frame from the a priori point.
+
+        ``predictions=False`` computes the estimates alone (the same estimates,
+        bit for bit; the covariance sums are then zero): the work of a plain
+        estimation loop, which ``benchmarks/bench_montecarlo.py`` compares with
+        the naive scipy loop on equal terms. The harness always predicts.
         """
         xy, z = self.simulate(streams)
         self._theta_cache = {}  # shared rotation updates of this chunk's data
@@ -905,8 +911,7 @@ class FocalPlaneEngine:
                 at_point[key] = (nk, gk)
             return at_point[key]
 
-        if exact:
-            truth_info = equations_at(self.truth_full)[0]
+        truth_info = equations_at(self.truth_full)[0] if exact and predictions else None
         for m, plan in enumerate(self.plans):
             lay = plan.layout
             g0 = lay.initial_global()
@@ -915,7 +920,10 @@ class FocalPlaneEngine:
             nk_truth = truth_info if exact else lin0[0]
             if (plan.estimator == "simultaneous" and lay.n_free_frame == 0):
                 est[m], iters[m], nconv[m], nk_est = self._simultaneous_all_frames(
-                    plan, xy, z, equations_at(p0) if exact else None, lin0)
+                    plan, xy, z, equations_at(p0) if exact else None, lin0,
+                    information=predictions)
+                if not predictions:
+                    continue
                 cov_truth[m] = self._simultaneous_covariance(plan, nk_truth)
                 cov_est[m] = (cov_truth[m] if nk_est is nk_truth
                               else self._simultaneous_covariance(plan, nk_est))
@@ -932,8 +940,8 @@ class FocalPlaneEngine:
                 sel = plan.group(k)
                 fi = None
                 if plan.estimator in ("alternating", "simultaneous"):
-                    fi = np.empty((n_exp, n_full, n_full)) if exact and not lay.n_free_frame \
-                        else None
+                    fi = np.empty((n_exp, n_full, n_full)) if exact and predictions \
+                        and not lay.n_free_frame else None
                     it, nc, _ = self._solve(plan, g, f, sel, [k], xy, z, label=label,
                                             lin0=lin0, full_info=fi)
                 elif plan.estimator == "batch":
@@ -948,6 +956,8 @@ class FocalPlaneEngine:
                 iters[m] += it
                 nconv[m] += nc
                 est[m, :, k] = g @ plan.tg.T + f[:, k] @ plan.tf.T + plan.offset
+                if not predictions:
+                    continue
                 if exact:  # the estimates' linearisation: this update's result
                     if fi is None:
                         fi = self.normal_equations(xy[:, k:k + 1], None,
@@ -965,7 +975,7 @@ class FocalPlaneEngine:
     #: experiment-frame pairs solved together by :meth:`_simultaneous_all_frames`
     FRAME_BLOCK = 500
 
-    def _simultaneous_all_frames(self, plan, xy, z, at_p0, lin0):
+    def _simultaneous_all_frames(self, plan, xy, z, at_p0, lin0, information=True):
         """Every frame of a ``simultaneous`` method at once (each from frame k alone).
 
         The experiment-frame pairs are the rows of one problem, in blocks of
@@ -987,7 +997,7 @@ class FocalPlaneEngine:
         f = np.zeros((rows, 1, 0))
         sel = plan.group(0)
         n_full = len(self.names)
-        info = np.empty((rows, n_full, n_full)) if lin0 is None else None
+        info = np.empty((rows, n_full, n_full)) if lin0 is None and information else None
         it = nc = 0
         for a in range(0, rows, self.FRAME_BLOCK):
             b = min(a + self.FRAME_BLOCK, rows)
@@ -1008,7 +1018,7 @@ class FocalPlaneEngine:
             it, nc = it + i1, nc + n1
         est = (g @ plan.tg.T + plan.offset).reshape((n_exp, n_k, n_full))
         if info is None:
-            return est, it, nc, lin0[0]
+            return est, it, nc, None if lin0 is None else lin0[0]
         return est, it, nc, info.reshape((n_exp, n_k, n_full, n_full))
 
     def _simultaneous_covariance(self, plan, nk):

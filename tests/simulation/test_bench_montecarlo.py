@@ -7,7 +7,8 @@ from pathlib import Path
 
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_montecarlo.py"
 KEYS = {"benchmark", "naive_exp_per_s", "vectorised_exp_per_s", "ratio", "workers2_exp_per_s",
-        "peak_mib_100k", "naive_max_abs_diff", "load_average", "vectorised_exp_per_cpu_s"}
+        "peak_mib_100k", "naive_max_abs_diff", "load_average", "vectorised_exp_per_cpu_s",
+        "estimates_only_exp_per_s", "ratio_estimates_only", "workers2_estimates_only_exp_per_s"}
 
 
 def test_benchmark_json_line():
@@ -17,10 +18,14 @@ def test_benchmark_json_line():
     assert set(obj) == KEYS
     assert obj["benchmark"] == "montecarlo"
     for k in ("naive_exp_per_s", "vectorised_exp_per_s", "workers2_exp_per_s",
-              "vectorised_exp_per_cpu_s"):
+              "vectorised_exp_per_cpu_s", "estimates_only_exp_per_s",
+              "workers2_estimates_only_exp_per_s"):
         assert obj[k] > 0, k
     assert abs(obj["ratio"] - obj["vectorised_exp_per_s"] / obj["naive_exp_per_s"]) \
         <= 1e-12 * obj["ratio"]
+    assert abs(obj["ratio_estimates_only"]
+               - obj["estimates_only_exp_per_s"] / obj["naive_exp_per_s"]) \
+        <= 1e-12 * obj["ratio_estimates_only"]
     # --quick skips the 100,000-experiment memory run
     assert obj["peak_mib_100k"] is None
     # the naive scipy loop and the vectorised engine converge to the same estimates

@@ -268,3 +268,25 @@ def test_fixed_parameters_report_their_values_and_tied_ones_follow():
     assert np.all(est[..., names.index("a00")] == 0.0)
     assert np.all(est[..., names.index("b00")] == 0.0)
     assert np.array_equal(est[..., names.index("b10")], est[..., names.index("a01")])
+
+
+@pytest.mark.parametrize("attitude, model", [("known", "exact"), ("estimated", "exact"),
+                                             ("known", "linearised")])
+def test_estimates_without_predictions_are_the_same_bit_for_bit(attitude, model):
+    """run(predictions=False) (the benchmark's equal-work measurement) skips the
+    covariance propagations only: every estimate and iteration count is identical."""
+    sc = scenario(("alt", "sim", "batch", "kalman"), attitude=attitude)
+    if model == "linearised":
+        sc = parse_scenario(BASE.format(order=2, frames=4, attitude=attitude, noise=0.5)
+                            + "\n[solver]\nmodel = \"linearised\"\n"
+                            + "".join("\n" + METHODS[m].format(c="shuster-lopes")
+                                      for m in ("alt", "sim", "batch", "kalman")),
+                            "engine.toml")
+    eng = get_kind(sc.kind).engine(sc)
+    streams = [np.random.SeedSequence(sc.seed, spawn_key=(i,)) for i in range(6)]
+    full = eng.run(streams)
+    bare = eng.run(streams, predictions=False)
+    np.testing.assert_array_equal(bare.estimates, full.estimates)
+    np.testing.assert_array_equal(bare.iterations, full.iterations)
+    assert np.all(full.covariance_sum[:, :, 0, 0] > 0)    # the harness's run predicts
+    assert not np.any(bare.covariance_sum)
