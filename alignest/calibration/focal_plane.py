@@ -33,7 +33,18 @@ Pipeline
 2. **Rows.** Each identified row is looked up in the catalog (its ``star``, or
    an identifier in another column); an unknown identifier is an error naming
    file, line and star. Catalog directions are propagated to the observation
-   epoch. Unidentified blips are excluded and reported.
+   epoch. Unidentified blips are excluded and reported -- unless a match radius
+   is given (2b).
+2b. **Identification** (``match_radius``,
+   :mod:`~alignest.calibration.focal_plane_identify`). Each frame's a priori
+   attitude is the attitude file's, or QUEST on the frame's identified stars (at
+   least two; a frame with fewer is noted and its blips stay unidentified). The
+   catalog stars brighter than ``mag_limit`` are predicted at ``focal(A*_k V)``
+   (no distortion) in front of the sensor and inside the field, and the frame's
+   blips are matched to them within the radius; ambiguous matches (runner-up
+   within ``match_ratio`` x the nearest distance) and matches to a star already
+   identified in the frame stay unidentified. Matched rows then enter the fit
+   like identified ones.
 3. **Attitudes.** With an attitude file every frame of the star list must be in
    it (an error names the file and the missing frame). Every frame with two or
    more stars also gets a QUEST attitude from its own stars
@@ -89,8 +100,15 @@ from ..instruments.shuster_lopes import THETA_NAMES, sensor_chain, sensor_layout
 from ..params import Layout
 from ..stars.attitude_file import AttitudeFile, matrix_to_quaternion, quaternion_to_matrix
 from ..stars.catalog import ARCSEC_PER_RAD, Catalog, julian_year
+from ..stars.identify import DEFAULT_AMBIGUITY_RATIO
 from ..stars.readers import load_catalog
 from ..stars.starlist import StarList
+from .focal_plane_identify import (
+    DEFAULT_MAG_LIMIT,
+    MAG_LIMIT_MARGIN,
+    FocalPlaneIdentification,
+    identify_blips,
+)
 
 __all__ = [
     "PixelGeometry",
@@ -302,7 +320,17 @@ class FocalPlaneCalibration:
     estimate : EstimationResult
     layout : Layout
     starlist : StarList
+        The star list, with the ``star`` of blips identified by matching filled in.
     attitude_file : AttitudeFile or None
+    identifications : tuple of FocalPlaneIdentification
+        One per unidentified blip when ``match_radius`` was given (else empty).
+    match_radius : float or None
+        Match radius, star-list units (None: no identification).
+    match_ratio : float
+    mag_limit : float or None
+        Magnitude limit of the candidates (None without identification).
+    mag_limit_source : str
+        How it was chosen.
     """
 
     order: int
@@ -335,6 +363,11 @@ class FocalPlaneCalibration:
     layout: Layout = field(repr=False)
     starlist: StarList = field(repr=False)
     attitude_file: AttitudeFile | None = field(default=None, repr=False)
+    identifications: tuple[FocalPlaneIdentification, ...] = ()
+    match_radius: float | None = None
+    match_ratio: float = DEFAULT_AMBIGUITY_RATIO
+    mag_limit: float | None = None
+    mag_limit_source: str = ""
 
     @property
     def condition_number(self) -> float | None:
@@ -399,7 +432,21 @@ class FocalPlaneCalibration:
             "condition_number": (None if self.condition_number is None
                                  else float(self.condition_number)),
             "observability": self.observability.to_json(),
+            **({} if self.match_radius is None else
+               {"identifications": self.identifications_json()}),
         }
+
+    def identifications_json(self) -> dict:
+        """``{"match_radius", "units", "ratio", "mag_limit", "mag_limit_source", "counts",
+        "blips"}`` (the ``identifications`` key, present only with a match radius)."""
+        counts: dict[str, int] = {}
+        for m in self.identifications:
+            counts[m.status] = counts.get(m.status, 0) + 1
+        return {"match_radius": self.match_radius, "units": self.units,
+                "ratio": float(self.match_ratio),
+                "mag_limit": None if self.mag_limit is None else float(self.mag_limit),
+                "mag_limit_source": self.mag_limit_source, "counts": counts,
+                "blips": [m.to_json() for m in self.identifications]}
 
 
 # ------------------------------------------------------------------------------ helpers
@@ -420,6 +467,114 @@ def _frame_lines(starlist: StarList, rows: np.ndarray, limit: int = 6) -> str:
     shown = ", ".join(str(v) for v in lines[:limit])
     return ("line " if len(lines) == 1 else "lines ") + shown + (" ..." if len(lines) > limit
                                                                  else "")
+
+
+def _check_match_options(radius, ratio, mag_limit, pixels: PixelGeometry | None
+                         ) -> float | None:
+    """The match radius in star-list units (None: no identification), options checked."""
+    unit = "px" if pixels is not None else "focal-plane units"
+    if radius is None:
+        r = None
+    else:
+        try:
+            r = float(radius)
+        except (TypeError, ValueError):
+            raise InputError(f"--match-radius must be a number ({unit}), got {radius!r}") \
+                from None
+        if not (np.isfinite(r) and r >= 0):
+            raise InputError(f"--match-radius must be >= 0 in the star list's units ({unit}; "
+                             f"0: no identification), got {radius!r}")
+        if pixels is None and r >= 1.0:
+            raise InputError(f"--match-radius {radius!r} is in focal-plane units here (x = X/f, "
+                             "1 = 45 deg off axis): for pixels give --focal-px F and --centre "
+                             "CX,CY")
+        r = r if r > 0 else None
+    q = float(ratio)
+    if not (np.isfinite(q) and q >= 1):
+        raise InputError(f"the match ratio must be a number >= 1, got {ratio!r}")
+    if mag_limit is not None and not np.isfinite(float(mag_limit)):
+        raise InputError(f"--mag-limit must be a finite magnitude, got {mag_limit!r}")
+    return r
+
+
+def _short(m: FocalPlaneIdentification, pixels: PixelGeometry | None) -> str:
+    """The reason a blip stayed unidentified, for the exclusion line."""
+    unit = "px" if pixels is not None else "focal-plane units"
+    if m.status == "no-attitude":
+        return m.reason
+    if m.status == "none":
+        return "no catalog star within the match radius"
+    what = {"ambiguous": "ambiguous", "conflict": "another blip claims the same star",
+            "taken": f"{m.nearest} is already identified in the frame"}.get(m.status, m.status)
+    return (f"{what}, nearest {m.nearest} at {m.distance:.4g} {unit}, runner-up at "
+            f"{m.runner_up:.4g} {unit}")
+
+
+def _identify_step(starlist: StarList, cat: Catalog, ep: float, cat_index: np.ndarray,
+                   frame_all: np.ndarray, labels_all: list, xy_all: np.ndarray,
+                   sig_all: np.ndarray | None, attitude_file: AttitudeFile | None,
+                   radius_fp: float, unit_scale: float, ratio: float,
+                   mag_limit: float | None, notes: list[str]
+                   ) -> tuple[list[FocalPlaneIdentification], float, str]:
+    """Step 2b: a priori attitudes of the frames with unidentified blips, then matching.
+
+    The a priori attitude of a frame is the attitude file's (if a file is given) or
+    QUEST on its identified stars (at least :data:`MIN_STARS_ESTIMATED`, not
+    collinear); frames without one are noted. Returns the records, the magnitude
+    limit used and how it was chosen.
+    """
+    unid = np.flatnonzero(cat_index < 0)
+    ident = np.flatnonzero(cat_index >= 0)
+    if mag_limit is not None:
+        mag, how = float(mag_limit), "given (--mag-limit)"
+    else:
+        mags = cat.mag[cat_index[ident]] if ident.size else np.zeros(0)
+        mags = mags[np.isfinite(mags)]
+        if mags.size:
+            mag = float(mags.max()) + MAG_LIMIT_MARGIN
+            how = (f"the faintest identified star ({mags.max():.2f}) + {MAG_LIMIT_MARGIN:g} "
+                   "mag")
+        else:
+            mag, how = DEFAULT_MAG_LIMIT, "default (no identified star has a magnitude)"
+    if unid.size == 0:
+        return [], mag, how
+    k_all = len(labels_all)
+    need = np.unique(frame_all[unid])
+    apriori = np.full((k_all, 3, 3), np.nan)
+    why: dict[int, str] = {}
+    src = str(starlist.path) if starlist.path is not None else "the star list"
+    if attitude_file is not None:
+        index = attitude_file.index()
+        for k in need.tolist():
+            e = index.get(labels_all[k])
+            if e is None:
+                why[k] = f"frame {labels_all[k]!r} is not in the attitude file"
+            else:
+                apriori[k] = attitude_file.matrices[e]
+    else:
+        v = cat.unit_vectors(ep, indices=cat_index[ident])
+        w, _ = focal_to_unit(xy_all[ident], jacobian=False)
+        weights = np.ones(ident.size) if sig_all is None else sig_all[ident] ** -2.0
+        quest, ok = frame_quest(v, w, frame_all[ident], k_all, weights)
+        counts = np.bincount(frame_all[ident], minlength=k_all)
+        for k in need.tolist():
+            if ok[k]:
+                apriori[k] = quest[k]
+            elif counts[k] < MIN_STARS_ESTIMATED:
+                why[k] = (f"the a priori attitude comes from QUEST on the frame's identified "
+                          f"stars, which needs at least {MIN_STARS_ESTIMATED}; the frame has "
+                          f"{int(counts[k])}")
+            else:
+                why[k] = "the frame's identified stars are collinear (no QUEST attitude)"
+    for k, text in why.items():
+        mine = unid[frame_all[unid] == k]
+        notes.append(f"{src}: frame {labels_all[k]!r} ({_frame_lines(starlist, mine)}): "
+                     f"{mine.size} unidentified blip(s) not matched: {text}")
+    taken = {(int(frame_all[i]), int(cat_index[i])) for i in ident.tolist()}
+    out = identify_blips(starlist, unid, frame_all, xy_all, apriori, cat, ep,
+                         radius_fp=radius_fp, mag_limit=mag, taken=taken,
+                         unit_scale=unit_scale, ratio=ratio, no_attitude=why)
+    return out, mag, how
 
 
 def frame_quest(v: np.ndarray, w: np.ndarray, frame: np.ndarray, n_frames: int,
@@ -723,6 +878,9 @@ def calibrate_focal_plane(
     kalman: bool = False,
     drop_sparse_frames: bool = False,
     attitude_tolerance_deg: float = 1.0,
+    match_radius: float | None = None,
+    match_ratio: float = DEFAULT_AMBIGUITY_RATIO,
+    mag_limit: float | None = None,
 ) -> FocalPlaneCalibration:
     """Calibrate a framing sensor from a star list of many frames (module docstring).
 
@@ -761,6 +919,17 @@ def calibrate_focal_plane(
     attitude_tolerance_deg : float
         Largest accepted angle between an attitude-file attitude and the QUEST
         attitude of the frame's own stars (degrees; ``inf`` disables the check).
+    match_radius : float or None
+        Identify the unidentified blips (step 2b of the module docstring) within
+        this radius, in the star list's units (px with ``pixels``, else focal-plane
+        units). None or 0: no identification, the blips are excluded.
+    match_ratio : float
+        Ambiguity ratio (>= 1): a match is kept only if the runner-up is more than
+        this many times farther than the nearest prediction. Default 2.
+    mag_limit : float or None
+        Catalog stars with ``mag <= mag_limit`` are candidates (catalog
+        magnitudes, Hipparcos Hp). Default: the faintest identified star plus
+        0.5 mag (6.5 if no identified star has a magnitude).
 
     Returns
     -------
@@ -803,6 +972,7 @@ def calibrate_focal_plane(
     tol = float(attitude_tolerance_deg)
     if not tol > 0:
         raise InputError(f"the attitude tolerance must be > 0 degrees, got {tol!r}")
+    radius = _check_match_options(match_radius, match_ratio, mag_limit, pixels)
     cat = load_catalog(catalog)
     cs = constraint_set(constraints, order, fov_deg=fov_deg, distribution=distribution)
     layout = sensor_layout(order, cs, attitude=attitude)
@@ -812,9 +982,6 @@ def calibrate_focal_plane(
     cat_index, cat_id = _resolve(starlist, cat)
     exclusions: list[str] = []
     notes: list[str] = []
-    for i in np.flatnonzero(cat_index < 0):
-        exclusions.append(f"{_row_where(starlist, int(i))}: unidentified blip: not used "
-                          "(give its catalog identifier in the star column)")
     labels_all: list = []
     seen: dict = {}
     for lab in starlist.frame.tolist():
@@ -834,6 +1001,27 @@ def calibrate_focal_plane(
                 f"{starlist.where(i)}: x, y reach {big:g}, {np.degrees(np.arctan(big)):.1f} deg "
                 "from the boresight in focal-plane units (x = X/f): are they pixels? Give "
                 "--focal-px F and --centre CX,CY")
+    identifications: list[FocalPlaneIdentification] = []
+    mag_used, mag_source = None, ""
+    if radius is not None:
+        unit_scale = pixels.focal_px if pixels is not None else 1.0
+        identifications, mag_used, mag_source = _identify_step(
+            starlist, cat, ep, cat_index, frame_all, labels_all, xy_all, sig_all,
+            attitude_file, radius / unit_scale, unit_scale, match_ratio, mag_limit, notes)
+        matched = [m for m in identifications if m.status == "matched"]
+        if matched:
+            star = np.array(starlist.star, dtype=object)
+            for m in matched:
+                star[m.row] = m.star
+                cat_index[m.row] = cat.lookup(m.star)
+                cat_id[m.row] = m.star
+            starlist = starlist.with_stars(star)
+    why_left = {m.row: m for m in identifications}
+    for i in np.flatnonzero(cat_index < 0):
+        m = why_left.get(int(i))
+        extra = "" if m is None else f"; identification: {_short(m, pixels)}"
+        exclusions.append(f"{_row_where(starlist, int(i))}: unidentified blip: not used "
+                          f"(give its catalog identifier in the star column{extra})")
     sel = np.flatnonzero(cat_index >= 0)
     if sel.size == 0:
         raise InsufficientDataError(f"{starlist.path or 'the star list'}: no identified star")
@@ -1106,7 +1294,9 @@ def calibrate_focal_plane(
         observability_words=tuple(words), exclusions=tuple(exclusions), notes=tuple(notes),
         sigma_source=sigma_source, scale=scale, catalog_name=cat.name, epoch=ep,
         fov_deg=fov_deg, distribution=distribution, estimate=result, layout=layout,
-        starlist=starlist, attitude_file=attitude_file)
+        starlist=starlist, attitude_file=attitude_file,
+        identifications=tuple(identifications), match_radius=radius,
+        match_ratio=float(match_ratio), mag_limit=mag_used, mag_limit_source=mag_source)
 
 
 def _resolve(starlist: StarList, cat: Catalog) -> tuple[np.ndarray, list[str]]:

@@ -61,6 +61,10 @@ def add_arguments(group) -> None:
     group.add_argument("--attitude-tolerance-deg", type=float, metavar="DEG", default=s,
                        help="largest accepted angle between an attitude-file attitude and the "
                             "frame's own stars (QUEST), degrees (default 1)")
+    group.add_argument("--mag-limit", type=float, metavar="MAG", default=s,
+                       help="with --match-radius: catalog stars to this magnitude are candidates "
+                            "for the unidentified blips (default: the faintest identified star "
+                            "+ 0.5)")
 
 
 def calibrate_request(request: CalibrationRequest):
@@ -73,7 +77,6 @@ def calibrate_request(request: CalibrationRequest):
     for flag, bad in (("--config", request.config is not None),
                       ("--replica-paper", request.replica_paper),
                       ("--seam-margin", request.seam_margin_px is not None),
-                      ("--match-radius", request.match_radius_px is not None),
                       ("--free", bool(request.free))):
         if bad:
             hint = (" (every coefficient up to --order is estimated unless the constraint set "
@@ -90,6 +93,9 @@ def calibrate_request(request: CalibrationRequest):
     if att_path is not None:
         attitudes = read_attitude_file(att_path)
     mode = o.get("attitude", "known" if attitudes is not None else "estimated")
+    if "mag_limit" in o and not request.match_radius_px:
+        raise InputError("--mag-limit applies only with --match-radius R (the identification "
+                         "of unidentified blips)")
     if "order" not in o:
         raise InputError("--model focal-plane needs --order N (the distortion order, 1-9)")
     starlist = read_starlist(request.starlist)
@@ -100,7 +106,8 @@ def calibrate_request(request: CalibrationRequest):
         distribution=o.get("star_distribution", "uniform-angle"),
         kalman=bool(o.get("kalman", False)),
         drop_sparse_frames=bool(o.get("drop_sparse_frames", False)),
-        attitude_tolerance_deg=o.get("attitude_tolerance_deg", 1.0))
+        attitude_tolerance_deg=o.get("attitude_tolerance_deg", 1.0),
+        match_radius=request.match_radius_px, mag_limit=o.get("mag_limit"))
 
 
 def write_outputs(cal, out_dir: str | os.PathLike) -> list[Path]:

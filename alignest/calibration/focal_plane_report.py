@@ -18,8 +18,8 @@ from .reporting import (
 )
 from .reporting import format_value as _fmt
 
-__all__ = ["format_report", "format_parameters", "format_frames", "write_residuals_csv",
-           "plot_residuals", "RESIDUAL_COLUMNS"]
+__all__ = ["format_report", "format_parameters", "format_frames", "format_identifications",
+           "write_residuals_csv", "plot_residuals", "RESIDUAL_COLUMNS"]
 
 RESIDUAL_COLUMNS = ("frame", "star", "line", "x", "y", "x_model", "y_model", "dx", "dy",
                     "error", "discarded", "reason")
@@ -104,6 +104,9 @@ def format_report(cal: FocalPlaneCalibration, title: str = "Focal-plane calibrat
     if checks:
         out.append(f"attitude file vs QUEST of each frame's stars: median {np.median(checks):.3g} "
                    f"deg, largest {max(checks):.3g} deg")
+    if cal.match_radius is not None:
+        out.append("")
+        out += format_identifications(cal)
     out.append("")
     out += observability_section("Observability (global parameters at the solution, frames "
                                  "marginalised):", cal.observability_words, cal.observability)
@@ -115,6 +118,41 @@ def format_report(cal: FocalPlaneCalibration, title: str = "Focal-plane calibrat
         out.append("")
         out += [f"Note: {n}" for n in cal.notes]
     return "\n".join(out)
+
+
+def format_identifications(cal: FocalPlaneCalibration, limit: int = 200) -> list[str]:
+    """The report section "Identification of unidentified blips" (lines)."""
+    ids = cal.identifications
+    out = ["Identification of unidentified blips:"]
+    if not ids:
+        out.append("  (no unidentified blips)")
+        return out
+    matched = [m for m in ids if m.status == "matched"]
+    left = [m for m in ids if m.status != "matched"]
+    counts: dict[str, int] = {}
+    for m in left:
+        counts[m.status] = counts.get(m.status, 0) + 1
+    how = ", ".join(f"{n} {s}" for s, n in counts.items())
+    out.append(f"  match radius {cal.match_radius:g} {cal.units} around the a priori "
+               f"prediction, ambiguity ratio {cal.match_ratio:g}, catalog stars to mag "
+               f"{cal.mag_limit:.2f} ({cal.mag_limit_source})")
+    out.append(f"  {len(matched)} of {len(ids)} identified and used in the fit"
+               + (f"; {len(left)} left unidentified ({how})" if left else ""))
+    if matched:
+        out.append(f"  {'line':>6} {'frame':<10} {'catalog id':<14} {'distance':>11} "
+                   f"{'runner-up':>11} {'mag':>5}")
+        for m in matched[:limit]:
+            where = str(m.line) if m.line is not None else f"row {m.row}"
+            out.append(f"  {where:>6} {str(m.frame):<10} {m.star:<14} {m.distance:>11.4g} "
+                       f"{m.runner_up:>11.4g} {m.mag:>5.2f}")
+        if len(matched) > limit:
+            out.append(f"  ... {len(matched) - limit} more in calibration.json")
+    if left:
+        out.append("  left unidentified:")
+        out += [f"    {m.describe(cal.units)}" for m in left[:limit]]
+        if len(left) > limit:
+            out.append(f"    ... {len(left) - limit} more in calibration.json")
+    return out
 
 
 def write_residuals_csv(cal: FocalPlaneCalibration, path: str | os.PathLike) -> Path:

@@ -92,8 +92,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seam-margin", type=float, metavar="PX",
                    help="blips this close to a framelet seam also try the neighbouring "
                         "subframe (default from the settings, 4 px)")
-    p.add_argument("--match-radius", type=float, metavar="PX",
-                   help="match radius for unidentified blips (default from the settings, 8 px)")
+    p.add_argument("--match-radius", type=float, metavar="R",
+                   help="match radius for unidentified blips: junocam px (default from the "
+                        "settings, 8 px); focal-plane in the star list's units, px with "
+                        "--focal-px, else focal-plane units (default off: no identification)")
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="output directory (default runs/STARLIST-NAME/)")
     p.add_argument("--json", action="store_true", help="print calibration.json to stdout")

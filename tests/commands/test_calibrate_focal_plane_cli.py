@@ -180,3 +180,55 @@ def test_junocam_exports(tmp_path, capsys):
     assert (out / "sip.hdr").read_text().rstrip().endswith("END")
     assert "--ik-filter applies only" in _err(
         capsys, ["calibrate", str(JUNOCAM), "--model", "junocam", "--ik-filter", "RED"])
+
+
+def test_match_radius_identifies_blips(simulated, capsys, tmp_path):
+    """--match-radius for --model focal-plane: px with --focal-px; default off."""
+    from alignest.stars.starlist import read_starlist, write_starlist
+
+    d, sl, att = simulated
+    s = read_starlist(sl)
+    rows = np.sort(np.random.default_rng(2).choice(len(s), len(s) // 5, replace=False))
+    star = np.array(s.star, dtype=object)
+    star[rows] = ""
+    blank = write_starlist(tmp_path / "blank.csv", s.with_stars(star))
+    base = ["calibrate", str(blank), "--model", "focal-plane", "--order", "3", "--epoch",
+            "2025-01-01", "--attitude-file", str(att), *PIX]
+    out = tmp_path / "m"
+    assert main(base + ["--match-radius", "15", "--out", str(out), "--json"]) == 0
+    cap = capsys.readouterr()
+    obj = json.loads(cap.out)
+    ident = obj["identifications"]
+    assert ident["match_radius"] == 15.0 and ident["units"] == "px"
+    assert len(ident["blips"]) == rows.size
+    matched = [b for b in ident["blips"] if b["status"] == "matched"]
+    assert len(matched) >= 0.95 * rows.size
+    assert all(b["star"] == s.star[b["row"]] for b in matched)  # none wrong
+    truth = json.loads((d / "st.truth.json").read_text())
+    for name, p in obj["parameters"].items():
+        if p["sigma"]:
+            assert abs(p["value"] - truth["parameters"][name]) < 4 * p["sigma"], name
+    assert obj["n_used"] + obj["n_discarded"] == truth["n_rows"] - (rows.size - len(matched))
+    report = (out / "report.txt").read_text()
+    assert "Identification of unidentified blips:" in report and "match radius 15 px" in report
+    b = matched[0]
+    assert any(line.split()[:4] == [str(b["line"]), str(b["frame"]), *b["star"].split()]
+               for line in report.splitlines())
+    # default: no identification, the blips are excluded as before
+    assert main(base + ["--out", str(tmp_path / "off"), "--json"]) == 0
+    cap = capsys.readouterr()
+    off = json.loads(cap.out)
+    assert "identifications" not in off
+    assert off["n_used"] + off["n_discarded"] == truth["n_rows"] - rows.size
+    assert cap.err.count("unidentified blip: not used") == rows.size
+    # a magnitude limit brighter than most stars leaves them without a candidate
+    assert main(base + ["--match-radius", "15", "--mag-limit", "3", "--out",
+                        str(tmp_path / "m3"), "--json"]) == 0
+    few = json.loads(capsys.readouterr().out)["identifications"]
+    assert few["mag_limit"] == 3.0 and few["counts"].get("none", 0) > rows.size // 2
+    assert "--match-radius must be >= 0 in the star list's units (px" in _err(
+        capsys, base + ["--match-radius", "-2"])
+    assert "--mag-limit applies only with --match-radius" in _err(capsys, base + [
+        "--mag-limit", "5"])
+    assert "--mag-limit is an option of --model focal-plane" in _err(
+        capsys, ["calibrate", str(JUNOCAM), "--model", "junocam", "--mag-limit", "5"])
