@@ -131,7 +131,8 @@ def estimates_only(scenario, workers: int = 0) -> tuple[float, float]:
             done = sum(pool.map(_estimates_only_chunk, jobs))
     else:
         done = sum(map(_estimates_only_chunk, jobs))
-    assert done == scenario.experiments
+    if done != scenario.experiments:
+        raise RuntimeError(f"{done} experiments estimated of {scenario.experiments}")
     return time.perf_counter() - t0, time.process_time() - c0
 
 
@@ -197,7 +198,9 @@ def main(argv=None) -> int:
     print(f"vectorised, 2 worker processes: {n_w2} experiments = {w2_rate:.0f} experiments/s "
           "(target >= 2000)")
 
-    assert np.array_equal(eng.run(streams, predictions=False).estimates, est_vec)
+    if not np.array_equal(eng.run(streams, predictions=False).estimates, est_vec):
+        raise RuntimeError("the estimates without predictions differ from the harness's")
+    _ENGINES[(sc.name, sc.seed)] = eng  # warmed up, as the harness's engine above
     t_eo, cpu_eo = estimates_only(sc)
     eo_rate = n_vec / t_eo
     ratio_eo = eo_rate / naive_rate

@@ -94,7 +94,7 @@ from ..estimation.problem import MeasurementProblem
 from ..estimation.result import EstimationResult
 from ..geometry.focal_plane import focal_to_unit, unit_to_focal
 from ..geometry.monomials import coefficient_names, parse_coefficient_name
-from ..geometry.rotations import rotation_matrix, rotation_vector_from_matrix
+from ..geometry.rotations import nearest_rotation, rotation_matrix, rotation_vector_from_matrix
 from ..geometry.star_field import STAR_DISTRIBUTIONS
 from ..instruments.shuster_lopes import THETA_NAMES, sensor_chain, sensor_layout
 from ..params import Layout
@@ -518,14 +518,18 @@ def _identify_step(starlist: StarList, cat: Catalog, ep: float, cat_index: np.nd
                    ) -> tuple[list[FocalPlaneIdentification], float, str]:
     """Step 2b: a priori attitudes of the frames with unidentified blips, then matching.
 
-    The a priori attitude of a frame is the attitude file's (if a file is given) or
-    QUEST on its identified stars (at least :data:`MIN_STARS_ESTIMATED`, not
-    collinear); frames without one are noted. Returns the records, the magnitude
-    limit used and how it was chosen.
+    The a priori attitude of a frame is QUEST on its identified stars (at least
+    :data:`MIN_STARS_ESTIMATED`, not collinear), which holds the sensor's alignment;
+    else, with an attitude file, the file's attitude turned by the mean rotation
+    from the file to QUEST over the frames that have both; frames without either
+    are noted. Returns the records, the magnitude limit used (None: the catalog has
+    no magnitudes) and how it was chosen.
     """
     unid = np.flatnonzero(cat_index < 0)
     ident = np.flatnonzero(cat_index >= 0)
-    if mag_limit is not None:
+    if not np.any(np.isfinite(cat.mag)):
+        mag, how = None, "the catalog has no magnitudes: every star is a candidate"
+    elif mag_limit is not None:
         mag, how = float(mag_limit), "given (--mag-limit)"
     else:
         mags = cat.mag[cat_index[ident]] if ident.size else np.zeros(0)
@@ -543,19 +547,34 @@ def _identify_step(starlist: StarList, cat: Catalog, ep: float, cat_index: np.nd
     apriori = np.full((k_all, 3, 3), np.nan)
     why: dict[int, str] = {}
     src = str(starlist.path) if starlist.path is not None else "the star list"
-    if attitude_file is not None:
-        index = attitude_file.index()
-        for k in need.tolist():
-            e = index.get(labels_all[k])
-            if e is None:
-                why[k] = f"frame {labels_all[k]!r} is not in the attitude file"
-            else:
-                apriori[k] = attitude_file.matrices[e]
-    else:
+    # QUEST on each frame's identified stars: the best prediction where it exists (it
+    # holds the attitude and the alignment, and the mean distortion of the frame)
+    quest = np.full((k_all, 3, 3), np.nan)
+    ok = np.zeros(k_all, dtype=bool)
+    if ident.size:
         v = cat.unit_vectors(ep, indices=cat_index[ident])
         w, _ = focal_to_unit(xy_all[ident], jacobian=False)
         weights = np.ones(ident.size) if sig_all is None else sig_all[ident] ** -2.0
         quest, ok = frame_quest(v, w, frame_all[ident], k_all, weights)
+    if attitude_file is not None:
+        # frames without a QUEST attitude: the file's, turned by the mean rotation from the
+        # file to QUEST over the frames that have both (the sensor's alignment, which the
+        # file does not hold)
+        index = attitude_file.index()
+        entry = {k: index.get(labels_all[k]) for k in range(k_all)}
+        both = [k for k in range(k_all) if ok[k] and entry[k] is not None]
+        turn = np.eye(3)
+        if both:
+            turn = nearest_rotation(sum(quest[k] @ attitude_file.matrices[entry[k]].T
+                                        for k in both))
+        for k in need.tolist():
+            if ok[k]:
+                apriori[k] = quest[k]
+            elif entry[k] is None:
+                why[k] = f"frame {labels_all[k]!r} is not in the attitude file"
+            else:
+                apriori[k] = turn @ attitude_file.matrices[entry[k]]
+    else:
         counts = np.bincount(frame_all[ident], minlength=k_all)
         for k in need.tolist():
             if ok[k]:
@@ -1003,6 +1022,7 @@ def calibrate_focal_plane(
                 "--focal-px F and --centre CX,CY")
     identifications: list[FocalPlaneIdentification] = []
     mag_used, mag_source = None, ""
+    given_ids = cat_index >= 0  # identified in the star list itself (before matching)
     if radius is not None:
         unit_scale = pixels.focal_px if pixels is not None else 1.0
         identifications, mag_used, mag_source = _identify_step(
@@ -1081,21 +1101,37 @@ def calibrate_focal_plane(
         apriori[in_fit] = mats
         for k, e in zip(np.flatnonzero(in_fit), entries, strict=True):
             sources[k] = f"attitude file, line {attitude_file.lines[e]}"
-        both = in_fit & quest_ok
+        # the check uses the stars the star list identified: blips matched with the
+        # file's attitude (--match-radius) agree with it by construction
+        chk = sel[given_ids[sel]]
+        if chk.size == sel.size:
+            q_chk, q_chk_ok = quest, quest_ok
+        else:
+            q_chk, q_chk_ok = frame_quest(
+                v_all[chk], focal_to_unit(xy_all[chk], jacobian=False)[0], frame_all[chk],
+                k_all, np.ones(chk.size) if sig_all is None else sig_all[chk] ** -2.0)
+            unchecked = np.flatnonzero(in_fit & quest_ok & ~q_chk_ok)
+            if unchecked.size:
+                notes.append(f"{src}: {unchecked.size} frame(s) (e.g. "
+                             f"{labels_all[int(unchecked[0])]!r}) have fewer than "
+                             f"{MIN_STARS_ESTIMATED} stars identified in the star list itself: "
+                             "their attitude-file entries are not checked (their other stars "
+                             "were matched with that attitude)")
+        both = in_fit & q_chk_ok
         if np.any(both):
-            check[both] = _angle_deg(apriori[both], quest[both])
+            check[both] = _angle_deg(apriori[both], q_chk[both])
             bad = np.flatnonzero(both & (check > tol))
             if bad.size:
                 k = int(bad[np.argmax(check[bad])])
                 e = attitude_file.index()[labels_all[k]]
-                n_k = int(np.sum(frame_all[sel] == k))
+                n_k = int(np.sum(frame_all[chk] == k))
                 more = (f" ({bad.size - 1} other frame(s) exceed the tolerance too)"
                         if bad.size > 1 else "")
                 raise InputError(
                     f"{attitude_file.where(e)}: the attitude differs by {check[k]:.3g} deg from "
                     f"the attitude of the frame's own {n_k} stars (QUEST, tolerance "
                     f"{tol:g} deg){more}"
-                    + _attitude_hint(attitude_file, e, quest[k], tol))
+                    + _attitude_hint(attitude_file, e, q_chk[k], tol))
         unused = [lab for lab in attitude_file.labels if lab not in seen]
         if unused:
             notes.append(f"{attitude_file.path}: {len(unused)} frame(s) without stars in the "

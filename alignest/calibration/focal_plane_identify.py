@@ -1,8 +1,9 @@
 """Identification of the unidentified blips of a focal-plane star list (``--match-radius``).
 
 Step 2b of :func:`~alignest.calibration.focal_plane.calibrate_focal_plane`: for each
-frame with unidentified blips and an a priori attitude ``A*_k`` (the attitude
-file's, or QUEST on the frame's identified stars), every catalog star brighter
+frame with unidentified blips and an a priori attitude ``A*_k`` (QUEST on the
+frame's identified stars where it has two, else the attitude file's turned by the
+mean file -> QUEST rotation of the other frames), every catalog star brighter
 than ``mag_limit`` is predicted at ``x = focal(A*_k V)`` (eqs 6, 40; no
 distortion, no alignment correction) if it is in front of the sensor
 (``W3 > 0``) and inside the field (the bounding box of all the star list's
@@ -19,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..geometry.focal_plane import unit_to_focal
 from ..stars.catalog import Catalog
@@ -38,10 +40,6 @@ DEFAULT_MAG_LIMIT = 6.5
 """Magnitude limit when no identified star has a catalog magnitude."""
 MAG_LIMIT_MARGIN = 0.5
 """Default magnitude limit: the faintest identified star plus this (mag)."""
-
-#: predictions evaluated at once (frames x catalog stars), bounding the memory
-_CHUNK = 2_000_000
-
 
 @dataclass(frozen=True)
 class FocalPlaneIdentification:
@@ -151,8 +149,12 @@ def identify_blips(
         Julian year (proper motion).
     radius_fp : float
         Match radius, focal-plane units (> 0).
-    mag_limit : float
-        Catalog stars with ``mag <= mag_limit`` are predicted.
+    mag_limit : float or None
+        Catalog stars with ``mag <= mag_limit`` are predicted; None, or a catalog
+        without any magnitude, predicts every star. Candidates come from a cone
+        about each frame's boresight that holds the field's bounding box (a
+        k-d tree on the catalog directions), so the cost grows with the stars in
+        the field, not with the catalog.
     taken : set of (int, int)
         ``(frame code, catalog row)`` of the stars already identified in a frame.
     unit_scale : float
@@ -175,48 +177,58 @@ def identify_blips(
     fr = frame_code[rows]
     has_att = np.all(np.isfinite(apriori.reshape(len(apriori), -1)), axis=1)
     active = has_att[fr]
-    with np.errstate(invalid="ignore"):
-        bright = np.flatnonzero(np.isfinite(catalog.mag) & (catalog.mag <= mag_limit))
+    mags = np.asarray(catalog.mag, dtype=float)
+    if mag_limit is None or not np.any(np.isfinite(mags)):
+        bright = np.arange(len(mags))  # no magnitude information: every star a candidate
+    else:
+        with np.errstate(invalid="ignore"):
+            bright = np.flatnonzero(np.isfinite(mags) & (mags <= mag_limit))
     lo = np.min(xy_fp, axis=0) - radius_fp
     hi = np.max(xy_fp, axis=0) + radius_fp
-    frames = np.unique(fr[active])
-    pk, pj, pxy = [np.zeros(0, np.intp)], [np.zeros(0, np.intp)], [np.zeros((0, 2))]
-    if bright.size and frames.size:
-        v = catalog.unit_vectors(epoch, indices=bright)  # (m, 3)
-        step = max(1, _CHUNK // bright.size)
-        for s in range(0, frames.size, step):
-            ks = frames[s:s + step]
-            u = np.einsum("kij,mj->kmi", apriori[ks], v)
-            kk, jj = np.nonzero(u[..., 2] > 0.0)
-            xy, _, ok = unit_to_focal(u[kk, jj], on_invalid="mask", jacobian=False)
-            with np.errstate(invalid="ignore"):
-                inside = ok & np.all((xy >= lo) & (xy <= hi), axis=1)
-            pk.append(ks[kk[inside]])
-            pj.append(bright[jj[inside]])
-            pxy.append(xy[inside])
-    pk, pj, pxy = np.concatenate(pk), np.concatenate(pj), np.concatenate(pxy)
-
     n = rows.size
     status = np.where(active, "none", "no-attitude").astype("<U11")
-    nearest = np.full(n, -1, dtype=np.intp)
+    cat_row = np.full(n, -1, dtype=np.intp)   # catalog row of the nearest prediction
     d1 = np.full(n, np.inf)
     d2 = np.full(n, np.inf)
-    if pk.size and np.any(active):
-        res = match_points(xy_fp[rows], pxy, radius_fp, ratio=ratio, skip=~active,
-                           blip_groups=fr.tolist(), prediction_groups=pk.tolist())
-        status = np.where(active, res.status, status).astype("<U11")
-        nearest = np.where(active, res.nearest, -1)
-        d1 = np.where(active, res.distance, np.inf)
-        d2 = np.where(active, res.second_distance, np.inf)
+    frames = np.unique(fr[active])
+    if bright.size and frames.size:
+        v = catalog.unit_vectors(epoch, indices=bright)  # (m, 3)
+        # a star inside the field's bounding box is within this angle of the boresight:
+        # a cone around each frame's boresight (third row of A*_k) preselects them
+        corners = np.array([[lo[0], lo[1]], [lo[0], hi[1]], [hi[0], lo[1]], [hi[0], hi[1]]])
+        tan_max = float(np.max(np.hypot(corners[:, 0], corners[:, 1])))
+        cos_min = 1.0 / np.sqrt(1.0 + tan_max**2)
+        chord = np.sqrt(max(0.0, 2.0 - 2.0 * cos_min)) * (1.0 + 1e-9) + 1e-12
+        tree = cKDTree(v)
+        cones = tree.query_ball_point(apriori[frames, 2, :], r=chord)
+        for k, cand in zip(frames.tolist(), cones, strict=True):
+            t = np.flatnonzero(active & (fr == k))
+            cand = np.asarray(cand, dtype=np.intp)
+            if not cand.size:
+                continue
+            u = v[cand] @ apriori[k].T  # A*_k v, (c, 3)
+            front = u[:, 2] > 0.0
+            xy, _, ok = unit_to_focal(u[front], on_invalid="mask", jacobian=False)
+            with np.errstate(invalid="ignore"):
+                inside = ok & np.all((xy >= lo) & (xy <= hi), axis=1)
+            if not np.any(inside):
+                continue
+            rows_cat = bright[cand[front][inside]]
+            res = match_points(xy_fp[rows[t]], xy[inside], radius_fp, ratio=ratio)
+            status[t] = res.status
+            has = res.nearest >= 0
+            cat_row[t[has]] = rows_cat[res.nearest[has]]
+            d1[t] = np.where(has, res.distance, np.inf)
+            d2[t] = np.where(np.isfinite(res.second_distance), res.second_distance, np.inf)
         # stricter than match_points: a runner-up beyond the radius but within ratio x d1
         # still makes the match ambiguous
         status[(status == "matched") & (d2 <= ratio * d1)] = "ambiguous"
         for t in np.flatnonzero(status == "matched"):
-            if (int(fr[t]), int(pj[nearest[t]])) in taken:
+            if (int(fr[t]), int(cat_row[t])) in taken:
                 status[t] = "taken"
     out = []
     for t, r in enumerate(rows.tolist()):
-        j = int(pj[nearest[t]]) if nearest[t] >= 0 else -1
+        j = int(cat_row[t])
         cid = str(catalog.ids[j]) if j >= 0 else ""
         out.append(FocalPlaneIdentification(
             row=int(r), line=_line(starlist, r), frame=starlist.frame[r],

@@ -134,8 +134,9 @@ def format_identifications(cal: FocalPlaneCalibration, limit: int = 200) -> list
         counts[m.status] = counts.get(m.status, 0) + 1
     how = ", ".join(f"{n} {s}" for s, n in counts.items())
     out.append(f"  match radius {cal.match_radius:g} {cal.units} around the a priori "
-               f"prediction, ambiguity ratio {cal.match_ratio:g}, catalog stars to mag "
-               f"{cal.mag_limit:.2f} ({cal.mag_limit_source})")
+               f"prediction, ambiguity ratio {cal.match_ratio:g}, catalog stars "
+               + (f"to mag {cal.mag_limit:.2f} ({cal.mag_limit_source})"
+                  if cal.mag_limit is not None else f"of any magnitude ({cal.mag_limit_source})"))
     out.append(f"  {len(matched)} of {len(ids)} identified and used in the fit"
                + (f"; {len(left)} left unidentified ({how})" if left else ""))
     if matched:

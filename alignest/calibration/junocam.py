@@ -87,6 +87,7 @@ from ..estimation.attitude import three_star_attitude
 from ..estimation.observability import ObservabilityReport, observability_report
 from ..estimation.problem import MeasurementProblem
 from ..estimation.result import EstimationResult
+from ..geometry.rotations import nearest_rotation
 from ..instruments.junocam import (
     JunoCamModel,
     invert_swath,
@@ -417,25 +418,6 @@ def parameters_json(names: Iterable[str], values: Mapping[str, float],
     ``calibration.json`` (sigma ``None`` where a parameter is fixed or undetermined)."""
     return {n: {"value": float(values[n]), "sigma": sigma[n], "fixed": bool(fixed[n])}
             for n in names}
-
-
-def nearest_rotation(m: np.ndarray) -> np.ndarray:
-    """The proper rotation nearest to ``m`` in the Frobenius norm.
-
-    ``U diag(1, 1, det(U V^T)) V^T`` for ``m = U S V^T``.
-
-    Parameters
-    ----------
-    m : array_like, shape (3, 3)
-
-    Returns
-    -------
-    ndarray, shape (3, 3)
-        Orthonormal with determinant +1.
-    """
-    u, _, vt = np.linalg.svd(np.asarray(m, dtype=float))
-    d = np.sign(np.linalg.det(u @ vt)) or 1.0
-    return u @ np.diag([1.0, 1.0, d]) @ vt
 
 
 def build_layout(initial: Mapping[str, float], *, fix: Mapping[str, float] | None = None,

@@ -38,6 +38,7 @@ __all__ = [
     "rotation_matrix_derivatives",
     "rotation_vector_from_matrix",
     "is_rotation_matrix",
+    "nearest_rotation",
 ]
 
 _E = np.eye(3)
@@ -331,3 +332,24 @@ def is_rotation_matrix(r, *, atol: float = 1e-9) -> bool:
     eye = np.eye(3)
     ortho = np.abs(np.swapaxes(r, -1, -2) @ r - eye).max() <= atol
     return bool(ortho and np.all(np.linalg.det(r) > 0.0))
+
+
+def nearest_rotation(m) -> np.ndarray:
+    """The proper rotation nearest to ``m`` in the Frobenius norm.
+
+    ``U diag(1, 1, det(U V^T)) V^T`` for ``m = U S V^T`` (the orthogonal Procrustes
+    solution; for ``m = sum_k B_k A_k^T`` the mean rotation from the ``A_k`` to the
+    ``B_k``).
+
+    Parameters
+    ----------
+    m : array_like, shape (3, 3)
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Orthonormal with determinant +1.
+    """
+    u, _, vt = np.linalg.svd(np.asarray(m, dtype=float))
+    d = np.sign(np.linalg.det(u @ vt)) or 1.0
+    return u @ np.diag([1.0, 1.0, d]) @ vt

@@ -57,6 +57,7 @@ import numpy as np
 
 from .._validation import as_finite_array
 from ..errors import InputError
+from ..geometry.rotations import nearest_rotation
 from ..instruments.junocam import JunoCamConfig
 from ..instruments.junocam_swaths import fold_radius2, swath_offset, swath_pixels
 
@@ -85,13 +86,6 @@ PAPER_SPIN = -0.077835602103
 PAPER_A3_ROTATION = np.array([[0.2506242196, 0.8307643699, 0.4859616074],
                               [-0.6347046579, -0.2466465099, 0.7355383620],
                               [0.7309839244, -0.4989950509, 0.4720430427]])
-
-
-def nearest_rotation(m) -> np.ndarray:
-    """The proper rotation nearest to ``m`` (Frobenius): ``U diag(1, 1, det U V^T) V^T``."""
-    u, _, vt = np.linalg.svd(np.asarray(m, dtype=float))
-    d = np.sign(np.linalg.det(u @ vt)) or 1.0
-    return u @ np.diag([1.0, 1.0, d]) @ vt
 
 
 def paper_attitude() -> np.ndarray:

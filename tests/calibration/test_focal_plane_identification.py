@@ -91,11 +91,25 @@ def test_matching_recovers_the_identifiers_and_the_truth(tmp_path, sim, hip, att
         assert "Identification of unidentified blips" not in format_report(plain)
 
 
+def _apriori(sl, hip, frame=0):
+    """The a priori attitude identification uses for ``frame`` (which has identified
+    stars): QUEST on them (it holds the alignment, which the attitude file lacks)."""
+    from alignest.calibration.focal_plane import frame_quest
+    from alignest.geometry.focal_plane import focal_to_unit
+
+    rows = np.flatnonzero((np.asarray(sl.frame, dtype=int) == frame)
+                          & np.array([bool(x) for x in sl.star]))
+    v = hip.unit_vectors(EPOCH, indices=[hip.lookup(str(x)) for x in sl.star[rows]])
+    w, _ = focal_to_unit(sl.xy[rows], jacobian=False)
+    q, ok = frame_quest(v, w, np.zeros(rows.size, dtype=int), 1, np.ones(rows.size))
+    assert ok[0]
+    return q[0]
+
+
 def _predictions(sl, att, hip, frame=0, mag=6.3):
     """Frame ``frame``'s catalog stars predicted with the a priori attitude, not in the list."""
-    e = att.index()[frame]
     bright = np.flatnonzero(hip.mag <= mag)
-    u = hip.unit_vectors(EPOCH, indices=bright) @ att.matrices[e].T
+    u = hip.unit_vectors(EPOCH, indices=bright) @ _apriori(sl, hip, frame).T
     xy, _, ok = unit_to_focal(u, on_invalid="mask", jacobian=False)
     listed = set(sl.star[np.asarray(sl.frame, dtype=int) == frame].tolist())
     keep = ok & np.all(np.abs(np.nan_to_num(xy, nan=9.0)) < 0.15, axis=1)
@@ -218,3 +232,74 @@ def test_bad_identification_options(sim, hip):
     with pytest.raises(InputError, match=r"\(px; 0: no identification\), got -3"):
         calibrate_focal_plane(sl, pixels=PixelGeometry(100.0, (0.0, 0.0)), match_radius=-3,
                               **kw)
+
+
+@pytest.fixture(scope="module")
+def misaligned(tmp_path_factory, hip, request):
+    """The round-trip sensor with a 0.6-deg alignment error (inside the attitude-file
+    tolerance of 1 deg): the attitude file alone predicts ~1e-2 off."""
+    from . import test_focal_plane_calibration as base
+
+    saved = base.SCENARIO
+    base.SCENARIO = saved.replace("theta_deg = [0.03, -0.02, 0.06]",
+                                  "theta_deg = [0.3, -0.2, 0.5]")
+    try:
+        return _simulate(tmp_path_factory.mktemp("fp_misaligned"), hip)
+    finally:
+        base.SCENARIO = saved
+
+
+def test_known_attitude_predictions_hold_the_alignment(misaligned, hip):
+    """With known attitude the predictions come from each frame's QUEST (or the file's
+    attitude turned by the mean file -> QUEST rotation), so a misaligned sensor still
+    identifies its blips, none wrongly, and the fit recovers the alignment."""
+    truth, sl, att = misaligned
+    bl, rows = _blank(sl)
+    cals = {}
+    for mode in ("known", "estimated"):
+        cal = calibrate_focal_plane(bl, attitude=mode, attitude_file=att, order=3,
+                                    catalog=hip, epoch=EPOCH, match_radius=RADIUS, reject_k=None)
+        got = {m.row: m for m in cal.identifications}
+        matched = [r for r in rows.tolist() if got[r].status == "matched"]
+        assert len(matched) >= 0.95 * rows.size, mode
+        assert all(got[r].star == sl.star[r] for r in matched), mode
+        cals[mode] = cal
+    z, zf = _z_scores(cals["known"], truth)
+    assert np.max(np.abs(z)) < 4.5           # the 0.6-deg alignment among them
+    z, zf = _z_scores(cals["estimated"], truth)
+    assert np.max(np.abs(np.concatenate([z, zf]))) < 4.5
+
+
+def test_frames_with_one_listed_star_keep_the_file_attitude_turned_by_the_alignment(
+        misaligned, hip):
+    """A frame whose stars are all blank but one has no QUEST: its predictions use the
+    file's attitude turned by the mean rotation of the other frames, which carries the
+    alignment; its file entry is then not checked, and a note says so."""
+    truth, sl, att = misaligned
+    star = np.array(sl.star, dtype=object)
+    fr2 = np.flatnonzero(np.asarray(sl.frame, dtype=int) == 2)
+    star[fr2[1:]] = ""
+    cal = calibrate_focal_plane(sl.with_stars(star), attitude="known", attitude_file=att,
+                                order=3, catalog=hip, epoch=EPOCH, match_radius=RADIUS)
+    got = {m.row: m for m in cal.identifications}
+    assert all(got[r].status == "matched" and got[r].star == sl.star[r] for r in fr2[1:])
+    assert any("not checked" in n and "(e.g. 2)" in n for n in cal.notes)
+    assert cal.frame(2).check_deg is None
+
+
+def test_catalog_without_magnitudes_still_matches(sim, hip):
+    """A catalog with no magnitudes (a CSV catalog with an empty mag column) predicts
+    every star instead of none."""
+    import dataclasses
+
+    truth, sl, att = sim
+    bl, rows = _blank(sl)
+    nomag = dataclasses.replace(hip, mag=np.full(len(hip.mag), np.nan))
+    cal = calibrate_focal_plane(bl, attitude="known", attitude_file=att, order=3,
+                                catalog=nomag, epoch=EPOCH, match_radius=RADIUS)
+    got = {m.row: m for m in cal.identifications}
+    matched = [r for r in rows.tolist() if got[r].status == "matched"]
+    assert len(matched) >= 0.9 * rows.size
+    assert all(got[r].star == sl.star[r] for r in matched)
+    assert cal.mag_limit is None and "no magnitudes" in cal.mag_limit_source
+    assert "catalog stars of any magnitude" in format_report(cal)
