@@ -219,6 +219,27 @@ def _keyword_sigmas(sig, pix: float) -> dict:
     }
 
 
+def _sigma_lines(sig_kw: dict, head: list[str]) -> list[str]:
+    """Comment lines: the heading, then each keyword's 1-sigma that is known."""
+    return (["", *(f"   {h}" for h in head)]
+            + [f"      {kw:<14} +/- {_g(s)}" for kw, s in sig_kw.items() if s is not None])
+
+
+def _data_lines(values: dict, blocks) -> list[str]:
+    """The ``\\begindata`` block: for each ``(filter, DISTORTION_Y or None)`` the five
+    filter-independent keywords, then its ``DISTORTION_Y`` when given."""
+    lines = ["", "\\begindata", ""]
+    for key, y in blocks:
+        naif = NAIF_IDS[key]
+        for kw in ("FOCAL_LENGTH", "PIXEL_SIZE", "DISTORTION_K1", "DISTORTION_K2",
+                   "DISTORTION_X"):
+            lines.append(_assignment(f"INS{naif}_{kw}", values[kw]))
+        if y is not None:
+            lines.append(_assignment(f"INS{naif}_DISTORTION_Y", y))
+        lines.append("")
+    return lines + ["\\begintext", ""]
+
+
 _CAMERA_NOTE = [
     "",
     "   JUNO_JUNOCAM (-61500) gets the filter-independent keywords only; its",
@@ -348,23 +369,12 @@ def junocam_ik_keywords(
         *_conversion_lines(pix, "", "(camera attitude and spin; frame/C-kernel)"),
     ]
     if sig:
-        lines += ["", "   One-sigma uncertainties of the keywords (not kernel-pool variables):"]
-        for kw, s in sig_kw.items():
-            if s is not None:
-                lines.append(f"      {kw:<14} +/- {g(s)}")
+        lines += _sigma_lines(sig_kw, ["One-sigma uncertainties of the keywords "
+                                       "(not kernel-pool variables):"])
     if camera_keywords:
         lines += _CAMERA_NOTE
-    lines += ["", "\\begindata", ""]
-    ids = ([("JUNOCAM", None)] if camera_keywords else []) + list(regions.items())
-    for key, start in ids:
-        naif = NAIF_IDS[key]
-        for kw in ("FOCAL_LENGTH", "PIXEL_SIZE", "DISTORTION_K1", "DISTORTION_K2",
-                   "DISTORTION_X"):
-            lines.append(_assignment(f"INS{naif}_{kw}", values[kw]))
-        if start is not None:
-            lines.append(_assignment(f"INS{naif}_DISTORTION_Y", start + h - p7_eff))
-        lines.append("")
-    lines += ["\\begintext", ""]
+    blocks = [(key, start + h - p7_eff) for key, start in regions.items()]
+    lines += _data_lines(values, ([("JUNOCAM", None)] if camera_keywords else []) + blocks)
     return "\n".join(lines)
 
 
@@ -514,25 +524,13 @@ def junocam_swaths_ik_keywords(
     ]
     sig_kw = _keyword_sigmas(sig, pix)
     if any(s is not None for s in sig_kw.values()):
-        lines += ["", "   One-sigma uncertainties of the keywords (not kernel-pool variables;",
-                  "   the same for every filter):"]
-        for kw, s in sig_kw.items():
-            if s is not None:
-                lines.append(f"      {kw:<14} +/- {g(s)}")
+        lines += _sigma_lines(sig_kw, ["One-sigma uncertainties of the keywords "
+                                       "(not kernel-pool variables;",
+                                       "the same for every filter):"])
     if camera_keywords:
         lines += _CAMERA_NOTE
-    lines += ["", "\\begindata", ""]
-    ids = ([("JUNOCAM", None)] if camera_keywords else []) + list(regions.items())
-    for key, region in ids:
-        naif = NAIF_IDS[key]
-        for kw in ("FOCAL_LENGTH", "PIXEL_SIZE", "DISTORTION_K1", "DISTORTION_K2",
-                   "DISTORTION_X"):
-            lines.append(_assignment(f"INS{naif}_{kw}", values[kw]))
-        if region is not None:
-            L, H, _w, t, _labels = region
-            lines.append(_assignment(f"INS{naif}_DISTORTION_Y", L + H - (v["p7"] - t)))
-        lines.append("")
-    lines += ["\\begintext", ""]
+    blocks = [(key, L + H - (v["p7"] - t)) for key, (L, H, _w, t, _labels) in regions.items()]
+    lines += _data_lines(values, ([("JUNOCAM", None)] if camera_keywords else []) + blocks)
     return "\n".join(lines)
 
 
