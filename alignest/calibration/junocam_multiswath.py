@@ -512,8 +512,10 @@ def calibrate_junocam_swaths(
     problem = multiswath_problem(data, layout)
     n_free = layout.n_free_global + n * layout.n_free_frame
     if problem.n_rows * 2 < n_free:
-        raise InsufficientDataError(f"{problem.n_rows} rows in all for {n_free} free "
-                                    "parameters")
+        lists = ", ".join(str(sl.path) if sl.path is not None else f"swath {k + 1} (in memory)"
+                          for k, sl in enumerate(starlists))
+        raise InsufficientDataError(f"{lists}: {problem.n_rows} rows in all for {n_free} free "
+                                    "parameters of the joint fit")
 
     # 3. joint fit
     solver = _joint_solver(estimator)
