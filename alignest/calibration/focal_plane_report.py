@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import os
 from pathlib import Path
 
@@ -14,7 +13,10 @@ from .reporting import (
     draw_residual_vectors,
     estimator_line,
     observability_section,
+    pyplot,
     residual_vectors,
+    save_figure,
+    write_csv,
 )
 from .reporting import format_value as _fmt
 
@@ -158,15 +160,10 @@ def format_identifications(cal: FocalPlaneCalibration, limit: int = 200) -> list
 
 def write_residuals_csv(cal: FocalPlaneCalibration, path: str | os.PathLike) -> Path:
     """Write ``residuals.csv`` (:data:`RESIDUAL_COLUMNS`)."""
-    p = Path(path)
-    with p.open("w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(RESIDUAL_COLUMNS)
-        for r in cal.residuals:
-            w.writerow([r.frame, r.star, "" if r.line is None else r.line, repr(r.x), repr(r.y),
-                        repr(r.x_model), repr(r.y_model), repr(r.x - r.x_model),
-                        repr(r.y - r.y_model), repr(r.error), int(r.discarded), r.reason])
-    return p
+    return write_csv(path, RESIDUAL_COLUMNS, (
+        [r.frame, r.star, "" if r.line is None else r.line, repr(r.x), repr(r.y),
+         repr(r.x_model), repr(r.y_model), repr(r.x - r.x_model), repr(r.y - r.y_model),
+         repr(r.error), int(r.discarded), r.reason] for r in cal.residuals))
 
 
 def plot_residuals(cal: FocalPlaneCalibration, path: str | os.PathLike,
@@ -181,11 +178,7 @@ def plot_residuals(cal: FocalPlaneCalibration, path: str | os.PathLike,
         Arrow magnification; default so that the RMS error draws as 4 % of the
         field's width.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     x, y, _, _ = residual_vectors(cal.residuals)
     width = max(float(np.ptp(x)) if x.size else 1.0, float(np.ptp(y)) if y.size else 1.0,
                 1e-12)
@@ -207,7 +200,4 @@ def plot_residuals(cal: FocalPlaneCalibration, path: str | os.PathLike,
                  f"({cal.rms_arcsec:.3g} arcsec), {cal.n_used} used", fontsize=9)
     ax.legend(loc="lower right", fontsize=7)
     fig.tight_layout()
-    p = Path(path)
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    return p
+    return save_figure(fig, path, dpi=110)

@@ -393,25 +393,32 @@ class JunoCamCalibration:
 
     def to_json(self) -> dict:
         """The ``calibration.json`` object (exactly the keys of the issue)."""
-        return {
-            "parameters": self.parameters_json(),
-            "R0": self.R0.tolist(),
-            "B1": self.B1.tolist(),
-            "rms_px": float(self.rms_px),
-            "n_used": int(self.n_used),
-            "n_discarded": int(self.n_discarded),
-            "residuals": [
-                {"star": r.star, "x": r.x, "y": r.y, "x_model": r.x_model, "y_model": r.y_model,
-                 "error_px": r.error_px, "discarded": r.discarded, "subframe": r.subframe}
-                for r in self.residuals
-            ],
-            "correlation": self.correlation_json(),
-            "condition_number": (None if self.condition_number is None
-                                 else float(self.condition_number)),
-        }
+        return calibration_json(self)
 
 
 # ------------------------------------------------------------------------------ helpers
+def calibration_json(cal) -> dict:
+    """The keys of ``calibration.json`` that a single-swath and a joint calibration share:
+    ``parameters, R0, B1, rms_px, n_used, n_discarded, residuals, correlation,
+    condition_number`` (docs/junocam_calibration.md)."""
+    return {
+        "parameters": cal.parameters_json(),
+        "R0": cal.R0.tolist(),
+        "B1": cal.B1.tolist(),
+        "rms_px": float(cal.rms_px),
+        "n_used": int(cal.n_used),
+        "n_discarded": int(cal.n_discarded),
+        "residuals": [
+            {"star": r.star, "x": r.x, "y": r.y, "x_model": r.x_model, "y_model": r.y_model,
+             "error_px": r.error_px, "discarded": r.discarded, "subframe": r.subframe}
+            for r in cal.residuals
+        ],
+        "correlation": cal.correlation_json(),
+        "condition_number": (None if cal.condition_number is None
+                             else float(cal.condition_number)),
+    }
+
+
 def parameters_json(names: Iterable[str], values: Mapping[str, float],
                     sigma: Mapping[str, float | None], fixed: Mapping[str, bool]) -> dict:
     """``{NAME: {"value", "sigma", "fixed"}}`` for the ``parameters`` key of

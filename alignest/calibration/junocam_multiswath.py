@@ -74,6 +74,7 @@ from .junocam import (
     ResidualRow,
     build_layout,
     calibrate_junocam,
+    calibration_json,
     parameters_json,
     starlist_source,
 )
@@ -307,24 +308,8 @@ class MultiSwathCalibration:
     def to_json(self) -> dict:
         """``calibration.json``: the single-swath keys (docs/junocam_calibration.md) plus
         ``"swaths"`` (one entry per swath) and ``"estimator"``."""
-        return {
-            "parameters": self.parameters_json(),
-            "R0": self.R0.tolist(),
-            "B1": self.B1.tolist(),
-            "rms_px": float(self.rms_px),
-            "n_used": int(self.n_used),
-            "n_discarded": int(self.n_discarded),
-            "residuals": [
-                {"star": r.star, "x": r.x, "y": r.y, "x_model": r.x_model, "y_model": r.y_model,
-                 "error_px": r.error_px, "discarded": r.discarded, "subframe": r.subframe}
-                for r in self.residuals
-            ],
-            "correlation": self.correlation_json(),
-            "condition_number": (None if self.condition_number is None
-                                 else float(self.condition_number)),
-            "swaths": [s.to_json() for s in self.swaths],
-            "estimator": self.estimator,
-        }
+        return {**calibration_json(self), "swaths": [s.to_json() for s in self.swaths],
+                "estimator": self.estimator}
 
 
 # --------------------------------------------------------------------------- pipeline

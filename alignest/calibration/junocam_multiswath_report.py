@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import os
 from pathlib import Path
 
@@ -17,6 +16,9 @@ from .reporting import (
     junocam_sample_header,
     junocam_sample_line,
     observability_section,
+    pyplot,
+    save_figure,
+    write_csv,
 )
 from .reporting import format_value as _fmt
 
@@ -110,13 +112,9 @@ def format_multiswath(cal: MultiSwathCalibration, title: str | None = None) -> s
 
 def write_multiswath_residuals_csv(cal: MultiSwathCalibration, path: str | os.PathLike) -> Path:
     """Write ``residuals.csv`` (:data:`MULTISWATH_RESIDUAL_COLUMNS`)."""
-    p = Path(path)
-    with p.open("w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(MULTISWATH_RESIDUAL_COLUMNS)
-        for k, r in zip(cal.residual_swath, cal.residuals, strict=True):
-            w.writerow([int(k) + 1, cal.swaths[k].label, *junocam_residual_fields(r)])
-    return p
+    return write_csv(path, MULTISWATH_RESIDUAL_COLUMNS, (
+        [int(k) + 1, cal.swaths[k].label, *junocam_residual_fields(r)]
+        for k, r in zip(cal.residual_swath, cal.residuals, strict=True)))
 
 
 def plot_multiswath_residuals(cal: MultiSwathCalibration, path: str | os.PathLike,
@@ -126,11 +124,7 @@ def plot_multiswath_residuals(cal: MultiSwathCalibration, path: str | os.PathLik
     The arrows share one magnification (default: the joint RMS draws as 60 px);
     discarded rows in red at a tenth of it.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     n = len(cal.swaths)
     if scale is None:
         scale = 60.0 / max(cal.rms_px, 1e-6)
@@ -152,7 +146,4 @@ def plot_multiswath_residuals(cal: MultiSwathCalibration, path: str | os.PathLik
                  f"{cal.rms_px:.3f} px; arrows x{scale:.3g} (discarded x{scale / 10:.3g})",
                  fontsize=9)
     fig.tight_layout()
-    p = Path(path)
-    fig.savefig(p, dpi=100)
-    plt.close(fig)
-    return p
+    return save_figure(fig, path, dpi=100)

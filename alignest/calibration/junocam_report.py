@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -17,6 +16,9 @@ from .reporting import (
     junocam_sample_header,
     junocam_sample_line,
     observability_section,
+    pyplot,
+    save_figure,
+    write_csv,
 )
 from .reporting import format_value as _fmt
 
@@ -141,13 +143,7 @@ def format_calibration(cal: JunoCamCalibration, paper: Mapping[str, float] | Non
 
 def write_residuals_csv(cal: JunoCamCalibration, path: str | os.PathLike) -> Path:
     """Write ``residuals.csv`` (:data:`RESIDUAL_COLUMNS`)."""
-    p = Path(path)
-    with p.open("w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(RESIDUAL_COLUMNS)
-        for r in cal.residuals:
-            w.writerow(junocam_residual_fields(r))
-    return p
+    return write_csv(path, RESIDUAL_COLUMNS, map(junocam_residual_fields, cal.residuals))
 
 
 def plot_residuals(cal: JunoCamCalibration, path: str | os.PathLike,
@@ -161,11 +157,7 @@ def plot_residuals(cal: JunoCamCalibration, path: str | os.PathLike,
     scale : float, optional
         Arrow magnification; default so that the RMS error draws as 60 px.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     c = cal.settings.config
     if scale is None:
         scale = 60.0 / max(cal.rms_px, 1e-6)
@@ -187,7 +179,4 @@ def plot_residuals(cal: JunoCamCalibration, path: str | os.PathLike,
                  f"{cal.n_used} used", fontsize=9)
     ax.legend(loc="lower right", fontsize=7)
     fig.tight_layout()
-    p = Path(path)
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    return p
+    return save_figure(fig, path, dpi=110)

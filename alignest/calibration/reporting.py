@@ -8,7 +8,10 @@ alike is written once here so that the reports stay consistent.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import csv
+import os
+from collections.abc import Iterable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -18,7 +21,7 @@ from ..estimation.result import EstimationResult
 
 __all__ = ["format_value", "estimator_line", "observability_section", "junocam_residual_fields",
            "junocam_sample_header", "junocam_sample_line", "residual_vectors",
-           "draw_residual_vectors"]
+           "draw_residual_vectors", "write_csv", "pyplot", "save_figure"]
 
 
 def format_value(value: float | None, digits: int = 12) -> str:
@@ -103,3 +106,31 @@ def draw_residual_vectors(ax: Any, rows: Sequence[Any], scale: float, width: flo
                   scale=10.0 / scale, color="tab:red", width=width,
                   label=f"discarded ({int(disc.sum())}, arrows 1/10)" if labels else None)
     ax.plot(x, y, ".", color="k", ms=2)
+
+
+def write_csv(path: str | os.PathLike, columns: Sequence[str], rows: Iterable[Sequence]) -> Path:
+    """Write a CSV file (UTF-8, ``\\n`` line ends): the header ``columns``, then ``rows``."""
+    p = Path(path)
+    with p.open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(columns)
+        w.writerows(rows)
+    return p
+
+
+def pyplot():
+    """``matplotlib.pyplot`` on the non-interactive Agg backend (files only)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig: Any, path: str | os.PathLike, dpi: int) -> Path:
+    """Save ``fig`` to ``path`` and close it."""
+    p = Path(path)
+    fig.savefig(p, dpi=dpi)
+    pyplot().close(fig)
+    return p
