@@ -8,6 +8,7 @@ import os
 from pathlib import Path
 
 from ..errors import InputError
+from .reporting import output_directory
 from .request import CalibrationRequest
 
 __all__ = ["add_arguments", "calibrate_request", "write_outputs", "format_report", "warnings",
@@ -114,11 +115,7 @@ def write_outputs(cal, out_dir: str | os.PathLike) -> list[Path]:
     """Write :data:`OUTPUT_FILES` into ``out_dir`` (created if needed)."""
     from .focal_plane_report import plot_residuals, write_residuals_csv
 
-    d = Path(out_dir)
-    try:
-        d.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"cannot create output directory {str(d)!r}: {exc.strerror}") from None
+    d = output_directory(out_dir)
     paths = [d / name for name in OUTPUT_FILES]
     paths[0].write_text(json.dumps(cal.to_json(), indent=2) + "\n", encoding="utf-8")
     write_residuals_csv(cal, paths[1])

@@ -27,6 +27,7 @@ from .junocam import JunoCamCalibration, calibrate_junocam
 from .junocam_multiswath import MultiSwathCalibration, calibrate_junocam_swaths
 from .junocam_report import format_calibration, plot_residuals, write_residuals_csv
 from .junocam_settings import load_settings, settings_beside
+from .reporting import output_directory
 from .request import CalibrationRequest
 
 __all__ = ["calibrate_request", "calibrate_requests", "write_outputs", "format_report",
@@ -111,11 +112,7 @@ def calibrate_requests(requests) -> MultiSwathCalibration:
 def write_outputs(cal: JunoCamCalibration | MultiSwathCalibration,
                   out_dir: str | os.PathLike) -> list[Path]:
     """Write :data:`OUTPUT_FILES` into ``out_dir`` (created if needed)."""
-    d = Path(out_dir)
-    try:
-        d.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"cannot create output directory {str(d)!r}: {exc.strerror}") from None
+    d = output_directory(out_dir)
     paths = [d / name for name in OUTPUT_FILES]
     if isinstance(cal, MultiSwathCalibration):
         from .junocam_multiswath_report import (

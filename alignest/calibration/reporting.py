@@ -16,12 +16,13 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InputError
 from ..estimation.observability import ObservabilityReport
 from ..estimation.result import EstimationResult
 
 __all__ = ["format_value", "estimator_line", "observability_section", "junocam_residual_fields",
            "junocam_sample_header", "junocam_sample_line", "residual_vectors",
-           "draw_residual_vectors", "write_csv", "pyplot", "save_figure"]
+           "draw_residual_vectors", "write_csv", "pyplot", "save_figure", "output_directory"]
 
 
 def format_value(value: float | None, digits: int = 12) -> str:
@@ -134,3 +135,13 @@ def save_figure(fig: Any, path: str | os.PathLike, dpi: int) -> Path:
     fig.savefig(p, dpi=dpi)
     pyplot().close(fig)
     return p
+
+
+def output_directory(out_dir: str | os.PathLike) -> Path:
+    """``out_dir``, created if needed; an error names it when it cannot be."""
+    d = Path(out_dir)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create output directory {str(d)!r}: {exc.strerror}") from None
+    return d

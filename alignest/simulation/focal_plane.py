@@ -298,19 +298,11 @@ def _project(x: np.ndarray, ta: np.ndarray, tb: np.ndarray | None = None) -> np.
 
 
 def _solve(n: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``n^-1 b`` for stacks of small systems; Cramer's rule for 1x1 to 3x3."""
+    """``n^-1 b`` for stacks of small systems: cofactors for 3x3
+    (:func:`._fp_kernels.solve3`), division for 1x1, LAPACK otherwise."""
     m = n.shape[-1]
     if m == 3:
-        a00, a01, a02 = n[..., 0, 0], n[..., 0, 1], n[..., 0, 2]
-        a10, a11, a12 = n[..., 1, 0], n[..., 1, 1], n[..., 1, 2]
-        a20, a21, a22 = n[..., 2, 0], n[..., 2, 1], n[..., 2, 2]
-        c00, c01, c02 = a11 * a22 - a12 * a21, a02 * a21 - a01 * a22, a01 * a12 - a02 * a11
-        c10, c11, c12 = a12 * a20 - a10 * a22, a00 * a22 - a02 * a20, a02 * a10 - a00 * a12
-        c20, c21, c22 = a10 * a21 - a11 * a20, a01 * a20 - a00 * a21, a00 * a11 - a01 * a10
-        det = a00 * c00 + a01 * c10 + a02 * c20
-        inv = np.stack([np.stack([c00, c01, c02], -1), np.stack([c10, c11, c12], -1),
-                        np.stack([c20, c21, c22], -1)], -2) / det[..., None, None]
-        return inv @ b
+        return _k.solve3(n, b)
     if m == 1:
         return b / n
     return np.linalg.solve(n, b)
