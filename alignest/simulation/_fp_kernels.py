@@ -1,44 +1,35 @@
 """Array kernels of the focal-plane methods engine (:mod:`alignest.simulation.focal_plane`).
 
-NumPy only, vectorised over a leading stack of problems (experiments, or
-experiment-frame pairs) with the stars last. Written for speed: few passes over
-the per-star arrays, results written into preallocated rows, and the Gram
-products (the sums over stars) done by one batched matrix product per call.
-They equal the normal equations of the chain model
-(:func:`~alignest.instruments.shuster_lopes.sensor_chain`) to rounding (tested
-through :meth:`FocalPlaneEngine.normal_equations`).
+Vectorised over a leading stack of problems (experiments, or experiment-frame
+pairs) with the stars last. The per-star work (collinearity, monomials,
+distortion derivatives, the Jacobian's rotation rows and the residual) and the
+small symmetric positive definite solves run as compiled loops (numba, one pass
+per problem, no temporaries); the Gram products (the sums over stars) are one
+batched BLAS matrix product per call. Together they equal the normal equations
+of the chain model (:func:`~alignest.instruments.shuster_lopes.sensor_chain`) to
+rounding (tested through :meth:`FocalPlaneEngine.normal_equations`), and the
+kernels themselves are tested against NumPy references in
+``tests/simulation/test_fp_kernels.py``.
 
 Rotation rows are in the coordinates ``delta`` of a small extra rotation applied
 after ``R(theta)``; ``d theta = M^-1 delta`` with the left Jacobian ``M`` (see
 ``_rotation_and_left_jacobian`` in the engine).
+
+The compiled functions are cached on disk (``cache=True``): the first run on a
+machine compiles them (a few seconds), later runs load them.
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
+_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
-def collinearity(xs: np.ndarray, ys: np.ndarray, r: np.ndarray):
-    """``(x_m, y_m)`` of eq 15: points ``xs``, ``ys`` (P, n), rotations ``r`` (P, 3, 3)."""
-    rr = r[..., None]  # (P, 3, 3, 1): broadcast over the stars
-    u2 = rr[:, 2, 0] * xs
-    u2 += rr[:, 2, 1] * ys
-    u2 += rr[:, 2, 2]
-    if not np.all(u2 > 0.0):
-        from ..errors import InputError
-
-        raise InputError("a star maps behind the focal plane (R31 x + R32 y + R33 <= 0, "
-                         "eq 15): the rotation estimate has diverged")
-    inv = np.divide(1.0, u2, out=u2)
-    xm = rr[:, 0, 0] * xs
-    xm += rr[:, 0, 1] * ys
-    xm += rr[:, 0, 2]
-    xm *= inv
-    ym = rr[:, 1, 0] * xs
-    ym += rr[:, 1, 1] * ys
-    ym += rr[:, 1, 2]
-    ym *= inv
-    return xm, ym
+#: ``star_rows`` layouts: rotation rows ``dz_x`` in rows ``rot..rot+2`` and ``dz_y`` in
+#: ``rot+3..rot+5`` (STACKED), or ``dz_x`` in columns ``[:n]`` and ``dz_y`` in ``[n:]``
+#: of rows ``rot..rot+2`` (SPLIT, the residual likewise in one row)
+STACKED, SPLIT = 0, 1
 
 
 def monomials(xm: np.ndarray, ym: np.ndarray, exps, out: np.ndarray | None = None):
@@ -62,48 +53,226 @@ def monomials(xm: np.ndarray, ym: np.ndarray, exps, out: np.ndarray | None = Non
     return out
 
 
-def rotation_rows(xm, ym, fd, out_x, out_y, first=2):
-    """Whitening-free rotation rows of the Jacobian, written into ``out_x``, ``out_y``.
+@numba.njit(**_JIT)
+def _geometry(xs, ys, r, coef, ei, ej, p, work):  # pragma: no cover - compiled
+    """Problem ``p``'s stars, loop by loop over the stars (vectorisable): the rotated
+    points (eq 15), the power tables and the distortion with its derivatives.
 
-    ``out_x[..., k, :] = dz_x/d delta_k`` and ``out_y[..., k, :] = dz_y/d delta_k``:
-    eq 59 at the rotated point, ``dx_m/d delta = (x_m y_m, -1 - x_m^2, y_m)``,
-    ``dy_m/d delta = (1 + y_m^2, -x_m y_m, -x_m)``, times ``dz/dx_m`` (eq 58) from the
-    distortion's derivative rows ``fd[..., first:first + 4, :] = (dF1/dx, dF2/dx, dF1/dy,
-    dF2/dy)``. ``fd`` may be ``None`` (no distortion: ``dz/dx_m = I``).
+    ``work`` (6 + 4 (order + 1), n) receives rows ``0..5`` = ``(F1, F2, dF1/dx_m,
+    dF2/dx_m, dF1/dy_m, dF2/dy_m)`` (eqs 10, 58), then ``x_m^i``, ``y_m^i``,
+    ``i x_m^(i-1)``, ``i y_m^(i-1)`` (``i = 0..order``), so the monomial ``(i, j)``
+    is ``xp[i] * yp[j]``. Returns ``(ok, x_m, y_m)`` with ``ok`` False when a star
+    maps behind the focal plane (``u <= 0``).
     """
-    xy_m = xm * ym
-    ex1 = xm * xm
-    ex1 += 1.0
-    np.negative(ex1, out=ex1)  # -1 - x_m^2
-    ey0 = ym * ym
-    ey0 += 1.0  # 1 + y_m^2
-    ex = (xy_m, ex1, ym)
-    if fd is None:
-        out_x[..., 0, :] = xy_m
-        out_x[..., 1, :] = ex1
-        out_x[..., 2, :] = ym
-        out_y[..., 0, :] = ey0
-        np.negative(xy_m, out=out_y[..., 1, :])
-        np.negative(xm, out=out_y[..., 2, :])
-        return
-    fxx, fyx, fxy, fyy = (fd[..., first + i, :] for i in range(4))
-    # ey = (ey0, -xy_m, -xm): the minus signs are folded into subtractions
-    for k in range(3):
-        ox, oy = out_x[..., k, :], out_y[..., k, :]
-        np.multiply(fxx, ex[k], out=ox)
-        ox += ex[k]
-        np.multiply(fyx, ex[k], out=oy)
-        if k == 0:
-            ox += fxy * ey0
-            tmp = fyy * ey0
-            tmp += ey0
-            oy += tmp
-        else:
-            ey = xy_m if k == 1 else xm  # ey_k = -ey
-            ox -= fxy * ey
-            tmp = fyy * ey
-            tmp += ey
-            oy -= tmp
+    n = xs.shape[1]
+    no = (work.shape[0] - 6) // 4
+    xp, yp = work[6:6 + no], work[6 + no:6 + 2 * no]
+    xd, yd = work[6 + 2 * no:6 + 3 * no], work[6 + 3 * no:]
+    xm, ym = xp[1], yp[1]
+    ok = True
+    r00, r01, r02 = r[p, 0, 0], r[p, 0, 1], r[p, 0, 2]
+    r10, r11, r12 = r[p, 1, 0], r[p, 1, 1], r[p, 1, 2]
+    r20, r21, r22 = r[p, 2, 0], r[p, 2, 1], r[p, 2, 2]
+    for s in range(n):
+        x = xs[p, s]
+        y = ys[p, s]
+        u = r20 * x + r21 * y + r22
+        ok &= u > 0.0
+        inv = 1.0 / u
+        xm[s] = (r00 * x + r01 * y + r02) * inv
+        ym[s] = (r10 * x + r11 * y + r12) * inv
+        xp[0, s] = 1.0
+        yp[0, s] = 1.0
+        xd[0, s] = 0.0
+        yd[0, s] = 0.0
+        xd[1, s] = 1.0
+        yd[1, s] = 1.0
+    for i in range(2, no):
+        for s in range(n):
+            xd[i, s] = i * xp[i - 1, s]
+            yd[i, s] = i * yp[i - 1, s]
+            xp[i, s] = xp[i - 1, s] * xm[s]
+            yp[i, s] = yp[i - 1, s] * ym[s]
+    f = work[:6]
+    f[:, :] = 0.0
+    for k in range(ei.shape[0]):
+        i = ei[k]
+        j = ej[k]
+        a = coef[p, 0, k]
+        b = coef[p, 1, k]
+        for s in range(n):
+            mm = xp[i, s] * yp[j, s]
+            dx = xd[i, s] * yp[j, s]
+            dy = xp[i, s] * yd[j, s]
+            f[0, s] += a * mm
+            f[1, s] += b * mm
+            f[2, s] += a * dx
+            f[3, s] += b * dx
+            f[4, s] += a * dy
+            f[5, s] += b * dy
+    return ok, xm, ym
+
+
+@numba.njit(inline="always", **_JIT)
+def _rotation_row(xm, ym, fxx, fyx, fxy, fyy):  # pragma: no cover - compiled
+    """``dz/d delta`` of one star: eq 59 at the rotated point,
+    ``dx_m/d delta = (x y, -1 - x^2, y)``, ``dy_m/d delta = (1 + y^2, -x y, -x)``, times
+    ``dz/dx_m = I + dF/dx_m`` (eq 58). Returns the x components, then the y ones."""
+    xy = xm * ym
+    ex1 = -1.0 - xm * xm
+    ey0 = 1.0 + ym * ym
+    gx = 1.0 + fxx
+    gy = 1.0 + fyy
+    return (gx * xy + fxy * ey0, gx * ex1 - fxy * xy, gx * ym - fxy * xm,
+            fyx * xy + gy * ey0, fyx * ex1 - gy * xy, fyx * ym - gy * xm)
+
+
+def _work(ei, ej, n):
+    order = int(max(np.max(ei + ej, initial=0), 1))
+    return np.empty((6 + 4 * (order + 1), n))
+
+
+@numba.njit(**_JIT)
+def _star_rows(xs, ys, zx, zy, r, coef, ei, ej, rot, mono, res, layout, w,
+               work):  # pragma: no cover - compiled
+    npb, n = xs.shape
+    nt = ei.shape[0]
+    no = (work.shape[0] - 6) // 4
+    for p in range(npb):
+        ok, xm, ym = _geometry(xs, ys, r, coef, ei, ej, p, work)
+        if not ok:
+            return p + 1
+        if mono >= 0:
+            for k in range(nt):
+                i = ei[k]
+                j = ej[k]
+                for s in range(n):
+                    w[p, mono + k, s] = work[6 + i, s] * work[6 + no + j, s]
+        if rot >= 0:
+            ry, off = (rot, n) if layout == 1 else (rot + 3, 0)
+            for s in range(n):
+                d0, d1, d2, e0, e1, e2 = _rotation_row(xm[s], ym[s], work[2, s], work[3, s],
+                                                       work[4, s], work[5, s])
+                w[p, rot, s] = d0
+                w[p, rot + 1, s] = d1
+                w[p, rot + 2, s] = d2
+                w[p, ry, off + s] = e0
+                w[p, ry + 1, off + s] = e1
+                w[p, ry + 2, off + s] = e2
+        if res >= 0:
+            ry, off = (res, n) if layout == 1 else (res + 1, 0)
+            for s in range(n):
+                w[p, res, s] = zx[p, s] - xm[s] - work[0, s]
+                w[p, ry, off + s] = zy[p, s] - ym[s] - work[1, s]
+    return 0
+
+
+@numba.njit(**_JIT)
+def _theta_normal(xs, ys, zx, zy, r, m, coef, ei, ej, scale, nmat, grad,
+                  work):  # pragma: no cover - compiled
+    npb, n = xs.shape
+    g = np.empty((3, 3))
+    h = np.empty(3)
+    for p in range(npb):
+        ok, xm, ym = _geometry(xs, ys, r, coef, ei, ej, p, work)
+        if not ok:
+            return p + 1
+        g00 = g01 = g02 = g11 = g12 = g22 = h0 = h1 = h2 = 0.0
+        for s in range(n):
+            d0, d1, d2, e0, e1, e2 = _rotation_row(xm[s], ym[s], work[2, s], work[3, s],
+                                                   work[4, s], work[5, s])
+            rx = zx[p, s] - xm[s] - work[0, s]
+            ry = zy[p, s] - ym[s] - work[1, s]
+            g00 += d0 * d0 + e0 * e0
+            g01 += d0 * d1 + e0 * e1
+            g02 += d0 * d2 + e0 * e2
+            g11 += d1 * d1 + e1 * e1
+            g12 += d1 * d2 + e1 * e2
+            g22 += d2 * d2 + e2 * e2
+            h0 += d0 * rx + e0 * ry
+            h1 += d1 * rx + e1 * ry
+            h2 += d2 * rx + e2 * ry
+        g[0, 0], g[0, 1], g[0, 2] = g00, g01, g02
+        g[1, 0], g[1, 1], g[1, 2] = g01, g11, g12
+        g[2, 0], g[2, 1], g[2, 2] = g02, g12, g22
+        h[0], h[1], h[2] = h0, h1, h2
+        # delta -> theta: N = M^T G M, b = M^T h (whitened by ``scale``)
+        for i in range(3):
+            grad[p, i] = scale * (m[p, 0, i] * h[0] + m[p, 1, i] * h[1] + m[p, 2, i] * h[2])
+            for j in range(3):
+                t = 0.0
+                for a in range(3):
+                    t += m[p, a, i] * (g[a, 0] * m[p, 0, j] + g[a, 1] * m[p, 1, j]
+                                       + g[a, 2] * m[p, 2, j])
+                nmat[p, i, j] = scale * t
+    return 0
+
+
+def _behind():
+    from ..errors import InputError
+
+    return InputError("a star maps behind the focal plane (R31 x + R32 y + R33 <= 0, "
+                      "eq 15): the rotation estimate has diverged")
+
+
+def theta_normal(xs: np.ndarray, ys: np.ndarray, zx: np.ndarray, zy: np.ndarray,
+                 r: np.ndarray, m: np.ndarray, coef: np.ndarray, ei: np.ndarray,
+                 ej: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """Whitened normal equations of the rotation alone (distortion held), in theta.
+
+    The rows of :func:`star_rows` (``rot``, ``res``) summed over the stars as they
+    are made: ``N = M^T (sum_stars D^T D) M / sigma^2`` and
+    ``b = M^T sum_stars D^T r / sigma^2`` with ``D = dz/d delta`` (2 x 3 per star)
+    and the left Jacobians ``m`` (P, 3, 3).
+
+    Returns
+    -------
+    n : ndarray, shape (P, 3, 3)
+    b : ndarray, shape (P, 3)
+    """
+    c = np.ascontiguousarray
+    npb = xs.shape[0]
+    nmat, grad = np.empty((npb, 3, 3)), np.empty((npb, 3))
+    if _theta_normal(c(xs), c(ys), c(zx), c(zy), c(r), c(m), c(coef), ei, ej,
+                     1.0 / (sigma * sigma), nmat, grad, _work(ei, ej, xs.shape[-1])):
+        raise _behind()
+    return nmat, grad
+
+
+_NO_MEASUREMENTS = np.empty((0, 0))
+
+
+def star_rows(xs: np.ndarray, ys: np.ndarray, r: np.ndarray, coef: np.ndarray, ei: np.ndarray,
+              ej: np.ndarray, w: np.ndarray, *, rot: int = -1, mono: int = -1, res: int = -1,
+              zx: np.ndarray | None = None, zy: np.ndarray | None = None,
+              layout: int = STACKED) -> np.ndarray:
+    """The per-star rows of the whitening-free Jacobian and residual, written into ``w``.
+
+    For points ``xs``, ``ys`` (P, n) and rotations ``r`` (P, 3, 3): the rotated
+    points (eq 15), their monomials ``x_m^i y_m^j`` (exponents ``ei``, ``ej``,
+    coefficient-name order), the distortion ``F = (F1, F2)`` (eq 10, coefficients
+    ``coef`` (P, 2, n_terms): a-row then b-row) and its derivatives, then
+
+    * ``rot >= 0``: ``dz/d delta_k`` (eq 59 at the rotated point times eq 58,
+      ``dz/dx_m = I + dF/dx_m``), the x components in rows ``rot..rot+2`` and
+      the y components in rows ``rot+3..rot+5`` (``STACKED``), or in columns
+      ``n..2n`` of rows ``rot..rot+2`` (``SPLIT``: ``w`` is (P, rows, 2n));
+    * ``mono >= 0``: the monomials in rows ``mono..mono+n_terms`` (``dz_x/da_ij``
+      and ``dz_y/db_ij``, eq 60);
+    * ``res >= 0``: the residual ``z - x_m - F`` (``zx``, ``zy`` (P, n)), x in row
+      ``res`` and y in row ``res + 1`` (``SPLIT``: in row ``res``, columns ``n..2n``).
+
+    Raises
+    ------
+    InputError
+        A star maps behind the focal plane (``R31 x + R32 y + R33 <= 0``, eq 15).
+    """
+    c = np.ascontiguousarray
+    zx, zy = (_NO_MEASUREMENTS, _NO_MEASUREMENTS) if zx is None else (c(zx), c(zy))
+    if _star_rows(c(xs), c(ys), zx, zy, c(r), c(coef), ei, ej, rot, mono, res, layout, w,
+                  _work(ei, ej, xs.shape[-1])):
+        raise _behind()
+    return w
 
 
 def gram(w: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
@@ -126,3 +295,259 @@ def solve3(n: np.ndarray, b: np.ndarray) -> np.ndarray:
     if b.ndim == n.ndim - 1:
         return (inv @ b[..., None])[..., 0]
     return inv @ b
+
+
+@numba.njit(**_JIT)
+def _cholesky(a, low):  # pragma: no cover - compiled
+    """Lower Cholesky factor of ``a`` (m, m) into ``low``; False if not positive definite."""
+    m = a.shape[0]
+    for j in range(m):
+        s = a[j, j]
+        for q in range(j):
+            s -= low[j, q] * low[j, q]
+        if not s > 0.0:
+            return False
+        d = np.sqrt(s)
+        low[j, j] = d
+        for i in range(j + 1, m):
+            t = a[i, j]
+            for q in range(j):
+                t -= low[i, q] * low[j, q]
+            low[i, j] = t / d
+    return True
+
+
+@numba.njit(**_JIT)
+def _spd_solve(a, b, out):  # pragma: no cover - compiled
+    npb, m, nc = a.shape[0], a.shape[1], b.shape[2]
+    low = np.zeros((m, m))
+    for p in range(npb):
+        if not _cholesky(a[p], low):
+            out[p] = np.nan
+            continue
+        for c in range(nc):
+            for i in range(m):  # L y = b
+                t = b[p, i, c]
+                for q in range(i):
+                    t -= low[i, q] * out[p, q, c]
+                out[p, i, c] = t / low[i, i]
+            for i in range(m - 1, -1, -1):  # L^T x = y
+                t = out[p, i, c]
+                for q in range(i + 1, m):
+                    t -= low[q, i] * out[p, q, c]
+                out[p, i, c] = t / low[i, i]
+
+
+@numba.njit(**_JIT)
+def _spd_inverse(a, out):  # pragma: no cover - compiled
+    npb, m = a.shape[0], a.shape[1]
+    low = np.zeros((m, m))
+    linv = np.zeros((m, m))
+    for p in range(npb):
+        if not _cholesky(a[p], low):
+            out[p] = np.nan
+            continue
+        for j in range(m):  # L^-1, column by column (lower triangular)
+            linv[j, j] = 1.0 / low[j, j]
+            for i in range(j + 1, m):
+                t = 0.0
+                for q in range(j, i):
+                    t -= low[i, q] * linv[q, j]
+                linv[i, j] = t / low[i, i]
+        for i in range(m):  # A^-1 = L^-T L^-1
+            for j in range(i + 1):
+                t = 0.0
+                for q in range(i, m):
+                    t += linv[q, i] * linv[q, j]
+                out[p, i, j] = t
+                out[p, j, i] = t
+
+
+def spd_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a^-1 b`` for a stack of symmetric positive definite ``a`` (..., m, m) and
+    ``b`` (..., m, k), by Cholesky; NaN where ``a`` is not positive definite."""
+    lead, m = a.shape[:-2], a.shape[-1]
+    af = np.ascontiguousarray(a, dtype=float).reshape((-1, m, m))
+    bf = np.ascontiguousarray(np.broadcast_to(b, lead + b.shape[-2:]),
+                              dtype=float).reshape((-1, m, b.shape[-1]))
+    out = np.empty_like(bf)
+    _spd_solve(af, bf, out)
+    return out.reshape(lead + b.shape[-2:])
+
+
+def spd_inverse(a: np.ndarray) -> np.ndarray:
+    """Inverses of a stack of symmetric positive definite matrices (..., m, m), by
+    Cholesky; NaN where a matrix is not positive definite."""
+    m = a.shape[-1]
+    af = np.ascontiguousarray(a, dtype=float).reshape((-1, m, m))
+    out = np.empty_like(af)
+    _spd_inverse(af, out)
+    return out.reshape(a.shape)
+
+
+# -- projections and the covariance propagation ------------------------------------------
+@numba.njit(**_JIT)
+def _project_sparse(x, ptr, idx, wt, dst, dst_t, out):  # pragma: no cover - compiled
+    for p in range(x.shape[0]):
+        for q in range(ptr.shape[0] - 1):
+            t = 0.0
+            for e in range(ptr[q], ptr[q + 1]):
+                t += wt[e] * x[p, idx[e]]
+            out[p, dst[q]] = t
+            out[p, dst_t[q]] = t
+
+
+_PROJECTIONS: dict = {}
+
+
+def _projection_entries(ta: np.ndarray, tb: np.ndarray, symmetric: bool):
+    """For each output element ``(i, j)`` of ``ta^T x tb``: the flat indices ``a n + b``
+    of ``x`` and the weights ``ta[a, i] tb[b, j]`` of its terms (CSR-like), and the
+    flat output positions; with ``symmetric`` (``ta is tb`` and ``x`` symmetric) only
+    ``i <= j``, written to ``(i, j)`` and ``(j, i)``."""
+    key = (ta.shape, tb.shape, ta.tobytes(), tb.tobytes(), symmetric)
+    if key not in _PROJECTIONS:
+        n, na, nb = ta.shape[0], ta.shape[1], tb.shape[1]
+        cols_a = [np.flatnonzero(ta[:, i]) for i in range(na)]
+        cols_b = [np.flatnonzero(tb[:, j]) for j in range(nb)]
+        ptr, idx, wt, dst, dst_t = [0], [np.zeros(0, np.int64)], [np.zeros(0)], [], []
+        for i in range(na):
+            for j in range(i if symmetric else 0, nb):
+                ra, rb = cols_a[i], cols_b[j]
+                idx.append((ra[:, None] * n + rb[None, :]).ravel())
+                wt.append((ta[ra, i][:, None] * tb[rb, j][None, :]).ravel())
+                ptr.append(ptr[-1] + ra.size * rb.size)
+                dst.append(i * nb + j)
+                dst_t.append(j * nb + i if symmetric else i * nb + j)
+        if len(_PROJECTIONS) > 64:
+            _PROJECTIONS.clear()
+        _PROJECTIONS[key] = (np.array(ptr, dtype=np.int64),
+                             np.concatenate(idx).astype(np.int64),
+                             np.concatenate(wt).astype(float),
+                             np.array(dst, dtype=np.int64), np.array(dst_t, dtype=np.int64))
+    return _PROJECTIONS[key]
+
+
+def project(x: np.ndarray, ta: np.ndarray, tb: np.ndarray | None = None) -> np.ndarray:
+    """``ta^T x tb`` for a stack ``x`` (..., n, n) and constant matrices ``ta`` (n, a),
+    ``tb`` (n, b); ``tb`` defaults to ``ta``, and ``x`` is then taken as symmetric
+    (information matrices): half of the result is summed and mirrored.
+
+    Sparse constraint maps (fixed and tied parameters: a few non-zeros per column)
+    are applied by a compiled loop over their non-zero products; dense ones (the
+    ``orthogonal`` set) by two BLAS products.
+    """
+    symmetric = tb is None
+    tb = ta if tb is None else tb
+    lead, n = x.shape[:-2], x.shape[-1]
+    na, nb = ta.shape[1], tb.shape[1]
+    xc = np.ascontiguousarray(x, dtype=float).reshape((-1, n, n))
+    if np.count_nonzero(ta) * np.count_nonzero(tb) <= n * nb * (n + na):
+        out = np.empty((xc.shape[0], na * nb))
+        _project_sparse(xc.reshape((-1, n * n)), *_projection_entries(ta, tb, symmetric), out)
+        return out.reshape(lead + (na, nb))
+    y = (xc.reshape(-1, n) @ tb).reshape((-1, n, nb))
+    y = np.ascontiguousarray(np.swapaxes(y, -1, -2)).reshape(-1, n) @ ta
+    return np.swapaxes(y.reshape((-1, nb, na)), -1, -2).reshape(lead + (na, nb))
+
+
+@numba.njit(**_JIT)
+def _held_update(cov, nu_inv, nur, rest, upd, new):  # pragma: no cover - compiled
+    nr, nu = rest.shape[0], upd.shape[0]
+    g = np.empty((nu, nr))
+    pur = np.empty((nu, nr))
+    for p in range(cov.shape[0]):
+        new[p] = 0.0
+        for i in range(nu):  # G = -N_uu^-1 N_ur
+            for j in range(nr):
+                t = 0.0
+                for q in range(nu):
+                    t -= nu_inv[p, i, q] * nur[p, q, j]
+                g[i, j] = t
+        for i in range(nr):
+            for j in range(nr):
+                new[p, rest[i], rest[j]] = cov[p, rest[i], rest[j]]
+        for i in range(nu):  # P_ur = G P_rr
+            for j in range(nr):
+                t = 0.0
+                for q in range(nr):
+                    t += g[i, q] * cov[p, rest[q], rest[j]]
+                pur[i, j] = t
+                new[p, upd[i], rest[j]] = t
+                new[p, rest[j], upd[i]] = t
+        for i in range(nu):  # P_uu = G P_rr G^T + N_uu^-1
+            for j in range(i + 1):
+                t = nu_inv[p, i, j]
+                for q in range(nr):
+                    t += pur[i, q] * g[j, q]
+                new[p, upd[i], upd[j]] = t
+                new[p, upd[j], upd[i]] = t
+
+
+def held_update(cov: np.ndarray, nu_inv: np.ndarray, nur: np.ndarray, rest: np.ndarray,
+                upd: np.ndarray) -> np.ndarray:
+    """Covariance after an update of the unknowns ``upd`` holding the rest ``rest``.
+
+    ``G = -N_uu^-1 N_ur``; ``P_rr`` is kept, ``P_ur = G P_rr``, ``P_uu = G P_rr G^T +
+    N_uu^-1`` (eqs 62-65 for alternating estimation). ``cov`` (P, s, s), ``nu_inv``
+    (P, u, u), ``nur`` (P, u, r); the indices are into the state.
+    """
+    c = np.ascontiguousarray
+    new = np.empty_like(cov)
+    _held_update(c(cov), c(nu_inv), c(nur), c(rest, dtype=np.int64), c(upd, dtype=np.int64),
+                 new)
+    return new
+
+
+# -- rotations -----------------------------------------------------------------------------
+@numba.njit(**_JIT)
+def _rotations(theta, ser, r, m):  # pragma: no cover - compiled
+    nser = ser.shape[0]
+    k = np.empty((3, 3))
+    kk = np.empty((3, 3))
+    for p in range(theta.shape[0]):
+        t1, t2, t3 = theta[p, 0], theta[p, 1], theta[p, 2]
+        s = t1 * t1 + t2 * t2 + t3 * t3
+        if s < 0.25:  # Taylor series in s, as many terms as rounding needs
+            n = 1
+            q = s
+            fac = 6.0  # (2n + 1)!
+            while n < nser and q / fac > 1e-18:
+                n += 1
+                q *= s
+                fac *= (2 * n) * (2 * n + 1)
+            fa, fb, fc = ser[n - 1, 0], ser[n - 1, 1], ser[n - 1, 2]
+            for i in range(n - 2, -1, -1):
+                fa = fa * s + ser[i, 0]
+                fb = fb * s + ser[i, 1]
+                fc = fc * s + ser[i, 2]
+        else:
+            t = np.sqrt(s)
+            st, ct = np.sin(t), np.cos(t)
+            fa = st / t
+            fb = (1.0 - ct) / s
+            fc = (t - st) / (s * t)
+        # K = [[theta]] (eq 12)
+        k[0, 0], k[0, 1], k[0, 2] = 0.0, t3, -t2
+        k[1, 0], k[1, 1], k[1, 2] = -t3, 0.0, t1
+        k[2, 0], k[2, 1], k[2, 2] = t2, -t1, 0.0
+        for i in range(3):
+            for j in range(3):
+                kk[i, j] = k[i, 0] * k[0, j] + k[i, 1] * k[1, j] + k[i, 2] * k[2, j]
+        for i in range(3):
+            for j in range(3):
+                e = 1.0 if i == j else 0.0
+                r[p, i, j] = e + fa * k[i, j] + fb * kk[i, j]
+                m[p, i, j] = e + fb * k[i, j] + fc * kk[i, j]
+
+
+def rotations(theta: np.ndarray, series: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``R = I + A K + B K^2`` (eq 11) and ``M = I + B K + C K^2`` for rotation vectors
+    ``theta`` (..., 3), ``K = [[theta]]`` (eq 12); ``A``, ``B``, ``C`` from their
+    Taylor coefficients ``series`` (n, 3) in ``s = |theta|^2`` below ``|theta| = 0.5``
+    (each vector with as many terms as rounding needs), else from ``sin``, ``cos``."""
+    lead = theta.shape[:-1]
+    th = np.ascontiguousarray(theta, dtype=float).reshape((-1, 3))
+    r, m = np.empty((th.shape[0], 3, 3)), np.empty((th.shape[0], 3, 3))
+    _rotations(th, np.ascontiguousarray(series), r, m)
+    return r.reshape(lead + (3, 3)), m.reshape(lead + (3, 3))

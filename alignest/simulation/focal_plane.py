@@ -36,8 +36,8 @@ method with known attitude has independent frames, so all its experiment-frame
 pairs are solved as one problem (in cache-sized blocks), every frame from the a
 priori point, where the normal equations are evaluated once for all methods
 (and are the truth's when the a priori point is the truth). The prediction at
-the estimates re-uses each update's own rows (rotated points, monomials), and the
-two propagations run stacked. The estimators:
+the estimates re-uses each update's own rotations (at its last linearisation
+point), and the two propagations run stacked. The estimators:
 
 ``alternating``
     frame ``k`` updates the schedule's group ``(k - 1) mod len`` from frame ``k``
@@ -240,9 +240,6 @@ _C_SER = np.array([(-1.0) ** k / math.factorial(2 * k + 3) for k in range(_NSER)
 
 
 _ABC_SER = np.stack([_A_SER, _B_SER, _C_SER], axis=-1)  # (n_terms, 3)
-# [[theta]] (eq 12) as a gather: K.flat[i] = sign[i] * theta[index[i]]
-_K_INDEX = np.array([0, 2, 1, 2, 0, 0, 1, 0, 0])
-_K_SIGN = np.array([0.0, 1.0, -1.0, -1.0, 0.0, 1.0, 1.0, -1.0, 0.0])
 
 
 def _rotation_and_left_jacobian(theta: np.ndarray):
@@ -256,72 +253,50 @@ def _rotation_and_left_jacobian(theta: np.ndarray):
     rotation vector is the further small rotation ``delta = M d theta`` applied
     after ``R``, so the per-star derivative of the collinearity map is eq 59 at
     the rotated point, times ``M``. ``A``, ``B``, ``C`` come from their Taylor
-    series in ``s = t^2`` (as many terms as rounding needs) below ``t = 0.5``.
-    Tested against :func:`~alignest.geometry.rotations.rotation_matrix_derivatives`.
+    series in ``s = t^2`` (as many terms as rounding needs) below ``t = 0.5``
+    (compiled: :func:`._fp_kernels.rotations`). Tested against
+    :func:`~alignest.geometry.rotations.rotation_matrix_derivatives`.
 
     Returns
     -------
     r, m : ndarray, shape (..., 3, 3)
     """
-    s = np.sum(theta * theta, axis=-1)
-    smax = float(np.max(s, initial=0.0))
-    if smax < 0.25:
-        n = 1
-        while n < _NSER and smax**n / math.factorial(2 * n + 1) > 1e-18:
-            n += 1
-        ser = _ABC_SER[:n]
-        abc = np.full(s.shape + (3,), ser[-1])
-        for c in ser[-2::-1]:
-            abc = abc * s[..., None] + c
-        fa, fb, fc = abc[..., 0], abc[..., 1], abc[..., 2]
-    else:
-        t = np.sqrt(s)
-        small = t < 1e-4
-        ts = np.where(small, 1.0, t)
-        fa = np.where(small, 1.0 - s / 6.0, np.sin(ts) / ts)
-        fb = np.where(small, 0.5 - s / 24.0, (1.0 - np.cos(ts)) / ts**2)
-        fc = np.where(small, 1.0 / 6.0 - s / 120.0, (ts - np.sin(ts)) / ts**3)
-    k = (theta[..., _K_INDEX] * _K_SIGN).reshape(theta.shape[:-1] + (3, 3))
-    kk = k @ k
-    e2 = (Ellipsis, None, None)
-    eye = np.eye(3)
-    return eye + fa[e2] * k + fb[e2] * kk, eye + fb[e2] * k + fc[e2] * kk
+    return _k.rotations(theta, _ABC_SER)
 
 
 def _project(x: np.ndarray, ta: np.ndarray, tb: np.ndarray | None = None) -> np.ndarray:
-    """``ta^T x tb`` for a stack ``x`` (..., n, n) by two 2-D matrix products."""
-    tb = ta if tb is None else tb
-    lead, n = x.shape[:-2], x.shape[-1]
-    y = (np.ascontiguousarray(x).reshape(-1, n) @ tb).reshape(lead + (n, tb.shape[1]))
-    y = np.ascontiguousarray(np.swapaxes(y, -1, -2)).reshape(-1, n) @ ta
-    return np.swapaxes(y.reshape(lead + (tb.shape[1], ta.shape[1])), -1, -2)
+    """``ta^T x tb`` for a stack ``x`` (..., n, n) (:func:`._fp_kernels.project`)."""
+    return _k.project(x, ta, tb)
 
 
 def _solve(n: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``n^-1 b`` for stacks of small systems: cofactors for 3x3
-    (:func:`._fp_kernels.solve3`), division for 1x1, LAPACK otherwise."""
+    """``n^-1 b`` for stacks of small symmetric positive definite systems (normal
+    matrices): cofactors for 3x3 (:func:`._fp_kernels.solve3`), division for 1x1,
+    Cholesky otherwise (:func:`._fp_kernels.spd_solve`; NaN where ``n`` is not
+    positive definite, which the callers report)."""
     m = n.shape[-1]
     if m == 3:
         return _k.solve3(n, b)
     if m == 1:
         return b / n
-    return np.linalg.solve(n, b)
+    return _k.spd_solve(n, b)
 
 
 def _spd_inverse(n: np.ndarray) -> np.ndarray:
     """Inverses of a stack of symmetric positive definite matrices (Cholesky; cofactors
-    for 3x3 and smaller)."""
+    for 3x3 and smaller).
+
+    Raises
+    ------
+    ConvergenceError
+        A matrix is not positive definite (an information matrix has lost rank).
+    """
     m = n.shape[-1]
-    if m <= 3:
-        return _solve(n, np.broadcast_to(np.eye(m), n.shape))
-    low = np.linalg.cholesky(n)
-    # L^-1 row by row (forward substitution on the identity), then N^-1 = L^-T L^-1
-    linv = np.zeros_like(n)
-    for i in range(m):
-        row = -(low[:, i:i + 1, :i] @ linv[:, :i, :])[:, 0]
-        row[:, i] += 1.0
-        linv[:, i, :] = row / low[:, i, i, None]
-    return np.swapaxes(linv, -1, -2) @ linv
+    out = _solve(n, np.broadcast_to(np.eye(m), n.shape)) if m <= 3 else _k.spd_inverse(n)
+    if not np.all(np.isfinite(out)):
+        raise ConvergenceError("an information matrix of the covariance propagation is not "
+                               "positive definite (the parameters lost observability)")
+    return out
 
 
 def _derivative_maps(order: int) -> tuple[np.ndarray, np.ndarray]:
@@ -443,6 +418,8 @@ class FocalPlaneEngine:
         self._n_terms = (len(self.names) - 3) // 2
         self._dmaps = _derivative_maps(self.order)
         self._exps = tuple(exponents(self.order))
+        self._ei = np.array([i for i, _ in self._exps], dtype=np.int64)
+        self._ej = np.array([j for _, j in self._exps], dtype=np.int64)
         truth = dict(scenario.truth.distortion)
         self.truth_full = np.array(
             [math.radians(v) for v in scenario.truth.theta_deg]
@@ -495,7 +472,6 @@ class FocalPlaneEngine:
         """:meth:`normal_equations` on a flat stack: points ``xs``, ``ys`` (P, n),
         measurements ``zx``, ``zy`` (P, n) or ``None``, parameters ``p`` (P, n_full)."""
         r_mat, m_left = _rotation_and_left_jacobian(p[:, :3])  # (P, 3, 3) each
-        xm, ym = _k.collinearity(xs, ys, r_mat)
         nt, npt, n = self._n_terms, p.shape[0], xs.shape[-1]
         want_t, want_d = blocks in ("all", "theta"), blocks in ("all", "distortion")
         c0 = 0 if want_t else 6  # first row of w
@@ -503,22 +479,9 @@ class FocalPlaneEngine:
         extra = 0 if zx is None else 2  # the residuals ride along as two more rows
         # rows [dz_x/d delta (3), dz_y/d delta (3), monomials (nt), r_x, r_y] x stars
         w = np.empty((npt, ncol + extra, n))
-        mono = _k.monomials(xm, ym, self._exps, out=w[:, 6 - c0:6 - c0 + nt] if want_d
-                            else None)
-        coef = p[:, 3:].reshape((npt, 2, nt))  # rows a_.., b_..
-        if want_t:
-            # one product gives the distortion F = (F1, F2) (eq 10) and its x_m-, y_m-
-            # derivatives (eq 58, with the factors i, j): rows [F, dF/dx_m, dF/dy_m]
-            sx, sy = self._dmaps
-            fd = np.concatenate([coef, coef @ sx, coef @ sy], axis=-2) @ mono  # (P, 6, n)
-            _k.rotation_rows(xm, ym, fd, w[:, 0:3], w[:, 3:6])
-        elif extra:
-            fd = coef @ mono
-        if extra:
-            np.subtract(zx, xm, out=w[:, ncol])
-            w[:, ncol] -= fd[:, 0]
-            np.subtract(zy, ym, out=w[:, ncol + 1])
-            w[:, ncol + 1] -= fd[:, 1]
+        _k.star_rows(xs, ys, r_mat, p[:, 3:].reshape((npt, 2, nt)), self._ei, self._ej, w,
+                     rot=0 if want_t else -1, mono=6 - c0 if want_d else -1,
+                     res=ncol if extra else -1, zx=zx, zy=zy)
         gram = _k.gram(w)
         gram *= 1.0 / (self.sigma * self.sigma)  # whitened
         n_full = 3 + 2 * nt
@@ -655,9 +618,7 @@ class FocalPlaneEngine:
                 if full_info is not None:
                     full_info[...] = full_c
                 return it_c, nc_c, info_c.copy()
-            n = xy.shape[-2]
-            geo_buf = (np.empty((n_exp, 3, 3)), np.empty((n_exp, n)), np.empty((n_exp, n)),
-                       np.empty((n_exp, self._n_terms, n)))
+            geo_buf = (np.empty((n_exp, 3, 3)), np.empty((n_exp, 3, 3)))  # R, M
         info = np.zeros((n_exp, ns, ns))
         active = np.arange(n_exp)
         last = np.full(n_exp, np.inf)  # previous step of each experiment
@@ -733,7 +694,7 @@ class FocalPlaneEngine:
             if full_info is not None:
                 keep = done if it_no < self.max_iterations - 1 else np.ones_like(done)
                 if fast == "theta":  # at the last linearisation point (coefficients held)
-                    for buf, a in zip(geo_buf, geo, strict=True):
+                    for buf, a in zip(geo_buf, geo[2:], strict=True):
                         buf[active[keep]] = a[keep]
                 elif fast == "distortion":  # at the result (rotation held)
                     full_info[active[keep]] = self._information_from_geometry(
@@ -748,24 +709,22 @@ class FocalPlaneEngine:
             info[active] = ngg[~done]
         if shared is not None:
             if full_info is not None:
-                full_info[...] = self._information_from_geometry(*geo_buf, p_all[:, 3:])
+                full_info[...] = self._information_from_geometry(pts[0], pts[1], *geo_buf,
+                                                                 p_all[:, 3:])
             if len(self._theta_cache) > 4:
                 self._theta_cache.clear()
             self._theta_cache[shared] = (g[:, sel].copy(), iterations, len(active), info.copy(),
                                          None if full_info is None else full_info.copy())
         return iterations, len(active), info
 
-    def _information_from_geometry(self, m_left, xm, ym, mono, coef):
-        """Whitened full-space information of one frame from its rotated points
-        (P, n), monomials (P, nt, n), left Jacobians (P, 3, 3) and coefficients
-        (P, 2 nt): the rows of :meth:`_equations` without re-evaluating the geometry."""
-        nt, npt, n = self._n_terms, xm.shape[0], xm.shape[-1]
-        cf = coef.reshape((npt, 2, nt))
-        sx, sy = self._dmaps
-        fd = np.concatenate([cf @ sx, cf @ sy], axis=-2) @ mono  # (P, 4, n)
+    def _information_from_geometry(self, xs, ys, r_mat, m_left, coef):
+        """Whitened full-space information of one frame from its a priori points
+        ``xs``, ``ys`` (P, n), rotations and left Jacobians (P, 3, 3) and coefficients
+        (P, 2 nt): the rows of :meth:`_equations` without the residual."""
+        nt, npt, n = self._n_terms, xs.shape[0], xs.shape[-1]
         w = np.empty((npt, 6 + nt, n))
-        _k.rotation_rows(xm, ym, fd, w[:, 0:3], w[:, 3:6], first=0)
-        w[:, 6:] = mono
+        _k.star_rows(xs, ys, r_mat, coef.reshape((npt, 2, nt)), self._ei, self._ej, w,
+                     rot=0, mono=6)
         gram = _k.gram(w)
         gram *= 1.0 / (self.sigma * self.sigma)
         return self._assemble_information(gram, m_left)
@@ -804,50 +763,34 @@ class FocalPlaneEngine:
     def _theta_equations(self, pts, active, th, coef):
         """Normal equations of the rotation alone (distortion held), in theta.
 
-        Rows over the stars' x then y components: the rotation rows of the Jacobian
-        and the residual, so one 4x4 Gram product gives ``N`` and ``J^T r``."""
+        The rotation rows of the Jacobian and the residual, summed over the stars
+        as they are made (:func:`._fp_kernels.theta_normal`). The last item is the
+        geometry ``(xs, ys, R, M)`` for :meth:`_information_from_geometry`."""
         xs, ys, zx, zy = (a[active] for a in pts)
-        nt, npt, n = self._n_terms, len(active), xs.shape[-1]
+        nt, npt = self._n_terms, len(active)
         r_mat, m_left = _rotation_and_left_jacobian(th)
-        xm, ym = _k.collinearity(xs, ys, r_mat)
-        mono = _k.monomials(xm, ym, self._exps)
-        cf = coef.reshape((npt, 2, nt))
-        sx, sy = self._dmaps
-        fd = np.concatenate([cf, cf @ sx, cf @ sy], axis=-2) @ mono  # (P, 6, n)
-        w = np.empty((npt, 4, 2 * n))
-        _k.rotation_rows(xm, ym, fd, w[:, 0:3, :n], w[:, 0:3, n:])
-        np.subtract(zx, xm, out=w[:, 3, :n])
-        w[:, 3, :n] -= fd[:, 0]
-        np.subtract(zy, ym, out=w[:, 3, n:])
-        w[:, 3, n:] -= fd[:, 1]
-        gram = _k.gram(w)
-        gram *= 1.0 / (self.sigma * self.sigma)
-        mt = np.swapaxes(m_left, -1, -2)
-        return (mt @ gram[:, :3, :3] @ m_left, (gram[:, 3:4, :3] @ m_left)[:, 0],
-                (m_left, xm, ym, mono))
+        ngg, bg = _k.theta_normal(xs, ys, zx, zy, r_mat, m_left, coef.reshape((npt, 2, nt)),
+                                  self._ei, self._ej, self.sigma)
+        return ngg, bg, (xs, ys, r_mat, m_left)
 
     def _distortion_equations(self, pts, active, p, tgs):
         """Normal equations of distortion coefficients alone (rotation held) on the
         free parameters ``tgs``: ``N = T_a^T G T_a + T_b^T G T_b`` with ``G`` the Gram
-        matrix of the monomials (the a- and b-blocks share it)."""
+        matrix of the monomials (the a- and b-blocks share it). The last item is the
+        geometry ``(xs, ys, R, M)``."""
         xs, ys, zx, zy = (a[active] for a in pts)
         nt, npt, n = self._n_terms, len(active), xs.shape[-1]
         r_mat, m_left = _rotation_and_left_jacobian(p[:, :3])
-        xm, ym = _k.collinearity(xs, ys, r_mat)
         w = np.empty((npt, nt + 2, n))
-        mono = _k.monomials(xm, ym, self._exps, out=w[:, :nt])
-        fd = p[:, 3:].reshape((npt, 2, nt)) @ mono
-        np.subtract(zx, xm, out=w[:, nt])
-        w[:, nt] -= fd[:, 0]
-        np.subtract(zy, ym, out=w[:, nt + 1])
-        w[:, nt + 1] -= fd[:, 1]
+        _k.star_rows(xs, ys, r_mat, p[:, 3:].reshape((npt, 2, nt)), self._ei, self._ej, w,
+                     mono=0, res=nt, zx=zx, zy=zy)
         gram = _k.gram(w)
         gram *= 1.0 / (self.sigma * self.sigma)
         ta, tb = tgs[3:3 + nt], tgs[3 + nt:]
         gmm = gram[:, :nt, :nt]
         ngg = ta.T @ gmm @ ta + tb.T @ gmm @ tb
         bg = gram[:, nt, :nt] @ ta + gram[:, nt + 1, :nt] @ tb
-        return ngg, bg, (m_left, xm, ym, mono)
+        return ngg, bg, (xs, ys, r_mat, m_left)
 
     def linearised_model(self, xy: np.ndarray, z: np.ndarray, p0: np.ndarray):
         """The paper's linearised model (eq 53) of every frame, about the a priori ``p0``.
@@ -1089,14 +1032,7 @@ class FocalPlaneEngine:
             nu = _project(nk, tu)
             nur = _project(nk, tu, tg[:, rest])
             nu_inv = _spd_inverse(nu)
-            gmat = -(nu_inv @ nur)
-            new = np.zeros_like(cov)
-            prr = cov[:, rest[:, None], rest[None, :]]
-            new[:, rest[:, None], rest[None, :]] = prr
-            pur = gmat @ prr
-            new[:, upd[:, None], rest[None, :]] = pur
-            new[:, rest[:, None], upd[None, :]] = np.swapaxes(pur, -1, -2)
-            new[:, upd[:, None], upd[None, :]] = pur @ np.swapaxes(gmat, -1, -2) + nu_inv
+            new = _k.held_update(cov, nu_inv, nur, rest, upd)
             return new, info
         # batch / kalman: information recursion, frame parameters eliminated
         ngg = _project(nk, tg)
