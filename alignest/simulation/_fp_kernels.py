@@ -32,27 +32,6 @@ _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 STACKED, SPLIT = 0, 1
 
 
-def monomials(xm: np.ndarray, ym: np.ndarray, exps, out: np.ndarray | None = None):
-    """Monomials ``x^i y^j`` in coefficient-name order: (P, n_terms, n)."""
-    order = max((i + j for i, j in exps), default=0)
-    if out is None:
-        out = np.empty(xm.shape[:-1] + (len(exps), xm.shape[-1]))
-    xp, yp = [None, xm], [None, ym]
-    for _ in range(2, order + 1):
-        xp.append(xp[-1] * xm)
-        yp.append(yp[-1] * ym)
-    for k, (i, j) in enumerate(exps):
-        if i and j:
-            np.multiply(xp[i], yp[j], out=out[..., k, :])
-        elif i:
-            out[..., k, :] = xp[i]
-        elif j:
-            out[..., k, :] = yp[j]
-        else:
-            out[..., k, :] = 1.0
-    return out
-
-
 @numba.njit(**_JIT)
 def _geometry(xs, ys, r, coef, ei, ej, p, work):  # pragma: no cover - compiled
     """Problem ``p``'s stars, loop by loop over the stars (vectorisable): the rotated
@@ -167,7 +146,7 @@ def _star_rows(xs, ys, zx, zy, r, coef, ei, ej, rot, mono, res, layout, w,
     return 0
 
 
-@numba.njit(**_JIT)
+@numba.njit(fastmath={"reassoc"}, **_JIT)
 def _theta_normal(xs, ys, zx, zy, r, m, coef, ei, ej, scale, nmat, grad,
                   work):  # pragma: no cover - compiled
     npb, n = xs.shape
@@ -223,7 +202,9 @@ def theta_normal(xs: np.ndarray, ys: np.ndarray, zx: np.ndarray, zy: np.ndarray,
     The rows of :func:`star_rows` (``rot``, ``res``) summed over the stars as they
     are made: ``N = M^T (sum_stars D^T D) M / sigma^2`` and
     ``b = M^T sum_stars D^T r / sigma^2`` with ``D = dz/d delta`` (2 x 3 per star)
-    and the left Jacobians ``m`` (P, 3, 3).
+    and the left Jacobians ``m`` (P, 3, 3). The sums over the stars may be
+    reassociated by the compiler (vectorised): like BLAS's, the result is
+    deterministic for a given machine and build, not bit-equal across CPUs.
 
     Returns
     -------
@@ -280,23 +261,6 @@ def gram(w: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     return np.matmul(w, np.swapaxes(w, -1, -2), out=out)
 
 
-def solve3(n: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``n^-1 b`` for stacks of 3x3 systems (cofactors), ``b`` (P, 3) or (P, 3, m)."""
-    a00, a01, a02 = n[..., 0, 0], n[..., 0, 1], n[..., 0, 2]
-    a10, a11, a12 = n[..., 1, 0], n[..., 1, 1], n[..., 1, 2]
-    a20, a21, a22 = n[..., 2, 0], n[..., 2, 1], n[..., 2, 2]
-    c00, c01, c02 = a11 * a22 - a12 * a21, a02 * a21 - a01 * a22, a01 * a12 - a02 * a11
-    c10, c11, c12 = a12 * a20 - a10 * a22, a00 * a22 - a02 * a20, a02 * a10 - a00 * a12
-    c20, c21, c22 = a10 * a21 - a11 * a20, a01 * a20 - a00 * a21, a00 * a11 - a01 * a10
-    det = a00 * c00 + a01 * c10 + a02 * c20
-    inv = np.stack([c00, c01, c02, c10, c11, c12, c20, c21, c22], -1)
-    inv /= det[..., None]
-    inv = inv.reshape(n.shape)
-    if b.ndim == n.ndim - 1:
-        return (inv @ b[..., None])[..., 0]
-    return inv @ b
-
-
 @numba.njit(**_JIT)
 def _cholesky(a, low):  # pragma: no cover - compiled
     """Lower Cholesky factor of ``a`` (m, m) into ``low``; False if not positive definite."""
@@ -339,28 +303,36 @@ def _spd_solve(a, b, out):  # pragma: no cover - compiled
 
 
 @numba.njit(**_JIT)
+def _inverse_one(a, low, linv, out):  # pragma: no cover - compiled
+    """``out = a^-1`` for one SPD matrix by Cholesky; False if not positive definite."""
+    m = a.shape[0]
+    if not _cholesky(a, low):
+        return False
+    for j in range(m):  # L^-1, column by column (lower triangular)
+        linv[j, j] = 1.0 / low[j, j]
+        for i in range(j + 1, m):
+            t = 0.0
+            for q in range(j, i):
+                t -= low[i, q] * linv[q, j]
+            linv[i, j] = t / low[i, i]
+    for i in range(m):  # A^-1 = L^-T L^-1
+        for j in range(i + 1):
+            t = 0.0
+            for q in range(i, m):
+                t += linv[q, i] * linv[q, j]
+            out[i, j] = t
+            out[j, i] = t
+    return True
+
+
+@numba.njit(**_JIT)
 def _spd_inverse(a, out):  # pragma: no cover - compiled
-    npb, m = a.shape[0], a.shape[1]
+    m = a.shape[1]
     low = np.zeros((m, m))
     linv = np.zeros((m, m))
-    for p in range(npb):
-        if not _cholesky(a[p], low):
+    for p in range(a.shape[0]):
+        if not _inverse_one(a[p], low, linv, out[p]):
             out[p] = np.nan
-            continue
-        for j in range(m):  # L^-1, column by column (lower triangular)
-            linv[j, j] = 1.0 / low[j, j]
-            for i in range(j + 1, m):
-                t = 0.0
-                for q in range(j, i):
-                    t -= low[i, q] * linv[q, j]
-                linv[i, j] = t / low[i, i]
-        for i in range(m):  # A^-1 = L^-T L^-1
-            for j in range(i + 1):
-                t = 0.0
-                for q in range(i, m):
-                    t += linv[q, i] * linv[q, j]
-                out[p, i, j] = t
-                out[p, j, i] = t
 
 
 def spd_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -551,3 +523,100 @@ def rotations(theta: np.ndarray, series: np.ndarray) -> tuple[np.ndarray, np.nda
     r, m = np.empty((th.shape[0], 3, 3)), np.empty((th.shape[0], 3, 3))
     _rotations(th, np.ascontiguousarray(series), r, m)
     return r.reshape(lead + (3, 3)), m.reshape(lead + (3, 3))
+
+
+# -- normal equations from the Gram matrix of the rows ---------------------------------
+@numba.njit(**_JIT)
+def _assemble(gram, m, nt, want_t, mo, res, scale, info, grad):  # pragma: no cover - compiled
+    t3 = np.empty((3, 3))
+    for p in range(gram.shape[0]):
+        info[p] = 0.0
+        if want_t:
+            for i in range(3):  # G_xx + G_yy of the rotation rows
+                for j in range(3):
+                    t3[i, j] = gram[p, i, j] + gram[p, 3 + i, 3 + j]
+            for i in range(3):  # M^T (G_xx + G_yy) M
+                for j in range(i, 3):
+                    t = 0.0
+                    for a in range(3):
+                        t += m[p, a, i] * (t3[a, 0] * m[p, 0, j] + t3[a, 1] * m[p, 1, j]
+                                           + t3[a, 2] * m[p, 2, j])
+                    info[p, i, j] = scale * t
+                    info[p, j, i] = scale * t
+            if mo >= 0:
+                for i in range(3):  # M^T G_x,mono and M^T G_y,mono
+                    for c in range(nt):
+                        ta = m[p, 0, i] * gram[p, 0, mo + c] + m[p, 1, i] * gram[p, 1, mo + c] \
+                            + m[p, 2, i] * gram[p, 2, mo + c]
+                        tb = m[p, 0, i] * gram[p, 3, mo + c] + m[p, 1, i] * gram[p, 4, mo + c] \
+                            + m[p, 2, i] * gram[p, 5, mo + c]
+                        info[p, i, 3 + c] = scale * ta
+                        info[p, 3 + c, i] = scale * ta
+                        info[p, i, 3 + nt + c] = scale * tb
+                        info[p, 3 + nt + c, i] = scale * tb
+            if res >= 0:
+                for i in range(3):
+                    t = 0.0
+                    for a in range(3):
+                        t += m[p, a, i] * (gram[p, a, res] + gram[p, 3 + a, res + 1])
+                    grad[p, i] = scale * t
+        if mo >= 0:
+            for c in range(nt):
+                for d in range(nt):
+                    v = scale * gram[p, mo + c, mo + d]
+                    info[p, 3 + c, 3 + d] = v
+                    info[p, 3 + nt + c, 3 + nt + d] = v
+                if res >= 0:
+                    grad[p, 3 + c] = scale * gram[p, mo + c, res]
+                    grad[p, 3 + nt + c] = scale * gram[p, mo + c, res + 1]
+
+
+def assemble(gram: np.ndarray, m: np.ndarray, nt: int, *, theta: bool, mono: int, res: int,
+             sigma: float) -> tuple[np.ndarray, np.ndarray | None]:
+    """Whitened normal equations in the full parameters ``(theta, a_ij, b_ij)`` from the
+    Gram matrix ``gram`` (P, rows, rows) of :func:`star_rows`' ``STACKED`` rows.
+
+    ``theta``: rows 0..5 are the rotation rows (in ``delta``; ``m`` (P, 3, 3) maps
+    them to theta); ``mono >= 0``: the first monomial row; ``res >= 0``: the
+    residual rows ``res``, ``res + 1``. Blocks not asked for are zero.
+
+    Returns
+    -------
+    info : ndarray, shape (P, 3 + 2 nt, 3 + 2 nt)
+    grad : ndarray, shape (P, 3 + 2 nt) or None (``res < 0``)
+    """
+    npb, n_full = gram.shape[0], 3 + 2 * nt
+    info = np.empty((npb, n_full, n_full))
+    grad = np.zeros((npb, n_full))
+    _assemble(np.ascontiguousarray(gram), np.ascontiguousarray(m), nt, theta, mono, res,
+              1.0 / (sigma * sigma), info, grad)
+    return info, (grad if res >= 0 else None)
+
+
+_WARM = False
+
+
+def warm_up() -> None:
+    """Load (or, on a machine's first run, compile) every kernel once in this process.
+
+    The engine calls it when it is built, so a process pool forked afterwards
+    (``alignest run --workers N``) inherits the compiled code instead of loading it
+    in every worker."""
+    global _WARM
+    if _WARM:
+        return
+    xs = np.zeros((1, 2))
+    ei, ej = np.array([0, 1, 0], dtype=np.int64), np.array([0, 0, 1], dtype=np.int64)
+    r, m = rotations(np.zeros((1, 3)), np.ones((1, 3)))
+    coef = np.zeros((1, 2, 3))
+    star_rows(xs, xs, r, coef, ei, ej, np.empty((1, 11, 2)), rot=0, mono=6, res=9, zx=xs, zy=xs)
+    star_rows(xs, xs, r, coef, ei, ej, np.empty((1, 9, 2)), rot=0, mono=6)
+    theta_normal(xs, xs, xs, xs, r, m, coef, ei, ej, 1.0)
+    eye = np.eye(3)[None]
+    spd_solve(eye, np.ones((1, 3, 1)))
+    spd_inverse(eye)
+    project(eye, np.eye(3)[:, :2])
+    project(eye, np.eye(3)[:, :2], np.eye(3)[:, 2:])
+    held_update(eye, eye[:, :1, :1], np.ones((1, 1, 2)), np.array([1, 2]), np.array([0]))
+    assemble(np.eye(11)[None], m, 3, theta=True, mono=6, res=9, sigma=1.0)
+    _WARM = True

@@ -271,28 +271,24 @@ def _project(x: np.ndarray, ta: np.ndarray, tb: np.ndarray | None = None) -> np.
 
 def _solve(n: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``n^-1 b`` for stacks of small symmetric positive definite systems (normal
-    matrices): cofactors for 3x3 (:func:`._fp_kernels.solve3`), division for 1x1,
-    Cholesky otherwise (:func:`._fp_kernels.spd_solve`; NaN where ``n`` is not
-    positive definite, which the callers report)."""
-    m = n.shape[-1]
-    if m == 3:
-        return _k.solve3(n, b)
-    if m == 1:
+    matrices) ``n`` (..., m, m), ``b`` (..., m, k): division for 1x1, Cholesky otherwise
+    (:func:`._fp_kernels.spd_solve`; NaN where ``n`` is not positive definite, which
+    the callers report)."""
+    if n.shape[-1] == 1:
         return b / n
     return _k.spd_solve(n, b)
 
 
 def _spd_inverse(n: np.ndarray) -> np.ndarray:
-    """Inverses of a stack of symmetric positive definite matrices (Cholesky; cofactors
-    for 3x3 and smaller).
+    """Inverses of a stack of symmetric positive definite matrices (Cholesky,
+    :func:`._fp_kernels.spd_inverse`).
 
     Raises
     ------
     ConvergenceError
         A matrix is not positive definite (an information matrix has lost rank).
     """
-    m = n.shape[-1]
-    out = _solve(n, np.broadcast_to(np.eye(m), n.shape)) if m <= 3 else _k.spd_inverse(n)
+    out = _k.spd_inverse(n)
     if not np.all(np.isfinite(out)):
         raise ConvergenceError("an information matrix of the covariance propagation is not "
                                "positive definite (the parameters lost observability)")
@@ -310,11 +306,6 @@ def _derivative_maps(order: int) -> tuple[np.ndarray, np.ndarray]:
         if j:
             sy[k, ex.index((i, j - 1))] = j
     return sx, sy
-
-
-def _monomial_stack(x: np.ndarray, y: np.ndarray, order: int) -> np.ndarray:
-    """Monomials ``x^i y^j`` (coefficient-name order) stacked: (..., n_terms, n)."""
-    return _k.monomials(x, y, exponents(order))
 
 
 class FocalPlaneKind(ScenarioKind):
@@ -425,6 +416,7 @@ class FocalPlaneEngine:
             [math.radians(v) for v in scenario.truth.theta_deg]
             + [truth.get(n, 0.0) for n in coefficient_names(self.order)])
         self._check_observable()
+        _k.warm_up()  # before any process pool forks (workers inherit the compiled kernels)
 
     # -- model -----------------------------------------------------------------------
     def normal_equations(self, xy: np.ndarray, z: np.ndarray | None, p: np.ndarray,
@@ -474,65 +466,31 @@ class FocalPlaneEngine:
         r_mat, m_left = _rotation_and_left_jacobian(p[:, :3])  # (P, 3, 3) each
         nt, npt, n = self._n_terms, p.shape[0], xs.shape[-1]
         want_t, want_d = blocks in ("all", "theta"), blocks in ("all", "distortion")
-        c0 = 0 if want_t else 6  # first row of w
+        # rows [dz_x/d delta (3), dz_y/d delta (3), monomials (nt), r_x, r_y] x stars,
+        # the blocks not asked for left out
+        mono = (6 if want_t else 0) if want_d else -1
         ncol = (6 if want_t else 0) + (nt if want_d else 0)
-        extra = 0 if zx is None else 2  # the residuals ride along as two more rows
-        # rows [dz_x/d delta (3), dz_y/d delta (3), monomials (nt), r_x, r_y] x stars
-        w = np.empty((npt, ncol + extra, n))
+        res = -1 if zx is None else ncol  # the residuals ride along as two more rows
+        w = np.empty((npt, ncol + (0 if zx is None else 2), n))
         _k.star_rows(xs, ys, r_mat, p[:, 3:].reshape((npt, 2, nt)), self._ei, self._ej, w,
-                     rot=0 if want_t else -1, mono=6 - c0 if want_d else -1,
-                     res=ncol if extra else -1, zx=zx, zy=zy)
-        gram = _k.gram(w)
-        gram *= 1.0 / (self.sigma * self.sigma)  # whitened
-        n_full = 3 + 2 * nt
-        info = np.zeros((npt, n_full, n_full))
-        th, mo = slice(0, 3), slice(6 - c0, 6 - c0 + nt)
-        sa, sb = slice(3, 3 + nt), slice(3 + nt, n_full)
-        mt = np.swapaxes(m_left, -1, -2)
-        if want_t:
-            info[:, th, th] = mt @ (gram[:, 0:3, 0:3] + gram[:, 3:6, 3:6]) @ m_left
-        if want_t and want_d:
-            info[:, th, sa] = mt @ gram[:, 0:3, mo]
-            info[:, th, sb] = mt @ gram[:, 3:6, mo]
-            info[:, sa, th] = np.swapaxes(info[:, th, sa], -1, -2)
-            info[:, sb, th] = np.swapaxes(info[:, th, sb], -1, -2)
-        if want_d:
-            info[:, sa, sa] = gram[:, mo, mo]
-            info[:, sb, sb] = gram[:, mo, mo]
-        if zx is None:
-            return info, None
-        q = gram[:, :ncol, ncol:]  # (P, ncol, 2): J-rows times (r_x, r_y)
-        grad = np.zeros((npt, n_full))
-        if want_t:
-            grad[:, th] = ((q[:, 0:3, 0] + q[:, 3:6, 1])[:, None, :] @ m_left)[:, 0, :]
-        if want_d:
-            grad[:, sa] = q[:, mo, 0]
-            grad[:, sb] = q[:, mo, 1]
-        return info, grad
-
-    @staticmethod
-    def _collinearity(xy: np.ndarray, r_mat: np.ndarray):
-        """``(x_m, y_m)`` of eq 15 for points (A, F, n, 2) and rotations (A, F, 3, 3)."""
-        x, y = xy[..., 0], xy[..., 1]
-        rr = r_mat[..., None, :, :]
-        u2 = rr[..., 2, 0] * x + rr[..., 2, 1] * y + rr[..., 2, 2]
-        if np.any(u2 <= 0.0):
-            raise InputError("a star maps behind the focal plane (R31 x + R32 y + R33 <= 0, "
-                             "eq 15): the rotation estimate has diverged")
-        inv = 1.0 / u2
-        xm = (rr[..., 0, 0] * x + rr[..., 0, 1] * y + rr[..., 0, 2]) * inv
-        ym = (rr[..., 1, 0] * x + rr[..., 1, 1] * y + rr[..., 1, 2]) * inv
-        return xm, ym
+                     rot=0 if want_t else -1, mono=mono, res=res, zx=zx, zy=zy)
+        return _k.assemble(_k.gram(w), m_left, nt, theta=want_t, mono=mono, res=res,
+                           sigma=self.sigma)
 
     def forward(self, xy: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The model ``z = D(R(x; theta); Lambda)`` (eqs 15, 10, 29) for points (A, F, n, 2)
-        and parameters (A, F, n_full): same as the chain's output (tested)."""
-        r_mat, _ = _rotation_and_left_jacobian(p[..., :3])
-        xm, ym = self._collinearity(xy, r_mat)
-        nt = self._n_terms
-        coef = p[..., 3:].reshape(p.shape[:-1] + (2, nt))
-        f = coef @ _monomial_stack(xm, ym, self.order)  # (A, F, 2, n)
-        return np.stack([xm + f[..., 0, :], ym + f[..., 1, :]], axis=-1)
+        and parameters (A, F, n_full): same as the chain's output (tested). Computed
+        as minus the residual of zero measurements (:func:`._fp_kernels.star_rows`),
+        which is ``x_m + F`` exactly."""
+        lead, n, nt = p.shape[:-1], xy.shape[-2], self._n_terms
+        pf = np.broadcast_to(p, lead + p.shape[-1:]).reshape((-1, p.shape[-1]))
+        xyf = np.broadcast_to(xy, lead + xy.shape[-2:]).reshape((-1, n, 2))
+        r_mat, _ = _rotation_and_left_jacobian(pf[:, :3])
+        zero = np.zeros((len(pf), n))
+        w = np.empty((len(pf), 2, n))
+        _k.star_rows(xyf[..., 0], xyf[..., 1], r_mat, pf[:, 3:].reshape((-1, 2, nt)), self._ei,
+                     self._ej, w, res=0, zx=zero, zy=zero)
+        return -np.swapaxes(w, -1, -2).reshape(lead + (n, 2))
 
     def simulate(self, streams: Sequence[np.random.SeedSequence]):
         """Star points and measurements of each experiment, from its own stream.
@@ -725,29 +683,8 @@ class FocalPlaneEngine:
         w = np.empty((npt, 6 + nt, n))
         _k.star_rows(xs, ys, r_mat, coef.reshape((npt, 2, nt)), self._ei, self._ej, w,
                      rot=0, mono=6)
-        gram = _k.gram(w)
-        gram *= 1.0 / (self.sigma * self.sigma)
-        return self._assemble_information(gram, m_left)
-
-    def _assemble_information(self, gram, m_left):
-        """Full-space information from the Gram matrix of rows [dz_x/d delta (3),
-        dz_y/d delta (3), monomials (nt)] and the left Jacobians (delta -> theta)."""
-        nt = self._n_terms
-        n_full = 3 + 2 * nt
-        info = np.empty(gram.shape[:1] + (n_full, n_full))
-        th, mo = slice(0, 3), slice(6, 6 + nt)
-        sa, sb = slice(3, 3 + nt), slice(3 + nt, n_full)
-        mt = np.swapaxes(m_left, -1, -2)
-        info[:, th, th] = mt @ (gram[:, 0:3, 0:3] + gram[:, 3:6, 3:6]) @ m_left
-        info[:, th, sa] = mt @ gram[:, 0:3, mo]
-        info[:, th, sb] = mt @ gram[:, 3:6, mo]
-        info[:, sa, th] = np.swapaxes(info[:, th, sa], -1, -2)
-        info[:, sb, th] = np.swapaxes(info[:, th, sb], -1, -2)
-        info[:, sa, sa] = gram[:, mo, mo]
-        info[:, sb, sb] = gram[:, mo, mo]
-        info[:, sa, sb] = 0.0
-        info[:, sb, sa] = 0.0
-        return info
+        return _k.assemble(_k.gram(w), m_left, nt, theta=True, mono=6, res=-1,
+                           sigma=self.sigma)[0]
 
     def _frame_arrays(self, xy, z, k):
         """Contiguous ``(x, y, z_x, z_y)`` of frame ``k``, each (E, n) (cached per array)."""
@@ -1029,10 +966,8 @@ class FocalPlaneEngine:
         if plan.estimator in ("alternating", "simultaneous"):
             sel, rest, upd = plan.split(k)
             tu = np.concatenate([tg[:, sel], tf], axis=1)
-            nu = _project(nk, tu)
-            nur = _project(nk, tu, tg[:, rest])
-            nu_inv = _spd_inverse(nu)
-            new = _k.held_update(cov, nu_inv, nur, rest, upd)
+            nu_inv = _spd_inverse(_project(nk, tu))
+            new = _k.held_update(cov, nu_inv, _project(nk, tu, tg[:, rest]), rest, upd)
             return new, info
         # batch / kalman: information recursion, frame parameters eliminated
         ngg = _project(nk, tg)
