@@ -1,15 +1,24 @@
 """Array kernels of the focal-plane methods engine (:mod:`alignest.simulation.focal_plane`).
 
-Vectorised over a leading stack of problems (experiments, or experiment-frame
-pairs) with the stars last. The per-star work (collinearity, monomials,
-distortion derivatives, the Jacobian's rotation rows and the residual) and the
-small symmetric positive definite solves run as compiled loops (numba, one pass
-per problem, no temporaries); the Gram products (the sums over stars) are one
-batched BLAS matrix product per call. Together they equal the normal equations
-of the chain model (:func:`~alignest.instruments.shuster_lopes.sensor_chain`) to
-rounding (tested through :meth:`FocalPlaneEngine.normal_equations`), and the
-kernels themselves are tested against NumPy references in
-``tests/simulation/test_fp_kernels.py``.
+Compiled loops (numba) over a leading stack of problems (experiments, or
+experiment-frame pairs) with the stars last, one pass per problem and no
+temporaries:
+
+* :func:`normal_equations` and :func:`theta_normal`: the per-star work
+  (collinearity eq 15, monomials, distortion eq 10 and its derivatives eq 58,
+  rotation rows eq 59, residual) and only the sums over the stars that the
+  normal equations need; :func:`star_rows` writes the rows themselves (the
+  model, the tests);
+* :func:`spd_solve`, :func:`spd_inverse`: Cholesky on stacks of small symmetric
+  positive definite matrices (NaN where not positive definite);
+* :func:`project`: ``T_a^T N T_b`` over the non-zero products of sparse
+  constraint maps; :func:`held_update`: the alternating covariance step;
+  :func:`rotations`: ``R(theta)`` and the left Jacobian.
+
+They equal the normal equations of the chain model
+(:func:`~alignest.instruments.shuster_lopes.sensor_chain`) to rounding (tested
+through :meth:`FocalPlaneEngine.normal_equations`), and each is tested against
+the formulas or NumPy in ``tests/simulation/test_fp_kernels.py``.
 
 Rotation rows are in the coordinates ``delta`` of a small extra rotation applied
 after ``R(theta)``; ``d theta = M^-1 delta`` with the left Jacobian ``M`` (see
@@ -187,6 +196,137 @@ def _theta_normal(xs, ys, zx, zy, r, m, coef, ei, ej, scale, nmat, grad,
     return 0
 
 
+@numba.njit(fastmath={"reassoc"}, **_JIT)
+def _normal(xs, ys, zx, zy, r, m, coef, ei, ej, want_t, want_d, want_r, scale, info, grad,
+            work, rows):  # pragma: no cover - compiled
+    npb, n = xs.shape
+    nt = ei.shape[0]
+    no = (work.shape[0] - 6) // 4
+    rot, mono, res = rows[:6], rows[6:6 + nt], rows[6 + nt:]
+    g = np.empty((3, 3))
+    ga = np.empty((3, nt))
+    gb = np.empty((3, nt))
+    h = np.empty(3)
+    for p in range(npb):
+        ok, xm, ym = _geometry(xs, ys, r, coef, ei, ej, p, work)
+        if not ok:
+            return p + 1
+        info[p] = 0.0
+        grad[p] = 0.0
+        if want_t:
+            for s in range(n):
+                d0, d1, d2, e0, e1, e2 = _rotation_row(xm[s], ym[s], work[2, s], work[3, s],
+                                                       work[4, s], work[5, s])
+                rot[0, s], rot[1, s], rot[2, s] = d0, d1, d2
+                rot[3, s], rot[4, s], rot[5, s] = e0, e1, e2
+        if want_d:
+            for k in range(nt):
+                i, j = ei[k], ej[k]
+                for s in range(n):
+                    mono[k, s] = work[6 + i, s] * work[6 + no + j, s]
+        if want_r:
+            for s in range(n):
+                res[0, s] = zx[p, s] - xm[s] - work[0, s]
+                res[1, s] = zy[p, s] - ym[s] - work[1, s]
+        # the sums over the stars that the normal equations need (no x-y cross terms)
+        if want_t:
+            for a in range(3):
+                for b in range(a, 3):
+                    t = 0.0
+                    for s in range(n):
+                        t += rot[a, s] * rot[b, s] + rot[3 + a, s] * rot[3 + b, s]
+                    g[a, b] = t
+                    g[b, a] = t
+                if want_d:
+                    for k in range(nt):
+                        ta = 0.0
+                        tb = 0.0
+                        for s in range(n):
+                            ta += rot[a, s] * mono[k, s]
+                            tb += rot[3 + a, s] * mono[k, s]
+                        ga[a, k] = ta
+                        gb[a, k] = tb
+                if want_r:
+                    t = 0.0
+                    for s in range(n):
+                        t += rot[a, s] * res[0, s] + rot[3 + a, s] * res[1, s]
+                    h[a] = t
+            # delta -> theta: M^T G M, M^T G_a, M^T G_b, M^T h (eq 59 times M)
+            for i in range(3):
+                for j in range(i, 3):
+                    t = 0.0
+                    for a in range(3):
+                        t += m[p, a, i] * (g[a, 0] * m[p, 0, j] + g[a, 1] * m[p, 1, j]
+                                           + g[a, 2] * m[p, 2, j])
+                    info[p, i, j] = scale * t
+                    info[p, j, i] = scale * t
+                if want_d:
+                    for k in range(nt):
+                        ta = scale * (m[p, 0, i] * ga[0, k] + m[p, 1, i] * ga[1, k]
+                                      + m[p, 2, i] * ga[2, k])
+                        tb = scale * (m[p, 0, i] * gb[0, k] + m[p, 1, i] * gb[1, k]
+                                      + m[p, 2, i] * gb[2, k])
+                        info[p, i, 3 + k] = ta
+                        info[p, 3 + k, i] = ta
+                        info[p, i, 3 + nt + k] = tb
+                        info[p, 3 + nt + k, i] = tb
+                if want_r:
+                    grad[p, i] = scale * (m[p, 0, i] * h[0] + m[p, 1, i] * h[1]
+                                          + m[p, 2, i] * h[2])
+        if want_d:
+            for k in range(nt):
+                for q in range(k, nt):
+                    t = 0.0
+                    for s in range(n):
+                        t += mono[k, s] * mono[q, s]
+                    t *= scale
+                    info[p, 3 + k, 3 + q] = t
+                    info[p, 3 + q, 3 + k] = t
+                    info[p, 3 + nt + k, 3 + nt + q] = t
+                    info[p, 3 + nt + q, 3 + nt + k] = t
+                if want_r:
+                    ta = 0.0
+                    tb = 0.0
+                    for s in range(n):
+                        ta += mono[k, s] * res[0, s]
+                        tb += mono[k, s] * res[1, s]
+                    grad[p, 3 + k] = scale * ta
+                    grad[p, 3 + nt + k] = scale * tb
+    return 0
+
+
+def normal_equations(xs: np.ndarray, ys: np.ndarray, r: np.ndarray, m: np.ndarray,
+                     coef: np.ndarray, ei: np.ndarray, ej: np.ndarray, sigma: float, *,
+                     theta: bool = True, distortion: bool = True, zx: np.ndarray | None = None,
+                     zy: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """Whitened normal equations in the full parameters ``(theta, a_ij, b_ij)`` of each
+    problem: ``sum_stars J^T J / sigma^2`` and ``sum_stars J^T r / sigma^2``.
+
+    The rows of :func:`star_rows` are made in a local buffer and only the sums the
+    normal equations need are formed (``dz_x`` rows with ``dz_x`` rows, ``dz_y``
+    with ``dz_y``; the ``a``-``b`` block is zero, eq 60): ``theta`` / ``distortion``
+    select the blocks (the others are zero), measurements ``zx``, ``zy`` (P, n) the
+    gradient. The rotation rows are mapped to theta by the left Jacobians ``m``
+    (P, 3, 3). The sums over the stars may be reassociated (vectorised): the result
+    is deterministic for a given machine and build, as BLAS's is.
+
+    Returns
+    -------
+    info : ndarray, shape (P, 3 + 2 nt, 3 + 2 nt)
+    grad : ndarray, shape (P, 3 + 2 nt), or None without measurements
+    """
+    c = np.ascontiguousarray
+    npb, n, nt = xs.shape[0], xs.shape[-1], ei.shape[0]
+    want_r = zx is not None
+    zx, zy = (_NO_MEASUREMENTS, _NO_MEASUREMENTS) if zx is None else (c(zx), c(zy))
+    info = np.empty((npb, 3 + 2 * nt, 3 + 2 * nt))
+    grad = np.empty((npb, 3 + 2 * nt))
+    if _normal(c(xs), c(ys), zx, zy, c(r), c(m), c(coef), ei, ej, theta, distortion, want_r,
+               1.0 / (sigma * sigma), info, grad, _work(ei, ej, n), np.empty((8 + nt, n))):
+        raise _behind()
+    return info, (grad if want_r else None)
+
+
 def _behind():
     from ..errors import InputError
 
@@ -254,11 +394,6 @@ def star_rows(xs: np.ndarray, ys: np.ndarray, r: np.ndarray, coef: np.ndarray, e
                   _work(ei, ej, xs.shape[-1])):
         raise _behind()
     return w
-
-
-def gram(w: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """``w w^T`` over the last axis for a stack ``w`` (P, rows, n)."""
-    return np.matmul(w, np.swapaxes(w, -1, -2), out=out)
 
 
 @numba.njit(**_JIT)
@@ -525,74 +660,6 @@ def rotations(theta: np.ndarray, series: np.ndarray) -> tuple[np.ndarray, np.nda
     return r.reshape(lead + (3, 3)), m.reshape(lead + (3, 3))
 
 
-# -- normal equations from the Gram matrix of the rows ---------------------------------
-@numba.njit(**_JIT)
-def _assemble(gram, m, nt, want_t, mo, res, scale, info, grad):  # pragma: no cover - compiled
-    t3 = np.empty((3, 3))
-    for p in range(gram.shape[0]):
-        info[p] = 0.0
-        if want_t:
-            for i in range(3):  # G_xx + G_yy of the rotation rows
-                for j in range(3):
-                    t3[i, j] = gram[p, i, j] + gram[p, 3 + i, 3 + j]
-            for i in range(3):  # M^T (G_xx + G_yy) M
-                for j in range(i, 3):
-                    t = 0.0
-                    for a in range(3):
-                        t += m[p, a, i] * (t3[a, 0] * m[p, 0, j] + t3[a, 1] * m[p, 1, j]
-                                           + t3[a, 2] * m[p, 2, j])
-                    info[p, i, j] = scale * t
-                    info[p, j, i] = scale * t
-            if mo >= 0:
-                for i in range(3):  # M^T G_x,mono and M^T G_y,mono
-                    for c in range(nt):
-                        ta = m[p, 0, i] * gram[p, 0, mo + c] + m[p, 1, i] * gram[p, 1, mo + c] \
-                            + m[p, 2, i] * gram[p, 2, mo + c]
-                        tb = m[p, 0, i] * gram[p, 3, mo + c] + m[p, 1, i] * gram[p, 4, mo + c] \
-                            + m[p, 2, i] * gram[p, 5, mo + c]
-                        info[p, i, 3 + c] = scale * ta
-                        info[p, 3 + c, i] = scale * ta
-                        info[p, i, 3 + nt + c] = scale * tb
-                        info[p, 3 + nt + c, i] = scale * tb
-            if res >= 0:
-                for i in range(3):
-                    t = 0.0
-                    for a in range(3):
-                        t += m[p, a, i] * (gram[p, a, res] + gram[p, 3 + a, res + 1])
-                    grad[p, i] = scale * t
-        if mo >= 0:
-            for c in range(nt):
-                for d in range(nt):
-                    v = scale * gram[p, mo + c, mo + d]
-                    info[p, 3 + c, 3 + d] = v
-                    info[p, 3 + nt + c, 3 + nt + d] = v
-                if res >= 0:
-                    grad[p, 3 + c] = scale * gram[p, mo + c, res]
-                    grad[p, 3 + nt + c] = scale * gram[p, mo + c, res + 1]
-
-
-def assemble(gram: np.ndarray, m: np.ndarray, nt: int, *, theta: bool, mono: int, res: int,
-             sigma: float) -> tuple[np.ndarray, np.ndarray | None]:
-    """Whitened normal equations in the full parameters ``(theta, a_ij, b_ij)`` from the
-    Gram matrix ``gram`` (P, rows, rows) of :func:`star_rows`' ``STACKED`` rows.
-
-    ``theta``: rows 0..5 are the rotation rows (in ``delta``; ``m`` (P, 3, 3) maps
-    them to theta); ``mono >= 0``: the first monomial row; ``res >= 0``: the
-    residual rows ``res``, ``res + 1``. Blocks not asked for are zero.
-
-    Returns
-    -------
-    info : ndarray, shape (P, 3 + 2 nt, 3 + 2 nt)
-    grad : ndarray, shape (P, 3 + 2 nt) or None (``res < 0``)
-    """
-    npb, n_full = gram.shape[0], 3 + 2 * nt
-    info = np.empty((npb, n_full, n_full))
-    grad = np.zeros((npb, n_full))
-    _assemble(np.ascontiguousarray(gram), np.ascontiguousarray(m), nt, theta, mono, res,
-              1.0 / (sigma * sigma), info, grad)
-    return info, (grad if res >= 0 else None)
-
-
 _WARM = False
 
 
@@ -618,5 +685,6 @@ def warm_up() -> None:
     project(eye, np.eye(3)[:, :2])
     project(eye, np.eye(3)[:, :2], np.eye(3)[:, 2:])
     held_update(eye, eye[:, :1, :1], np.ones((1, 1, 2)), np.array([1, 2]), np.array([0]))
-    assemble(np.eye(11)[None], m, 3, theta=True, mono=6, res=9, sigma=1.0)
+    normal_equations(xs, xs, r, m, coef, ei, ej, 1.0, zx=xs, zy=xs)
+    normal_equations(xs, xs, r, m, coef, ei, ej, 1.0)
     _WARM = True

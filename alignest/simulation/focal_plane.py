@@ -464,18 +464,11 @@ class FocalPlaneEngine:
         """:meth:`normal_equations` on a flat stack: points ``xs``, ``ys`` (P, n),
         measurements ``zx``, ``zy`` (P, n) or ``None``, parameters ``p`` (P, n_full)."""
         r_mat, m_left = _rotation_and_left_jacobian(p[:, :3])  # (P, 3, 3) each
-        nt, npt, n = self._n_terms, p.shape[0], xs.shape[-1]
-        want_t, want_d = blocks in ("all", "theta"), blocks in ("all", "distortion")
-        # rows [dz_x/d delta (3), dz_y/d delta (3), monomials (nt), r_x, r_y] x stars,
-        # the blocks not asked for left out
-        mono = (6 if want_t else 0) if want_d else -1
-        ncol = (6 if want_t else 0) + (nt if want_d else 0)
-        res = -1 if zx is None else ncol  # the residuals ride along as two more rows
-        w = np.empty((npt, ncol + (0 if zx is None else 2), n))
-        _k.star_rows(xs, ys, r_mat, p[:, 3:].reshape((npt, 2, nt)), self._ei, self._ej, w,
-                     rot=0 if want_t else -1, mono=mono, res=res, zx=zx, zy=zy)
-        return _k.assemble(_k.gram(w), m_left, nt, theta=want_t, mono=mono, res=res,
-                           sigma=self.sigma)
+        nt, npt = self._n_terms, p.shape[0]
+        return _k.normal_equations(xs, ys, r_mat, m_left, p[:, 3:].reshape((npt, 2, nt)),
+                                   self._ei, self._ej, self.sigma,
+                                   theta=blocks in ("all", "theta"),
+                                   distortion=blocks in ("all", "distortion"), zx=zx, zy=zy)
 
     def forward(self, xy: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The model ``z = D(R(x; theta); Lambda)`` (eqs 15, 10, 29) for points (A, F, n, 2)
@@ -678,13 +671,9 @@ class FocalPlaneEngine:
     def _information_from_geometry(self, xs, ys, r_mat, m_left, coef):
         """Whitened full-space information of one frame from its a priori points
         ``xs``, ``ys`` (P, n), rotations and left Jacobians (P, 3, 3) and coefficients
-        (P, 2 nt): the rows of :meth:`_equations` without the residual."""
-        nt, npt, n = self._n_terms, xs.shape[0], xs.shape[-1]
-        w = np.empty((npt, 6 + nt, n))
-        _k.star_rows(xs, ys, r_mat, coef.reshape((npt, 2, nt)), self._ei, self._ej, w,
-                     rot=0, mono=6)
-        return _k.assemble(_k.gram(w), m_left, nt, theta=True, mono=6, res=-1,
-                           sigma=self.sigma)[0]
+        (P, 2 nt): :meth:`_equations` without the measurements."""
+        return _k.normal_equations(xs, ys, r_mat, m_left, coef.reshape((len(xs), 2, -1)),
+                                   self._ei, self._ej, self.sigma)[0]
 
     def _frame_arrays(self, xy, z, k):
         """Contiguous ``(x, y, z_x, z_y)`` of frame ``k``, each (E, n) (cached per array)."""
@@ -716,17 +705,15 @@ class FocalPlaneEngine:
         matrix of the monomials (the a- and b-blocks share it). The last item is the
         geometry ``(xs, ys, R, M)``."""
         xs, ys, zx, zy = (a[active] for a in pts)
-        nt, npt, n = self._n_terms, len(active), xs.shape[-1]
+        nt, npt = self._n_terms, len(active)
         r_mat, m_left = _rotation_and_left_jacobian(p[:, :3])
-        w = np.empty((npt, nt + 2, n))
-        _k.star_rows(xs, ys, r_mat, p[:, 3:].reshape((npt, 2, nt)), self._ei, self._ej, w,
-                     mono=0, res=nt, zx=zx, zy=zy)
-        gram = _k.gram(w)
-        gram *= 1.0 / (self.sigma * self.sigma)
+        info, grad = _k.normal_equations(xs, ys, r_mat, m_left, p[:, 3:].reshape((npt, 2, nt)),
+                                         self._ei, self._ej, self.sigma, theta=False, zx=zx,
+                                         zy=zy)
         ta, tb = tgs[3:3 + nt], tgs[3 + nt:]
-        gmm = gram[:, :nt, :nt]
+        gmm = info[:, 3:3 + nt, 3:3 + nt]  # the monomials' Gram matrix (a and b blocks alike)
         ngg = ta.T @ gmm @ ta + tb.T @ gmm @ tb
-        bg = gram[:, nt, :nt] @ ta + gram[:, nt + 1, :nt] @ tb
+        bg = grad[:, 3:3 + nt] @ ta + grad[:, 3 + nt:] @ tb
         return ngg, bg, (xs, ys, r_mat, m_left)
 
     def linearised_model(self, xy: np.ndarray, z: np.ndarray, p0: np.ndarray):

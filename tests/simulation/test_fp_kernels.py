@@ -163,3 +163,35 @@ def test_rotations_are_continuous_where_the_series_gives_way_to_the_trigonometry
     r_ref, _ = rotation_matrix_derivatives(th)
     np.testing.assert_allclose(r, r_ref, atol=1e-15)
     assert np.array_equal(r[2], np.eye(3)) and np.array_equal(m[2], np.eye(3))
+
+
+@pytest.mark.parametrize("order", [1, 2, 4])
+@pytest.mark.parametrize("blocks", [(True, True), (True, False), (False, True)])
+def test_normal_equations_are_the_jacobian_products(order, blocks):
+    theta, distortion = blocks
+    xs, ys, zx, zy, _, coef, ei, ej = _problem(order, p=4, n=30, seed=order)
+    r, m = k.rotations(np.random.default_rng(9).normal(0, 0.1, (4, 3)), _ABC_SER)
+    mono, dzx, dzy, rx, ry = _reference(xs, ys, zx, zy, r, coef, ei, ej)
+    nt, n = len(ei), xs.shape[1]
+    # the whitening-free Jacobian J (P, 2n, 3 + 2 nt) in theta, rows x then y components
+    jac = np.zeros((4, 2 * n, 3 + 2 * nt))
+    jac[:, :n, :3] = np.swapaxes(dzx, 1, 2) @ m
+    jac[:, n:, :3] = np.swapaxes(dzy, 1, 2) @ m
+    jac[:, :n, 3:3 + nt] = np.swapaxes(mono, 1, 2)
+    jac[:, n:, 3 + nt:] = np.swapaxes(mono, 1, 2)
+    if not theta:
+        jac[..., :3] = 0.0
+    if not distortion:
+        jac[..., 3:] = 0.0
+    res = np.concatenate([rx, ry], axis=-1)
+    sigma = 0.02
+    info_ref = np.swapaxes(jac, 1, 2) @ jac / sigma**2
+    grad_ref = np.einsum("pnc,pn->pc", jac, res) / sigma**2
+    info, grad = k.normal_equations(xs, ys, r, m, coef, ei, ej, sigma, theta=theta,
+                                    distortion=distortion, zx=zx, zy=zy)
+    scale = np.abs(info_ref).max()
+    np.testing.assert_allclose(info, info_ref, rtol=1e-11, atol=1e-13 * scale)
+    np.testing.assert_allclose(grad, grad_ref, rtol=1e-9, atol=1e-12 * np.abs(grad_ref).max())
+    info2, none = k.normal_equations(xs, ys, r, m, coef, ei, ej, sigma, theta=theta,
+                                     distortion=distortion)
+    assert none is None and np.array_equal(info2, info)
