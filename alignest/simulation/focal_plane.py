@@ -26,12 +26,12 @@ experiment stops iterating as soon as it has converged to the solver tolerance
 (1e-10 rad by default; see :meth:`FocalPlaneEngine._solve`); the others go on.
 The harness runs it with one BLAS thread (its matrices are small).
 
-Where the work goes (the array kernels are in
+Where the work goes (the compiled kernels are in
 :mod:`alignest.simulation._fp_kernels`): an update of the rotation alone
-(distortion held) builds only the rotation rows and the residual over the stars'
-x and y components and one 4x4 Gram product per experiment; an update of the
-distortion alone (rotation held) is linear, one Gram product of the monomials and
-the residual and one solve, with no verification iteration; a ``simultaneous``
+(distortion held) makes only the rotation rows and the residual and sums them
+into the 3x3 normal equations as it goes; an update of the distortion alone
+(rotation held) is linear, one pass for the monomials' Gram matrix and their
+products with the residual and one solve, with no verification iteration; a ``simultaneous``
 method with known attitude has independent frames, so all its experiment-frame
 pairs are solved as one problem (in cache-sized blocks), every frame from the a
 priori point, where the normal equations are evaluated once for all methods
