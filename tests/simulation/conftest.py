@@ -32,6 +32,14 @@ def paper_2000(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def paper_20000(tmp_path_factory):
+    """The paper scenario with 20,000 experiments (two worker processes, about 12 s)."""
+    sc = load_scenario(PAPER).with_overrides(experiments=20_000)
+    out = tmp_path_factory.mktemp("paper20k") / "run"
+    return run_scenario(sc, out, workers=2, quiet=True)
+
+
+@pytest.fixture(scope="session")
 def paper_2000_linearised(tmp_path_factory):
     """The paper scenario with the paper's linearised measurement model (eq 53)."""
     text = PAPER.read_text().replace("[frames]", '[solver]\nmodel = "linearised"\n\n[frames]')

@@ -46,8 +46,9 @@ SPREAD = ("With the exact model Figure 4's spread of the a10 std over the three 
           "against Method 3's 26.61e-3 from frame 15), not 5 %: about 3 % is Method 1's "
           "genuine excess (theta walked by degrees, so its distortion steps fit the "
           "polynomial at shifted points; the prediction's spread is 3.1 %) and the rest "
-          "the sampling error of a ratio of two independent stds (2.2 %). Under the "
-          "paper's linearised model it holds (test below); see "
+          "the sampling error of a ratio of two independent stds (2.2 %). With 20,000 "
+          "experiments the spread is 3.5 % (prediction 3.2 %) and under the paper's "
+          "linearised model 4.7 % at 2000 (tests below); see "
           "docs/reproductions/shuster_lopes_1994.md")
 
 
@@ -65,6 +66,20 @@ def test_figure4_a10_nearly_the_same_for_all_methods(paper_2000):
     assert np.all(m23.max(axis=0) / m23.min(axis=0) <= 1.05)  # Methods 2 and 3: frames 2-16
     assert np.all(a10[:, 1:10].max(axis=0) / a10[:, 1:10].min(axis=0) <= 1.05)  # all: 2-10
     assert np.all(a10[:, 1:16].max(axis=0) / a10[:, 1:16].min(axis=0) <= 1.08)  # all: 2-16
+
+
+def test_figure4_holds_in_expectation_with_the_exact_model(paper_20000):
+    """With ten times the experiments the sampling error of the max-over-frames ratio
+    shrinks by about 3 and the exact model's spread approaches its prediction
+    (Method 1's genuine excess, about 3 %), inside Figure 4's 5 %: the 2000-experiment
+    failure above is sampling on top of that excess."""
+    ms = ("Method 1", "Method 2", "Method 3")
+    a10 = np.array([std(paper_20000, m, "a10") for m in ms])[:, 1:16]
+    p = np.array([pred(paper_20000, m, "a10") for m in ms])[:, 1:16]
+    spread, spread_p = a10.max(axis=0) / a10.min(axis=0), p.max(axis=0) / p.min(axis=0)
+    assert np.all(spread <= 1.05)
+    assert spread_p.max() >= 1.02  # the excess is real, not only sampling
+    assert np.all(np.abs(spread - spread_p) <= 0.02)
 
 
 def test_figure4_holds_under_the_linearised_model(paper_2000_linearised):
