@@ -41,6 +41,13 @@ _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 STACKED, SPLIT = 0, 1
 
 
+def _c(a, dtype=float) -> np.ndarray:
+    """``a`` as a C-contiguous, writeable array of ``dtype`` (one compiled variant per
+    kernel: read-only or strided inputs are copied)."""
+    a = np.ascontiguousarray(a, dtype=dtype)
+    return a if a.flags.writeable else a.copy()
+
+
 @numba.njit(**_JIT)
 def _geometry(xs, ys, r, coef, ei, ej, p, work):  # pragma: no cover - compiled
     """Problem ``p``'s stars, loop by loop over the stars (vectorisable): the rotated
@@ -50,7 +57,7 @@ def _geometry(xs, ys, r, coef, ei, ej, p, work):  # pragma: no cover - compiled
     dF2/dx_m, dF1/dy_m, dF2/dy_m)`` (eqs 10, 58), then ``x_m^i``, ``y_m^i``,
     ``i x_m^(i-1)``, ``i y_m^(i-1)`` (``i = 0..order``), so the monomial ``(i, j)``
     is ``xp[i] * yp[j]``. Returns ``(ok, x_m, y_m)`` with ``ok`` False when a star
-    maps behind the focal plane (``u <= 0``).
+    maps behind the focal plane (``u <= 0``) or a rotated point is not finite.
     """
     n = xs.shape[1]
     no = (work.shape[0] - 6) // 4
@@ -65,10 +72,11 @@ def _geometry(xs, ys, r, coef, ei, ej, p, work):  # pragma: no cover - compiled
         x = xs[p, s]
         y = ys[p, s]
         u = r20 * x + r21 * y + r22
-        ok &= u > 0.0
         inv = 1.0 / u
         xm[s] = (r00 * x + r01 * y + r02) * inv
         ym[s] = (r10 * x + r11 * y + r12) * inv
+        # in front of the focal plane, and finite (x * 0 is NaN for NaN and inf)
+        ok &= (u > 0.0) & (xm[s] * 0.0 == 0.0) & (ym[s] * 0.0 == 0.0)
         xp[0, s] = 1.0
         yp[0, s] = 1.0
         xd[0, s] = 0.0
@@ -315,23 +323,45 @@ def normal_equations(xs: np.ndarray, ys: np.ndarray, r: np.ndarray, m: np.ndarra
     info : ndarray, shape (P, 3 + 2 nt, 3 + 2 nt)
     grad : ndarray, shape (P, 3 + 2 nt), or None without measurements
     """
-    c = np.ascontiguousarray
+    c = _c
+    xs, ys, r, m, coef = c(xs), c(ys), c(r), c(m), c(coef)
+    _check(xs, ys, r, coef, ei, ej, zx, zy, m)
     npb, n, nt = xs.shape[0], xs.shape[-1], ei.shape[0]
     want_r = zx is not None
     zx, zy = (_NO_MEASUREMENTS, _NO_MEASUREMENTS) if zx is None else (c(zx), c(zy))
     info = np.empty((npb, 3 + 2 * nt, 3 + 2 * nt))
     grad = np.empty((npb, 3 + 2 * nt))
-    if _normal(c(xs), c(ys), zx, zy, c(r), c(m), c(coef), ei, ej, theta, distortion, want_r,
-               1.0 / (sigma * sigma), info, grad, _work(ei, ej, n), np.empty((8 + nt, n))):
-        raise _behind()
+    bad = _normal(xs, ys, zx, zy, r, m, coef, ei, ej, theta, distortion, want_r,
+                  1.0 / (sigma * sigma), info, grad, _work(ei, ej, n), np.empty((8 + nt, n)))
+    if bad:
+        raise _behind(bad - 1, xs, ys, r)
     return info, (grad if want_r else None)
 
 
-def _behind():
+def _behind(bad: int, xs, ys, r):
+    """The error for problem ``bad`` (0-based) that a kernel refused."""
     from ..errors import InputError
 
+    if not (np.all(np.isfinite(r[bad])) and np.all(np.isfinite(xs[bad]))
+            and np.all(np.isfinite(ys[bad]))):
+        return InputError(f"problem {bad} of the stack has a non-finite rotation or star point")
     return InputError("a star maps behind the focal plane (R31 x + R32 y + R33 <= 0, "
                       "eq 15): the rotation estimate has diverged")
+
+
+def _check(xs, ys, r, coef, ei, ej, zx=None, zy=None, m=None) -> None:
+    """Shapes the compiled loops rely on (they do not check bounds)."""
+    npb, nt = xs.shape[0], ei.shape[0]
+    ok = (xs.ndim == 2 and ys.shape == xs.shape and r.shape == (npb, 3, 3)
+          and coef.shape == (npb, 2, nt) and ej.shape == (nt,) and ei.ndim == 1
+          and (m is None or m.shape == (npb, 3, 3))
+          and (zx is None or (zx.shape == xs.shape and zy is not None
+                              and zy.shape == xs.shape)))
+    if not ok:
+        raise ValueError(f"kernel arguments of inconsistent shapes: points {xs.shape}, "
+                         f"{ys.shape}, rotations {r.shape}, coefficients {coef.shape}, "
+                         f"{nt} terms, measurements "
+                         f"{None if zx is None else (zx.shape, getattr(zy, 'shape', None))}")
 
 
 def theta_normal(xs: np.ndarray, ys: np.ndarray, zx: np.ndarray, zy: np.ndarray,
@@ -351,12 +381,15 @@ def theta_normal(xs: np.ndarray, ys: np.ndarray, zx: np.ndarray, zy: np.ndarray,
     n : ndarray, shape (P, 3, 3)
     b : ndarray, shape (P, 3)
     """
-    c = np.ascontiguousarray
+    c = _c
+    xs, ys, zx, zy, r, m, coef = c(xs), c(ys), c(zx), c(zy), c(r), c(m), c(coef)
+    _check(xs, ys, r, coef, ei, ej, zx, zy, m)
     npb = xs.shape[0]
     nmat, grad = np.empty((npb, 3, 3)), np.empty((npb, 3))
-    if _theta_normal(c(xs), c(ys), c(zx), c(zy), c(r), c(m), c(coef), ei, ej,
-                     1.0 / (sigma * sigma), nmat, grad, _work(ei, ej, xs.shape[-1])):
-        raise _behind()
+    bad = _theta_normal(xs, ys, zx, zy, r, m, coef, ei, ej, 1.0 / (sigma * sigma), nmat, grad,
+                        _work(ei, ej, xs.shape[-1]))
+    if bad:
+        raise _behind(bad - 1, xs, ys, r)
     return nmat, grad
 
 
@@ -388,11 +421,24 @@ def star_rows(xs: np.ndarray, ys: np.ndarray, r: np.ndarray, coef: np.ndarray, e
     InputError
         A star maps behind the focal plane (``R31 x + R32 y + R33 <= 0``, eq 15).
     """
-    c = np.ascontiguousarray
+    c = _c
+    xs, ys, r, coef = c(xs), c(ys), c(r), c(coef)
+    _check(xs, ys, r, coef, ei, ej, zx, zy)
+    npb, n, nt = xs.shape[0], xs.shape[-1], ei.shape[0]
+    split = layout == SPLIT
+    top = max([0] + [rot + (3 if split else 6)] * (rot >= 0) + [mono + nt] * (mono >= 0)
+              + [res + (1 if split else 2)] * (res >= 0))
+    if (res >= 0 and zx is None) or w.ndim != 3 or w.shape[0] != npb or w.shape[1] < top \
+            or w.shape[2] != (2 * n if split else n) or not w.flags.c_contiguous \
+            or w.dtype != np.float64 or not w.flags.writeable:
+        raise ValueError(f"star_rows: output {w.shape} does not hold rows up to {top} of "
+                         f"{npb} problems with {n} stars (layout {layout}), or a residual "
+                         "without measurements")
     zx, zy = (_NO_MEASUREMENTS, _NO_MEASUREMENTS) if zx is None else (c(zx), c(zy))
-    if _star_rows(c(xs), c(ys), zx, zy, c(r), c(coef), ei, ej, rot, mono, res, layout, w,
-                  _work(ei, ej, xs.shape[-1])):
-        raise _behind()
+    bad = _star_rows(xs, ys, zx, zy, r, coef, ei, ej, rot, mono, res, layout, w,
+                     _work(ei, ej, n))
+    if bad:
+        raise _behind(bad - 1, xs, ys, r)
     return w
 
 
@@ -474,8 +520,8 @@ def spd_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a^-1 b`` for a stack of symmetric positive definite ``a`` (..., m, m) and
     ``b`` (..., m, k), by Cholesky; NaN where ``a`` is not positive definite."""
     lead, m = a.shape[:-2], a.shape[-1]
-    af = np.ascontiguousarray(a, dtype=float).reshape((-1, m, m))
-    bf = np.ascontiguousarray(np.broadcast_to(b, lead + b.shape[-2:]),
+    af = _c(a).reshape((-1, m, m))
+    bf = _c(np.broadcast_to(b, lead + b.shape[-2:]),
                               dtype=float).reshape((-1, m, b.shape[-1]))
     out = np.empty_like(bf)
     _spd_solve(af, bf, out)
@@ -486,7 +532,7 @@ def spd_inverse(a: np.ndarray) -> np.ndarray:
     """Inverses of a stack of symmetric positive definite matrices (..., m, m), by
     Cholesky; NaN where a matrix is not positive definite."""
     m = a.shape[-1]
-    af = np.ascontiguousarray(a, dtype=float).reshape((-1, m, m))
+    af = _c(a).reshape((-1, m, m))
     out = np.empty_like(af)
     _spd_inverse(af, out)
     return out.reshape(a.shape)
@@ -540,15 +586,16 @@ def project(x: np.ndarray, ta: np.ndarray, tb: np.ndarray | None = None) -> np.n
     ``tb`` (n, b); ``tb`` defaults to ``ta``, and ``x`` is then taken as symmetric
     (information matrices): half of the result is summed and mirrored.
 
-    Sparse constraint maps (fixed and tied parameters: a few non-zeros per column)
-    are applied by a compiled loop over their non-zero products; dense ones (the
-    ``orthogonal`` set) by two BLAS products.
+    A compiled loop runs over the maps' non-zero products when there are fewer of
+    them than the two dense products' multiplications (every constraint map the
+    engine builds, the ``orthogonal`` set's a few dense columns included); denser
+    maps go through two BLAS products.
     """
     symmetric = tb is None
     tb = ta if tb is None else tb
     lead, n = x.shape[:-2], x.shape[-1]
     na, nb = ta.shape[1], tb.shape[1]
-    xc = np.ascontiguousarray(x, dtype=float).reshape((-1, n, n))
+    xc = _c(x).reshape((-1, n, n))
     if np.count_nonzero(ta) * np.count_nonzero(tb) <= n * nb * (n + na):
         out = np.empty((xc.shape[0], na * nb))
         _project_sparse(xc.reshape((-1, n * n)), *_projection_entries(ta, tb, symmetric), out)
@@ -599,8 +646,8 @@ def held_update(cov: np.ndarray, nu_inv: np.ndarray, nur: np.ndarray, rest: np.n
     N_uu^-1`` (eqs 62-65 for alternating estimation). ``cov`` (P, s, s), ``nu_inv``
     (P, u, u), ``nur`` (P, u, r); the indices are into the state.
     """
-    c = np.ascontiguousarray
-    new = np.empty_like(cov)
+    c = _c
+    new = np.empty(cov.shape)
     _held_update(c(cov), c(nu_inv), c(nur), c(rest, dtype=np.int64), c(upd, dtype=np.int64),
                  new)
     return new
@@ -654,9 +701,9 @@ def rotations(theta: np.ndarray, series: np.ndarray) -> tuple[np.ndarray, np.nda
     Taylor coefficients ``series`` (n, 3) in ``s = |theta|^2`` below ``|theta| = 0.5``
     (each vector with as many terms as rounding needs), else from ``sin``, ``cos``."""
     lead = theta.shape[:-1]
-    th = np.ascontiguousarray(theta, dtype=float).reshape((-1, 3))
+    th = _c(theta).reshape((-1, 3))
     r, m = np.empty((th.shape[0], 3, 3)), np.empty((th.shape[0], 3, 3))
-    _rotations(th, np.ascontiguousarray(series), r, m)
+    _rotations(th, _c(series), r, m)
     return r.reshape(lead + (3, 3)), m.reshape(lead + (3, 3))
 
 

@@ -295,19 +295,6 @@ def _spd_inverse(n: np.ndarray) -> np.ndarray:
     return out
 
 
-def _derivative_maps(order: int) -> tuple[np.ndarray, np.ndarray]:
-    """Constant matrices with ``d m / dx = S_x m`` and ``d m / dy = S_y m`` for the
-    monomial vector ``m`` (``d x^i y^j / dx = i x^(i-1) y^j``), shape (n, n)."""
-    ex = list(exponents(order))
-    sx, sy = np.zeros((len(ex), len(ex))), np.zeros((len(ex), len(ex)))
-    for k, (i, j) in enumerate(ex):
-        if i:
-            sx[k, ex.index((i - 1, j))] = i
-        if j:
-            sy[k, ex.index((i, j - 1))] = j
-    return sx, sy
-
-
 class FocalPlaneKind(ScenarioKind):
     """Scenario kind ``focal-plane``: reads ``[sensor]`` and ``[truth]``."""
 
@@ -407,7 +394,6 @@ class FocalPlaneEngine:
         self.chain = sensor_chain(self.order)
         self.names = self.chain.param_names
         self._n_terms = (len(self.names) - 3) // 2
-        self._dmaps = _derivative_maps(self.order)
         self._exps = tuple(exponents(self.order))
         self._ei = np.array([i for i, _ in self._exps], dtype=np.int64)
         self._ej = np.array([j for _, j in self._exps], dtype=np.int64)
@@ -672,7 +658,7 @@ class FocalPlaneEngine:
         """Whitened full-space information of one frame from its a priori points
         ``xs``, ``ys`` (P, n), rotations and left Jacobians (P, 3, 3) and coefficients
         (P, 2 nt): :meth:`_equations` without the measurements."""
-        return _k.normal_equations(xs, ys, r_mat, m_left, coef.reshape((len(xs), 2, -1)),
+        return _k.normal_equations(xs, ys, r_mat, m_left, coef.reshape((len(xs), 2, self._n_terms)),
                                    self._ei, self._ej, self.sigma)[0]
 
     def _frame_arrays(self, xy, z, k):
@@ -962,6 +948,10 @@ class FocalPlaneEngine:
             nff = _project(nk, tf)
             nfg = _project(nk, tf, tg)
             kfg = _solve(nff, nfg)
+            if not np.all(np.isfinite(kfg)):
+                raise ConvergenceError(f"method {plan.name!r} frame {k + 1}: the frame "
+                                       "attitude's information matrix is not positive "
+                                       "definite in the covariance propagation")
             ngg = ngg - np.swapaxes(nfg, -1, -2) @ kfg
         new_info = info + ngg
         ag = np.linalg.solve(new_info, info)  # A_k on the globals

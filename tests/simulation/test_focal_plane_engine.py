@@ -290,3 +290,26 @@ def test_estimates_without_predictions_are_the_same_bit_for_bit(attitude, model)
     np.testing.assert_array_equal(bare.iterations, full.iterations)
     assert np.all(full.covariance_sum[:, :, 0, 0] > 0)    # the harness's run predicts
     assert not np.any(bare.covariance_sum)
+
+
+def test_an_empty_chunk_gives_empty_estimates():
+    eng = engine(scenario(("alt",)))
+    out = eng.run([])
+    assert out.estimates.shape == (1, 0, eng.n_frames, len(eng.names))
+
+
+def test_a_frame_attitude_block_that_is_not_positive_definite_is_refused_in_the_prediction():
+    from alignest.errors import ConvergenceError
+
+    eng = engine(scenario(("batch",), attitude="estimated", frames=3))
+    plan = eng.plans[0]
+    xy, _ = eng.simulate(streams(2))
+    nk = eng.truth_information(xy)[:, 0].copy()
+    rows = np.flatnonzero(plan.tf.any(axis=1))
+    w, v = np.linalg.eigh(nk[1][np.ix_(rows, rows)])
+    w[0] = -1e-12 * w[-1]  # experiment 1's attitude block numerically indefinite
+    nk[1][np.ix_(rows, rows)] = (v * w) @ v.T
+    ng, nf = plan.layout.n_free_global, plan.layout.n_free_frame
+    with pytest.raises(ConvergenceError, match="not positive definite"):
+        eng.propagate(plan, 0, nk, np.zeros((2, ng + nf, ng + nf)),
+                      1e6 * np.tile(np.eye(ng), (2, 1, 1)))

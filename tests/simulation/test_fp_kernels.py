@@ -195,3 +195,33 @@ def test_normal_equations_are_the_jacobian_products(order, blocks):
     info2, none = k.normal_equations(xs, ys, r, m, coef, ei, ej, sigma, theta=theta,
                                      distortion=distortion)
     assert none is None and np.array_equal(info2, info)
+
+
+def test_kernels_refuse_inconsistent_shapes_and_name_non_finite_input():
+    xs, ys, zx, zy, r, coef, ei, ej = _problem(2, p=3)
+    m = np.broadcast_to(np.eye(3), r.shape)
+    with pytest.raises(ValueError, match="inconsistent shapes"):
+        k.normal_equations(xs, ys, r[:2], m, coef, ei, ej, 1.0)
+    with pytest.raises(ValueError, match="inconsistent shapes"):
+        k.theta_normal(xs, ys, zx[:, :4], zy, r, m, coef, ei, ej, 1.0)
+    with pytest.raises(ValueError, match="does not hold rows"):
+        k.star_rows(xs, ys, r, coef, ei, ej, np.empty((3, 8, xs.shape[1])), rot=0, mono=6)
+    with pytest.raises(ValueError, match="residual without measurements"):
+        k.star_rows(xs, ys, r, coef, ei, ej, np.empty((3, 2, xs.shape[1])), res=0)
+    r = r.copy()
+    r[2, 0, 0] = np.nan
+    with pytest.raises(InputError, match="problem 2 .*non-finite"):
+        k.normal_equations(xs, ys, r, m, coef, ei, ej, 1.0)
+
+
+def test_read_only_and_integer_inputs():
+    xs, ys, zx, zy, r, coef, ei, ej = _problem(2, p=3)
+    m = np.broadcast_to(np.eye(3), r.shape)  # read-only view
+    for a in (xs, ys, r, coef):
+        a.setflags(write=False)
+    info, _ = k.normal_equations(xs, ys, r, m, coef, ei, ej, 1.0)
+    assert np.all(np.isfinite(info))
+    cov = np.eye(3, dtype=int)[None]
+    new = k.held_update(cov, np.full((1, 1, 1), 0.5), np.full((1, 1, 2), 1.0),
+                        np.array([1, 2]), np.array([0]))
+    assert new.dtype == float and new[0, 0, 1] == -0.5  # G = -0.5, P_ur = G P_rr
