@@ -279,9 +279,10 @@ def _solve(n: np.ndarray, b: np.ndarray) -> np.ndarray:
     return _k.spd_solve(n, b)
 
 
-def _spd_inverse(n: np.ndarray) -> np.ndarray:
+def _spd_inverse(n: np.ndarray, where: str = "") -> np.ndarray:
     """Inverses of a stack of symmetric positive definite matrices (Cholesky,
-    :func:`._fp_kernels.spd_inverse`).
+    :func:`._fp_kernels.spd_inverse`); ``where`` (e.g. method and frame) leads the
+    error message.
 
     Raises
     ------
@@ -290,8 +291,10 @@ def _spd_inverse(n: np.ndarray) -> np.ndarray:
     """
     out = _k.spd_inverse(n)
     if not np.all(np.isfinite(out)):
-        raise ConvergenceError("an information matrix of the covariance propagation is not "
-                               "positive definite (the parameters lost observability)")
+        bad = int(np.argmax(~np.all(np.isfinite(out.reshape(len(out), -1)), axis=1)))
+        raise ConvergenceError(f"{where}an information matrix of the covariance propagation "
+                               f"(row {bad} of the stack) is not positive definite: the "
+                               "parameters lost observability")
     return out
 
 
@@ -871,7 +874,8 @@ class FocalPlaneEngine:
         tg = plan.tg
         out = np.zeros((nk.shape[1],) + (tg.shape[0],) * 2)
         for k in range(nk.shape[1]):  # frame by frame (arrays of one frame stay in cache)
-            out[k] = tg @ _spd_inverse(_project(nk[:, k], tg)).sum(axis=0) @ tg.T
+            inv = _spd_inverse(_project(nk[:, k], tg), f"method {plan.name!r} frame {k + 1}: ")
+            out[k] = tg @ inv.sum(axis=0) @ tg.T
         return out
 
     # -- prediction ------------------------------------------------------------------
@@ -939,7 +943,7 @@ class FocalPlaneEngine:
         if plan.estimator in ("alternating", "simultaneous"):
             sel, rest, upd = plan.split(k)
             tu = np.concatenate([tg[:, sel], tf], axis=1)
-            nu_inv = _spd_inverse(_project(nk, tu))
+            nu_inv = _spd_inverse(_project(nk, tu), f"method {plan.name!r} frame {k + 1}: ")
             new = _k.held_update(cov, nu_inv, _project(nk, tu, tg[:, rest]), rest, upd)
             return new, info
         # batch / kalman: information recursion, frame parameters eliminated

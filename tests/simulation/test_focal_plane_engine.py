@@ -313,3 +313,16 @@ def test_a_frame_attitude_block_that_is_not_positive_definite_is_refused_in_the_
     with pytest.raises(ConvergenceError, match="not positive definite"):
         eng.propagate(plan, 0, nk, np.zeros((2, ng + nf, ng + nf)),
                       1e6 * np.tile(np.eye(ng), (2, 1, 1)))
+
+
+def test_an_information_matrix_without_rank_is_refused_in_the_alternating_prediction():
+    from alignest.errors import ConvergenceError
+
+    eng = engine(scenario(("alt",)))
+    plan = eng.plans[0]
+    xy, _ = eng.simulate(streams(3))
+    nk = eng.truth_information(xy)[:, 0].copy()
+    nk[2] = 0.0  # experiment 2: no information
+    ns = plan.layout.n_free_global
+    with pytest.raises(ConvergenceError, match=r"method 'alt' frame 1: .*row 2 .*not positive"):
+        eng.propagate(plan, 0, nk, np.zeros((3, ns, ns)), np.zeros((3, ns, ns)))
