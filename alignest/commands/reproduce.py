@@ -55,6 +55,9 @@ class Claim:
         Whether the measurement supports the statement (criterion in ``test``).
     test : str
         The criterion.
+    note : str
+        What to bear in mind when reading the figures (printed under them; ``""``:
+        nothing).
     """
 
     figure: str
@@ -64,6 +67,7 @@ class Claim:
     predicted: float
     agrees: bool
     test: str
+    note: str = ""
 
 
 @dataclass(frozen=True)
@@ -108,9 +112,15 @@ def _shuster_lopes_claims(summary: dict) -> list[Claim]:
         return max(max(v) / min(v) for v in vals)
 
     r, p = both(spread)
+    n_exp = summary["experiments"]
     out.append(Claim("Figure 4", "a10 shows the same behaviour for all three methods",
                      f"a10 std, largest max/min over the methods, frames 2-{k + 1}", r, p,
-                     r <= 1.05, "<= 1.05"))
+                     r <= 1.05, "<= 1.05",
+                     f"the largest of {k} frames' ratios; on odd frames Method 1 reports its "
+                     "previous frame's estimate, so a ratio compares stds from independent "
+                     f"data (sampling error about {100 / n_exp ** 0.5:.1f} % at {n_exp} "
+                     "experiments); the prediction is the expected spread "
+                     "(docs/reproductions/shuster_lopes_1994.md)"))
     r, p = both(lambda key: s("Method 1", "b00", k, key) / s("Method 1", "b00", 1, key))
     out.append(Claim("Figure 5", "obvious random walk in b00 (Method 1)",
                      f"b00 std, Method 1, frame {k + 1} / frame 2", r, p, r >= 1.9, ">= 1.9"))
@@ -250,6 +260,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"\n[{c.figure}] paper: {c.paper}")
         print(f"    ours: {c.quantity} = {c.measured:.3f} (predicted {c.predicted:.3f}); "
               f"criterion {c.test}: {mark}")
+        if c.note:
+            print(f"    note: {c.note}")
     print(f"\n{sum(c.agrees for c in claims)} of {len(claims)} statements supported.")
     mark = "agrees" if check["agrees"] else "DIFFERS"
     print(f"Monte Carlo std against the analytic prediction: {check['comparisons']} "

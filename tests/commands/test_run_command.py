@@ -138,13 +138,16 @@ def test_reproduce_prints_paper_beside_ours(tmp_path, capsys):
     assert figs == {"Figure 1", "Figure 2", "Figure 3", "Figure 4", "Figure 5"}
     for c in rep["claims"]:
         assert set(c) == {"figure", "paper", "quantity", "measured", "predicted", "agrees",
-                          "test"}
+                          "test", "note"}
         assert c["predicted"] > 0
+    fig4 = next(c for c in rep["claims"] if c["figure"] == "Figure 4")
+    assert "sampling error about 15.8 % at 40 experiments" in fig4["note"]
     # a finished run is re-used, and the text form names the paper's statements
     assert main(["reproduce", "shuster-lopes-1994", "--experiments", "40", "--out", str(out)]) \
         == 0
     text = capsys.readouterr().out
     assert "paper: Methods 2 and 3 are barely distinguishable" in text
+    assert "    note: the largest of 15 frames' ratios" in text
     assert "statements supported" in text
     assert "the exact model" in text
     assert "Monte Carlo std against the analytic prediction:" in text
