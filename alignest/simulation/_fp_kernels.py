@@ -4,11 +4,11 @@ Compiled loops (numba) over a leading stack of problems (experiments, or
 experiment-frame pairs) with the stars last, one pass per problem and no
 temporaries:
 
-* :func:`normal_equations` and :func:`theta_normal`: the per-star work
-  (collinearity eq 15, monomials, distortion eq 10 and its derivatives eq 58,
-  rotation rows eq 59, residual) and only the sums over the stars that the
-  normal equations need; :func:`star_rows` writes the rows themselves (the
-  model, the tests);
+* :func:`normal_equations`: the per-star work (collinearity eq 15, monomials,
+  distortion eq 10 and its derivatives eq 58, rotation rows eq 59, residual)
+  and only the sums over the stars that the normal equations need, for all
+  blocks or the rotation's or the distortion's alone; :func:`star_rows` writes
+  the rows themselves (the model, the tests);
 * :func:`spd_solve`, :func:`spd_inverse`: Cholesky on stacks of small symmetric
   positive definite matrices (NaN where not positive definite);
 * :func:`project`: ``T_a^T N T_b`` over the non-zero products of sparse
@@ -160,47 +160,6 @@ def _star_rows(xs, ys, zx, zy, r, coef, ei, ej, rot, mono, res, layout, w,
             for s in range(n):
                 w[p, res, s] = zx[p, s] - xm[s] - work[0, s]
                 w[p, ry, off + s] = zy[p, s] - ym[s] - work[1, s]
-    return 0
-
-
-@numba.njit(fastmath={"reassoc"}, **_JIT)
-def _theta_normal(xs, ys, zx, zy, r, m, coef, ei, ej, scale, nmat, grad,
-                  work):  # pragma: no cover - compiled
-    npb, n = xs.shape
-    g = np.empty((3, 3))
-    h = np.empty(3)
-    for p in range(npb):
-        ok, xm, ym = _geometry(xs, ys, r, coef, ei, ej, p, work)
-        if not ok:
-            return p + 1
-        g00 = g01 = g02 = g11 = g12 = g22 = h0 = h1 = h2 = 0.0
-        for s in range(n):
-            d0, d1, d2, e0, e1, e2 = _rotation_row(xm[s], ym[s], work[2, s], work[3, s],
-                                                   work[4, s], work[5, s])
-            rx = zx[p, s] - xm[s] - work[0, s]
-            ry = zy[p, s] - ym[s] - work[1, s]
-            g00 += d0 * d0 + e0 * e0
-            g01 += d0 * d1 + e0 * e1
-            g02 += d0 * d2 + e0 * e2
-            g11 += d1 * d1 + e1 * e1
-            g12 += d1 * d2 + e1 * e2
-            g22 += d2 * d2 + e2 * e2
-            h0 += d0 * rx + e0 * ry
-            h1 += d1 * rx + e1 * ry
-            h2 += d2 * rx + e2 * ry
-        g[0, 0], g[0, 1], g[0, 2] = g00, g01, g02
-        g[1, 0], g[1, 1], g[1, 2] = g01, g11, g12
-        g[2, 0], g[2, 1], g[2, 2] = g02, g12, g22
-        h[0], h[1], h[2] = h0, h1, h2
-        # delta -> theta: N = M^T G M, b = M^T h (whitened by ``scale``)
-        for i in range(3):
-            grad[p, i] = scale * (m[p, 0, i] * h[0] + m[p, 1, i] * h[1] + m[p, 2, i] * h[2])
-            for j in range(3):
-                t = 0.0
-                for a in range(3):
-                    t += m[p, a, i] * (g[a, 0] * m[p, 0, j] + g[a, 1] * m[p, 1, j]
-                                       + g[a, 2] * m[p, 2, j])
-                nmat[p, i, j] = scale * t
     return 0
 
 
@@ -362,35 +321,6 @@ def _check(xs, ys, r, coef, ei, ej, zx=None, zy=None, m=None) -> None:
                          f"{ys.shape}, rotations {r.shape}, coefficients {coef.shape}, "
                          f"{nt} terms, measurements "
                          f"{None if zx is None else (zx.shape, getattr(zy, 'shape', None))}")
-
-
-def theta_normal(xs: np.ndarray, ys: np.ndarray, zx: np.ndarray, zy: np.ndarray,
-                 r: np.ndarray, m: np.ndarray, coef: np.ndarray, ei: np.ndarray,
-                 ej: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
-    """Whitened normal equations of the rotation alone (distortion held), in theta.
-
-    The rows of :func:`star_rows` (``rot``, ``res``) summed over the stars as they
-    are made: ``N = M^T (sum_stars D^T D) M / sigma^2`` and
-    ``b = M^T sum_stars D^T r / sigma^2`` with ``D = dz/d delta`` (2 x 3 per star)
-    and the left Jacobians ``m`` (P, 3, 3). The sums over the stars may be
-    reassociated by the compiler (vectorised): like BLAS's, the result is
-    deterministic for a given machine and build, not bit-equal across CPUs.
-
-    Returns
-    -------
-    n : ndarray, shape (P, 3, 3)
-    b : ndarray, shape (P, 3)
-    """
-    c = _c
-    xs, ys, zx, zy, r, m, coef = c(xs), c(ys), c(zx), c(zy), c(r), c(m), c(coef)
-    _check(xs, ys, r, coef, ei, ej, zx, zy, m)
-    npb = xs.shape[0]
-    nmat, grad = np.empty((npb, 3, 3)), np.empty((npb, 3))
-    bad = _theta_normal(xs, ys, zx, zy, r, m, coef, ei, ej, 1.0 / (sigma * sigma), nmat, grad,
-                        _work(ei, ej, xs.shape[-1]))
-    if bad:
-        raise _behind(bad - 1, xs, ys, r)
-    return nmat, grad
 
 
 _NO_MEASUREMENTS = np.empty((0, 0))
@@ -725,7 +655,6 @@ def warm_up() -> None:
     coef = np.zeros((1, 2, 3))
     star_rows(xs, xs, r, coef, ei, ej, np.empty((1, 11, 2)), rot=0, mono=6, res=9, zx=xs, zy=xs)
     star_rows(xs, xs, r, coef, ei, ej, np.empty((1, 9, 2)), rot=0, mono=6)
-    theta_normal(xs, xs, xs, xs, r, m, coef, ei, ej, 1.0)
     eye = np.eye(3)[None]
     spd_solve(eye, np.ones((1, 3, 1)))
     spd_inverse(eye)

@@ -678,14 +678,16 @@ class FocalPlaneEngine:
     def _theta_equations(self, pts, active, th, coef):
         """Normal equations of the rotation alone (distortion held), in theta.
 
-        The rotation rows of the Jacobian and the residual, summed over the stars
-        as they are made (:func:`._fp_kernels.theta_normal`). The last item is the
-        geometry ``(xs, ys, R, M)`` for :meth:`_information_from_geometry`."""
+        The rotation block of :func:`._fp_kernels.normal_equations` (rotation rows
+        and residual only, summed over the stars as they are made). The last item
+        is the geometry ``(xs, ys, R, M)`` for :meth:`_information_from_geometry`."""
         xs, ys, zx, zy = (a[active] for a in pts)
         nt, npt = self._n_terms, len(active)
         r_mat, m_left = _rotation_and_left_jacobian(th)
-        ngg, bg = _k.theta_normal(xs, ys, zx, zy, r_mat, m_left, coef.reshape((npt, 2, nt)),
-                                  self._ei, self._ej, self.sigma)
+        info, grad = _k.normal_equations(xs, ys, r_mat, m_left, coef.reshape((npt, 2, nt)),
+                                         self._ei, self._ej, self.sigma, distortion=False,
+                                         zx=zx, zy=zy)
+        ngg, bg = info[:, :3, :3], grad[:, :3]
         return ngg, bg, (xs, ys, r_mat, m_left)
 
     def _distortion_equations(self, pts, active, p, tgs):

@@ -69,7 +69,7 @@ def test_star_rows_writes_only_the_rows_asked_for_and_the_split_layout():
     assert np.all(np.isnan(w[:, 4]))  # untouched
 
 
-def test_theta_normal_is_the_gram_of_the_rotation_rows_in_theta():
+def test_the_rotation_block_is_the_gram_of_the_rotation_rows_in_theta():
     xs, ys, zx, zy, r, coef, ei, ej = _problem(3, p=5, n=40)
     th = np.random.default_rng(3).normal(0, 0.05, (5, 3))
     r, m = k.rotations(th, _ABC_SER)
@@ -79,7 +79,9 @@ def test_theta_normal_is_the_gram_of_the_rotation_rows_in_theta():
     res = np.concatenate([rx, ry], axis=-1)
     n_ref = np.swapaxes(m, -1, -2) @ (d @ np.swapaxes(d, -1, -2)) @ m / sigma**2
     b_ref = np.einsum("pin,pn,pij->pj", d, res, m) / sigma**2
-    n_k, b_k = k.theta_normal(xs, ys, zx, zy, r, m, coef, ei, ej, sigma)
+    info, grad = k.normal_equations(xs, ys, r, m, coef, ei, ej, sigma, distortion=False,
+                                    zx=zx, zy=zy)
+    n_k, b_k = info[:, :3, :3], grad[:, :3]
     np.testing.assert_allclose(n_k, n_ref, rtol=1e-12)
     np.testing.assert_allclose(b_k, b_ref, rtol=1e-10, atol=1e-12 * np.abs(b_ref).max())
 
@@ -92,7 +94,7 @@ def test_a_star_behind_the_focal_plane_is_refused():
         k.star_rows(xs, ys, r, coef, ei, ej, w, rot=0, res=3, zx=zx, zy=zy, layout=k.SPLIT)
     m = np.broadcast_to(np.eye(3), r.shape)
     with pytest.raises(InputError, match="behind the focal plane"):
-        k.theta_normal(xs, ys, zx, zy, r, m, coef, ei, ej, 1.0)
+        k.normal_equations(xs, ys, r, m, coef, ei, ej, 1.0, distortion=False, zx=zx, zy=zy)
 
 
 @pytest.mark.parametrize("m", [4, 9, 12])
@@ -203,7 +205,7 @@ def test_kernels_refuse_inconsistent_shapes_and_name_non_finite_input():
     with pytest.raises(ValueError, match="inconsistent shapes"):
         k.normal_equations(xs, ys, r[:2], m, coef, ei, ej, 1.0)
     with pytest.raises(ValueError, match="inconsistent shapes"):
-        k.theta_normal(xs, ys, zx[:, :4], zy, r, m, coef, ei, ej, 1.0)
+        k.normal_equations(xs, ys, r, m, coef, ei, ej, 1.0, zx=zx[:, :4], zy=zy)
     with pytest.raises(ValueError, match="does not hold rows"):
         k.star_rows(xs, ys, r, coef, ei, ej, np.empty((3, 8, xs.shape[1])), rot=0, mono=6)
     with pytest.raises(ValueError, match="residual without measurements"):
