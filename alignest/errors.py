@@ -13,6 +13,7 @@ __all__ = [
     "UnobservableError",
     "ConvergenceError",
     "InsufficientDataError",
+    "OutputError",
 ]
 
 
@@ -22,6 +23,11 @@ class AlignestError(Exception):
 
 class InputError(AlignestError, ValueError):
     """An argument, file or row is malformed (non-finite, wrong shape, unknown name...)."""
+
+
+class OutputError(AlignestError):
+    """An output cannot be written, or writing it would destroy an input, another output
+    or another run's results (:mod:`alignest.files`)."""
 
 
 class BehindSensorError(InputError):
