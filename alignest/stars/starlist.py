@@ -4,23 +4,31 @@ One CSV schema serves every instrument model. A header line names the columns
 (case-insensitive, any order); blank lines and lines starting with ``#`` are
 skipped; one record per line.
 
-=========  ========  ==========================================================
-column     required  meaning
-=========  ========  ==========================================================
-``star``   yes       catalog identifier (``HR 4104``, ``HIP 46390``; normalised
-                     on reading), empty when the blip is unidentified
-``x``      yes       measured x (float; for JunoCam swath pixels, origin at
-                     the lower left, x to the right)
-``y``      yes       measured y (float; JunoCam: y up)
-``sigma``  no        measurement standard deviation, same unit as x and y,
-                     > 0; when the column is present every row needs one
-``frame``  no        frame or swath label: an integer (``0``) or a string;
-                     ``swath`` is accepted as an alias; default 0
-``note``   no        free text (e.g. ``paper-discarded``)
-=========  ========  ==========================================================
+===========  ========  ========================================================
+column       required  meaning
+===========  ========  ========================================================
+``star``     yes       catalog identifier (``HR 4104``, ``HIP 46390``;
+                       normalised on reading), empty when the blip is
+                       unidentified
+``x``        yes       measured x (float; for JunoCam swath pixels, origin at
+                       the lower left, x to the right)
+``y``        yes       measured y (float; JunoCam: y up)
+``sigma``    no        measurement standard deviation, same unit as x and y,
+                       > 0; when the column is present every row needs one
+``sigma_x``  no        standard deviation of x (> 0), with ``sigma_y`` and
+                       ``rho_xy`` the full 2x2 covariance of (x, y)
+``sigma_y``  no        standard deviation of y (> 0)
+``rho_xy``   no        correlation coefficient of x and y, ``|rho_xy| < 1``;
+                       the three covariance columns come together (all or
+                       none) and every row needs all three
+``frame``    no        frame or swath label: an integer (``0``) or a string;
+                       ``swath`` is accepted as an alias; default 0
+``note``     no        free text (e.g. ``paper-discarded``)
+===========  ========  ========================================================
 
-Any other column (e.g. ``hip``) is kept verbatim, as strings, in
-:attr:`StarList.extra` and written back by :func:`write_starlist`.
+Any other column (e.g. ``hip``, or ``mag``: a catalog or instrumental magnitude)
+is kept verbatim, as strings, in :attr:`StarList.extra` and written back by
+:func:`write_starlist`.
 """
 
 from __future__ import annotations
@@ -38,12 +46,15 @@ from ..errors import InputError
 from ._csvio import csv_records, number, read_header
 from .catalog import normalize_identifier
 
-__all__ = ["StarList", "read_starlist", "write_starlist", "STARLIST_COLUMNS"]
+__all__ = ["StarList", "read_starlist", "write_starlist", "STARLIST_COLUMNS",
+           "COVARIANCE_COLUMNS"]
 
-STARLIST_COLUMNS = ("star", "x", "y", "sigma", "frame", "note")
+STARLIST_COLUMNS = ("star", "x", "y", "sigma", "sigma_x", "sigma_y", "rho_xy", "frame", "note")
 """The standard star-list columns, in the order they are written."""
 
 _REQUIRED = ("star", "x", "y")
+COVARIANCE_COLUMNS = ("sigma_x", "sigma_y", "rho_xy")
+"""The optional full-covariance columns; present all together or not at all."""
 _ALIASES = {"swath": "frame"}
 
 
@@ -73,6 +84,10 @@ class StarList:
     sigma : ndarray, shape (n,), or None
         Measurement standard deviations (same unit as x, y), or None when the
         list gives none.
+    sigma_x, sigma_y, rho_xy : ndarray, shape (n,), or None
+        The full covariance of each blip's (x, y): standard deviations of x and
+        y (same unit, > 0) and their correlation coefficient (|rho_xy| < 1); all
+        three or none. :attr:`covariance` assembles the 2x2 matrices.
     frame : ndarray of object, shape (n,)
         Frame/swath label of each blip (int or str); default 0.
     note : ndarray of str, shape (n,)
@@ -94,6 +109,9 @@ class StarList:
     extra: Mapping[str, np.ndarray] = field(default_factory=dict)
     path: Path | None = None
     line_numbers: np.ndarray | None = None
+    sigma_x: np.ndarray | None = None
+    sigma_y: np.ndarray | None = None
+    rho_xy: np.ndarray | None = None
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -142,6 +160,22 @@ class StarList:
                 i = int(np.argmax(bad))
                 raise InputError(f"{self.where(i)}: sigma must be finite and > 0, got {sigma[i]}")
             set_(self, "sigma", _ro(sigma))
+        given = [name for name in COVARIANCE_COLUMNS if getattr(self, name) is not None]
+        if given and len(given) != len(COVARIANCE_COLUMNS):
+            missing = [name for name in COVARIANCE_COLUMNS if name not in given]
+            raise InputError(f"{', '.join(COVARIANCE_COLUMNS)} come together: "
+                             f"{', '.join(given)} given without {', '.join(missing)}")
+        for name in given:
+            arr = np.asarray(getattr(self, name), dtype=float)
+            if arr.shape != (n,):
+                raise InputError(f"{name} must have shape ({n},), got {arr.shape}")
+            bad = ~np.isfinite(arr) | ((np.abs(arr) >= 1) if name == "rho_xy" else (arr <= 0))
+            if np.any(bad):
+                i = int(np.argmax(bad))
+                rule = "|rho_xy| < 1" if name == "rho_xy" else f"{name} > 0"
+                raise InputError(f"{self.where(i)}: {name} must be finite with {rule}, "
+                                 f"got {arr[i]}")
+            set_(self, name, _ro(arr))
         frame = (np.zeros(n, dtype=object) if self.frame is None
                  else np.asarray(self.frame, dtype=object))
         if frame.shape != (n,):
@@ -186,6 +220,16 @@ class StarList:
         return np.stack([self.x, self.y], axis=-1)
 
     @property
+    def covariance(self) -> np.ndarray | None:
+        """The ``(n, 2, 2)`` covariance of each blip's (x, y), from ``sigma_x``,
+        ``sigma_y`` and ``rho_xy``; None when the list has no covariance columns."""
+        if self.sigma_x is None:
+            return None
+        sxy = self.rho_xy * self.sigma_x * self.sigma_y
+        return np.stack([np.stack([self.sigma_x**2, sxy], axis=-1),
+                         np.stack([sxy, self.sigma_y**2], axis=-1)], axis=-2)
+
+    @property
     def identified(self) -> np.ndarray:
         """Boolean mask of rows with a catalog identifier."""
         return self.star != ""
@@ -207,13 +251,16 @@ class StarList:
             frame=self.frame[idx], note=self.note[idx],
             extra={k: v[idx] for k, v in self.extra.items()}, path=self.path,
             line_numbers=None if self.line_numbers is None else self.line_numbers[idx],
+            **{name: None if getattr(self, name) is None else getattr(self, name)[idx]
+               for name in COVARIANCE_COLUMNS},
         )
 
     def with_stars(self, star: ArrayLike) -> StarList:
         """A copy with the ``star`` column replaced (e.g. after identification)."""
         return StarList(x=self.x, y=self.y, star=star, sigma=self.sigma, frame=self.frame,
                         note=self.note, extra=self.extra, path=self.path,
-                        line_numbers=self.line_numbers)
+                        line_numbers=self.line_numbers, sigma_x=self.sigma_x,
+                        sigma_y=self.sigma_y, rho_xy=self.rho_xy)
 
 
 def read_starlist(path: str | os.PathLike) -> StarList:
@@ -233,7 +280,10 @@ def read_starlist(path: str | os.PathLike) -> StarList:
     InputError
         Naming the file and line of: a missing required column, a row with the
         wrong number of fields, a non-numeric or non-finite x, y or sigma, a
-        sigma <= 0, an empty sigma or frame, or a malformed identifier.
+        sigma <= 0, an empty sigma or frame, or a malformed identifier; for the
+        covariance columns: only some of ``sigma_x, sigma_y, rho_xy`` in the
+        header, an empty or non-numeric value, a standard deviation <= 0 or
+        ``|rho_xy| >= 1``.
     """
     p = Path(path)
     try:
@@ -241,9 +291,16 @@ def read_starlist(path: str | os.PathLike) -> StarList:
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read star list {str(p)!r}: {exc}") from None
     records = csv_records(str(p), text)
-    _, names, col = read_header(str(p), records, _REQUIRED, _ALIASES)
+    header_line, names, col = read_header(str(p), records, _REQUIRED, _ALIASES)
+    cov_given = [name for name in COVARIANCE_COLUMNS if name in col]
+    if cov_given and len(cov_given) != len(COVARIANCE_COLUMNS):
+        missing = [name for name in COVARIANCE_COLUMNS if name not in col]
+        raise InputError(f"{p}, line {header_line}: the covariance columns "
+                         f"{', '.join(COVARIANCE_COLUMNS)} come together; the header has "
+                         f"{', '.join(cov_given)} but not {', '.join(missing)}")
     extra_cols = {name: j for name, j in col.items() if name not in STARLIST_COLUMNS}
     star, xs, ys, sig, frames, notes, lines = [], [], [], [], [], [], []
+    cov: dict[str, list[float]] = {name: [] for name in cov_given}
     extras: dict[str, list[str]] = {name: [] for name in extra_cols}
     for lineno, fields in records:
         where = f"{p}, line {lineno}"
@@ -265,6 +322,14 @@ def read_starlist(path: str | os.PathLike) -> StarList:
             if s <= 0:
                 raise InputError(f"{where}: sigma must be > 0, got {fields[col['sigma']]!r}")
             sig.append(s)
+        for name in cov_given:
+            v = number(fields[col[name]], name, where)
+            if name == "rho_xy" and not abs(v) < 1:
+                raise InputError(f"{where}: rho_xy must satisfy |rho_xy| < 1, got "
+                                 f"{fields[col[name]]!r}")
+            if name != "rho_xy" and v <= 0:
+                raise InputError(f"{where}: {name} must be > 0, got {fields[col[name]]!r}")
+            cov[name].append(v)
         if "frame" in col:
             label = fields[col["frame"]]
             if not label:
@@ -285,6 +350,7 @@ def read_starlist(path: str | os.PathLike) -> StarList:
         frame=frame_arr, note=np.asarray(notes, dtype=object).astype(str),
         extra={k: np.asarray(v, dtype=object).astype(str) for k, v in extras.items()},
         path=p, line_numbers=np.asarray(lines, dtype=np.int64),
+        **{name: np.asarray(values, dtype=float) for name, values in cov.items()},
     )
 
 
@@ -292,8 +358,9 @@ def write_starlist(path: str | os.PathLike, starlist: StarList, *,
                    comments: list[str] | None = None) -> Path:
     """Write a star list as CSV (the schema of :func:`read_starlist`).
 
-    Columns are written in the order ``star, <extra columns>, x, y, [sigma,] frame,
-    note``; floats use the shortest repr that reads back exactly.
+    Columns are written in the order ``star, <extra columns>, x, y, [sigma,]
+    [sigma_x, sigma_y, rho_xy,] frame, note``; floats use the shortest repr that
+    reads back exactly.
 
     Parameters
     ----------
@@ -313,6 +380,9 @@ def write_starlist(path: str | os.PathLike, starlist: StarList, *,
     header = ["star", *starlist.extra, "x", "y"]
     if starlist.sigma is not None:
         header.append("sigma")
+    has_cov = starlist.sigma_x is not None
+    if has_cov:
+        header += list(COVARIANCE_COLUMNS)
     header += ["frame", "note"]
     rows = []
     for i in range(len(starlist)):
@@ -325,6 +395,8 @@ def write_starlist(path: str | os.PathLike, starlist: StarList, *,
                repr(float(starlist.x[i])), repr(float(starlist.y[i]))]
         if starlist.sigma is not None:
             row.append(repr(float(starlist.sigma[i])))
+        if has_cov:
+            row += [repr(float(getattr(starlist, name)[i])) for name in COVARIANCE_COLUMNS]
         row += [str(starlist.frame[i]), starlist.note[i]]
         rows.append(row)
     with p.open("w", newline="", encoding="utf-8") as fh:

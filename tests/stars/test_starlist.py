@@ -156,3 +156,73 @@ def test_subset_and_with_stars(tmp_path):
     filled = sl.with_stars(["HR 4104", "hip 1", "HIP 46390"])
     assert filled.star.tolist() == ["HR 4104", "HIP 1", "HIP 46390"]
     assert sl.star[1] == ""  # original unchanged
+
+
+COVARIANCE = """\
+star,x,y,sigma,sigma_x,sigma_y,rho_xy,mag,frame,note
+,10.25,20.5,0.05,0.04,0.06,-0.25,-7.125,0,a.tif
+HIP 1,30,40,0.1,0.1,0.1,0,-5.5,1,b.tif
+"""
+
+
+def test_covariance_columns_read_write_round_trip(tmp_path):
+    path = tmp_path / "cov.csv"
+    path.write_text(COVARIANCE)
+    sl = read_starlist(path)
+    np.testing.assert_array_equal(sl.sigma_x, [0.04, 0.1])
+    np.testing.assert_array_equal(sl.sigma_y, [0.06, 0.1])
+    np.testing.assert_array_equal(sl.rho_xy, [-0.25, 0.0])
+    assert sl.extra["mag"].tolist() == ["-7.125", "-5.5"]  # kept verbatim
+    cov = sl.covariance
+    assert cov.shape == (2, 2, 2)
+    np.testing.assert_allclose(cov[0], [[0.04**2, -0.25 * 0.04 * 0.06],
+                                        [-0.25 * 0.04 * 0.06, 0.06**2]])
+    back = read_starlist(write_starlist(tmp_path / "back.csv", sl))
+    assert (tmp_path / "back.csv").read_text().splitlines()[0] == (
+        "star,mag,x,y,sigma,sigma_x,sigma_y,rho_xy,frame,note")
+    for name in ("x", "y", "sigma", "sigma_x", "sigma_y", "rho_xy"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(sl, name), err_msg=name)
+    np.testing.assert_array_equal(back.extra["mag"], sl.extra["mag"])
+    sub = sl.subset([1])
+    assert sub.sigma_x.tolist() == [0.1] and sub.rho_xy.tolist() == [0.0]
+    assert sl.with_stars(["HIP 2", "HIP 1"]).sigma_y.tolist() == [0.06, 0.1]
+    plain = read_starlist(write_starlist(tmp_path / "plain.csv", StarList(x=[1.0], y=[2.0])))
+    assert plain.sigma_x is None and plain.covariance is None
+
+
+COV_HEADER = "star,x,y,sigma_x,sigma_y,rho_xy\n"
+
+
+@pytest.mark.parametrize(
+    "body, line, message",
+    [
+        ("star,x,y,sigma_x,sigma_y\n,1,2,1,1\n", 1,
+         "covariance columns sigma_x, sigma_y, rho_xy come together.*not rho_xy"),
+        ("# c\nstar,x,y,rho_xy\n,1,2,0\n", 2, "has rho_xy but not sigma_x, sigma_y"),
+        (COV_HEADER + ",1,2,0.1,0.1,0\n,1,2,0,0.1,0\n", 3, "sigma_x must be > 0, got '0'"),
+        (COV_HEADER + ",1,2,0.1,-1,0\n", 2, "sigma_y must be > 0, got '-1'"),
+        (COV_HEADER + ",1,2,0.1,0.1,1\n", 2, r"rho_xy must satisfy \|rho_xy\| < 1, got '1'"),
+        (COV_HEADER + ",1,2,0.1,0.1,-1.5\n", 2, r"\|rho_xy\| < 1, got '-1.5'"),
+        (COV_HEADER + ",1,2,0.1,,0\n", 2, "sigma_y is empty"),
+        (COV_HEADER + ",1,2,0.1,0.1,nan\n", 2, "rho_xy must be finite"),
+        (COV_HEADER + ",1,2,x,0.1,0\n", 2, "sigma_x is not a number"),
+    ],
+)
+def test_covariance_errors_name_file_and_line(tmp_path, body, line, message):
+    path = tmp_path / "bad.csv"
+    path.write_text(body)
+    with pytest.raises(InputError, match=loc(path, line) + ".*" + message):
+        read_starlist(path)
+
+
+def test_covariance_in_memory_validation():
+    with pytest.raises(InputError, match="come together: sigma_x, sigma_y given without rho_xy"):
+        StarList(x=[1.0], y=[0.0], sigma_x=[1.0], sigma_y=[1.0])
+    with pytest.raises(InputError, match=r"star list row 1: rho_xy must be finite with \|rho"):
+        StarList(x=[1.0, 2.0], y=[0.0, 0.0], sigma_x=[1, 1], sigma_y=[1, 1], rho_xy=[0, 1])
+    with pytest.raises(InputError, match="row 0: sigma_y must be finite with sigma_y > 0"):
+        StarList(x=[1.0], y=[0.0], sigma_x=[1], sigma_y=[0], rho_xy=[0])
+    with pytest.raises(InputError, match=r"sigma_x must have shape \(1,\)"):
+        StarList(x=[1.0], y=[0.0], sigma_x=[1, 2], sigma_y=[1], rho_xy=[0])
+    with pytest.raises(InputError, match="clashes"):
+        StarList(x=[1.0], y=[0.0], extra={"rho_xy": ["0"]})
