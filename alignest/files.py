@@ -148,16 +148,23 @@ def _cannot_write(path: Path, exc: OSError) -> OutputError:
     return OutputError(f"{path}: cannot write: {describe_os_error(exc)}")
 
 
-def _block_error(exc: OSError, temporaries: dict, default: Path) -> OutputError:
+def _block_error(exc: OSError, temporaries: dict, default: Path | None) -> OutputError:
     """The error of an OSError raised while a caller wrote its temporaries: named by the
-    destination of the temporary it concerns (or by the file it names)."""
+    destination of the temporary it concerns, or by the file it names, else by
+    ``default`` or (None) every destination."""
     name = getattr(exc, "filename", None)
     if name is not None:
         for tmp, dest in temporaries.items():
             if str(tmp) == str(name):
                 return _cannot_write(dest, exc)
         return OutputError(f"{name}: {describe_os_error(exc)}")
-    return _cannot_write(default, exc)
+    if default is not None:
+        return _cannot_write(default, exc)
+    dests = list(dict.fromkeys(temporaries.values()))
+    if len(dests) > 1:
+        return OutputError(f"cannot write {', '.join(str(d) for d in dests)}: "
+                           f"{describe_os_error(exc)}")
+    return _cannot_write(dests[0], exc)
 
 
 def _split(item: Labelled) -> tuple[str, Path]:
@@ -335,7 +342,7 @@ def staged_paths(paths: Sequence[PathLike]) -> Iterator[list[Path]]:
         try:
             yield list(temps)
         except OSError as exc:
-            raise _block_error(exc, dict(zip(temps, dests, strict=True)), dests[0]) from None
+            raise _block_error(exc, dict(zip(temps, dests, strict=True)), None) from None
         for dest, tmp in zip(dests, temps, strict=True):
             if not tmp.exists():
                 raise OutputError(f"{dest}: the writer did not create the file")
@@ -589,10 +596,17 @@ class OutputDirectory:
         return found
 
     def check(self) -> None:
-        """Refuse a path that is not a directory, or one holding another run's
-        outputs unless ``force`` (call before the work, so that nothing is lost)."""
+        """Refuse a path that is not a directory, a directory where one of the
+        ``markers`` would replace an input, or one holding another run's outputs
+        unless ``force`` (call before the work, so that nothing is lost)."""
         if self.path.exists() and not self.path.is_dir():
             raise OutputError(f"{self.path}: exists and is not a directory")
+        for name in self.markers:
+            for label, ipath in self.inputs:
+                if same_file(self.path / name, ipath):
+                    raise OutputError(
+                        f"{self.path / name}: is the input {_named(label, ipath)}; an output "
+                        "never overwrites an input, choose another output directory")
         prev = self.previous_outputs()
         if prev and not self.force:
             shown = ", ".join(prev[:4]) + (", ..." if len(prev) > 4 else "")

@@ -352,27 +352,37 @@ def _settings_text(sim: SwathSimulation) -> str:
 
 
 def write_simulated_swath(sim: SwathSimulation, out_csv: str | os.PathLike,
-                          catalog=None) -> tuple[Path, Path, Path]:
+                          catalog=None, *, force: bool = False) -> tuple[Path, Path, Path]:
     """Simulate and write the star list, its settings and its truth (module docstring).
+
+    The three files are written all or nothing (:func:`alignest.files.staged_paths`);
+    none of them may be the configuration ``sim.source`` (or the catalog file), nor
+    an existing file unless ``force``.
 
     Returns
     -------
     (Path, Path, Path)
         The star list, the settings TOML and the truth JSON.
     """
+    from ..files import check_outputs, staged_paths
+
     csv_path, toml_path, truth_path = output_paths(out_csv)
+    inputs = [("configuration", Path(sim.source))] if Path(sim.source).is_file() else []
+    spec = str(catalog if isinstance(catalog, str) else sim.catalog if catalog is None else "")
+    if ":" in spec and Path(spec.split(":", 1)[1]).is_file():
+        inputs.append(("catalog", Path(spec.split(":", 1)[1])))
+    check_outputs([("--out", csv_path), ("settings file (beside --out)", toml_path),
+                   ("truth file (beside --out)", truth_path)], inputs, force=force,
+                  create_parents=True)
     res = simulate_swath(sim, catalog)
-    try:
-        csv_path.parent.mkdir(parents=True, exist_ok=True)
-        write_starlist(csv_path, res.starlist, comments=[
+    truth = dict(res.truth, starlist=str(csv_path), settings=str(toml_path))
+    with staged_paths([csv_path, toml_path, truth_path]) as (c, t, j):
+        write_starlist(c, res.starlist, comments=[
             f"Synthetic JunoCam swath simulated by alignest simulate-swath from {sim.source}",
             f"readout start line {sim.config.readout_start_line:g}, {len(res.starlist)} blips "
             f"of {res.truth['n_stars']} {res.truth['catalog']} stars brighter than "
             f"{sim.mag_limit:g} mag, noise {sim.noise_px:g} px per axis, seed {sim.seed}",
             f"truth: {truth_path.name}; settings: {toml_path.name}"])
-        toml_path.write_text(_settings_text(sim), encoding="utf-8")
-        truth = dict(res.truth, starlist=str(csv_path), settings=str(toml_path))
-        truth_path.write_text(json.dumps(truth, indent=2) + "\n", encoding="utf-8")
-    except OSError as exc:
-        raise InputError(f"cannot write {csv_path} and the files beside it: {exc}") from None
+        t.write_text(_settings_text(sim), encoding="utf-8")
+        j.write_text(json.dumps(truth, indent=2) + "\n", encoding="utf-8")
     return csv_path, toml_path, truth_path

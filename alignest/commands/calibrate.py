@@ -41,6 +41,12 @@ Exports (docs/exports.md): ``--export spice`` (junocam: DIR/junocam.ti; several
 star lists: one file, one block per filter), ``--export sip`` (DIR/sip.hdr and
 DIR/sip.txt, junocam and focal-plane; several star lists: DIR/sip_sK.hdr and
 DIR/sip_sK.txt per swath K).
+
+Outputs are written all or nothing (docs/reliability.md): every file goes to a
+staging directory inside DIR and is renamed into place once all are written, so a
+failed write (disk full, ``ulimit -f``) leaves DIR as it was. A DIR that holds
+another calibration's outputs is refused before the fit unless ``--force``; no
+output ever replaces an input (a star list, settings or attitude file in DIR).
 """
 
 from __future__ import annotations
@@ -98,6 +104,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "--focal-px, else focal-plane units (default off: no identification)")
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="output directory (default runs/STARLIST-NAME/)")
+    p.add_argument("--force", action="store_true",
+                   help="replace the outputs of an earlier calibration in DIR")
     p.add_argument("--json", action="store_true", help="print calibration.json to stdout")
     _exports.add_arguments(p.add_argument_group("exports"))
     add_model_arguments(p)
@@ -108,6 +116,45 @@ def _free_names(args: argparse.Namespace) -> tuple[str, ...]:
     for name in args.free:
         free += [n.strip() for n in str(name).split(",") if n.strip()]
     return tuple(free)
+
+
+def _inputs(args: argparse.Namespace, starlists: list, configs: list) -> list:
+    """Every file the calibration reads, labelled: star lists, settings (given or the
+    .toml beside a star list), the catalog file and every file-valued option (the
+    attitude file...). No output may replace one of them."""
+    items: list = [("star list", Path(s)) for s in starlists]
+    items += [("--config", Path(c)) for c in configs]
+    items += [("settings file", Path(s).with_suffix(".toml")) for s in starlists
+              if Path(s).with_suffix(".toml").is_file()]
+    spec = str(args.catalog or "")
+    if ":" in spec and Path(spec.split(":", 1)[1]).is_file():
+        items.append(("--catalog", Path(spec.split(":", 1)[1])))
+    for dest, value in sorted(vars(args).items()):
+        if dest in ("out", "starlist", "config") or dest.startswith("_"):
+            continue
+        for v in value if isinstance(value, list | tuple) else [value]:
+            if isinstance(v, str | Path) and v and len(str(v)) < 4096 and Path(v).is_file():
+                items.append((f"--{dest.replace('_', '-')}", Path(v)))
+    return items
+
+
+def _output_directory(model, out: Path, args: argparse.Namespace, starlists: list,
+                      configs: list):
+    """The calibration's output directory, checked before the fit."""
+    from ..files import OutputDirectory
+
+    od = OutputDirectory(out, what="calibration", markers=getattr(model, "OUTPUT_FILES", ()),
+                         inputs=_inputs(args, starlists, configs), force=args.force)
+    od.check()
+    return od
+
+
+def _write(model, result, od, args: argparse.Namespace, kinds: list) -> list:
+    """Every output of the calibration, all or nothing; the final paths."""
+    with od as stage:
+        staged = model.write_outputs(result, stage)
+        staged += _exports.write_exports(args.model, result, stage, args, kinds)
+    return [od.final(p) for p in staged]
 
 
 def _finish(model, result, written: list, args: argparse.Namespace) -> int:
@@ -137,11 +184,10 @@ def run(args: argparse.Namespace) -> int:
         options=model_options(args, args.model))
     kinds = _exports.check_exports(args.model, args, request.options)
     model = model_module(args.model)
-    result = model.calibrate_request(request)
     out = args.out if args.out is not None else Path("runs") / Path(args.starlist).stem
-    written = model.write_outputs(result, out)
-    written += _exports.write_exports(args.model, result, out, args, kinds)
-    return _finish(model, result, written, args)
+    od = _output_directory(model, out, args, starlists, configs)
+    result = model.calibrate_request(request)
+    return _finish(model, result, _write(model, result, od, args, kinds), args)
 
 
 def _run_several(args: argparse.Namespace, starlists: list[str], configs: list[Path]) -> int:
@@ -167,9 +213,8 @@ def _run_several(args: argparse.Namespace, starlists: list[str], configs: list[P
         _exports.check_joint_exports(args.model, kinds, args, [
             (str(r.starlist), st.config)
             for r, st in zip(requests, model.request_settings(requests), strict=True)])
-    result = model.calibrate_requests(requests)
     out = args.out if args.out is not None else \
         Path("runs") / "+".join(Path(s).stem for s in starlists)
-    written = model.write_outputs(result, out)
-    written += _exports.write_exports(args.model, result, out, args, kinds)
-    return _finish(model, result, written, args)
+    od = _output_directory(model, out, args, starlists, configs)
+    result = model.calibrate_requests(requests)
+    return _finish(model, result, _write(model, result, od, args, kinds), args)

@@ -10,6 +10,10 @@ truth beside it (``STARLIST.truth.json``) and, with ``--attitude-out``, each
 frame's a priori attitude (inertial -> sensor) in the attitude-file format of
 ``alignest calibrate --attitude-file``.
 
+The files are written all or nothing; none may be the scenario (or the catalog
+file) or another of the outputs, and an existing one is replaced only with
+``--force``. A write error (permission, disk full) is one line naming the file.
+
 Example::
 
     alignest simulate-starlist scenarios/star_tracker.toml --out st.csv \\
@@ -39,6 +43,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "frame, m11..m33")
     p.add_argument("--truth-out", type=Path, metavar="FILE",
                    help="truth file (default: STARLIST.truth.json beside --out)")
+    p.add_argument("--force", action="store_true",
+                   help="replace existing output files (never the scenario)")
     p.add_argument("--seed", type=int, metavar="S", help="override [scenario] seed")
     p.add_argument("--catalog", metavar="SPEC",
                    help="override [observation] catalog (hipparcos | bsc5:PATH | csv:PATH)")
@@ -49,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from ..errors import InputError
+    from ..files import check_outputs, staged_paths
     from ..simulation.star_tracker import load_starlist_scenario, simulate_starlist
     from ..stars.attitude_file import write_attitude_file
     from ..stars.starlist import write_starlist
@@ -58,32 +65,38 @@ def run(args: argparse.Namespace) -> int:
         if args.seed < 0:
             raise InputError(f"--seed must be a non-negative integer, got {args.seed}")
         scen = replace(scen, seed=int(args.seed))
-    sim = simulate_starlist(scen, catalog=args.catalog)
     out = Path(args.out)
-    truth_path = args.truth_out if args.truth_out is not None else out.with_suffix(
+    truth_path = Path(args.truth_out) if args.truth_out is not None else out.with_suffix(
         ".truth.json")
-    for path in [out, truth_path] + ([args.attitude_out] if args.attitude_out else []):
-        if not Path(path).parent.is_dir():
-            raise InputError(f"cannot write {str(path)!r}: directory "
-                             f"{str(Path(path).parent)!r} does not exist")
+    outputs = [("--out", out), ("--attitude-out", args.attitude_out),
+               ("--truth-out" if args.truth_out is not None else "truth file (beside --out)",
+                truth_path)]
+    inputs = [("scenario", Path(args.scenario))]
+    spec = str(args.catalog if args.catalog is not None else scen.catalog)
+    if ":" in spec and Path(spec.split(":", 1)[1]).is_file():
+        inputs.append(("catalog", Path(spec.split(":", 1)[1])))
+    check_outputs(outputs, inputs, force=args.force)
+    sim = simulate_starlist(scen, catalog=args.catalog)
     head = (f"simulated by alignest simulate-starlist from {scen.source} (scenario "
             f"{scen.name!r}, seed {scen.seed}); catalog {sim.catalog_name} at epoch "
             f"{sim.epoch:.4f}; units {sim.units}; truth in {truth_path.name}")
-    write_starlist(out, sim.starlist, comments=[head])
-    written = [out]
     truth = sim.truth_json()
     truth["starlist"] = str(out)
+    written = [out] + ([Path(args.attitude_out)] if args.attitude_out is not None else []) \
+        + [truth_path]
     if args.attitude_out is not None:
-        write_attitude_file(args.attitude_out, sim.labels, sim.apriori, form=args.attitude_format,
-                            comments=[f"a priori attitudes (inertial -> sensor) of {out.name}, "
-                                      f"simulated by alignest simulate-starlist; "
-                                      + ("frame, q1, q2, q3, q4 (unit quaternion, scalar last)"
-                                         if args.attitude_format == "quaternion" else
-                                         "frame, m11 .. m33 (rotation matrix, row by row)")])
         truth["attitude_file"] = str(args.attitude_out)
-        written.append(Path(args.attitude_out))
-    Path(truth_path).write_text(json.dumps(truth, indent=2) + "\n", encoding="utf-8")
-    written.append(Path(truth_path))
+    with staged_paths(written) as temps:
+        write_starlist(temps[0], sim.starlist, comments=[head])
+        if args.attitude_out is not None:
+            write_attitude_file(
+                temps[1], sim.labels, sim.apriori, form=args.attitude_format,
+                comments=[f"a priori attitudes (inertial -> sensor) of {out.name}, "
+                          f"simulated by alignest simulate-starlist; "
+                          + ("frame, q1, q2, q3, q4 (unit quaternion, scalar last)"
+                             if args.attitude_format == "quaternion" else
+                             "frame, m11 .. m33 (rotation matrix, row by row)")])
+        temps[-1].write_text(json.dumps(truth, indent=2) + "\n", encoding="utf-8")
     if args.json:
         print(json.dumps(truth, indent=2))
     else:

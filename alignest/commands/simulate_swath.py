@@ -8,6 +8,10 @@ blip noise, seed, duplicate blips in framelet overlaps. Writes
 * STARLIST.toml        its settings, found by `alignest calibrate STARLIST.csv`
 * STARLIST.truth.json  the truth: parameters, R0, blips without noise
 
+The three are written all or nothing. None may be the configuration itself
+(``simulate-swath red.toml --out red.csv`` would write its settings over
+``red.toml``: refused), and an existing one is replaced only with ``--force``.
+
 Example (three filters of one image, then their joint calibration)::
 
     alignest simulate-swath scenarios/junocam/swaths/red.toml --out runs/sim/red.csv
@@ -30,6 +34,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", metavar="CONFIG.toml", help="simulation configuration (TOML)")
     p.add_argument("--out", required=True, type=Path, metavar="STARLIST.csv",
                    help="star list to write; STARLIST.toml and STARLIST.truth.json beside it")
+    p.add_argument("--force", action="store_true",
+                   help="replace existing output files (never the configuration)")
     p.add_argument("--seed", type=int, default=None,
                    help="noise seed (default: the configuration's [noise] seed)")
 
@@ -45,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
         if args.seed < 0:
             raise InputError(f"--seed must be a non-negative integer, got {args.seed}")
         sim = replace(sim, seed=int(args.seed))
-    csv_path, toml_path, truth_path = write_simulated_swath(sim, args.out)
+    csv_path, toml_path, truth_path = write_simulated_swath(sim, args.out, force=args.force)
     import json
 
     truth = json.loads(truth_path.read_text())
