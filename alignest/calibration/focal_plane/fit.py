@@ -1,0 +1,293 @@
+"""Steps 4-6 of a focal-plane calibration: the a priori points, the measurement problem and
+the fit (Schur batch or iterated Kalman filter, with the outlier rule), and the pieces
+the results need (Schur-reduced information, ``--fix``)."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...errors import InputError, InsufficientDataError, UnobservableError
+from ...estimation.observability import ObservabilityReport, observability_report
+from ...estimation.problem import MeasurementProblem
+from ...estimation.result import EstimationResult
+from ...geometry.focal_plane import unit_to_focal
+from ...instruments.shuster_lopes import sensor_chain
+from ...params import Layout
+from .rows import Rows, drop_sparse_frames
+from .where import row_where
+
+__all__ = ["FitRows", "Fit", "apriori_points", "fit", "reduced_information",
+           "report_from_information", "apply_fix"]
+
+
+@dataclass(frozen=True)
+class FitRows:
+    """The rows of the fit, frame by frame (step 4).
+
+    Attributes
+    ----------
+    rows : ndarray of int, shape (n,)
+        Star-list rows, grouped by frame (frames in star-list order).
+    fidx : ndarray of int, shape (n,)
+        Position of each row's frame in ``frames``.
+    frames : ndarray of int
+        The frames in the fit (indices into ``Rows.labels``).
+    x0 : ndarray, shape (n, 2)
+        A priori points ``focal(A*_k V)``, focal-plane units.
+    """
+
+    rows: np.ndarray
+    fidx: np.ndarray
+    frames: np.ndarray
+    x0: np.ndarray
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.frames.size)
+
+
+@dataclass(frozen=True)
+class Fit:
+    """The estimate of step 6.
+
+    Attributes
+    ----------
+    problem : MeasurementProblem
+        The problem of the final fit (rows of ``FitRows.rows``, weights ``sigma``).
+    result : EstimationResult
+    sigma : float or ndarray
+        The 1-sigma the rows were weighted with (focal-plane units): the sigma
+        column, or the scatter of a first unit-weight fit.
+    estimator : str
+        ``"schur"`` or ``"kalman"``.
+    n_free : int
+        Free parameters, every frame's counted.
+    per_frame : bool
+        Rows evaluated frame by frame (estimated attitude, or the Kalman filter).
+    """
+
+    problem: MeasurementProblem
+    result: EstimationResult
+    sigma: float | np.ndarray
+    estimator: str
+    n_free: int
+    per_frame: bool
+
+
+def apriori_points(rows: Rows, apriori: np.ndarray, v_all: np.ndarray, *, estimated: bool,
+                   drop_sparse: bool) -> FitRows:
+    """Step 4: ``x = focal(A*_k V)``; stars behind the sensor excluded (reported), then the
+    frames too sparse for an estimated attitude (step 5)."""
+    sel, frame_all = rows.sel, rows.frame
+    u0 = np.einsum("rij,rj->ri", apriori[frame_all[sel]], v_all[sel])
+    x0, _, valid = unit_to_focal(u0, on_invalid="mask", jacobian=False)
+    for k in np.flatnonzero(~valid):
+        i = int(sel[k])
+        rows.exclusions.append(f"{row_where(rows.starlist, i)}: the star is behind the sensor "
+                               "(W3 <= 0) with the a priori attitude: excluded (wrong "
+                               "identification?)")
+    x0_all = np.full((len(rows.starlist), 2), np.nan)
+    x0_all[sel] = x0
+    sel = sel[valid]
+    if estimated:
+        sel = drop_sparse_frames(rows, sel, "usable", drop=drop_sparse)
+    rows.sel = sel
+    used_frames = np.unique(frame_all[sel])
+    fmap = np.full(rows.n_frames, -1)
+    fmap[used_frames] = np.arange(used_frames.size)
+    order_rows = sel[np.argsort(fmap[frame_all[sel]], kind="stable")]
+    return FitRows(rows=order_rows, fidx=fmap[frame_all[order_rows]], frames=used_frames,
+                   x0=x0_all[order_rows])
+
+
+def fit(rows: Rows, fr: FitRows, layout: Layout, order: int, *, estimated: bool, kalman: bool,
+        reject_k: float | None) -> Fit:
+    """Step 6: Levenberg-Marquardt (Schur) or the Kalman filter, with the outlier rule.
+
+    Without a sigma column the rows are first fitted with unit weights and then
+    weighted by that fit's scatter (the convergence tests are in sigmas).
+
+    Raises
+    ------
+    InsufficientDataError
+        Fewer measurements than free parameters.
+    """
+    from ..focal_plane_model import FramedSensorModel
+
+    starlist, idx = rows.starlist, fr.rows
+    row_labels = tuple(f"{starlist.star[i]} ({starlist.where(int(i))}, frame "
+                       f"{starlist.frame[i]!r})" for i in idx)
+    per_frame = estimated or kalman
+    # one frame of every row when every parameter is global: the chain's fused path
+    model = FramedSensorModel(order, fr.fidx) if per_frame else sensor_chain(order)
+
+    def make_problem(sigma):
+        return MeasurementProblem(
+            model, layout, fr.x0, rows.xy[idx],
+            frame=fr.fidx if per_frame else np.zeros(idx.size, dtype=int),
+            n_frames=fr.n_frames if per_frame else 1, sigma=sigma, row_labels=row_labels)
+
+    n_free = layout.n_free_global + (fr.n_frames if per_frame else 1) * layout.n_free_frame
+    if 2 * idx.size < n_free:
+        raise InsufficientDataError(
+            f"{starlist.path or 'the star list'}: {idx.size} usable star(s) give "
+            f"{2 * idx.size} measurements for {n_free} free parameters: lower --order or "
+            "add frames")
+    warm = {}
+    if rows.sigma is None:
+        # no stated noise: the convergence tests are in sigmas, so first find the scatter
+        # (a plain fit with unit weights), then weight every row by it
+        first = schur_solver()(make_problem(1.0))
+        n_dof = 2 * idx.size - n_free
+        s0 = float(np.sqrt(np.sum(first.residuals**2) / n_dof)) if n_dof > 0 else 0.0
+        sigma = s0 if np.isfinite(s0) and s0 > 0 else 1.0
+        warm = dict(initial_global=first.x, initial_frame=first.frame_values)
+    else:
+        sigma = rows.sigma[idx]
+    problem = make_problem(sigma)
+    if kalman:
+        estimator, solver = "kalman", kalman_solver(diffuse_sigmas(problem))
+    else:
+        estimator, solver = "schur", schur_solver()
+    if reject_k is None:
+        result = solver(problem, **warm)
+    else:
+        from ...estimation.robust import reject_outliers
+
+        min_rows = int(np.ceil(n_free / 2))
+        result = reject_outliers(solver, problem, k=reject_k,
+                                 max_rejections=max(idx.size - min_rows, 0), **warm)
+    return Fit(problem=problem, result=result, sigma=sigma, estimator=estimator,
+               n_free=n_free, per_frame=per_frame)
+
+
+def reduced_information(jg: np.ndarray, jf: np.ndarray, frame: np.ndarray, n_frames: int
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Schur-reduced information of the globals, frames eliminated.
+
+    Parameters
+    ----------
+    jg : ndarray, shape (n, n_out, n_g)
+        Whitened Jacobian of the rows with respect to the free globals.
+    jf : ndarray, shape (n, n_out, n_f)
+        With respect to each row's own frame parameters.
+    frame : ndarray of int, shape (n,)
+    n_frames : int
+
+    Returns
+    -------
+    S : ndarray, shape (n_g, n_g)
+        ``V - sum_k W_k U_k^-1 W_k^T``.
+    U : ndarray, shape (n_frames, n_f, n_f)
+        ``sum J_fk^T J_fk`` per frame.
+    WT : ndarray, shape (n_frames, n_f, n_g)
+        ``sum J_fk^T J_g`` per frame.
+    """
+    ng, nf = jg.shape[-1], jf.shape[-1]
+    V = np.einsum("roi,roj->ij", jg, jg)
+    if nf == 0:
+        return V, np.zeros((n_frames, 0, 0)), np.zeros((n_frames, 0, ng))
+    uu = np.einsum("roi,roj->rij", jf, jf).reshape(len(jf), nf * nf)
+    wt = np.einsum("roi,roj->rij", jf, jg).reshape(len(jf), nf * ng)
+    U = np.zeros((n_frames, nf * nf))
+    WT = np.zeros((n_frames, nf * ng))
+    np.add.at(U, frame, uu)
+    np.add.at(WT, frame, wt)
+    U = U.reshape(n_frames, nf, nf)
+    WT = WT.reshape(n_frames, nf, ng)
+    Y = np.linalg.solve(U, WT)  # U^-1 W^T
+    S = V - np.einsum("kfi,kfj->ij", WT, Y)
+    return 0.5 * (S + S.T), U, WT
+
+
+def report_from_information(S: np.ndarray, names: tuple[str, ...], n_measurements: int
+                             ) -> ObservabilityReport:
+    lam, vec = np.linalg.eigh(0.5 * (S + S.T))
+    root = np.sqrt(np.clip(lam, 0.0, None))[:, None] * vec.T  # root^T root = S
+    rep = observability_report(root, names)
+    return dataclasses.replace(rep, n_measurements=int(n_measurements))
+
+
+def apply_fix(layout: Layout, fix: Mapping[str, float] | None) -> Layout:
+    for name, value in (fix or {}).items():
+        if name not in layout.names:
+            raise InputError(f"unknown parameter {name!r}: the focal-plane model of this order "
+                             f"has {', '.join(layout.names)}")
+        p = layout.param(name)
+        if not p.is_free:
+            how = "fixed" if p.fixed else "tied to " + ", ".join(p.tie.terms)
+            raise InputError(f"--fix {name}: the constraint set already keeps {name} {how}")
+        v = float(value)
+        if not np.isfinite(v):
+            raise InputError(f"--fix {name}={value}: the value must be finite")
+        layout = layout.fix(name, v)
+    return layout
+
+
+def kalman_solver(diffuse: Mapping[str, float]):
+    """A ``solver(problem, **warm_start)`` running the iterated Kalman filter to convergence.
+
+    The filter needs an initial covariance: every free parameter gets the diffuse
+    1-sigma of ``diffuse``, centred on its start. To remove the (small) pull of that
+    prior, the filter is run a second time centred on its first result.
+    """
+    from ...estimation.kalman import solve_kalman
+
+    def with_start(problem: MeasurementProblem, g, f) -> MeasurementProblem:
+        lay = problem.layout
+        vals = {}
+        if g is not None:
+            vals.update({n: float(v) for n, v in zip(lay.free_global, g, strict=True)})
+        if f is not None and lay.n_free_frame:
+            f = np.asarray(f, dtype=float)
+            vals.update({n: f[:, i].copy() for i, n in enumerate(lay.free_frame)})
+        if not vals:
+            return problem
+        return dataclasses.replace(problem, layout=lay.with_values(vals))
+
+    def solve(problem: MeasurementProblem, initial_global=None, initial_frame=None, **_):
+        problem = with_start(problem, initial_global, initial_frame)
+        kw = dict(diffuse=dict(diffuse), max_passes=40, pass_tol=1e-7)
+        first = solve_kalman(problem, **kw)
+        second = with_start(problem, first.x,
+                            first.frame_values if problem.layout.n_free_frame else None)
+        return solve_kalman(second, **kw, check=False)  # checked by the first run
+
+    return solve
+
+
+def schur_solver():
+    """Levenberg-Marquardt, frames eliminated (Schur). The observability check runs on the
+    first solve only: the outlier rule's warm-started re-solves drop one row each."""
+    from ...estimation.schur import solve_schur
+
+    def solve(problem: MeasurementProblem, **kwargs) -> EstimationResult:
+        check = "initial_global" not in kwargs
+        return solve_schur(problem, method="levenberg-marquardt", check=check, **kwargs)
+
+    return solve
+
+
+def diffuse_sigmas(problem: MeasurementProblem) -> dict[str, float]:
+    """Diffuse 1-sigmas for the Kalman filter: 1e3 x each parameter's sigma at the start."""
+    lay = problem.layout
+    lin = problem.linearize()
+    S, U, _ = reduced_information(lin.jg, lin.jf, problem.frame, problem.n_frames)
+    out = {}
+    try:
+        cov = np.linalg.inv(S)
+    except np.linalg.LinAlgError:
+        raise UnobservableError("the information matrix of the global parameters is singular "
+                                "at the start") from None
+    for i, n in enumerate(lay.free_global):
+        out[n] = 1e3 * float(np.sqrt(max(cov[i, i], 1e-300)))
+    if lay.n_free_frame:
+        ucov = np.linalg.inv(U)
+        sig = np.sqrt(np.clip(np.diagonal(ucov, axis1=1, axis2=2), 1e-300, None))
+        for i, n in enumerate(lay.free_frame):
+            out[n] = 1e3 * float(np.median(sig[:, i]))
+    return out

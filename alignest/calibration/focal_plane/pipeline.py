@@ -1,0 +1,307 @@
+"""The pipeline of :func:`calibrate_focal_plane` (steps in the package docstring)."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+
+import numpy as np
+
+from ..._validation import check_order
+from ...constraints import ConstraintSet, constraint_set
+from ...errors import InputError
+from ...geometry.rotations import rotation_matrix
+from ...geometry.star_field import STAR_DISTRIBUTIONS
+from ...instruments.shuster_lopes import THETA_NAMES, sensor_layout
+from ...stars.attitude_file import AttitudeFile, matrix_to_quaternion
+from ...stars.catalog import ARCSEC_PER_RAD, Catalog, julian_year
+from ...stars.identify import DEFAULT_AMBIGUITY_RATIO
+from ...stars.readers import load_catalog
+from ...stars.starlist import StarList
+from .attitudes import apriori_attitudes
+from .fit import apply_fix, apriori_points, fit, reduced_information, report_from_information
+from .records import (
+    AttitudeMode,
+    FocalPlaneCalibration,
+    FocalPlaneResidual,
+    FrameAttitude,
+    PixelGeometry,
+)
+from .rows import check_match_options, select_rows
+from .rows import drop_sparse_frames as _drop_sparse
+from .where import line_of
+from .words import explain_observability
+
+__all__ = ["calibrate_focal_plane"]
+
+
+def calibrate_focal_plane(
+    starlist: StarList,
+    *,
+    order: int,
+    constraints: str | Mapping | ConstraintSet = "shuster-lopes",
+    attitude: AttitudeMode = "known",
+    attitude_file: AttitudeFile | None = None,
+    catalog: str | Catalog = "hipparcos",
+    epoch=None,
+    pixels: PixelGeometry | None = None,
+    fix: Mapping[str, float] | None = None,
+    reject_k: float | None = 3.0,
+    fov_deg: float | None = None,
+    distribution: str = "uniform-angle",
+    kalman: bool = False,
+    drop_sparse_frames: bool = False,
+    attitude_tolerance_deg: float = 1.0,
+    match_radius: float | None = None,
+    match_ratio: float = DEFAULT_AMBIGUITY_RATIO,
+    mag_limit: float | None = None,
+) -> FocalPlaneCalibration:
+    """Calibrate a framing sensor from a star list of many frames (module docstring).
+
+    Parameters
+    ----------
+    starlist : StarList
+        ``frame, star, x, y[, sigma]`` rows; x, y in focal-plane units or (with
+        ``pixels``) px.
+    order : int
+        Distortion order, 1-9.
+    constraints : str, mapping or ConstraintSet
+        ``"shuster-lopes"`` (eq 26), ``"orthogonal"`` (needs ``fov_deg``), ...
+    attitude : {"known", "estimated"}
+        ``known`` needs ``attitude_file``; ``estimated`` uses it, if given, as the
+        a priori attitudes, else QUEST.
+    attitude_file : AttitudeFile, optional
+    catalog : str or Catalog
+        ``"hipparcos"`` (default), ``"bsc5:PATH"``, ``"csv:PATH"``.
+    epoch : float or str
+        Observation epoch (proper motion). Required.
+    pixels : PixelGeometry, optional
+    fix : mapping of str to float, optional
+        Free parameters held at a value.
+    reject_k : float or None
+        Outlier factor (None: no rejection).
+    fov_deg : float, optional
+        Full width of the square field (degrees) for field-dependent constraint
+        sets (``orthogonal``).
+    distribution : str
+        Star distribution assumed by those sets.
+    kalman : bool
+        Estimate with the iterated Kalman filter instead of the Schur batch.
+    drop_sparse_frames : bool
+        With estimated attitude, drop (and report) frames with fewer than two
+        stars instead of refusing them.
+    attitude_tolerance_deg : float
+        Largest accepted angle between an attitude-file attitude and the QUEST
+        attitude of the frame's own stars (degrees; ``inf`` disables the check).
+    match_radius : float or None
+        Identify the unidentified blips (step 2b of the module docstring) within
+        this radius, in the star list's units (px with ``pixels``, else focal-plane
+        units). None or 0: no identification, the blips are excluded.
+    match_ratio : float
+        Ambiguity ratio (>= 1): a match is kept only if the runner-up is more than
+        this many times farther than the nearest prediction. Default 2.
+    mag_limit : float or None
+        Catalog stars with ``mag <= mag_limit`` are candidates (catalog
+        magnitudes, Hipparcos Hp). Default: the faintest identified star plus
+        0.5 mag (6.5 if no identified star has a magnitude).
+
+    Returns
+    -------
+    FocalPlaneCalibration
+
+    Raises
+    ------
+    InputError
+        Unknown identifiers, inconsistent attitude files, bad options (naming
+        file, line, frame, star or option).
+    InsufficientDataError
+        Too few stars for the free parameters, or a frame without enough stars.
+    """
+    if not isinstance(starlist, StarList):
+        raise InputError(f"calibrate_focal_plane needs a StarList, got {type(starlist).__name__}")
+    order = check_order(order, "--order")
+    if order < 1:
+        raise InputError("--order must be at least 1 for the focal-plane model")
+    if attitude not in ("known", "estimated"):
+        raise InputError(f"--attitude must be 'known' or 'estimated', got {attitude!r}")
+    if attitude == "known" and attitude_file is None:
+        raise InputError("--attitude known needs --attitude-file FILE (each frame's rotation "
+                         "from inertial to sensor axes); without one use --attitude estimated")
+    if epoch is None:
+        raise InputError("no observation epoch: give --epoch DATE (catalogue positions need it "
+                         "for proper motion)")
+    ep = julian_year(epoch)
+    if distribution not in STAR_DISTRIBUTIONS:
+        raise InputError(f"--star-distribution must be one of {list(STAR_DISTRIBUTIONS)}, got "
+                         f"{distribution!r}")
+    if fov_deg is not None:
+        fov_deg = float(fov_deg)
+        if not (np.isfinite(fov_deg) and 0 < fov_deg < 180):
+            raise InputError(f"--fov-deg must be in (0, 180) degrees, got {fov_deg!r}")
+    if constraints == "orthogonal" and fov_deg is None:
+        raise InputError("constraint set 'orthogonal' depends on the field of view and the star "
+                         "distribution: give --fov-deg (and --star-distribution)")
+    if reject_k is not None and not (np.isfinite(reject_k) and reject_k > 0):
+        raise InputError(f"the outlier factor k must be a positive number, got {reject_k!r}")
+    tol = float(attitude_tolerance_deg)
+    if not tol > 0:
+        raise InputError(f"the attitude tolerance must be > 0 degrees, got {tol!r}")
+    radius = check_match_options(match_radius, match_ratio, mag_limit, pixels)
+    cat = load_catalog(catalog)
+    cs = constraint_set(constraints, order, fov_deg=fov_deg, distribution=distribution)
+    layout = sensor_layout(order, cs, attitude=attitude)
+    layout = apply_fix(layout, fix)
+
+    # -- steps 1-2: rows ------------------------------------------------------------------
+    rows = select_rows(starlist, cat, ep, pixels=pixels, attitude_file=attitude_file,
+                       radius=radius, match_ratio=match_ratio, mag_limit=mag_limit)
+    starlist = rows.starlist
+    estimated = attitude == "estimated"
+    if estimated:
+        rows.sel = _drop_sparse(rows, rows.sel, "identified", drop=drop_sparse_frames)
+    v_all = np.full((len(starlist), 3), np.nan)
+    v_all[rows.sel] = cat.unit_vectors(ep, indices=rows.cat_index[rows.sel])
+
+    # -- step 3: a priori attitudes -----------------------------------------------------------
+    apr = apriori_attitudes(rows, v_all, attitude_file, tol)
+
+    # -- steps 4-6: a priori points, fit ---------------------------------------------------------
+    fr = apriori_points(rows, apr.attitude, v_all, estimated=estimated,
+                        drop_sparse=drop_sparse_frames)
+    solved = fit(rows, fr, layout, order, estimated=estimated, kalman=kalman, reject_k=reject_k)
+    return _calibration(rows, fr, apr, solved, layout, order=order, cs=cs, attitude=attitude,
+                        attitude_file=attitude_file, pixels=pixels, reject_k=reject_k,
+                        cat=cat, ep=ep, fov_deg=fov_deg, distribution=distribution,
+                        radius=radius, match_ratio=match_ratio)
+
+
+def _calibration(rows, fr, apr, solved, layout, *, order, cs, attitude, attitude_file, pixels,
+                 reject_k, cat, ep, fov_deg, distribution, radius, match_ratio
+                 ) -> FocalPlaneCalibration:
+    """Steps 7-8: uncertainties, observability, the per-frame and per-row records."""
+    starlist, xy_all, sig_all = rows.starlist, rows.xy, rows.sigma
+    labels_all, frame_all, cat_id = rows.labels, rows.frame, rows.cat_id
+    apriori, sources, check = apr.attitude, apr.sources, apr.check_deg
+    result, problem, sigma = solved.result, solved.problem, solved.sigma
+    estimator, n_free = solved.estimator, solved.n_free
+    rows_idx, fidx, used_frames, n_frames = fr.rows, fr.fidx, fr.frames, fr.n_frames
+    used = np.asarray(result.used, dtype=bool)
+    n_used = int(used.sum())
+    g = np.asarray(result.x, dtype=float)
+    f = np.asarray(result.frame_values, dtype=float)
+    res_fp = np.asarray(result.residuals, dtype=float)
+    pred_fp = xy_all[rows_idx] - res_fp
+    dof = 2 * n_used - n_free
+    if sig_all is None:
+        s_fit = float(np.sqrt(np.sum(res_fp[used] ** 2) / dof)) if dof > 0 else float("nan")
+        sigma_source = (f"rows weighted equally; covariance scaled by the scatter of the fit, "
+                        f"s = {s_fit * (pixels.focal_px if pixels else 1.0):.4g} "
+                        f"{'px' if pixels else 'focal-plane units'} per axis "
+                        f"(2 n_used - n_free = {dof})")
+        scale = s_fit / float(sigma)  # the rows were weighted by sigma = the first scatter
+        if not (np.isfinite(scale) and scale > 0):
+            scale = 1.0
+    else:
+        scale = 1.0
+        sigma_source = "the star list's sigma column (covariance not rescaled)"
+    sub = np.flatnonzero(used)
+    lin_problem = dataclasses.replace(
+        problem, inputs=problem.inputs[sub], measurements=problem.measurements[sub],
+        frame=problem.frame[sub],
+        sigma=sigma if np.ndim(sigma) == 0 else np.asarray(sigma)[sub],
+        row_labels=tuple(problem.row_labels[i] for i in sub))
+    lin = lin_problem.linearize(g, f if layout.n_free_frame else None)
+    jg = lin.jg / scale
+    jf = lin.jf / scale
+    S, U, WT = reduced_information(jg, jf, lin_problem.frame, lin_problem.n_frames)
+    report = report_from_information(S, layout.free_global, 2 * n_used)
+    # unwhitened, in the star list's units, for the words
+    unit_scale = pixels.focal_px if pixels is not None else 1.0
+    sig_rows = (np.full(sub.size, float(sigma)) if np.ndim(sigma) == 0
+                else np.asarray(sigma)[sub])
+    jac_units = lin.jg * (sig_rows * unit_scale)[:, None, None]
+    errors_u = np.linalg.norm(res_fp, axis=1) * unit_scale
+    rms = float(np.sqrt(np.sum(errors_u[used] ** 2) / max(n_used, 1)))
+    rms_fp = float(np.sqrt(np.sum(np.sum(res_fp[used] ** 2, axis=1)) / max(n_used, 1)))
+    units = "px" if pixels is not None else "focal-plane units"
+
+    values, sig_out, status = {}, {}, {}
+    names = tuple(n for n in layout.names if layout.param(n).scope == "global")
+    for n in names:
+        p = layout.param(n)
+        values[n] = float(result.values[n])
+        status[n] = "fixed" if p.fixed else ("tied" if p.tie is not None else "free")
+        s = result.sigma[n]
+        sig_out[n] = None if s is None else float(s) * scale
+
+    # per-frame attitudes
+    theta_idx = [layout.index(n) for n in THETA_NAMES]
+    frames_out = []
+    full_g = g @ layout.T_global.T + (layout.offset if np.ndim(layout.offset) == 1
+                                      else layout.offset[0])
+    cov_theta_g = None
+    if attitude == "known":
+        tg = layout.T_global[theta_idx]
+        cov_theta_g = tg @ result.covariance @ tg.T * scale**2
+    err_rows = np.linalg.norm(res_fp, axis=1) * unit_scale
+    kk = n_frames
+    if attitude == "estimated":
+        full_f = full_g + f @ layout.T_frame.T  # (K, n_full)
+        th_all = full_f[:, theta_idx]
+        tf = layout.T_frame[theta_idx]
+        cov_all = np.einsum("ai,kij,bj->kab", tf, result.frame_covariance, tf) * scale**2
+    else:
+        th_all = np.broadcast_to(full_g[theta_idx], (kk, 3))
+        cov_all = np.broadcast_to(cov_theta_g, (kk, 3, 3))
+    att_all = rotation_matrix(th_all) @ apriori[used_frames]
+    q_all = matrix_to_quaternion(att_all)
+    sig_all_f = np.sqrt(np.clip(np.diagonal(cov_all, axis1=1, axis2=2), 0.0, None))
+    n_rows_f = np.bincount(fidx, minlength=kk)
+    n_used_f = np.bincount(fidx, weights=used.astype(float), minlength=kk).astype(int)
+    ss_f = np.bincount(fidx, weights=np.where(used, err_rows**2, 0.0), minlength=kk)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rms_f = np.sqrt(ss_f / n_used_f)
+    for j, k in enumerate(used_frames):
+        frames_out.append(FrameAttitude(
+            label=labels_all[k], n_stars=int(n_rows_f[j]), n_used=int(n_used_f[j]),
+            apriori=apriori[k], apriori_source=sources[k], theta=np.array(th_all[j]),
+            theta_sigma=sig_all_f[j], attitude=att_all[j], quaternion=q_all[j],
+            rms=float(rms_f[j]) if n_used_f[j] else float("nan"),
+            check_deg=None if not np.isfinite(check[k]) else float(check[k])))
+
+    words = explain_observability(report, jac_units, rms, units, attitude_mode=attitude,
+                                  constraints=cs.name,
+                                  frame_sigma=sig_all_f if attitude == "estimated"
+                                  else sig_all_f[:1])
+    rejected_reason = {}
+    for rej in result.rejected:
+        rejected_reason[int(rej.row)] = (
+            f"rejected as an outlier: its error was {rej.error * unit_scale:.4g} {units} > "
+            f"{reject_k:g} x RMS = {rej.threshold * unit_scale:.4g} {units}")
+    to_units = (lambda a: a) if pixels is None else pixels.to_pixels
+    pred_u = to_units(pred_fp)
+    residuals = []
+    for r, i in enumerate(rows_idx):
+        reason = "" if used[r] else rejected_reason.get(r, "not used")
+        residuals.append(FocalPlaneResidual(
+            row=int(i), line=line_of(starlist, i), frame=labels_all[frame_all[i]],
+            star=str(starlist.star[i]), catalog_id=cat_id[i], x=float(starlist.x[i]),
+            y=float(starlist.y[i]), x_model=float(pred_u[r, 0]), y_model=float(pred_u[r, 1]),
+            error=float(err_rows[r]), discarded=not bool(used[r]), reason=reason,
+            note=str(starlist.note[i])))
+    order_back = np.argsort([r.row for r in residuals], kind="stable")
+    residuals = [residuals[i] for i in order_back]
+    return FocalPlaneCalibration(
+        order=order, constraints=cs, attitude_mode=attitude, estimator=estimator,
+        names=names, values=values, sigma=sig_out, status=status, units=units, pixels=pixels,
+        frames=tuple(frames_out), rms=rms, rms_arcsec=rms_fp * ARCSEC_PER_RAD, n_used=n_used,
+        n_discarded=int(rows_idx.size - n_used), residuals=tuple(residuals),
+        observability=report, observability_words=tuple(words),
+        exclusions=tuple(rows.exclusions), notes=tuple(rows.notes),
+        sigma_source=sigma_source, scale=scale, catalog_name=cat.name, epoch=ep,
+        fov_deg=fov_deg, distribution=distribution, estimate=result, layout=layout,
+        starlist=starlist, attitude_file=attitude_file,
+        identifications=tuple(rows.identifications), match_radius=radius,
+        match_ratio=float(match_ratio), mag_limit=rows.mag_used, mag_limit_source=rows.mag_source)
+
+
