@@ -5,4 +5,4 @@ Each module defines ``NAME``, ``HELP``, ``add_arguments(parser)`` and
 """
 
 COMMANDS = ("observability", "randomwalk", "run", "reproduce", "calibrate",
-            "simulate-starlist", "simulate-swath")
+            "simulate-starlist", "simulate-swath", "identify")

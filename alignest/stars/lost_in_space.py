@@ -38,6 +38,11 @@ False-positive probability
     on past weaker candidates). On synthetic fields a correct solve has about
     3e-6 with 5 matched stars, 1e-11 with 6, 1e-21 with 8: the default asks for
     about six matched stars.
+The field of view
+    The search covers ``fov_deg -+ fov_max_error_deg`` (default 10 %). tetra3rs
+    does not hold its solves to that range (with a database for 21.6-26.4 deg it
+    matches a 20-degree field), so a solve whose field falls outside it is
+    refused here, its reason giving the solved field.
 Mirrored images
     tetra3rs also solves an image mirrored left-right (``parity_flip``); such a
     frame has no proper rotation into x right, y down, z boresight and is
@@ -766,8 +771,15 @@ def solve_frame(database: StarDatabase, xy, *, image_size: tuple[int, int], fov_
             reason=f"the best match ({int(result.num_matches)} stars) has false-positive "
                    f"probability {p:.3g}, above the accepted {max_false_positive:g}", **base),\
             *none
-    att = np.asarray(result.rotation_matrix_icrs_to_camera, dtype=float)
     fov = float(result.fov_deg)
+    if not lo - 1e-9 <= fov <= hi + 1e-9:
+        return FrameSolution(
+            solved=False, status="fov_out_of_range", solve_time_ms=ms, probability=p,
+            fov_deg=fov,
+            reason=f"tetra3rs matched it with a field of {fov:.4g} deg, outside --fov-deg "
+                   f"{fov_deg:g} +- {fov_max_error_deg:g}: if that is the camera's field, give "
+                   f"--fov-deg {fov:.4g}, else widen --fov-max-error-deg", **base), *none
+    att = np.asarray(result.rotation_matrix_icrs_to_camera, dtype=float)
     focal = float(result.camera_model.focal_length_px)
     crpix = np.asarray(result.crpix, dtype=float).ravel()
     centre = np.array([cx, cy]) + (crpix if crpix.shape == (2,) else 0.0)
