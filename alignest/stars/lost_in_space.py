@@ -222,18 +222,20 @@ def _catalog_identity(catalog: str | Catalog) -> tuple[dict, Callable[[], Catalo
 def _source_ids(ids: np.ndarray) -> np.ndarray:
     """The HIP (or HR...) number when every identifier is one prefix and a number, else
     the row number + 1."""
-    prefixes, numbers = set(), []
-    for s in ids.tolist():
-        m = _SINGLE_NUMBER.match(s)
-        if m is None:
-            break
-        prefixes.add(m.group(1))
-        numbers.append(int(m.group(2)))
-    else:
-        if len(prefixes) <= 1 and len(set(numbers)) == len(numbers) and all(
-                0 < n < 2**62 for n in numbers):
-            return np.asarray(numbers, dtype=np.int64)
-    return np.arange(1, len(ids) + 1, dtype=np.int64)
+    ids = np.asarray(ids, dtype=str)
+    rows = np.arange(1, len(ids) + 1, dtype=np.int64)
+    if len(ids) == 0:
+        return rows
+    prefix, space, number = (np.asarray(a) for a in np.char.partition(ids, " ").T)
+    if not (np.all(space == " ") and np.all(prefix == prefix[0])
+            and _SINGLE_NUMBER.match(f"{prefix[0]} 1") and np.all(np.char.isdigit(number))):
+        return rows
+    if np.any(np.char.str_len(number) > 18):
+        return rows
+    numbers = number.astype(np.int64)
+    if np.any(numbers <= 0) or len(np.unique(numbers)) != len(numbers):
+        return rows
+    return numbers
 
 
 def _square_solid_angle(fov_deg: float) -> float:

@@ -433,3 +433,14 @@ def test_all_eight_esa_images_are_identified(esa):
         d = np.linalg.norm(px - res.starlist.xy[m], axis=1)
         # (the database epoch is the 0.1-yr step nearest the given one)
         assert d.max() < 1.5 and np.sqrt(np.mean(d ** 2)) == pytest.approx(f.rms_px, rel=1e-3)
+
+
+def test_unwritable_cache_is_a_warning(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    messages = []
+    db = lis.open_database("hipparcos", min_fov_deg=40.0, max_fov_deg=44.0, mag_limit=5.0,
+                           epoch=2020.0, cache_dir=blocker, notify=messages.append)
+    assert db.built and db.path is None and db.solver.num_stars == len(db)
+    assert len(messages) == 2 and messages[1].startswith("alignest: warning: cannot cache")
+    assert lis.CACHE_ENV in messages[1]
