@@ -1039,6 +1039,9 @@ def identify_lost_in_space(
         i = int(np.argmax(starlist.frame == extra[0]))
         raise InputError(f"{starlist.where(i)}: frame {extra[0]!r} is not one of the frames "
                          f"({image_size_source})")
+    if not labels:
+        src = f"{starlist.path}: " if starlist.path is not None else ""
+        raise InputError(f"{src}the star list has no blips (and no frames were given)")
     sizes = _frame_sizes(labels, image_size)
     t0 = time.perf_counter()
     if database is None:

@@ -175,6 +175,14 @@ def test_bad_input_and_outputs(sim, capsys):
     assert "disagrees with" in _err(capsys, [*args[:-1], "2048,1536", "--out",
                                              str(d / "t.csv")])
     (d / "blank.frames.csv").unlink()
+    empty = d / "empty.csv"
+    empty.write_text("star,x,y\n")
+    assert "empty.csv: the star list has no blips" in _err(
+        capsys, ["identify", str(empty), *SIM, "--image-size", "2048,2048", "--out",
+                 str(d / "e.csv")])
+    _frames_table(d / "empty.frames.csv", [(0, "", 2048, 2048), (1, "", 2048, 2048)])
+    assert "(2 frame(s): 2 no_blips); frame 0: no blips in this frame" in _err(
+        capsys, ["identify", str(empty), *SIM, "--out", str(d / "e.csv")])
     bad = d / "bad.csv"
     bad.write_text("star,x,y\n,1,2\n,oops,3\n")
     assert "bad.csv, line 3: x is not a number" in _err(
