@@ -8,17 +8,33 @@ counts.
 :func:`check_observability` looks for parameter combinations the data cannot
 determine (Shuster & Lopes 1994, eq 20: with the ``full`` coefficient set
 ``theta1`` and ``b00 + a11 + b02`` move the measurements identically) and raises
-:class:`~alignest.errors.UnobservableError` naming them:
+:class:`~alignest.errors.UnobservableError` naming them.
 
-* small problems (at most ``dense_limit`` free parameters): the
-  :func:`~alignest.estimation.observability.observability_report` of the dense
-  whitened Jacobian, prior pseudo-measurements included;
+Every test works on the normal (information) matrix ``J^T J`` of the whitened
+Jacobian plus the prior pseudo-measurements, in the Schur blocks ``U_k``, ``W_k``,
+``V`` of one linearisation (:mod:`alignest.estimation.schur`); the tall Jacobian
+itself is never decomposed, so the cost is that of one linearisation plus
+``O(K)`` small blocks (or one ``n x n`` eigen-analysis), linear in the number of
+frames ``K``:
+
+* small problems (at most ``dense_limit`` free parameters): the whole normal
+  matrix, assembled from the blocks, is column-scaled (unit diagonal) and its
+  eigenvalues -- the squared singular values of the column-scaled whitened
+  Jacobian -- are tested against the report's relative tolerance; a failing
+  matrix gets the :func:`~alignest.estimation.observability.observability_report`
+  of its root ``R`` (``R^T R = J^T J``, from the scaled eigen-decomposition), which
+  names the null directions in every parameter, frame parameters included;
 * larger frame-specific problems: the frame blocks ``U_k = J_fk^T J_fk`` (+ prior)
   and the reduced matrix ``S = V - sum_k W_k U_k^-1 W_k^T`` of the Schur
-  elimination are tested after column scaling (the same relative tolerance as the
-  report), and the report is then built for the offending part only (one frame's
-  parameters, or the globals through ``S``), with each null direction's frame
-  components ``-U_k^-1 W_k^T d_g`` added.
+  elimination are tested after column scaling (the same relative tolerance), and
+  the report is then built for the offending part only (one frame's parameters, or
+  the globals through ``S``), with each null direction's frame components
+  ``-U_k^-1 W_k^T d_g`` added.
+
+The eigenvalues of a scaled normal matrix carry an absolute error of a few ``n eps``
+(about 1e-14 for ``n = 300``), two orders below the default tolerance of 1e-12 on
+them (1e-6 on the singular values), so the rank found is the one the SVD of the
+Jacobian gives except for a direction within that error of the threshold.
 
 Frame parameters are named ``name[k]`` (``theta1[3]`` is frame 3's ``theta1``);
 a component shared equally by every frame is written ``name[all frames]``.
@@ -39,10 +55,10 @@ from .observability import (
 )
 from .problem import MeasurementProblem
 
-__all__ = ["check_data", "check_observability", "frame_parameter_names", "DENSE_LIMIT",
-           "information_full_rank"]
+__all__ = ["check_data", "check_observability", "check_blocks", "frame_parameter_names",
+           "DENSE_LIMIT", "information_full_rank", "information_root", "normal_matrix"]
 
-#: largest number of free parameters analysed through the dense Jacobian
+#: largest number of free parameters tested through the whole normal matrix
 DENSE_LIMIT = 300
 
 
@@ -140,36 +156,53 @@ def _raise_unobservable(report: ObservabilityReport, problem: MeasurementProblem
         "or add data.", combos)
 
 
-def _dense_jacobian(problem: MeasurementProblem, g, f, priors: Priors):
-    """Whitened dense Jacobian of all rows plus prior pseudo-measurement rows."""
-    from ._common import linearize_checked
+def normal_matrix(blocks, ng: int, nf: int, n_frames: int) -> np.ndarray:
+    """The whole normal matrix ``J^T J`` (+ priors) from its Schur blocks.
 
-    lay = problem.layout
-    ng, nf, k = lay.n_free_global, lay.n_free_frame, problem.n_frames
-    n = ng + k * nf
-    lin = linearize_checked(problem, g, f, None, initial=True)
-    m = problem.n_rows * problem.model.n_out
-    jac = np.zeros((m, n))
-    jac[:, :ng] = lin.jg.reshape(m, ng)
-    if nf:
-        rows = np.repeat(np.arange(m), nf)
-        cols = (ng + np.repeat(problem.frame, problem.model.n_out)[:, None] * nf
-                + np.arange(nf)).ravel()
-        jac[rows, cols] = lin.jf.reshape(m, nf).ravel()
-    extra = []
-    for i, s in zip(priors.g_idx, priors.g_sigma, strict=True):
-        row = np.zeros(n)
-        row[i] = 1.0 / s
-        extra.append(row)
-    if priors.has_frame and nf:
-        for kk in range(k):
-            c = np.linalg.cholesky(priors.f_info[kk])  # info = C C^T
-            block = np.zeros((nf, n))
-            block[:, ng + kk * nf: ng + (kk + 1) * nf] = c.T
-            extra.extend(block)
-    if extra:
-        jac = np.vstack([jac, np.array(extra)])
-    return jac
+    Parameters
+    ----------
+    blocks
+        ``U`` (K, nf, nf), ``WT`` (K, nf, ng) and ``V`` (ng, ng) of one linearisation
+        (:mod:`alignest.estimation.schur`).
+    ng, nf, n_frames : int
+
+    Returns
+    -------
+    ndarray, shape (ng + K nf, ng + K nf)
+        In the order of the free parameters: the globals, then frame by frame.
+    """
+    n = ng + n_frames * nf
+    out = np.zeros((n, n))
+    out[:ng, :ng] = blocks.V
+    if nf and n_frames:
+        wt = blocks.WT.reshape(n_frames * nf, ng)
+        out[ng:, :ng] = wt
+        out[:ng, ng:] = wt.T
+        base = ng + np.arange(n_frames)[:, None, None] * nf
+        rows = base + np.arange(nf)[None, :, None]
+        cols = base + np.arange(nf)[None, None, :]
+        out[rows, cols] = blocks.U
+    return 0.5 * (out + out.T)
+
+
+def information_root(information: np.ndarray) -> np.ndarray:
+    """A square root ``R`` with ``R^T R = information`` from the column-scaled matrix.
+
+    The information matrix is scaled to unit diagonal, ``D N D``, decomposed
+    ``D N D = Q diag(lam) Q^T`` (negative rounding-level eigenvalues clipped to zero)
+    and ``R = diag(sqrt(lam)) Q^T D^-1``; the column scaling keeps parameters of very
+    different units from losing the small ones. The
+    :func:`~alignest.estimation.observability.observability_report` of ``R`` is that of
+    any Jacobian with this information matrix.
+    """
+    a = np.asarray(information, dtype=float)
+    d = np.diagonal(a).copy()
+    dead = ~(d > 0)
+    s = 1.0 / np.sqrt(np.where(dead, 1.0, d))
+    sc = a * s[:, None] * s[None, :]
+    lam, vec = np.linalg.eigh(0.5 * (sc + sc.T))
+    root = np.sqrt(np.clip(lam, 0.0, None))[:, None] * vec.T
+    return root / s[None, :]
 
 
 def _rotation_pivots(names: list[str]) -> tuple[str, ...]:
@@ -183,7 +216,7 @@ def check_observability(
     *,
     tolerance: float = DEFAULT_TOLERANCE,
     dense_limit: int = DENSE_LIMIT,
-) -> ObservabilityReport | None:
+) -> None:
     """Raise if the data (plus priors) leave a combination of free parameters undetermined.
 
     Parameters
@@ -193,17 +226,13 @@ def check_observability(
         Linearisation point: free globals (n_g,) and frame values (n_frames, n_f)
         (default the layout's initial values).
     tolerance : float
-        Rank threshold on the column-scaled information matrix's singular values,
-        relative to the largest (as in
+        Rank threshold on the eigenvalues of the column-scaled information matrix
+        (the squared singular values of the column-scaled whitened Jacobian), relative
+        to the largest (as in
         :func:`~alignest.estimation.observability.observability_report`).
     dense_limit : int
-        Largest number of free parameters analysed through the dense Jacobian; above
-        it the frame blocks and the Schur-reduced matrix are tested.
-
-    Returns
-    -------
-    ObservabilityReport or None
-        The dense report when it was computed (full rank), else None.
+        Largest number of free parameters tested through the whole normal matrix;
+        above it the frame blocks and the Schur-reduced matrix are tested.
 
     Raises
     ------
@@ -213,24 +242,21 @@ def check_observability(
     UnobservableError
         With the null-space combinations in parameter names in the message and in
         ``combinations``.
+
+    Notes
+    -----
+    One linearisation at ``(g, f)`` is summed into the Schur blocks; the tests are
+    those of :func:`check_blocks` (see the module docstring). Cost: one linearisation
+    plus ``O(K)`` small matrices, or one eigen-analysis of the ``n x n`` normal matrix
+    for ``n <= dense_limit``.
     """
+    from .schur import _accumulate, _plan
+
     priors = priors_of(problem)
     check_data(problem, priors)
     g0, f0 = start_values(problem, g, f)
-    lay = problem.layout
-    names = list(lay.free_global) + frame_parameter_names(problem)
-    if len(names) <= dense_limit:
-        jac = _dense_jacobian(problem, g0, f0, priors)
-        rep = observability_report(jac, names, rotation_names=_rotation_pivots(names),
-                                   tolerance=tolerance)
-        if not rep.full_rank:
-            _raise_unobservable(rep, problem)
-        return rep
-    from .schur import _accumulate, _plan
-
     blocks = _accumulate(problem, g0, f0, _plan(problem), priors, "linear", 1.0, initial=True)
-    check_blocks(problem, blocks, g0, f0, tolerance=tolerance)
-    return None
+    check_blocks(problem, blocks, g0, f0, tolerance=tolerance, dense_limit=dense_limit)
 
 
 #: :func:`information_full_rank` passes a matrix whose scaled eigenvalue ratio exceeds
@@ -240,15 +266,14 @@ FULL_RANK_MARGIN = 1e4
 
 def information_full_rank(information: np.ndarray, *,
                           tolerance: float = DEFAULT_TOLERANCE) -> bool:
-    """Whether an information matrix is certainly of full rank for the dense check.
+    """Whether an information matrix is certainly of full rank.
 
     ``information`` is ``J^T J`` of the whitened Jacobian with the prior
-    pseudo-measurement rows, the matrix whose column-scaled singular values
-    :func:`check_observability` tests through the SVD of ``J``. The eigenvalues of
-    the column-scaled ``J^T J`` are those squared singular values, computed here with
-    an absolute error of a few ``eps`` (the scaled matrix has unit diagonal), so a
-    smallest-to-largest ratio above ``FULL_RANK_MARGIN * tolerance`` means the SVD
-    finds full rank too. False means "not certain": the caller then runs
+    pseudo-measurement rows. The eigenvalues of the column-scaled ``J^T J`` (the
+    squared singular values of the column-scaled ``J``) are computed here with an
+    absolute error of a few ``n eps`` (the scaled matrix has unit diagonal), so a
+    smallest-to-largest ratio above ``FULL_RANK_MARGIN * tolerance`` is full rank
+    beyond doubt. False means "not certain": the caller then runs
     :func:`check_observability`, which decides and names any null direction.
     """
     information = np.asarray(information, dtype=float)
@@ -273,15 +298,22 @@ def _scaled_min_ratio(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def check_blocks(problem: MeasurementProblem, blocks, g, f, *,
-                 tolerance: float = DEFAULT_TOLERANCE) -> None:
+                 tolerance: float = DEFAULT_TOLERANCE,
+                 dense_limit: int = DENSE_LIMIT) -> None:
     """Rank test of the Schur blocks of one linearisation; raise UnobservableError.
 
     ``blocks`` holds ``U`` (K, nf, nf), ``WT`` (K, nf, ng) and ``V`` (ng, ng), priors
-    included (see :mod:`alignest.estimation.schur`).
+    included (see :mod:`alignest.estimation.schur`). With at most ``dense_limit``
+    free parameters the whole normal matrix is tested and a failure names every
+    parameter of the null directions; above it the frame blocks and then the
+    Schur-reduced matrix (module docstring).
     """
     lay = problem.layout
     ng, nf = lay.n_free_global, lay.n_free_frame
     U, WT, V = blocks.U, blocks.WT, blocks.V
+    if ng + problem.n_frames * nf <= dense_limit:
+        _check_whole(problem, blocks, tolerance)
+        return
     if nf:
         ratio, dead = _scaled_min_ratio(U)
         bad = np.flatnonzero((ratio <= tolerance) | dead.any(axis=-1))
@@ -337,6 +369,27 @@ def check_blocks(problem: MeasurementProblem, blocks, g, f, *,
             extra.append(terms)
     _raise_unobservable(rep, problem, "global parameters, frame parameters eliminated",
                         extra)
+
+
+def _check_whole(problem: MeasurementProblem, blocks, tolerance: float) -> None:
+    """The test of the whole normal matrix (small problems): raise naming every
+    parameter of the null directions."""
+    lay = problem.layout
+    ng, nf = lay.n_free_global, lay.n_free_frame
+    info = normal_matrix(blocks, ng, nf, problem.n_frames)
+    if not info.size:
+        return
+    ratio, dead = _scaled_min_ratio(info)
+    if ratio > tolerance and not dead.any():
+        return
+    names = list(lay.free_global) + frame_parameter_names(problem)
+    rep = observability_report(information_root(info), names,
+                               rotation_names=_rotation_pivots(names), tolerance=tolerance)
+    if not rep.full_rank:
+        _raise_unobservable(rep, problem)
+    raise UnobservableError(  # the two eigen-analyses disagree only at the threshold
+        f"the information matrix of the {len(names)} free parameters is singular to "
+        f"tolerance {tolerance:g} (scaled eigenvalue ratio {float(ratio):.3g})")
 
 
 def _frame_only_jacobian(problem: MeasurementProblem, g, f, k: int) -> np.ndarray:

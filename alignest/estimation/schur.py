@@ -450,8 +450,9 @@ def solve_schur(
     max_iterations, step_tolerance, cost_tolerance, initial_global, initial_frame,
     raise_on_failure, loss, loss_scale, check
         As for :func:`~alignest.estimation.batch.solve_batch`. With ``check=True``
-        small problems get the dense observability check; larger ones have the frame
-        blocks and the reduced matrix rank-tested at the first linearisation.
+        the blocks of the first linearisation are rank-tested
+        (:func:`~alignest.estimation.checks.check_blocks`: the whole normal matrix of
+        a small problem, else the frame blocks and the reduced matrix).
     chunk_rows : int
         Rows linearised and accumulated at a time (whole frames; memory and cache
         only, the result does not depend on it).
@@ -472,13 +473,14 @@ def solve_schur(
     priors = priors_of(problem)
     g0, f0 = start_values(problem, initial_global, initial_frame)
     check_data(problem, priors)
-    lay = problem.layout
-    n_free = lay.n_free_global + problem.n_frames * lay.n_free_frame
-    dense_check = check and n_free <= DENSE_LIMIT
-    if dense_check:
+    # the observability check tests the blocks of the first linearisation (shared with
+    # the iteration); with a robust loss those are weighted, so small problems, whose
+    # check names every parameter, are checked on the unweighted rows first
+    separate = check and loss != "linear" and problem.n_free <= DENSE_LIMIT
+    if separate:
         check_observability(problem, g0, f0)
     backend = _SchurBackend(problem, priors, loss, loss_scale, int(chunk_rows),
-                            check and not dense_check)
+                            check and not separate)
     outcome = iterate(backend, stack(g0, f0), method=method, max_iterations=max_iterations,
                       step_tolerance=step_tolerance, cost_tolerance=cost_tolerance)
     return finish(problem, backend, outcome, method=f"schur-{method}", priors=priors,
