@@ -10,12 +10,40 @@ measured and predicted point):
     reject that single row and re-solve.
 
 One row at a time, because one gross outlier inflates the RMS and the residuals
-of its neighbours; the estimate is re-solved (warm-started) after each
-rejection. Every rejection is reported as a
+of its neighbours. Every rejection is reported as a
 :class:`~alignest.estimation.result.Rejection` (row, label, error, threshold,
 reason) in ``result.rejected``, in order. Rows are removed by building a
 sub-problem over the kept rows (:func:`subproblem`); a model with per-row
 configuration provides ``select_rows(rows)``.
+
+**Cost: about one re-solve** (``strategy="downdate"``, the default). Re-solving
+after every rejection costs one solve per rejected row (at 1500 frames of 35 stars,
+seven rejections doubled the calibration time). Instead, from each solution the
+rule is *predicted* on the linearised problem by downdating its normal equations
+(:func:`~alignest.estimation.downdate.predict_rejections`: the leave-one-out update
+of least squares, ``O(n_g^3 + rows)`` per removal, no linearisation and no
+nonlinear solve); the predicted rows are removed together and the problem is
+re-solved once. The prediction is then verified: the largest difference ``eta``
+between the predicted and the re-solved residuals (row norms, measurement units)
+bounds how wrong the predicted residuals were, and a predicted decision is kept
+only if its margin -- ``(e - k RMS) / (1 + k)`` for "this row exceeds the
+threshold" and half the gap to the runner-up for "this row is the worst" -- exceeds
+``SAFETY * eta``. At the first decision that does not, the batch is cut there
+and the problem re-solved at that point, where the rule decides on the solution
+itself. The first rejection of every batch, and every "stop", are decided on a
+nonlinear solution, exactly as before; a prediction also stops, leaving the
+decision to a solve, where the real solve could refuse the removal (too few
+measurements, a frame short of stars, a singular block).
+
+The kept set is therefore the one-at-a-time rule's, except where a row's
+residual is within about ``SAFETY * eta`` of the threshold (``eta`` is of the
+order of the solver's convergence tolerance) -- a case in which the one-at-a-time
+result itself depends on where its warm-started solves stopped. The ``error``
+and ``threshold`` of a row rejected inside a batch (not its first) are the
+predicted values; they agree with a re-solve to within ``eta``. With a robust
+loss in ``solver_kwargs`` (the fit is reweighted, not least squares) or
+``strategy="one-at-a-time"`` every rejection is followed by its own solve, the
+reference implementation of the rule.
 
 Robust losses (``loss="huber"`` or ``"cauchy"`` with ``loss_scale``) are an
 option of :func:`~alignest.estimation.batch.solve_batch` and
@@ -32,6 +60,7 @@ import numpy as np
 
 from ..errors import InputError, InsufficientDataError, UnobservableError
 from .checks import check_data, check_observability
+from .downdate import PredictedRejection, predict_rejections
 from .problem import MeasurementProblem
 from .result import EstimationResult, Rejection, build_result
 
@@ -77,6 +106,23 @@ def _label(problem: MeasurementProblem, i: int) -> str:
     return problem.row_labels[i] if problem.row_labels is not None else str(i)
 
 
+def _first_unverified(steps: list, predicted: np.ndarray, solved: np.ndarray) -> int | None:
+    """Index of the first predicted decision whose margin does not exceed ``SAFETY``
+    times the prediction error measured after the batch (None: all verified)."""
+    eta = float(np.max(np.linalg.norm(predicted - solved, axis=1))) if len(solved) else 0.0
+    for t, st in enumerate(steps[1:], start=1):
+        if not st.margin > SAFETY * eta:
+            return t
+    return None
+
+
+#: a predicted rejection is kept when its margin exceeds this many times the measured
+#: prediction error (see the module docstring)
+SAFETY = 10.0
+
+STRATEGIES = ("downdate", "one-at-a-time")
+
+
 def reject_outliers(
     solver: Callable[..., EstimationResult],
     problem: MeasurementProblem,
@@ -84,6 +130,7 @@ def reject_outliers(
     *,
     max_rejections: int | None = None,
     warm_start: bool = True,
+    strategy: str = "downdate",
     **solver_kwargs,
 ) -> EstimationResult:
     """Solve, then reject the single worst row while it exceeds ``k`` x RMS, and re-solve.
@@ -94,7 +141,8 @@ def reject_outliers(
         ``solver(problem, **solver_kwargs) -> EstimationResult``, e.g.
         :func:`~alignest.estimation.batch.solve_batch` or
         :func:`~alignest.estimation.schur.solve_schur`. With ``warm_start`` it is
-        also given ``initial_global`` and ``initial_frame`` (the previous estimate).
+        also given ``initial_global`` and ``initial_frame`` (the previous estimate,
+        or the predicted one after a batch of rejections).
     problem : MeasurementProblem
     k : float
         Threshold factor on the RMS residual norm (dimensionless, > 0).
@@ -102,6 +150,10 @@ def reject_outliers(
         Stop after this many rejections (default: no limit).
     warm_start : bool
         Start each re-solve from the previous estimate.
+    strategy : {"downdate", "one-at-a-time"}
+        ``"downdate"`` (default): rejections predicted by downdating the normal
+        equations, verified by one re-solve per batch (module docstring);
+        ``"one-at-a-time"``: one solve after every rejection.
     **solver_kwargs
         Passed to every solve.
 
@@ -111,10 +163,11 @@ def reject_outliers(
         For the whole ``problem``: ``used`` marks the kept rows, ``residuals``
         include the rejected rows (at the final estimate), ``rejected`` lists the
         :class:`~alignest.estimation.result.Rejection` records in order,
-        ``iterations`` is the total over all solves, and ``extra["rms"]`` the final
-        RMS over the kept rows (measurement units). Rejection also stops, with
-        the reason in the message, when removing the next row would leave too few
-        measurements or an unobservable parameter.
+        ``iterations`` is the total over all solves, ``extra["rms"]`` the final
+        RMS over the kept rows (measurement units) and ``extra["rejection_solves"]``
+        the number of solves after the first. Rejection also stops, with the reason
+        in the message, when removing the next row would leave too few measurements
+        or an unobservable parameter.
     """
     if not (np.isfinite(k) and k > 0):
         raise InputError(f"k must be finite and > 0, got {k!r}")
@@ -122,12 +175,18 @@ def reject_outliers(
                                        not isinstance(max_rejections, int | np.integer)
                                        or max_rejections < 0):
         raise InputError(f"max_rejections must be an integer >= 0, got {max_rejections!r}")
+    if strategy not in STRATEGIES:
+        raise InputError(f"strategy must be one of {', '.join(STRATEGIES)}, got {strategy!r}")
+    batched = strategy == "downdate" and solver_kwargs.get("loss", "linear") == "linear"
     n = problem.n_rows
     kept = np.arange(n)
+    current = problem
     res = solver(problem, **solver_kwargs)
     total_iterations = res.iterations
+    solves = 0
     rejections: list[Rejection] = []
     stop_note = ""
+    nf = problem.layout.n_free_frame
     while True:
         err = np.linalg.norm(res.residuals, axis=1)  # sub-problem rows, measurement units
         rms = float(np.sqrt(np.sum(err**2) / len(err)))
@@ -139,23 +198,53 @@ def reject_outliers(
             stop_note = (f"; stopped at max_rejections = {max_rejections} with row "
                          f"{_label(problem, int(kept[worst]))} still above {k:g} x RMS")
             break
-        row = int(kept[worst])
-        trial = np.delete(kept, worst)
-        kw = dict(solver_kwargs)
-        if warm_start:
-            kw.update(initial_global=res.x, initial_frame=res.frame_values)
-        try:
-            new = solver(subproblem(problem, trial), **kw)
-        except (InsufficientDataError, UnobservableError) as exc:
-            stop_note = (f"; stopped before rejecting row {_label(problem, row)} (residual "
-                         f"{err[worst]:.4g} > {thr:.4g}): without it {exc}")
+        steps = [PredictedRejection(worst, float(err[worst]), thr, rms, len(err), np.inf)]
+        states = [(res.x, res.frame_values)]
+        pred = None
+        allowance = n if max_rejections is None else max_rejections - len(rejections)
+        if batched and allowance > 1:
+            pred = predict_rejections(current, res.x, res.frame_values, worst, k, allowance)
+            if len(pred.steps) > 1:
+                steps = steps + pred.steps[1:]
+                states = pred.states
+            else:
+                pred = None
+        while True:  # the batch: cut at an unverified decision, at worst to one row
+            trial = np.delete(kept, [st.index for st in steps])
+            kw = dict(solver_kwargs)
+            if warm_start:
+                g0, f0 = states[len(steps) - 1] if len(steps) > 1 else (res.x, res.frame_values)
+                kw.update(initial_global=g0, initial_frame=f0 if nf else res.frame_values)
+            sub = subproblem(problem, trial)
+            try:
+                new = solver(sub, **kw)
+            except (InsufficientDataError, UnobservableError) as exc:
+                if len(steps) > 1:  # the batch is refused: decide its rows one by one
+                    steps, pred = steps[:1], None
+                    continue
+                stop_note = (f"; stopped before rejecting row {_label(problem, int(kept[worst]))}"
+                             f" (residual {err[worst]:.4g} > {thr:.4g}): without it {exc}")
+                new = None
+                break
+            solves += 1
+            total_iterations += new.iterations
+            if pred is not None:  # verify the predicted decisions once, on the whole batch
+                cut = _first_unverified(steps, pred.residuals, new.residuals)
+                pred = None
+                if cut is not None:
+                    steps = steps[:cut]
+                    continue
             break
-        rejections.append(Rejection(
-            row=row, label=_label(problem, row), error=float(err[worst]), threshold=thr,
-            reason=(f"residual norm {err[worst]:.4g} > {k:g} x RMS = {thr:.4g} "
-                    f"(RMS {rms:.4g} over {len(err)} rows)")))
-        kept, res = trial, new
-        total_iterations += new.iterations
+        if new is None:
+            break
+        for st in steps:
+            row = int(kept[st.index])
+            rejections.append(Rejection(
+                row=row, label=_label(problem, row), error=float(st.error),
+                threshold=float(st.threshold),
+                reason=(f"residual norm {st.error:.4g} > {k:g} x RMS = {st.threshold:.4g} "
+                        f"(RMS {st.rms:.4g} over {st.n_rows} rows)")))
+        kept, res, current = trial, new, sub
     used = np.zeros(n, dtype=bool)
     used[kept] = True
     lay = problem.layout
@@ -163,6 +252,7 @@ def reject_outliers(
     extra = dict(res.extra)
     extra["rms"] = float(np.sqrt(np.sum(res.residuals**2) / max(len(res.residuals), 1)))
     extra["outlier_k"] = float(k)
+    extra["rejection_solves"] = solves
     msg = res.message + (f"; {len(rejections)} row(s) rejected as outliers "
                          f"(|z - h| > {k:g} x RMS, one at a time)" if rejections else
                          f"; no row exceeds {k:g} x RMS") + stop_note

@@ -161,7 +161,10 @@ def _accumulate(problem: MeasurementProblem, g, f, plan, priors: Priors, loss: s
     nf, k = lay.n_free_frame, problem.n_frames
     no, nq = problem.model.n_out, lay.n_full
     fsel = _frame_columns(lay)
-    runs = _pattern_runs(problem.model.param_pattern)  # per output: structurally non-zero
+    pattern = np.asarray(problem.model.param_pattern, dtype=bool)
+    if problem._whiten.ndim == 3:  # a full covariance mixes the outputs when whitening
+        pattern = np.broadcast_to(pattern.any(axis=0), pattern.shape)
+    runs = _pattern_runs(pattern)  # per whitened output: structurally non-zero columns
     gjj = np.zeros((nq, nq))  # sum J^T J (full)
     gjr = np.zeros(nq)  # sum J^T r (full)
     bjf = np.zeros((k, nf, nq))  # per frame sum J_f^T J (full)

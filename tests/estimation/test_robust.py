@@ -116,3 +116,110 @@ def test_bad_k_is_refused():
     _, prob = planted()
     with pytest.raises(InputError, match="k must be"):
         reject_outliers(solve_batch, prob, k=0.0)
+
+
+# -- the downdating strategy: the one-at-a-time rule at the cost of about one solve --------
+def _lm(problem, **kw):
+    return solve_schur(problem, method="levenberg-marquardt", **kw)
+
+
+def _same_rule(a, b, rel=1e-3):
+    assert [r.row for r in a.rejected] == [r.row for r in b.rejected]
+    for x, y in zip(a.rejected, b.rejected, strict=True):
+        assert x.error == pytest.approx(y.error, rel=rel)
+        assert x.threshold == pytest.approx(y.threshold, rel=rel)
+    np.testing.assert_array_equal(a.used, b.used)
+
+
+@pytest.mark.parametrize("attitude", ["estimated", "known"])
+def test_downdate_gives_the_one_at_a_time_result_on_gaussian_star_lists(attitude):
+    """Gaussian noise, a low threshold (several rejections per list): the same rows in
+    the same order, with fewer solves."""
+    solves = np.zeros(2, dtype=int)
+    for seed in (1, 2, 4):
+        sp = focal_plane_problem(np.random.default_rng(seed), n_frames=30,
+                                 stars_per_frame=30, order=3, attitude=attitude)
+        a = reject_outliers(_lm, sp.problem, k=2.5)
+        b = reject_outliers(_lm, sp.problem, k=2.5, strategy="one-at-a-time")
+        _same_rule(a, b)
+        assert b.extra["rejection_solves"] == len(b.rejected)
+        solves += [a.extra["rejection_solves"], b.extra["rejection_solves"]]
+        assert np.max(np.abs(a.x - b.x) / b.x_sigma) < 1e-2  # the same rows: the same fit
+    assert solves[0] < solves[1]
+
+
+@pytest.mark.parametrize("noise", ["sigma", "covariance"])
+def test_downdate_with_planted_outliers_per_row_noise_and_a_frame_prior(noise):
+    """Per-axis sigma or correlated per-row covariance (the unwhitening of the prediction)
+    and a frame prior (the frame blocks' prior information): still the one-at-a-time
+    rows, one re-solve."""
+    sp, prob = planted(seed=6, attitude="estimated", frame_prior_sigma=0.02)
+    rng = np.random.default_rng(6)
+    sig = rng.uniform(0.8e-3, 1.3e-3, (prob.n_rows, 2))
+    if noise == "sigma":
+        kw = dict(sigma=sig)
+    else:
+        rho = rng.uniform(-0.5, 0.5, prob.n_rows)
+        cov = np.einsum("ni,nj->nij", sig, sig)
+        cov[:, 0, 1] *= rho
+        cov[:, 1, 0] *= rho
+        kw = dict(covariance=cov)
+    prob = MeasurementProblem(prob.model, prob.layout, prob.inputs, prob.measurements,
+                              frame=prob.frame, n_frames=prob.n_frames,
+                              frame_prior_mean=sp.problem.frame_prior_mean,
+                              frame_prior_cov=sp.problem.frame_prior_cov, **kw)
+    a = reject_outliers(_lm, prob, k=3.0)
+    b = reject_outliers(_lm, prob, k=3.0, strategy="one-at-a-time")
+    _same_rule(a, b)
+    assert set(OUTLIERS) <= {r.row for r in a.rejected}
+    assert a.extra["rejection_solves"] == 1 < b.extra["rejection_solves"]
+
+
+def test_a_close_prediction_is_decided_on_a_solve():
+    """A predicted rejection whose margin is below the measured prediction error (here
+    0.07 % above the threshold) is not taken on trust: the batch is cut before it and
+    the row is decided on a re-solve -- the one-at-a-time result, one more solve."""
+    sp = focal_plane_problem(np.random.default_rng(1), n_frames=30, stars_per_frame=30,
+                             order=3, attitude="estimated")
+    a = reject_outliers(_lm, sp.problem, k=2.5)
+    b = reject_outliers(_lm, sp.problem, k=2.5, strategy="one-at-a-time")
+    _same_rule(a, b, rel=1e-6)  # every value from a solve
+    second = b.rejected[1]
+    assert second.error / second.threshold - 1 < 1e-3
+    assert a.extra["rejection_solves"] == 3  # batch of two, cut, then the decision
+
+
+def test_a_batch_stops_where_a_frame_would_run_short():
+    """The prediction never removes a row a solve would refuse: the second outlier sits
+    in a two-star frame, so the rule stops before it with the solver's reason."""
+    sp = focal_plane_problem(np.random.default_rng(3), n_frames=3, stars_per_frame=12, order=1,
+                             attitude="estimated")
+    p = sp.problem
+    rows = np.concatenate([np.flatnonzero(p.frame < 2), np.flatnonzero(p.frame == 2)[:2]])
+    z = p.measurements[rows].copy()
+    z[-1] += 0.05
+    z[3] += 0.2
+    prob = MeasurementProblem(p.model, p.layout, p.inputs[rows], z, frame=p.frame[rows],
+                              n_frames=3, sigma=1e-3)
+    a = reject_outliers(solve_batch, prob, k=3.0)
+    b = reject_outliers(solve_batch, prob, k=3.0, strategy="one-at-a-time")
+    assert [r.row for r in a.rejected] == [r.row for r in b.rejected] == [3]
+    assert a.message.split("; ", 1)[1] == b.message.split("; ", 1)[1]
+    assert "frame 2 has 2 scalar measurements" in a.message
+
+
+def test_max_rejections_bounds_a_batch():
+    _, prob = planted()
+    a = reject_outliers(solve_batch, prob, k=3.0, max_rejections=2)
+    b = reject_outliers(solve_batch, prob, k=3.0, max_rejections=2, strategy="one-at-a-time")
+    assert [r.row for r in a.rejected] == [r.row for r in b.rejected] == [88, 41]
+    assert a.message.split("; ", 1)[1] == b.message.split("; ", 1)[1]  # after the solver's
+    assert "max_rejections = 2" in a.message
+
+
+def test_robust_loss_and_bad_strategy():
+    _, prob = planted()
+    a = reject_outliers(solve_batch, prob, k=3.0, loss="huber", loss_scale=3.0)
+    assert a.extra["rejection_solves"] == len(a.rejected)  # reweighted: one solve each
+    with pytest.raises(InputError, match="strategy"):
+        reject_outliers(solve_batch, prob, strategy="batch")

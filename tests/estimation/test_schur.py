@@ -164,3 +164,19 @@ def test_newton_is_not_a_schur_method():
         solve_schur(estimated().problem, method="newton")
     with pytest.raises(InputError, match="chunk_rows"):
         solve_schur(estimated().problem, chunk_rows=0)
+
+
+def test_correlated_row_covariance_equals_dense():
+    """A full per-row covariance mixes the outputs when whitening, so each whitened
+    output depends on the parameters of both (the structural-zero skip must not apply)."""
+    sp = estimated(11, n_frames=4)
+    p = sp.problem
+    rng = np.random.default_rng(11)
+    sig = rng.uniform(0.8e-3, 1.3e-3, (p.n_rows, 2))
+    rho = rng.uniform(-0.6, 0.6, p.n_rows)
+    cov = np.einsum("ni,nj->nij", sig, sig)
+    cov[:, 0, 1] *= rho
+    cov[:, 1, 0] *= rho
+    prob = MeasurementProblem(p.model, p.layout, p.inputs, p.measurements, frame=p.frame,
+                              covariance=cov)
+    assert_same(solve_schur(prob), solve_batch(prob), rtol=1e-9)
