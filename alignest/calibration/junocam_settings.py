@@ -55,7 +55,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..instruments.junocam import JunoCamConfig
+from ..instruments.junocam import READOUT_LINE_LIMIT, SIZE_LIMITS, JunoCamConfig
 from ..stars.catalog import SPEED_OF_LIGHT_KM_S, julian_year
 
 __all__ = ["JunoCamSettings", "ReplicaSettings", "load_settings", "DEFAULT_INITIAL",
@@ -71,6 +71,8 @@ DEFAULT_INITIAL: dict[str, float] = {
     "K2": 0.0,                   # px^-4
 }
 
+#: the faintest identification magnitude accepted (the catalogs end near 12)
+MAG_LIMIT_MAX = 15.0
 _CAMERA_KEYS = ("readout_start_line", "framelet_lines", "subframes", "tdi_steps", "width_px")
 _SECTIONS = {
     "camera": _CAMERA_KEYS,
@@ -156,7 +158,7 @@ def observer_velocity(value, where: str) -> tuple[float, float, float]:
 
 
 def _number(value, where: str, *, integer: bool = False, positive: bool = False,
-            nonneg: bool = False) -> float:
+            nonneg: bool = False, maximum: float | None = None) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise InputError(f"{where} must be a number, got {value!r}")
     if integer and not isinstance(value, int):
@@ -168,6 +170,9 @@ def _number(value, where: str, *, integer: bool = False, positive: bool = False,
         raise InputError(f"{where} must be > 0, got {value!r}")
     if nonneg and v < 0:
         raise InputError(f"{where} must be >= 0, got {value!r}")
+    if maximum is not None and abs(v) > maximum:
+        raise InputError(f"{where} must be {'<=' if positive or nonneg else 'within +-'} "
+                         f"{maximum:g}, got {value!r}")
     return int(value) if integer else v
 
 
@@ -221,7 +226,8 @@ def load_settings(path: str | os.PathLike | None = None) -> JunoCamSettings:
         if key in cam:
             kwargs[key] = _number(cam[key], f"{p}: [camera] {key}",
                                   integer=key != "readout_start_line",
-                                  positive=key != "readout_start_line")
+                                  positive=key != "readout_start_line",
+                                  maximum=SIZE_LIMITS.get(key, READOUT_LINE_LIMIT))
     config = JunoCamConfig(**{k: kwargs.get(k, getattr(defaults, k)) for k in _CAMERA_KEYS})
     initial = dict(DEFAULT_INITIAL)
     for key, value in data.get("initial", {}).items():
@@ -251,7 +257,8 @@ def load_settings(path: str | os.PathLike | None = None) -> JunoCamSettings:
     ratio = _number(ident.get("ratio", 2.0), f"{p}: [identification] ratio", positive=True)
     if ratio < 1:
         raise InputError(f"{p}: [identification] ratio must be >= 1, got {ratio}")
-    mag = _number(ident.get("mag_limit", 6.5), f"{p}: [identification] mag_limit")
+    mag = _number(ident.get("mag_limit", 6.5), f"{p}: [identification] mag_limit",
+                  maximum=MAG_LIMIT_MAX)
     replica = None
     if "replica" in data:
         rep = data["replica"]

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..instruments.junocam import JunoCamConfig
+from ..instruments.junocam import READOUT_LINE_LIMIT, SIZE_LIMITS, JunoCamConfig
 from ..simulation.junocam_sky import (
     NAIF_INTRINSICS,
     PAPER_SPIN,
@@ -42,7 +42,7 @@ from ..simulation.scenario import Table, read_text_file
 from ..stars.catalog import julian_year
 from ..stars.readers import load_catalog
 from ..stars.starlist import StarList, write_starlist
-from .junocam_settings import DEFAULT_INITIAL, observer_velocity
+from .junocam_settings import DEFAULT_INITIAL, MAG_LIMIT_MAX, observer_velocity
 
 __all__ = ["SwathSimulation", "SimulatedSwath", "load_swath_config", "parse_swath_config",
            "simulate_swath", "write_simulated_swath", "DEFAULT_TRUTH", "output_paths"]
@@ -159,8 +159,9 @@ def _camera(t: Table) -> JunoCamConfig:
         from ..simulation.junocam_sky import READOUT_START_LINES
         readout = READOUT_START_LINES[name]
     elif t.has("readout_start_line"):
-        readout = t.number("readout_start_line")
-    kw = {k: t.integer(k, getattr(d, k), minimum=1)
+        readout = t.number("readout_start_line", minimum=-READOUT_LINE_LIMIT,
+                           maximum=READOUT_LINE_LIMIT)
+    kw = {k: t.integer(k, getattr(d, k), minimum=1, maximum=SIZE_LIMITS[k])
           for k in ("framelet_lines", "subframes", "tdi_steps", "width_px")}
     return JunoCamConfig(readout_start_line=readout, **kw)
 
@@ -214,7 +215,7 @@ def parse_swath_config(text: str, source: str = "<string>") -> SwathSimulation:
                                   "velocity_km_s") if ob.has("velocity_km_s") else None)
     st = top.table("stars")
     catalog = st.string("catalog", "hipparcos")
-    mag_limit = st.number("mag_limit", 4.0)
+    mag_limit = st.number("mag_limit", 4.0, maximum=MAG_LIMIT_MAX)
     duplicates = _boolean(st, "duplicates", True)
     margin = st.number("edge_margin_px", 0.0, minimum=0.0)
     if margin >= config.framelet_lines / 2:

@@ -11,6 +11,10 @@ and the paper's five-year example (daily calibrations, 5 arcsec per
 calibration)::
 
     alignest randomwalk --calibrations 1825 --sigma-arcsec 5
+
+The Monte Carlo holds every trial's every calibration (8 x 8 bytes per calibration and
+trial): a count whose memory exceeds what the machine has is refused before it
+starts, naming the estimate and the limit.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import json
 import numpy as np
 
 from ..errors import InputError
+from ..resources import check_memory
 
 NAME = "randomwalk"
 HELP = "covariance growth of alternating estimation of two redundant parameters (eqs 61-65)"
@@ -53,6 +58,16 @@ def _checkpoints(n: int) -> list[int]:
     return sorted(pts)
 
 
+#: float64 arrays of (trials, calibrations) alive at once: the noise draw and its product,
+#: z, theta, a and latest (eqs 61-63), the errors and the sums
+_ARRAYS = 8
+
+
+def _memory_estimate(calibrations: int, trials: int) -> float:
+    """Bytes the Monte Carlo of eqs 61-63 holds at its peak."""
+    return 8.0 * _ARRAYS * float(calibrations) * float(trials)
+
+
 def compute(calibrations: int, sigma_arcsec: float, trials: int = 2000, seed: int = 0) -> dict:
     """Prediction, Monte Carlo and the paper's example, as the JSON object printed."""
     from ..estimation.alternating import random_walk_covariance, simulate_random_walk
@@ -63,6 +78,9 @@ def compute(calibrations: int, sigma_arcsec: float, trials: int = 2000, seed: in
         raise InputError(f"--sigma-arcsec must be > 0, got {sigma_arcsec}")
     if trials < 2:
         raise InputError(f"--trials must be >= 2, got {trials}")
+    check_memory(_memory_estimate(calibrations, trials),
+                 f"--calibrations {calibrations} with --trials {trials}",
+                 "use fewer --calibrations or --trials (the memory is their product)")
     r = sigma_arcsec**2
     ns = _checkpoints(calibrations)
     cov = random_walk_covariance(np.array(ns), r)

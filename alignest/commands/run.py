@@ -15,7 +15,11 @@ them, propagates each method's covariance analytically, and writes to DIR
 Results are bit-identical whether run serially, with ``--workers N`` or on
 dask (``--scheduler local`` or a scheduler address; needs
 ``pip install "alignest[dask]"``), and a run interrupted (even killed) is
-completed with ``--resume``. Example (the Shuster & Lopes 1994 figures)::
+completed with ``--resume``. Ctrl-C and SIGTERM stop the run keeping every finished
+chunk; the worker processes end with the main process, however it ends. A run too
+large for the machine's memory or disk is refused before it starts, naming the
+estimate and the limit; a long one says how long it will take. Example (the Shuster
+& Lopes 1994 figures)::
 
     alignest run scenarios/shuster_lopes_1994.toml --experiments 2000 --workers 2
 """
@@ -51,13 +55,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..simulation.montecarlo import run_scenario
+    from pathlib import Path
+
+    from ..simulation.montecarlo import MANIFEST, default_output_dir, run_scenario
     from ..simulation.scenario import load_scenario
 
     scen = load_scenario(args.scenario).with_overrides(experiments=args.experiments,
                                                        seed=args.seed)
-    res = run_scenario(scen, args.out, workers=args.workers, scheduler=args.scheduler,
-                       resume=args.resume, force=args.force, quiet=args.quiet)
+    try:
+        res = run_scenario(scen, args.out, workers=args.workers, scheduler=args.scheduler,
+                           resume=args.resume, force=args.force, quiet=args.quiet)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the finished chunks are on disk
+        out = args.out if args.out is not None else default_output_dir(scen)
+        if (Path(out) / MANIFEST).exists():
+            print(f"alignest: the finished chunks are kept in {out}; the same command with "
+                  "--resume completes the run", file=sys.stderr)
+        raise
     if args.json:
         print(json.dumps(res.summary, indent=2))
         return 0

@@ -107,9 +107,20 @@ DEFAULT_INVERSE_TOL_PX = 1e-10
 OnInvalid = Literal["raise", "mask"]
 
 
+#: upper bounds of the camera sizes, generous for JunoCam (1648 x 1200 px CCD,
+#: 128-line framelets, tens of framelets per filter): every settings reader refuses
+#: more (naming its file and key) before anything is sized by them
+SIZE_LIMITS = {"framelet_lines": 2048, "subframes": 2000, "tdi_steps": 2048,
+               "width_px": 8192}
+#: bound of |readout_start_line|, px
+READOUT_LINE_LIMIT = 1.0e5
+
+
 def _positive_int(value, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
         raise InputError(f"JunoCamConfig.{name} must be an integer >= 1, got {value!r}")
+    if value > SIZE_LIMITS[name]:
+        raise InputError(f"JunoCamConfig.{name} must be <= {SIZE_LIMITS[name]}, got {value!r}")
     return int(value)
 
 
@@ -151,6 +162,9 @@ class JunoCamConfig:
             raise InputError(
                 f"JunoCamConfig.readout_start_line must be finite, got {self.readout_start_line!r}"
             )
+        if abs(float(self.readout_start_line)) > READOUT_LINE_LIMIT:
+            raise InputError(f"JunoCamConfig.readout_start_line must be within "
+                             f"+-{READOUT_LINE_LIMIT:g}, got {self.readout_start_line!r}")
         for name in ("framelet_lines", "subframes", "tdi_steps", "width_px"):
             _positive_int(getattr(self, name), name)
         if self.distortion not in ("brown", "taylor"):

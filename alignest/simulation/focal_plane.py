@@ -98,6 +98,7 @@ from ..instruments.shuster_lopes import THETA_NAMES, sensor_chain, sensor_layout
 from ..params import Layout
 from . import _fp_kernels as _k
 from .kinds import ChunkEstimates, ScenarioKind, register_kind
+from .progress import report
 
 __all__ = ["FocalPlaneSensor", "FocalPlaneTruth", "FocalPlaneKind", "FocalPlaneEngine",
            "MethodPlan"]
@@ -312,7 +313,7 @@ class FocalPlaneKind(ScenarioKind):
         check_fov_deg(fov)
         sensor = FocalPlaneSensor(
             fov_deg=fov,
-            stars_per_frame=st.integer("stars_per_frame", minimum=1),
+            stars_per_frame=st.integer("stars_per_frame", minimum=1, maximum=1_000_000),
             noise_deg=st.number("noise_deg", positive=True),
             distortion_order=st.integer("distortion_order", minimum=0, maximum=MAX_ORDER),
             star_distribution=st.string("star_distribution", "uniform-angle",
@@ -334,6 +335,19 @@ class FocalPlaneKind(ScenarioKind):
 
     def parameter_names(self, scenario) -> tuple[str, ...]:
         return THETA_NAMES + coefficient_names(scenario.sensor.distortion_order)
+
+    def memory_per_experiment(self, scenario) -> float:
+        """Upper estimate of the engine's working memory per experiment of a chunk,
+        bytes: per frame, 80 bytes per star (data, rows), 16 (n_full + 3) more per
+        star with a ``batch`` method (all frames' rows at once), and the frames'
+        normal equations (8 n_full^2, shared and per method). Measured peaks
+        (tracemalloc) are 0.3 to 1 times it."""
+        n_full = len(self.parameter_names(scenario))
+        per_star = 80.0 + (16.0 * (n_full + 3) if any(m.estimator == "batch"
+                                                     for m in scenario.methods) else 0.0)
+        n_m = len(scenario.methods)
+        return float(scenario.frames) * (per_star * scenario.sensor.stars_per_frame
+                                         + 8.0 * n_full**2 * (1 + n_m) + 16.0 * n_full * n_m)
 
     def parameter_units(self, scenario) -> dict[str, str]:
         return {n: ("rad" if n in THETA_NAMES else "focal-plane units")
@@ -771,12 +785,14 @@ class FocalPlaneEngine:
             if (plan.estimator == "simultaneous" and lay.n_free_frame == 0):
                 est[m], iters[m], nconv[m], nk_est = self._simultaneous_all_frames(
                     plan, xy, z, equations_at(p0) if exact else None, lin0,
-                    information=predictions)
+                    information=predictions, share=(m / n_m, (m + 1) / n_m))
                 if not predictions:
+                    report((m + 1) / n_m)
                     continue
                 cov_truth[m] = self._simultaneous_covariance(plan, nk_truth)
                 cov_est[m] = (cov_truth[m] if nk_est is nk_truth
                               else self._simultaneous_covariance(plan, nk_est))
+                report((m + 1) / n_m)
                 continue
             g = np.tile(g0, (n_exp, 1))
             f = np.zeros((n_exp, n_k, lay.n_free_frame))
@@ -806,6 +822,7 @@ class FocalPlaneEngine:
                 iters[m] += it
                 nconv[m] += nc
                 est[m, :, k] = g @ plan.tg.T + f[:, k] @ plan.tf.T + plan.offset
+                report((m * n_k + k + 1) / (n_m * n_k))  # progress within the chunk
                 if not predictions:
                     continue
                 if exact:  # the estimates' linearisation: this update's result
@@ -825,12 +842,16 @@ class FocalPlaneEngine:
     #: experiment-frame pairs solved together by :meth:`_simultaneous_all_frames`
     FRAME_BLOCK = 500
 
-    def _simultaneous_all_frames(self, plan, xy, z, at_p0, lin0, information=True):
+    def _simultaneous_all_frames(self, plan, xy, z, at_p0, lin0, information=True,
+                                 share=(0.0, 1.0)):
         """Every frame of a ``simultaneous`` method at once (each from frame k alone).
 
         The experiment-frame pairs are the rows of one problem, in blocks of
         :attr:`FRAME_BLOCK`; every row starts from the a priori point, whose normal
         equations ``at_p0`` (E, K, ...) give the first iteration.
+
+        ``share = (lo, hi)``: the part of the chunk's work this is, for the progress
+        reports (:func:`.progress.report`) after every block.
 
         Returns
         -------
@@ -866,6 +887,7 @@ class FocalPlaneEngine:
                                     full_info=None if info is None else info[blk])
             g[blk] = gb
             it, nc = it + i1, nc + n1
+            report(share[0] + (share[1] - share[0]) * b / rows)
         est = (g @ plan.tg.T + plan.offset).reshape((n_exp, n_k, n_full))
         if info is None:
             return est, it, nc, None if lin0 is None else lin0[0]

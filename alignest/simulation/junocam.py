@@ -67,7 +67,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError, InsufficientDataError, UnobservableError
-from ..instruments.junocam import JunoCamConfig
+from ..instruments.junocam import READOUT_LINE_LIMIT, SIZE_LIMITS, JunoCamConfig
 from ..instruments.junocam_swaths import (
     FRAME_PARAMS,
     GLOBAL_PARAMS,
@@ -87,6 +87,7 @@ from .junocam_sky import (
     visible_blips,
 )
 from .kinds import ChunkEstimates, ScenarioKind, register_kind
+from .progress import report
 
 __all__ = ["JunoCamSensor", "JunoCamTruth", "JunoCamPlan", "JunoCamKind", "JunoCamEngine",
            "PARAMETER_SETS", "ATTITUDES", "MIN_BLIPS"]
@@ -226,7 +227,7 @@ class JunoCamKind(ScenarioKind):
     def parse(self, tables, source):
         cam = tables["camera"]
         d = JunoCamConfig()
-        base = {k: cam.integer(k, getattr(d, k), minimum=1)
+        base = {k: cam.integer(k, getattr(d, k), minimum=1, maximum=SIZE_LIMITS[k])
                 for k in ("framelet_lines", "subframes", "tdi_steps", "width_px")}
         sw = tables["swaths"]
         if sw.has("filters") == sw.has("readout_start_line"):
@@ -250,6 +251,9 @@ class JunoCamKind(ScenarioKind):
         if not lines:
             raise sw.error("filters", "must name at least one swath")
         n = len(lines)
+        if any(abs(L) > READOUT_LINE_LIMIT for L in lines):
+            raise sw.error("readout_start_line", f"entries must be within "
+                           f"+-{READOUT_LINE_LIMIT:g} px, got {list(lines)!r}")
         configs = tuple(JunoCamConfig(readout_start_line=L, **base) for L in lines)
         spins = _per_swath(sw, "spin", n, PAPER_SPIN)
         given = [k for k in ("R0", "spin_axis_radec_deg") if sw.has(k)]
@@ -304,7 +308,7 @@ class JunoCamKind(ScenarioKind):
         sensor = JunoCamSensor(
             configs=configs, spins=spins, attitude=attitude, R0s=R0s,
             catalog=st.string("catalog", "hipparcos"), epoch=epoch,
-            mag_limit=st.number("mag_limit", 4.0),
+            mag_limit=st.number("mag_limit", 4.0, maximum=15.0),
             noise_px=st.number("noise_px", 0.5, positive=True), duplicates=dup,
             edge_margin_px=margin)
         tt = tables["truth"]
@@ -613,6 +617,7 @@ class JunoCamEngine:
                 iters[m] += it
                 nconv[m] += nc
                 est[m, :, k] = self._report(plan, g, f)
+                report((m * K + k + 1) / (len(self.plans) * K))  # progress within the chunk
         return ChunkEstimates(est, self.predict(data, E), iters, nconv)
 
     def _report(self, plan: JunoCamPlan, g, f) -> np.ndarray:

@@ -125,6 +125,13 @@ class ScenarioKind:
         """The methods engine (built once per process and scenario)."""
         raise NotImplementedError
 
+    def memory_per_experiment(self, scenario) -> float | None:
+        """Upper estimate of the engine's working memory per experiment of a chunk
+        (bytes), from the scenario's sizes alone, so that a run too large for the
+        machine is refused before anything is allocated; None: the harness
+        measures two experiments instead."""
+        return None
+
     def truth_values(self, scenario) -> dict[str, float] | None:
         """True value of every full parameter, if the kind knows it (``summary.json``
         then has ``"truth"``, and figures can show the bias); None otherwise."""

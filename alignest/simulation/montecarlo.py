@@ -27,6 +27,22 @@ experiment is lost or counted twice. Memory stays bounded: statistics are
 streamed chunk by chunk and ``estimates.npz`` is written array by array from
 per-array temporary files, never holding all experiments in memory.
 
+Checks (docs/reliability.md, "Sizes and signals")
+------------------------------------------------
+Before anything is allocated, the memory a chunk needs (the kind's estimate, or a
+two-experiment probe measured with :mod:`tracemalloc`) times the processes that
+run chunks at once, and the disk the outputs need at their peak (the chunks, the
+per-array temporaries and ``estimates.npz``: about three times the estimates),
+are compared with what the machine has; a run that cannot fit is refused with
+both figures. Time is never a reason to refuse: a run longer than a minute says
+how long it will take once its first chunk is done. ``DIR/.alignest.lock``
+(:class:`alignest.files.DirectoryLock`) keeps a second process out of a run
+directory. On ``--resume`` every checkpoint is checked (zip CRCs, keys, shapes,
+experiment range) and a bad one is recomputed, with a warning. Pool workers die
+with the main process (``PR_SET_PDEATHSIG`` on Linux, and a thread watching the
+parent PID everywhere), ignore Ctrl-C (the main process stops them), and are
+terminated when the run is interrupted.
+
 Outputs in DIR
 --------------
 ``summary.json`` (see :func:`run_scenario`), ``estimates.npz`` (one array per
@@ -41,17 +57,28 @@ import hashlib
 import json
 import os
 import shutil
+import signal
 import sys
+import threading
 import time
 import zipfile
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import AlignestError, InputError
+from ..errors import AlignestError, InputError, OutputError
+from ..files import (
+    LOCK_NAME,
+    DirectoryLock,
+    atomic_open,
+    atomic_write_bytes,
+    describe_os_error,
+    remove_stale_temporaries,
+)
 from .kinds import get_kind
+from .progress import reporting_to
 from .scenario import Scenario, parse_quantity
 
 __all__ = [
@@ -62,6 +89,8 @@ __all__ = [
     "run_chunk",
     "run_scenario",
     "RunOutcome",
+    "size_estimate",
+    "chunk_problem",
     "default_output_dir",
 ]
 
@@ -232,69 +261,282 @@ def _chunk_path(out: Path, index: int) -> Path:
     return out / CHUNK_DIR / f"chunk_{index:06d}.npz"
 
 
-def _atomic_write_bytes(path: Path, write: Callable) -> None:
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    with open(tmp, "wb") as fh:
-        write(fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+def _write_json(path: Path, obj: dict) -> None:
+    atomic_write_bytes(path, (json.dumps(obj, indent=2) + "\n").encode())
 
 
 def _write_chunk(out: Path, index: int, result: dict) -> None:
-    _atomic_write_bytes(_chunk_path(out, index), lambda fh: np.savez(fh, **result))
+    with atomic_open(_chunk_path(out, index), "wb") as fh:
+        np.savez(fh, **result)
 
 
 def _read_chunk(out: Path, index: int) -> dict:
-    with np.load(_chunk_path(out, index)) as data:
-        return {k: data[k] for k in data.files}
+    path = _chunk_path(out, index)
+    try:
+        with np.load(path) as data:
+            return {k: data[k] for k in data.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise AlignestError(f"{path}: unreadable checkpoint ({exc}); run again with --resume "
+                            "to recompute it") from None
+
+
+_CHUNK_KEYS = ("start", "stop", "n", "q", "mean", "m2", "var_sum", "iterations",
+               "not_converged")
+
+
+def _npy_shape(zf: zipfile.ZipFile, key: str) -> tuple:
+    with zf.open(key + ".npy") as fh:
+        version = np.lib.format.read_magic(fh)
+        read = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                else np.lib.format.read_array_header_2_0)
+        shape, _, _ = read(fh)
+    return tuple(shape)
+
+
+def chunk_problem(path: Path, bounds: tuple[int, int], shape: tuple[int, int, int]) -> str | None:
+    """Why the checkpoint ``path`` of experiments ``bounds`` cannot be used, or None.
+
+    Checked: the zip structure and every member's CRC, the keys, the experiment
+    range, and the shapes for ``shape = (n_methods, n_frames, n_quantities)``.
+    """
+    n_m, n_k, n_q = shape
+    a, b = bounds
+    try:
+        with zipfile.ZipFile(path) as zf:
+            bad = zf.testzip()
+            if bad is not None:
+                return f"member {bad} fails its CRC check"
+            keys = {n[:-4] for n in zf.namelist() if n.endswith(".npy")}
+            missing = [k for k in _CHUNK_KEYS if k not in keys]
+            if missing:
+                return f"keys {missing} missing"
+            want = {"q": (n_m, b - a, n_k, n_q), "mean": (n_m, n_k, n_q), "m2": (n_m, n_k, n_q),
+                    "var_sum": (n_m, n_k, n_q), "iterations": (n_m,),
+                    "not_converged": (n_m,)}
+            for k in sorted(keys):
+                if k.startswith(_OTHER):
+                    want[k] = (n_m, n_k, n_q)
+            for k, shp in want.items():
+                got = _npy_shape(zf, k)
+                if got != shp:
+                    return f"{k} has shape {got}, expected {shp}"
+        with np.load(path) as data:
+            got = (int(data["start"]), int(data["stop"]), int(data["n"]))
+        if got != (a, b, b - a):
+            return f"holds experiments {got[0]} .. {got[1] - 1}, expected {a} .. {b - 1}"
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError) as exc:
+        return f"unreadable ({type(exc).__name__}: {exc})"
+    return None
+
+
+def _check_chunks(out: Path, bounds, shape, quiet: bool) -> list[int]:
+    """Indices of the checkpoints in ``out`` that are bad: removed, with a warning each."""
+    bad = []
+    for i, bd in enumerate(bounds):
+        path = _chunk_path(out, i)
+        if not path.exists():
+            continue
+        why = chunk_problem(path, bd, shape)
+        if why is not None:
+            bad.append(i)
+            path.unlink(missing_ok=True)
+            print(f"alignest: warning: {path}: corrupt checkpoint ({why}); recomputing "
+                  f"experiments {bd[0]} .. {bd[1] - 1}", file=sys.stderr)
+    return bad
 
 
 # --------------------------------------------------------------------------------------
 # executors
 class _Progress:
+    """The progress bar (stderr, a terminal only): finished chunks plus the parts of
+    running chunks their engines report (:mod:`.progress`), shown whenever they
+    advance by 0.5 % of the run and at least once a second; and, once, the
+    expected duration of a run longer than a minute."""
+
+    STEP = 0.005  # of the run: redraw threshold
+    REFRESH_S = 1.0
+
     def __init__(self, total: int, done: int, quiet: bool, desc: str):
-        self.bar = None
-        if not quiet and sys.stderr.isatty():
-            from tqdm import tqdm
+        self.total, self.done, self.partial = total, done, 0.0
+        self.start_done = done
+        self.shown = float(done)
+        self.quiet = quiet
+        self.t0 = self.last = time.monotonic()
+        self.estimate_said = False
+        self.bar = self._make_bar(total, done, desc) if not quiet else None
 
-            tqdm.monitor_interval = 0  # no monitor thread (worker processes are forked)
-            self.bar = tqdm(total=total, initial=done, unit="exp", desc=desc, file=sys.stderr,
-                            dynamic_ncols=True, smoothing=0.1)
+    @staticmethod
+    def _make_bar(total: int, done: int, desc: str):
+        if not sys.stderr.isatty():
+            return None
+        from tqdm import tqdm
 
-    def update(self, n: int) -> None:
-        if self.bar is not None:
-            self.bar.update(n)
+        tqdm.monitor_interval = 0  # no monitor thread (worker processes are forked)
+        return tqdm(total=total, initial=done, unit="exp", desc=desc, file=sys.stderr,
+                    dynamic_ncols=True, smoothing=0.1, mininterval=0.2)
+
+    def _show(self, force: bool = False) -> None:
+        value = min(float(self.total), max(self.shown, self.done + self.partial))
+        now = time.monotonic()
+        if value - self.shown >= self.STEP * self.total or now - self.last >= self.REFRESH_S \
+                or (force and value > self.shown):
+            if self.bar is not None:
+                self.bar.n = int(value)
+                self.bar.refresh()
+            self.shown, self.last = value, now
+            self._say_estimate(now)
+
+    def _say_estimate(self, now: float) -> None:
+        work = self.shown - self.start_done
+        if self.estimate_said or self.quiet or work < min(self.total - self.start_done,
+                                                          0.02 * self.total, 500):
+            return
+        remaining = (now - self.t0) / work * (self.total - self.shown)
+        self.estimate_said = True
+        if remaining > 60:
+            from ..resources import format_seconds
+
+            msg = (f"alignest: {self.total - self.start_done} experiments to run: about "
+                   f"{format_seconds(remaining)} more at the rate so far")
+            if self.bar is not None:
+                self.bar.write(msg, file=sys.stderr)
+            else:
+                print(msg, file=sys.stderr)
+
+    def chunk_done(self, n: int) -> None:
+        self.done += n
+        self._show(force=True)
+
+    def running(self, experiments: float) -> None:
+        """Experiments' worth of work done in the chunks now running."""
+        self.partial = experiments
+        self._show()
+
+    def tick(self) -> None:
+        self._show()
 
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
 
 
-def _execute_serial(scenario, todo, bounds, on_done):
+def _execute_serial(scenario, todo, bounds, on_done, progress: _Progress):
     for i in todo:
-        on_done(i, run_chunk(scenario, *bounds[i]))
+        a, b = bounds[i]
+        with reporting_to(lambda f, n=b - a: progress.running(f * n)):
+            result = run_chunk(scenario, a, b)
+        progress.running(0.0)
+        on_done(i, result)
 
 
-def _execute_processes(scenario, todo, bounds, on_done, workers: int):
+# -- pool workers: they die with the main process, ignore Ctrl-C, report progress
+_WORKER_SLOTS = None  # shared array: experiments done in each worker's running chunk
+_WORKER_INDEX = -1
+
+
+def _die_with_parent(parent: int) -> None:
+    """End this worker when process ``parent`` ends: the kernel's parent-death signal
+    (Linux), and a thread that polls the parent PID (everywhere)."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:  # died before the signal was armed
+        os._exit(1)
+
+    def watch():
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="alignest-parent-watch", daemon=True).start()
+
+
+def _worker_init(parent: int, slots, counter) -> None:
+    global _WORKER_SLOTS, _WORKER_INDEX
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # the main process stops the pool
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the main process's handler
+    _die_with_parent(parent)
+    with counter.get_lock():
+        _WORKER_INDEX = counter.value % len(slots)
+        counter.value += 1
+    _WORKER_SLOTS = slots
+
+
+def _worker_chunk(scenario, start: int, stop: int) -> dict:
+    slots, k = _WORKER_SLOTS, _WORKER_INDEX
+
+    def sink(fraction: float) -> None:
+        slots[k] = fraction * (stop - start)
+
+    try:
+        with reporting_to(sink if slots is not None else None):
+            return run_chunk(scenario, start, stop)
+    finally:
+        if slots is not None:
+            slots[k] = 0.0
+
+
+def _stop_pool(pool) -> None:
+    """Cancel what has not started and end the workers now (an interruption)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        if proc.is_alive():
+            proc.terminate()
+    deadline = time.monotonic() + 5.0
+    for proc in procs:
+        proc.join(max(0.0, deadline - time.monotonic()))
+        if proc.is_alive():
+            proc.kill()
+
+
+def _execute_processes(scenario, todo, bounds, on_done, workers: int, progress: _Progress):
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
 
     # fork where the platform has it: workers start fast and do not re-import the
     # caller's __main__ (a script without a main guard would fail under spawn)
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        pending = {pool.submit(run_chunk, scenario, *bounds[i]): i for i in todo}
-        try:
-            while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    i = pending.pop(fut)
-                    on_done(i, fut.result())
-        except BaseException:
-            for fut in pending:
-                fut.cancel()
-            raise
+    slots = ctx.Array("d", workers, lock=False)
+    counter = ctx.Value("i", 0)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                               initargs=(os.getpid(), slots, counter))
+    queue = iter(todo)
+    pending: dict = {}
+
+    def fill() -> None:  # a bounded window of submitted chunks
+        while len(pending) < 2 * workers:
+            i = next(queue, None)
+            if i is None:
+                return
+            pending[pool.submit(_worker_chunk, scenario, *bounds[i])] = i
+
+    try:
+        fill()
+        while pending:
+            done, _ = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+            for fut in done:
+                i = pending.pop(fut)
+                try:
+                    result = fut.result()
+                except BrokenProcessPool:
+                    raise AlignestError(
+                        f"a worker process ended abruptly (killed, or out of memory) while "
+                        f"computing experiments {bounds[i][0]} .. {bounds[i][1] - 1}; the "
+                        "finished chunks are kept: run again with --resume") from None
+                on_done(i, result)
+            fill()
+            progress.running(float(sum(slots)))
+    except BaseException:
+        _stop_pool(pool)
+        raise
+    pool.shutdown(wait=True)
 
 
 def _execute_dask(scenario, todo, bounds, on_done, scheduler: str):
@@ -328,6 +570,100 @@ def _execute_dask(scenario, todo, bounds, on_done, scheduler: str):
     finally:
         if cluster is not None:
             cluster.close()
+
+
+# --------------------------------------------------------------------------------------
+# sizes
+#: other prediction arrays a chunk may hold (focal-plane: at_truth, at_estimates)
+_OTHER_GUESS = 2
+#: bytes of bookkeeping per chunk in the main process (bounds, lists, futures)
+_PER_CHUNK_BOOKKEEPING = 400
+
+
+def _probe_memory_per_experiment(scenario: Scenario) -> float:
+    """Peak bytes per experiment of the engine on two experiments (tracemalloc),
+    doubled for safety: for kinds without an estimate of their own."""
+    import tracemalloc
+
+    eng = _engine(scenario)
+    streams = [np.random.SeedSequence(scenario.seed, spawn_key=(i,)) for i in range(2)]
+    was = tracemalloc.is_tracing()
+    if not was:
+        tracemalloc.start()
+    try:
+        tracemalloc.reset_peak()
+        base = tracemalloc.get_traced_memory()[0]
+        with _single_threaded_blas():
+            eng.run(streams)
+        peak = tracemalloc.get_traced_memory()[1] - base
+    finally:
+        if not was:
+            tracemalloc.stop()
+    return 2.0 * max(peak, 0) / len(streams)
+
+
+def size_estimate(scenario: Scenario, quantities: Quantities, chunk_size: int = CHUNK_SIZE,
+                  concurrency: int = 1, per_experiment: float | None = None) -> dict:
+    """Memory and disk a run needs (bytes), before anything is allocated.
+
+    Parameters
+    ----------
+    per_experiment : float, optional
+        The engine's working memory per experiment of a chunk (the kind's
+        ``memory_per_experiment``, or a probe); None: not counted.
+
+    Returns
+    -------
+    dict
+        ``memory`` (the processes running chunks at once, ``concurrency``, each with
+        its chunk's working set and results, plus the main process's bookkeeping
+        and the results in flight), ``disk`` (the peak while ``estimates.npz`` is
+        written: the checkpoints, the per-array temporaries and the archive),
+        ``estimates`` (the size of ``estimates.npz``).
+    """
+    n_exp = int(scenario.experiments)
+    n_m, n_k, n_q = len(scenario.methods), int(scenario.frames), len(quantities.names)
+    n_chunks = -(-n_exp // chunk_size)
+    in_chunk = min(chunk_size, n_exp)
+    q_bytes = 8.0 * n_m * n_k * n_q  # one experiment's estimates
+    per_file = 8.0 * n_m * n_k * n_q * (3 + _OTHER_GUESS) + 4096.0
+    memory = (concurrency * in_chunk * ((per_experiment or 0.0) + 2 * q_bytes)
+              + 2 * concurrency * in_chunk * q_bytes + n_chunks * _PER_CHUNK_BOOKKEEPING)
+    return {"memory": memory, "disk": 3 * q_bytes * n_exp + n_chunks * per_file,
+            "estimates": q_bytes * n_exp}
+
+
+def check_size(scenario: Scenario, quantities: Quantities, out: Path, chunk_size: int,
+               concurrency: int, *, probe: bool = False) -> None:
+    """Refuse a run whose memory or disk estimate exceeds what the machine has.
+
+    Called twice: before the engine is built (disk, and memory from the kind's own
+    ``memory_per_experiment``), and after (``probe``: memory measured on two
+    experiments, for kinds without an estimate).
+    """
+    from ..resources import check_disk, check_memory, format_bytes
+
+    kind = get_kind(scenario.kind)
+    estimate = getattr(kind, "memory_per_experiment", None)
+    per = estimate(scenario) if estimate is not None else None
+    if probe:
+        if per is not None:
+            return
+        per = _probe_memory_per_experiment(scenario)
+    n = scenario.experiments
+    what = f"{scenario.source}: {n} experiments"
+    size = size_estimate(scenario, quantities, chunk_size, concurrency, per)
+    if not probe:
+        have = sum(p.stat().st_size for p in (out / CHUNK_DIR).glob("chunk_*.npz")) \
+            if (out / CHUNK_DIR).is_dir() else 0
+        check_disk(size["disk"] - have, out, what + f" (estimates.npz alone "
+                   f"{format_bytes(size['estimates'])})",
+                   "use fewer --experiments or another --out")
+    check_memory(size["memory"], what + (f" ({concurrency} processes at once, chunks of "
+                                         f"{min(chunk_size, n)} experiments)"
+                                         if concurrency > 1 else ""),
+                 "use fewer --experiments" + (", fewer --workers" if concurrency > 1 else "")
+                 + " or a smaller scenario (stars per frame, frames)")
 
 
 # --------------------------------------------------------------------------------------
@@ -369,7 +705,7 @@ def _prepare_dir(out: Path, scenario: Scenario, manifest: dict, *, resume: bool,
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a directory")
     existing = None
-    if out.is_dir() and any(out.iterdir()):
+    if out.is_dir() and any(p.name != LOCK_NAME for p in out.iterdir()):
         mpath = out / MANIFEST
         if resume and mpath.exists():
             try:
@@ -394,16 +730,21 @@ def _prepare_dir(out: Path, scenario: Scenario, manifest: dict, *, resume: bool,
         else:
             raise InputError(f"{out}: output directory exists and is not empty; use --resume "
                              "to continue the run there, --force to overwrite it, or --out")
-    (out / CHUNK_DIR).mkdir(parents=True, exist_ok=True)
-    for tmp in (out / CHUNK_DIR).glob("*.tmp*"):  # left by a killed run
+    try:
+        (out / CHUNK_DIR).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{out / CHUNK_DIR}: cannot create the checkpoint directory: "
+                          f"{describe_os_error(exc)}") from None
+    # left by a killed run (the lock says no other process is writing here)
+    for tmp in list((out / CHUNK_DIR).glob("*.tmp*")) + list((out / CHUNK_DIR).glob(".*.tmp*")):
         if tmp.is_dir():
             shutil.rmtree(tmp, ignore_errors=True)
         else:
             tmp.unlink(missing_ok=True)
+    remove_stale_temporaries(out)
     if existing is None:
-        _atomic_write_bytes(out / MANIFEST,
-                            lambda fh: fh.write(json.dumps(manifest, indent=2).encode()))
-        _atomic_write_bytes(out / "scenario.toml", lambda fh: fh.write(scenario.text.encode()))
+        _write_json(out / MANIFEST, manifest)
+        atomic_write_bytes(out / "scenario.toml", scenario.text.encode())
     return existing
 
 
@@ -436,22 +777,33 @@ class _Stats:
 
 def _write_npz_streamed(path: Path, arrays: Sequence[tuple[str, Path]]) -> None:
     """``estimates.npz`` from .npy files, each copied into the zip in blocks."""
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+    with atomic_open(path, "wb") as fh, \
+            zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
         for key, src in arrays:
             with open(src, "rb") as fin, zf.open(key + ".npy", "w", force_zip64=True) as fout:
                 shutil.copyfileobj(fin, fout, 1 << 20)
-    os.replace(tmp, path)
 
 
 def _finalize(out: Path, scenario: Scenario, quantities: Quantities, bounds, info: dict) -> dict:
+    """Merge the chunks in order and write the outputs; a write error names its file."""
+    tmpdir = out / CHUNK_DIR / "estimates.tmp"
+    shutil.rmtree(tmpdir, ignore_errors=True)
+    try:
+        tmpdir.mkdir()
+        return _merge(out, scenario, quantities, bounds, info, tmpdir)
+    except OSError as exc:
+        raise OutputError(f"{getattr(exc, 'filename', None) or out}: cannot write: "
+                          f"{describe_os_error(exc)}") from None
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)
+
+
+def _merge(out: Path, scenario: Scenario, quantities: Quantities, bounds, info: dict,
+           tmpdir: Path) -> dict:
     n_m, n_q, n_k = len(scenario.methods), len(quantities.names), scenario.frames
     stats = _Stats((n_m, n_k, n_q))
     iters = np.zeros(n_m, dtype=np.int64)
     nconv = np.zeros(n_m, dtype=np.int64)
-    tmpdir = out / CHUNK_DIR / "estimates.tmp"
-    shutil.rmtree(tmpdir, ignore_errors=True)
-    tmpdir.mkdir()
     n_exp = scenario.experiments
     keys = [(m, j) for m in range(n_m) for j in range(n_q)]
     files = [(f"{scenario.methods[m].name}:{quantities.names[j]}", tmpdir / f"{m:03d}_{j:04d}.npy")
@@ -514,8 +866,7 @@ def _finalize(out: Path, scenario: Scenario, quantities: Quantities, bounds, inf
                             for j, q in enumerate(quantities.names)}
     _write_npz_streamed(out / "estimates.npz", files)
     shutil.rmtree(tmpdir, ignore_errors=True)
-    _atomic_write_bytes(out / "summary.json",
-                        lambda fh: fh.write((json.dumps(summary, indent=2) + "\n").encode()))
+    _write_json(out / "summary.json", summary)
     from ..plots import write_figures
 
     figures = write_figures(summary, scenario, out)
@@ -616,9 +967,37 @@ def run_scenario(
                              "\"alignest[dask]\"") from None
     t0 = time.perf_counter()
     quantities = reported_quantities(scenario)
-    _engine(scenario)  # validate (observability) before touching the directory
     out = Path(out) if out is not None else default_output_dir(scenario)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a directory")
+    concurrency = (int(workers) if workers else 1) if scheduler is None else (
+        min(os.cpu_count() or 1, 4) if scheduler == "local" else 1)
+    check_size(scenario, quantities, out, chunk_size, concurrency)  # before allocating
+    from ..jit_cache import announce_compiling
+
+    announce_compiling(quiet=quiet)
+    _engine(scenario)  # validate (observability) before touching the directory
+    check_size(scenario, quantities, out, chunk_size, concurrency, probe=True)
     manifest = _manifest(scenario, quantities, chunk_size)
+    lock = DirectoryLock(out, what="run directory")
+    created = not out.exists()
+    lock.acquire()
+    try:
+        return _run_locked(scenario, quantities, out, manifest, t0, workers=workers,
+                           scheduler=scheduler, resume=resume, force=force, quiet=quiet,
+                           chunk_size=chunk_size)
+    finally:
+        lock.release()
+        if created:
+            try:
+                out.rmdir()  # only when empty: a run refused before writing anything
+            except OSError:
+                pass
+
+
+def _run_locked(scenario: Scenario, quantities: Quantities, out: Path, manifest: dict,
+                t0: float, *, workers, scheduler, resume: bool, force: bool, quiet: bool,
+                chunk_size: int) -> RunOutcome:
     existing = _prepare_dir(out, scenario, manifest, resume=resume, force=force)
     if existing is not None and existing.get("complete") and (out / "summary.json").exists():
         summary = json.loads((out / "summary.json").read_text())
@@ -626,22 +1005,24 @@ def run_scenario(
         shutil.rmtree(out / CHUNK_DIR, ignore_errors=True)  # made empty by _prepare_dir
         return RunOutcome(out, summary, 0, info)
     bounds = chunk_bounds(scenario.experiments, chunk_size)
+    shape = (len(scenario.methods), scenario.frames, len(quantities.names))
+    recomputed = _check_chunks(out, bounds, shape, quiet) if existing is not None else []
     todo = [i for i in range(len(bounds)) if not _chunk_path(out, i).exists()]
-    done_exp = sum(b - a for i, (a, b) in enumerate(bounds) if i not in set(todo))
+    done_exp = scenario.experiments - sum(bounds[i][1] - bounds[i][0] for i in todo)
     progress = _Progress(scenario.experiments, done_exp, quiet, scenario.name)
 
     def on_done(i: int, result: dict) -> None:
         _write_chunk(out, i, result)
-        progress.update(int(result["n"]))
+        progress.chunk_done(int(result["n"]))
 
     try:
         if todo:
             if scheduler is not None:
                 _execute_dask(scenario, todo, bounds, on_done, scheduler)
             elif workers is not None and workers > 1:
-                _execute_processes(scenario, todo, bounds, on_done, int(workers))
+                _execute_processes(scenario, todo, bounds, on_done, int(workers), progress)
             else:
-                _execute_serial(scenario, todo, bounds, on_done)
+                _execute_serial(scenario, todo, bounds, on_done, progress)
     finally:
         progress.close()
     t1 = time.perf_counter()
@@ -655,6 +1036,7 @@ def run_scenario(
         "chunk_size": chunk_size,
         "computed_chunks": len(todo),
         "resumed": existing is not None,
+        "recomputed_checkpoints": len(recomputed),
         "compute_seconds": t1 - t0,
     }
     summary = _finalize(out, scenario, quantities, bounds, info)
@@ -662,10 +1044,7 @@ def run_scenario(
     info["experiments_per_second"] = (
         sum(bounds[i][1] - bounds[i][0] for i in todo) / (t1 - t0) if todo and t1 > t0
         else None)
-    _atomic_write_bytes(out / "run.json",
-                        lambda fh: fh.write(json.dumps(info, indent=2).encode()))
-    manifest = dict(existing or manifest, complete=True)
-    _atomic_write_bytes(out / MANIFEST,
-                        lambda fh: fh.write(json.dumps(manifest, indent=2).encode()))
+    _write_json(out / "run.json", info)
+    _write_json(out / MANIFEST, dict(existing or manifest, complete=True))
     shutil.rmtree(out / CHUNK_DIR, ignore_errors=True)
     return RunOutcome(out, summary, len(todo), info)

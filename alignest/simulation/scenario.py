@@ -48,6 +48,9 @@ ESTIMATORS = ("alternating", "simultaneous", "batch", "kalman")
 #: what a figure shows: the standard deviation, or the bias (mean - truth)
 FIGURE_VIEWS = ("std", "bias")
 DEFAULT_SCHEDULE = (("theta",), ("distortion",))
+#: upper bound of ``[frames] count`` (the experiments have none: the memory and disk
+#: estimates of :func:`alignest.simulation.montecarlo.check_size` decide)
+MAX_FRAMES = 100_000
 
 
 class Table:
@@ -107,7 +110,8 @@ class Table:
         return v
 
     def number(self, key: str, default: float | None = None, *, positive: bool = False,
-               minimum: float | None = None, below: float | None = None) -> float:
+               minimum: float | None = None, below: float | None = None,
+               maximum: float | None = None) -> float:
         if key not in self.data:
             if default is None:
                 raise self.error(key, "is required")
@@ -124,6 +128,8 @@ class Table:
             raise self.error(key, f"must be >= {minimum}, got {v!r}")
         if below is not None and v >= below:
             raise self.error(key, f"must be < {below}, got {v!r}")
+        if maximum is not None and v > maximum:
+            raise self.error(key, f"must be <= {maximum:g}, got {v!r}")
         return v
 
     def integer(self, key: str, default: int | None = None, *, minimum: int | None = None,
@@ -470,7 +476,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         raise sc.error("kind", str(exc)) from None
 
     fr = top.table("frames")
-    frames = fr.integer("count", minimum=1)
+    frames = fr.integer("count", minimum=1, maximum=MAX_FRAMES)
     attitude = fr.string("attitude", "known", choices=("known", "estimated"))
     fr.finish()
 

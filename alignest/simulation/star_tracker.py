@@ -155,6 +155,11 @@ class StarListScenario:
         return {n: float(v) for n, v in zip(lay.names, full, strict=True)}
 
 
+#: upper bounds of the sizes in a star-list scenario (generous: the memory of a list is
+#: frames x stars per frame)
+MAX_FRAMES, MAX_STARS_PER_FRAME, MAX_DETECTOR_PX, MAX_MAG = 100_000, 100_000, 1_000_000, 15.0
+
+
 def _pair(t: Table, key: str, kind=float):
     if not t.has(key):
         return None
@@ -162,6 +167,8 @@ def _pair(t: Table, key: str, kind=float):
     if kind is int:
         if any(v != int(v) or v < 1 for v in vals):
             raise t.error(key, f"must be two positive integers, got {list(vals)!r}")
+        if any(v > MAX_DETECTOR_PX for v in vals):
+            raise t.error(key, f"must be at most {MAX_DETECTOR_PX} px each, got {list(vals)!r}")
         return int(vals[0]), int(vals[1])
     return float(vals[0]), float(vals[1])
 
@@ -183,13 +190,13 @@ def parse_starlist_scenario(text: str, source: str = "<string>") -> StarListScen
 
     se = top.table("sensor")
     fov = se.number("fov_deg", positive=True, below=180.0)
-    mag = se.number("mag_limit")
+    mag = se.number("mag_limit", maximum=MAX_MAG)
     noise = se.number("noise_deg", positive=True)
     order = se.integer("distortion_order", minimum=1, maximum=9)
     dist = se.string("star_distribution", "uniform-angle", choices=STAR_DISTRIBUTIONS)
-    max_stars = se.integer("max_stars_per_frame", minimum=1) if se.has(
-        "max_stars_per_frame") else None
-    min_stars = se.integer("min_stars_per_frame", 3, minimum=1)
+    max_stars = se.integer("max_stars_per_frame", minimum=1, maximum=MAX_STARS_PER_FRAME) \
+        if se.has("max_stars_per_frame") else None
+    min_stars = se.integer("min_stars_per_frame", 3, minimum=1, maximum=MAX_STARS_PER_FRAME)
     if max_stars is not None and max_stars < min_stars:
         raise se.error("max_stars_per_frame", f"({max_stars}) must be >= min_stars_per_frame "
                        f"({min_stars})")
@@ -240,9 +247,9 @@ def parse_starlist_scenario(text: str, source: str = "<string>") -> StarListScen
                                "[-90, 90]")
         pointings = tuple(tuple(float(v) for v in p) for p in rawp)
     if pointings is None:
-        count = fr.integer("count", minimum=1)
+        count = fr.integer("count", minimum=1, maximum=MAX_FRAMES)
     else:
-        count = fr.integer("count", len(pointings), minimum=1)
+        count = fr.integer("count", len(pointings), minimum=1, maximum=MAX_FRAMES)
         if count != len(pointings):
             raise fr.error("count", f"is {count} but pointings_deg has {len(pointings)} entries")
     fr.finish()

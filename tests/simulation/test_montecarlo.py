@@ -139,8 +139,8 @@ def test_statistics_do_not_depend_on_the_order_chunks_finish(tmp_path):
     ref = run_scenario(small(), tmp_path / "a", quiet=True, chunk_size=8)
     orig = mc._execute_serial
 
-    def backwards(scenario, todo, bounds, on_done):
-        orig(scenario, list(reversed(todo)), bounds, on_done)
+    def backwards(scenario, todo, bounds, on_done, *rest):
+        orig(scenario, list(reversed(todo)), bounds, on_done, *rest)
 
     mc._execute_serial = backwards
     try:
