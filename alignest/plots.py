@@ -117,12 +117,20 @@ def write_figures(summary: dict, scenario, out: str | Path) -> list[str]:
                      f"{summary['scenario']}",
                      fontsize=10)
         ax.legend(fontsize=8, ncol=2 if len(series) > 2 else 1, loc="best", framealpha=0.9)
-        for ext in ("png", "pdf"):
-            path = out / f"{spec.file}.{ext}"
-            fig.savefig(path, dpi=150 if ext == "png" else None)
-            written.append(path.name)
+        _save(fig, out, spec.file, written)
         plt.close(fig)
     return written
+
+
+def _save(fig, out: Path, name: str, written: list) -> None:
+    """``NAME.png`` and ``NAME.pdf``, each written atomically (:mod:`alignest.files`)."""
+    from .files import atomic_path
+
+    for ext in ("png", "pdf"):
+        path = out / f"{name}.{ext}"
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=150 if ext == "png" else None, format=ext)
+        written.append(path.name)
 
 
 def _bias_figure(plt, spec, methods, summary, scale, unit, frames, out) -> list[str]:
@@ -158,10 +166,7 @@ def _bias_figure(plt, spec, methods, summary, scale, unit, frames, out) -> list[
     title = spec.title or f"Bias of {', '.join(map(_label, spec.quantities))}"
     ax.set_title(f"{title}\n{n} experiments, {summary['scenario']}", fontsize=10)
     ax.legend(fontsize=7, loc="best", framealpha=0.9)
-    written = []
-    for ext in ("png", "pdf"):
-        path = out / f"{spec.file}.{ext}"
-        fig.savefig(path, dpi=150 if ext == "png" else None)
-        written.append(path.name)
+    written: list[str] = []
+    _save(fig, out, spec.file, written)
     plt.close(fig)
     return written

@@ -47,6 +47,7 @@ names the file and the key.
 
 from __future__ import annotations
 
+import difflib
 import os
 import tomllib
 from dataclasses import dataclass, field
@@ -176,6 +177,11 @@ def _number(value, where: str, *, integer: bool = False, positive: bool = False,
     return int(value) if integer else v
 
 
+def _did_you_mean(name: str, known, form: str = "{!r}") -> str:
+    close = difflib.get_close_matches(name, list(known), n=1, cutoff=0.6)
+    return f" (did you mean {form.format(close[0])}?)" if close else ""
+
+
 def settings_beside(starlist_path: str | os.PathLike) -> Path | None:
     """The TOML file with the star list's name (``X.csv`` -> ``X.toml``), if it exists."""
     p = Path(starlist_path).with_suffix(".toml")
@@ -204,20 +210,22 @@ def load_settings(path: str | os.PathLike | None = None) -> JunoCamSettings:
         return JunoCamSettings()
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        data = tomllib.loads(p.read_text(encoding="utf-8-sig"))  # a BOM is accepted
     except OSError as exc:
         raise InputError(f"cannot read settings file {str(p)!r}: {exc.strerror}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"{p}: not a valid TOML file: {exc}") from None
     for section, body in data.items():
         if section not in _SECTIONS:
-            raise InputError(f"{p}: unknown section [{section}] (known: "
-                             f"{', '.join(f'[{s}]' for s in _SECTIONS)})")
+            hint = _did_you_mean(section, _SECTIONS, "[{}]")
+            raise InputError(f"{p}: unknown section [{section}]{hint} "
+                             f"(known: {', '.join(f'[{s}]' for s in _SECTIONS)})")
         if not isinstance(body, dict):
             raise InputError(f"{p}: {section} must be a table [{section}]")
         for key in body:
             if key not in _SECTIONS[section]:
-                raise InputError(f"{p}: unknown key {key!r} in [{section}] (known: "
+                raise InputError(f"{p}: unknown key {key!r} in [{section}]"
+                                 f"{_did_you_mean(key, _SECTIONS[section])} (known: "
                                  f"{', '.join(_SECTIONS[section])})")
     cam = data.get("camera", {})
     defaults = JunoCamConfig()

@@ -18,6 +18,7 @@ focal-plane kind), see :mod:`alignest.simulation.kinds`.
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
 import re
@@ -41,6 +42,7 @@ __all__ = [
     "parse_scenario",
     "parse_quantity",
     "read_text_file",
+    "is_plain_name",
 ]
 
 #: the estimators every kind's methods engine provides
@@ -66,7 +68,10 @@ class Table:
         Table label used in messages, e.g. ``"[sensor]"`` or ``"[[method]] #2"``.
 
     Call :meth:`finish` after reading every key: a key that was not read is
-    unknown and raises.
+    unknown and raises, with the closest known key (``did you mean``). A
+    required key that is missing is reported together with a key of the table
+    that looks like a misspelling of it (``experimnts`` for ``experiments``), and a
+    table that is missing together with a table of the file that looks like it.
     """
 
     def __init__(self, data: Any, source: str, label: str):
@@ -76,28 +81,49 @@ class Table:
         self.source = source
         self.label = label
         self._read: set[str] = set()
+        self._asked: set[str] = set()  # every key asked for, present or not
+        self._absent: str = ""  # why this table is empty: a missing [name] of the file
 
     @classmethod
     def from_toml(cls, text: str, source: str) -> Table:
-        """The top-level table of a TOML document; a syntax error names ``source``."""
+        """The top-level table of a TOML document; a syntax error names ``source``.
+        A UTF-8 byte-order mark at the start is accepted (editors on Windows add
+        one)."""
         try:
-            raw = tomllib.loads(text)
+            raw = tomllib.loads(text.removeprefix("\ufeff"))
         except tomllib.TOMLDecodeError as exc:
             raise InputError(f"{source}: invalid TOML: {exc}") from None
         return cls(raw, source, "(top level)")
 
+    def _misspelt(self, key: str) -> str | None:
+        """A key of this table, not asked for, that looks like ``key`` misspelt."""
+        candidates = [k for k in self.data if k not in self._asked and k != key]
+        close = difflib.get_close_matches(key, candidates, n=1, cutoff=0.75)
+        return close[0] if close else None
+
     def error(self, key: str, message: str) -> InputError:
-        """An :class:`InputError` about ``key``."""
-        return InputError(f"{self.source}: {self.label} {key} {message}")
+        """An :class:`InputError` about ``key``; for a missing key (``"is required"``),
+        with the misspelling of it the table holds, or the misspelt table."""
+        text = f"{self.source}: {self.label} {key} {message}"
+        if key not in self.data and message.startswith("is required"):
+            typo = self._misspelt(key)
+            if typo is not None:
+                text += f"; {self.label} has an unknown key {typo!r} (did you mean {key!r}?)"
+            elif self._absent:
+                text += f"; {self._absent}"
+        return InputError(text)
 
     def has(self, key: str) -> bool:
+        self._asked.add(key)
         return key in self.data
 
     def raw(self, key: str, default: Any = None) -> Any:
+        self._asked.add(key)
         self._read.add(key)
         return self.data.get(key, default)
 
     def string(self, key: str, default: str | None = None, *, choices=None) -> str:
+        self._asked.add(key)
         if key not in self.data:
             if default is None:
                 raise self.error(key, "is required")
@@ -112,6 +138,7 @@ class Table:
     def number(self, key: str, default: float | None = None, *, positive: bool = False,
                minimum: float | None = None, below: float | None = None,
                maximum: float | None = None) -> float:
+        self._asked.add(key)
         if key not in self.data:
             if default is None:
                 raise self.error(key, "is required")
@@ -134,6 +161,7 @@ class Table:
 
     def integer(self, key: str, default: int | None = None, *, minimum: int | None = None,
                 maximum: int | None = None) -> int:
+        self._asked.add(key)
         if key not in self.data:
             if default is None:
                 raise self.error(key, "is required")
@@ -148,6 +176,7 @@ class Table:
         return int(v)
 
     def numbers(self, key: str, length: int, default=None) -> tuple[float, ...]:
+        self._asked.add(key)
         if key not in self.data:
             if default is None:
                 raise self.error(key, "is required")
@@ -161,6 +190,7 @@ class Table:
         return tuple(float(x) for x in v)
 
     def strings(self, key: str, default=None) -> tuple[str, ...]:
+        self._asked.add(key)
         if key not in self.data:
             if default is None:
                 raise self.error(key, "is required")
@@ -171,15 +201,24 @@ class Table:
         return tuple(v)
 
     def table(self, key: str, label: str | None = None) -> Table:
+        present = key in self.data
         v = self.raw(key, {})
-        return Table(v, self.source, label or f"[{key}]")
+        child = Table(v, self.source, label or f"[{key}]")
+        if not present:
+            typo = self._misspelt(key)
+            child._absent = (f"the file has no {child.label} table" + (
+                f" but has [{typo}] (did you mean [{key}]?)" if typo is not None else ""))
+        return child
 
     def finish(self) -> None:
         unknown = sorted(set(self.data) - self._read)
         if unknown:
+            known = sorted(self._asked | self._read)
+            close = difflib.get_close_matches(unknown[0], known, n=1, cutoff=0.6)
             raise InputError(f"{self.source}: {self.label} unknown key {unknown[0]!r}"
+                             + (f" (did you mean {close[0]!r}?)" if close else "")
                              + (f" (and {unknown[1:]})" if len(unknown) > 1 else "")
-                             + f"; known keys: {sorted(self._read) or 'none'}")
+                             + f"; known keys: {known or 'none'}")
 
 
 @dataclass(frozen=True)
@@ -353,6 +392,18 @@ class Scenario:
 _TERM = re.compile(r"\s*([+-]?)\s*(?:(\d+(?:\.\d*)?(?:[eE][+-]?\d+)?)\s*\*)?\s*([A-Za-z_]\w*)\s*")
 
 
+#: longest scenario name (it names a directory)
+MAX_NAME = 100
+_PLAIN = re.compile(r"[\w+-][\w.+-]*")
+
+
+def is_plain_name(text: str) -> bool:
+    """Whether ``text`` is one plain file-name component: letters, digits, ``_ . + -``,
+    not starting with ``.`` (so never ``.``, ``..`` or a hidden name), at most
+    :data:`MAX_NAME` characters. A scenario name becomes ``runs/NAME``."""
+    return isinstance(text, str) and len(text) <= MAX_NAME and bool(_PLAIN.fullmatch(text))
+
+
 def parse_quantity(text: str) -> dict[str, float]:
     """``"b00+theta1"`` -> ``{"b00": 1.0, "theta1": 1.0}``; ``"a01-b10"``, ``"2*a20"`` too.
 
@@ -431,9 +482,9 @@ def _output(t: Table) -> OutputSpec:
             except InputError as exc:
                 raise ft.error("quantities", f"entry {q!r}: {exc}") from None
         file = ft.string("file", f"figure{i}")
-        if not re.fullmatch(r"[\w.-]+", file):
-            raise ft.error("file", f"must be a plain file name (letters, digits, _ . -), "
-                           f"got {file!r}")
+        if not is_plain_name(file) or "+" in file:
+            raise ft.error("file", f"must be a plain file name (letters, digits, _ . -, not "
+                           f"starting with '.'), got {file!r}")
         figs.append(FigureSpec(file, fq, ft.strings("methods", default=()),
                                ft.string("title", ""),
                                ft.string("view", "std", choices=FIGURE_VIEWS)))
@@ -462,9 +513,10 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     top = Table.from_toml(text, source)
     sc = top.table("scenario")
     name = sc.string("name")
-    if not re.fullmatch(r"[\w.+-]+", name):
-        raise sc.error("name", "must be a plain name (letters, digits, _ . + -): it names "
-                       f"the output directory runs/NAME, got {name!r}")
+    if not is_plain_name(name):
+        raise sc.error("name", "must be a plain file name (letters, digits, _ . + -, not "
+                       f"starting with '.', at most {MAX_NAME} characters): it names the "
+                       f"output directory runs/NAME, got {name!r}")
     description = sc.string("description", "")
     kind_name = sc.string("kind", "focal-plane")
     experiments = sc.integer("experiments", minimum=2)
@@ -529,10 +581,11 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def read_text_file(path: str | os.PathLike, what: str) -> str:
-    """The UTF-8 text of a configuration file; a missing or unreadable file raises an
+    """The UTF-8 text of a configuration file (a byte-order mark at its start is
+    dropped); a missing or unreadable file raises an
     :class:`~alignest.errors.InputError` naming the path and ``what`` it should be."""
     try:
-        return Path(path).read_text(encoding="utf-8")
+        return Path(path).read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise InputError(f"{path}: {what} not found") from None
     except (OSError, UnicodeDecodeError) as exc:
