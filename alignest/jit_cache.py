@@ -12,6 +12,11 @@ before that happens. It never imports numba itself: it looks only at kernel
 modules already imported (a kind imports its kernels when it is loaded), and a
 kernel counts as cached when numba's index file for it has an entry for the
 current source (numba's own test: the source file's time stamp and size).
+
+A kernel module calls :func:`watch_compiles` when it is imported: a listener on
+numba's ``numba:compile`` event (emitted on a real compile only, never on a
+cache hit) then prints the same notice before the first compile in the process,
+wherever it happens (``alignest calibrate`` as well as ``alignest run``).
 """
 
 from __future__ import annotations
@@ -20,7 +25,10 @@ import math
 import os
 import sys
 
-__all__ = ["uncached_kernels", "compile_seconds_estimate", "announce_compiling"]
+__all__ = ["uncached_kernels", "compile_seconds_estimate", "announce_compiling",
+           "watch_compiles"]
+
+_state = {"announced": False, "quiet": False, "listening": False}
 
 #: seconds to compile one kernel on an idle core (measured: 10 kernels of
 #: _fp_kernels in 34 s at a load of 8.7 on 2 cores, i.e. about 8 s idle)
@@ -73,15 +81,44 @@ def compile_seconds_estimate(n_kernels: int) -> float:
     return SECONDS_PER_KERNEL * n_kernels * max(1.0, load)
 
 
+def _say(n_kernels: int, stream=None) -> None:
+    _state["announced"] = True
+    n = max(1, math.ceil(compile_seconds_estimate(max(n_kernels, 1))))
+    print(f"alignest: compiling kernels (first run on this machine, about {n} s)",
+          file=stream if stream is not None else sys.stderr, flush=True)
+
+
 def announce_compiling(quiet: bool = False, stream=None) -> bool:
     """Print ``alignest: compiling kernels (first run on this machine, about N s)`` on
-    ``stream`` (stderr) when an imported kernel will compile; return whether it did.
-    ``quiet`` only suppresses the message."""
+    ``stream`` (stderr) when an imported kernel will compile; return whether one
+    will. ``quiet`` suppresses the message (here and in :func:`watch_compiles`'
+    listener, for the rest of the process)."""
+    _state["quiet"] = _state["quiet"] or quiet
     names = uncached_kernels()
     if not names:
         return False
-    if not quiet:
-        n = max(1, math.ceil(compile_seconds_estimate(len(names))))
-        print(f"alignest: compiling kernels (first run on this machine, about {n} s)",
-              file=stream if stream is not None else sys.stderr, flush=True)
+    if not (_state["quiet"] or _state["announced"]):
+        _say(len(names), stream)
     return True
+
+
+def watch_compiles() -> None:
+    """Say the notice before the first real numba compile in this process (call it
+    from a kernel module, after importing numba; idempotent)."""
+    if _state["listening"]:
+        return
+    try:
+        from numba.core import event
+    except ImportError:  # pragma: no cover - numba without the event API
+        return
+
+    class _Notice(event.Listener):
+        def on_start(self, ev):
+            if not (_state["announced"] or _state["quiet"]):
+                _say(len(uncached_kernels()))
+
+        def on_end(self, ev):
+            pass
+
+    event.register("numba:compile", _Notice())
+    _state["listening"] = True

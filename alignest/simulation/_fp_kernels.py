@@ -33,7 +33,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from ..jit_cache import watch_compiles
+
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+watch_compiles()  # "compiling kernels (first run ...)" before the first compile
 
 #: ``star_rows`` layouts: rotation rows ``dz_x`` in rows ``rot..rot+2`` and ``dz_y`` in
 #: ``rot+3..rot+5`` (STACKED), or ``dz_x`` in columns ``[:n]`` and ``dz_y`` in ``[n:]``

@@ -391,3 +391,19 @@ def test_summary_json_keys_unchanged(tmp_path):
     assert set(json.loads((tmp_path / "r" / "run.json").read_text())) >= {
         "executor", "chunks", "computed_chunks", "resumed", "recomputed_checkpoints"}
     assert res.summary["experiments"] == 40
+
+
+def test_compile_notice_from_the_listener_wherever_the_compile_happens(tmp_path):
+    """Any first compile in a process (not only the run's warm-up) is announced, once."""
+    env = dict(ENV, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
+    code = ("import numpy as np\n"
+            "from alignest.simulation import _fp_kernels as k\n"
+            "k.spd_inverse(np.eye(3)[None]); k.spd_solve(np.eye(3)[None], np.ones((1, 3, 1)))\n"
+            "print('done')\n")
+    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=600)
+    assert res.returncode == 0 and res.stdout.strip() == "done", res.stderr
+    notices = [ln for ln in res.stderr.splitlines() if "compiling kernels" in ln]
+    assert len(notices) == 1
+    assert notices[0].startswith("alignest: compiling kernels (first run on this machine, "
+                                 "about ")
