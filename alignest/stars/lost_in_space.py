@@ -48,6 +48,14 @@ Mirrored images
     frame has no proper rotation into x right, y down, z boresight and is
     reported unsolved, with the advice to flip it.
 
+Attitude and focal length
+    tetra3rs's attitude and field are refined on the identified stars by
+    :func:`refine_pinhole` (Wahba's problem alternated with the least-squares
+    focal length; the positions are alignest's). tetra3rs's own fit depends on
+    its database: on the simulated 20-degree tracker with a database for 19.5-28.5
+    degrees its fields are off by up to 0.4 % and its attitudes by up to 18
+    arcsec (1-2.4 px RMS), refined 0.08-0.10 px and 0.2-2 arcsec.
+
 Every match is then checked against alignest's catalog: the matched stars are
 projected with the solved attitude, the residual threshold is
 ``max(1 px, 6 * median residual)`` (at most tetra3rs's match radius), and a
@@ -130,6 +138,7 @@ __all__ = [
     "open_database",
     "build_database",
     "solve_frame",
+    "refine_pinhole",
     "identify_lost_in_space",
     "pointing_angles",
     "DEFAULT_MAX_FALSE_POSITIVE",
@@ -618,7 +627,8 @@ class FrameSolution:
     ra_deg, dec_deg, roll_deg : float or None
         Boresight and roll (:func:`pointing_angles`).
     fov_deg : float or None
-        Solved horizontal field across the image width (degrees).
+        Horizontal field across the image width (degrees), ``2 atan(W / 2 f)`` of
+        the refined focal length.
     probability : float or None
         tetra3rs's false-positive probability.
     reason : str or None
@@ -626,7 +636,8 @@ class FrameSolution:
     attitude : ndarray, shape (3, 3), or None
         Inertial -> sensor (x right, y down, z boresight).
     focal_px : float or None
-        ``(W/2) / tan(fov/2)``.
+        Pinhole focal length (px) refined on the identified stars
+        (:func:`refine_pinhole`).
     centre : (float, float)
         The pixel of the boresight, ``((W-1)/2, (H-1)/2)``.
     image_size : (int, int)
@@ -642,7 +653,9 @@ class FrameSolution:
     status : str
         tetra3rs's status (``match_found``, ``no_match``, ``timeout``, ``too_few``...),
         or ``no_blips``, ``too_few_blips``, ``mirrored``, ``improbable``,
-        ``check_failed``.
+        ``fov_out_of_range``, ``check_failed``.
+    tetra3rs_fov_deg : float or None
+        The field tetra3rs fitted (``fov_deg`` is alignest's refinement).
     """
 
     frame: int | str
@@ -663,6 +676,7 @@ class FrameSolution:
     rms_px: float | None = None
     solve_time_ms: float = 0.0
     status: str = ""
+    tetra3rs_fov_deg: float | None = None
 
     def to_json(self) -> dict:
         """The keys of ``alignest identify --json`` (docs/images.md) and a few more."""
@@ -672,7 +686,8 @@ class FrameSolution:
                 "reason": self.reason, "n_blips": self.n_blips, "rejected": self.rejected,
                 "rms_px": self.rms_px, "focal_px": self.focal_px,
                 "centre_px": list(self.centre), "image_size": list(self.image_size),
-                "status": self.status, "solve_time_ms": self.solve_time_ms}
+                "status": self.status, "solve_time_ms": self.solve_time_ms,
+                "tetra3rs_fov_deg": self.tetra3rs_fov_deg}
 
 
 _FAIL_REASONS = {
@@ -773,36 +788,96 @@ def solve_frame(database: StarDatabase, xy, *, image_size: tuple[int, int], fov_
             reason=f"the best match ({int(result.num_matches)} stars) has false-positive "
                    f"probability {p:.3g}, above the accepted {max_false_positive:g}", **base),\
             *none
-    fov = float(result.fov_deg)
-    if not lo - 1e-9 <= fov <= hi + 1e-9:
-        return FrameSolution(
-            solved=False, status="fov_out_of_range", solve_time_ms=ms, probability=p,
-            fov_deg=fov,
-            reason=f"tetra3rs matched it with a field of {fov:.4g} deg, outside --fov-deg "
-                   f"{fov_deg:g} +- {fov_max_error_deg:g}: if that is the camera's field, give "
-                   f"--fov-deg {fov:.4g}, else widen --fov-max-error-deg", **base), *none
+    t3_fov = float(result.fov_deg)
     att = np.asarray(result.rotation_matrix_icrs_to_camera, dtype=float)
     focal = float(result.camera_model.focal_length_px)
     crpix = np.asarray(result.crpix, dtype=float).ravel()
     centre = np.array([cx, cy]) + (crpix if crpix.shape == (2,) else 0.0)
+    base["centre"] = (float(centre[0]), float(centre[1]))
     blip_idx = np.asarray(result.matched_centroids, dtype=np.intp)
     rows = database.rows(result.matched_catalog_ids)
-    keep, rms = _check_matches(database, xy, att, focal, centre, blip_idx, rows,
-                               MATCH_RADIUS_FRACTION * math.radians(fov) * focal,
-                               DEFAULT_AMBIGUITY_RATIO, match_points)
-    ra, dec, roll = pointing_angles(att)
-    solved = dict(ra_deg=ra, dec_deg=dec, roll_deg=roll, fov_deg=fov, probability=p,
-                  focal_px=focal, solve_time_ms=ms, rejected=int(np.sum(~keep)))
-    base["centre"] = (float(centre[0]), float(centre[1]))
+    keep, _ = _check_matches(database, xy, att, focal, centre, blip_idx, rows,
+                             MATCH_RADIUS_FRACTION * math.radians(t3_fov) * focal,
+                             DEFAULT_AMBIGUITY_RATIO, match_points)
+    rejected = int(np.sum(~keep))
     if int(keep.sum()) < _MIN_BLIPS:
         return FrameSolution(
-            solved=False, status="check_failed", matches=int(keep.sum()),
-            reason=f"{int(np.sum(~keep))} of tetra3rs's {len(keep)} matches failed the check "
-                   "against the catalog (residual and ambiguity), fewer than "
-                   f"{_MIN_BLIPS} remain", **solved, **base), *none
+            solved=False, status="check_failed", matches=int(keep.sum()), probability=p,
+            rejected=rejected, solve_time_ms=ms, tetra3rs_fov_deg=t3_fov,
+            reason=f"{rejected} of tetra3rs's {len(keep)} matches failed the check against "
+                   f"the catalog (residual and ambiguity), fewer than {_MIN_BLIPS} remain",
+            **base), *none
+    att, focal, rms = refine_pinhole(database.unit[rows[keep]], xy[blip_idx[keep]], centre,
+                                     att, focal)
+    fov = 2.0 * math.degrees(math.atan(width / 2.0 / focal))
+    if not lo - 1e-9 <= fov <= hi + 1e-9:
+        return FrameSolution(
+            solved=False, status="fov_out_of_range", solve_time_ms=ms, probability=p,
+            fov_deg=fov, tetra3rs_fov_deg=t3_fov,
+            reason=f"tetra3rs matched it with a field of {fov:.4g} deg, outside --fov-deg "
+                   f"{fov_deg:g} +- {fov_max_error_deg:g}: if that is the camera's field, give "
+                   f"--fov-deg {fov:.4g}, else widen --fov-max-error-deg", **base), *none
+    ra, dec, roll = pointing_angles(att)
     return (FrameSolution(solved=True, status=str(result.status), matches=int(keep.sum()),
-                          attitude=att, rms_px=rms, **solved, **base),
+                          attitude=att, rms_px=rms, ra_deg=ra, dec_deg=dec, roll_deg=roll,
+                          fov_deg=fov, tetra3rs_fov_deg=t3_fov, probability=p,
+                          focal_px=focal, solve_time_ms=ms, rejected=rejected, **base),
             blip_idx[keep], database.ids[rows[keep]])
+
+
+def refine_pinhole(unit, xy, centre, attitude, focal_px, *, iterations: int = 50,
+                   tolerance: float = 1e-10) -> tuple[np.ndarray, float, float]:
+    """Attitude and focal length of a pinhole camera from identified stars.
+
+    Alternates Wahba's problem with unit weights on the directions
+    ``W_i = (x - cx, y - cy, f) / norm`` of the blips (its SVD solution, the rotation
+    nearest to ``sum W_i V_i^T``: :func:`alignest.geometry.rotations.nearest_rotation`;
+    Shuster & Lopes 1994, eq 31 for ``W = A V``), and the least-squares focal length
+    for that attitude,
+    ``f = sum q . (p - c) / sum q . q`` with ``q = (W1/W3, W2/W3)``, ``W = A V``
+    (Shuster & Lopes 1994, eq 6), until ``f`` changes by less than ``tolerance``
+    (relative).
+
+    Parameters
+    ----------
+    unit : array_like, shape (n, 3)
+        Catalog directions (ICRS) of the identified stars, n >= 3.
+    xy : array_like, shape (n, 2)
+        Their blips (pixels).
+    centre : array_like, shape (2,)
+        The pixel of the boresight.
+    attitude : array_like, shape (3, 3)
+        Starting attitude (inertial -> sensor).
+    focal_px : float
+        Starting focal length (px).
+
+    Returns
+    -------
+    attitude : ndarray, shape (3, 3)
+    focal_px : float
+    rms_px : float
+        RMS distance (2-D) between the blips and the stars projected through the
+        result.
+    """
+    from ..geometry.rotations import nearest_rotation
+
+    v = np.asarray(unit, dtype=float)
+    p = np.asarray(xy, dtype=float) - np.asarray(centre, dtype=float)
+    att, f = np.asarray(attitude, dtype=float), float(focal_px)
+    for _ in range(iterations):
+        obs = np.column_stack([p / f, np.ones(len(p))])
+        obs /= np.linalg.norm(obs, axis=1, keepdims=True)
+        att = nearest_rotation(obs.T @ v)
+        w = v @ att.T
+        q = w[:, :2] / w[:, 2:3]
+        f_new = float(np.sum(q * p) / np.sum(q * q))
+        done = abs(f_new - f) <= tolerance * abs(f)
+        f = f_new
+        if done:
+            break
+    w = v @ att.T
+    rms = float(np.sqrt(np.mean(np.sum((f * w[:, :2] / w[:, 2:3] - p) ** 2, axis=1))))
+    return att, f, rms
 
 
 def _check_matches(database, xy, att, focal, centre, blip_idx, rows, ceiling_px, ratio,

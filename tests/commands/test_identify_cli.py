@@ -141,8 +141,11 @@ def test_fov_off_by_more_than_the_tolerance(sim, capsys):
                  "--json"]) == 0
     obj = json.loads(capsys.readouterr().out)
     assert obj["n_solved"] == 30
-    # (with a database for 19.5-28.5 degrees tetra3rs's fitted field is coarser: 0.3 %)
-    assert all(abs(f["fov_deg"] - 20.0) < 0.1 for f in obj["frames"])
+    # with a database for 19.5-28.5 degrees tetra3rs's own field is off by up to 0.4 %;
+    # alignest's refinement on the identified stars is not
+    assert any(abs(f["tetra3rs_fov_deg"] - 20.0) > 0.03 for f in obj["frames"])
+    # (rms_px: catalog positions at J2000, the default epoch, the star list at 2025)
+    assert all(abs(f["fov_deg"] - 20.0) < 0.01 and f["rms_px"] < 0.5 for f in obj["frames"])
     got = read_starlist(out)
     ok = got.identified
     assert ok.sum() >= 0.9 * len(got) and np.array_equal(got.star[ok], full.star[ok])

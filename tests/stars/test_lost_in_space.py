@@ -130,8 +130,10 @@ def test_sim_attitude_focal_centre_and_angles_match_truth_and_tetra3rs(sim, sim_
     mine = lis.pointing_angles(raw.rotation_matrix_icrs_to_camera)
     # tetra3rs rounds somewhere: its dec_deg differs from its own matrix by ~4 mas
     assert mine == pytest.approx((raw.ra_deg, raw.dec_deg, raw.roll_deg), abs=1e-5)
+    # alignest refines tetra3rs's attitude on the identified stars (arcseconds)
     f0 = res.frames[0]
-    assert (f0.ra_deg, f0.dec_deg, f0.roll_deg) == pytest.approx(mine, abs=1e-4)
+    assert _angle_arcsec(f0.attitude, raw.rotation_matrix_icrs_to_camera) < 10.0
+    assert (f0.ra_deg, f0.dec_deg, f0.roll_deg) == pytest.approx(mine, abs=3e-3)
 
 
 def test_every_sim_identification_is_right(sim, sim_db):
@@ -444,3 +446,20 @@ def test_unwritable_cache_is_a_warning(tmp_path):
     assert db.built and db.path is None and db.solver.num_stars == len(db)
     assert len(messages) == 2 and messages[1].startswith("alignest: warning: cannot cache")
     assert lis.CACHE_ENV in messages[1]
+
+
+def test_refine_pinhole_recovers_attitude_and_focal_length():
+    """Noise-free pinhole projection of 30 stars; a start 0.5 degree and 2 % off."""
+    from alignest.geometry.rotations import rotation_matrix
+
+    rng = np.random.default_rng(2)
+    att = rotation_matrix(np.array([0.3, -1.2, 2.0]))
+    focal, centre = 5000.0, np.array([511.5, 383.5])
+    w = np.column_stack([rng.uniform(-0.1, 0.1, (30, 2)), np.ones(30)])
+    w /= np.linalg.norm(w, axis=1, keepdims=True)
+    unit = w @ att  # V = A^T W
+    xy = centre + focal * w[:, :2] / w[:, 2:3]
+    start = rotation_matrix(np.radians([0.3, -0.2, 0.3])) @ att
+    got, f, rms = lis.refine_pinhole(unit, xy, centre, start, focal * 1.02)
+    assert f == pytest.approx(focal, rel=1e-9) and rms < 1e-6
+    assert _angle_arcsec(got, att) < 1e-4
