@@ -1,26 +1,55 @@
 """Benchmark: focal-plane (star tracker) calibration of many frames of real-catalog stars.
 
-For K frames (default 100, 500, 2000; ``--quick``: 30, 100) of the example star
-tracker (``scenarios/star_tracker/example.toml``: 20 deg field, Hipparcos stars to
-Hp 6, at most 40 per frame, order-3 distortion, 1.8 arcsec noise, random pointings)
-it simulates the star list and times ``calibrate_focal_plane`` (the whole pipeline
-after reading: identifiers, QUEST, attitude check, the Schur Levenberg-Marquardt
-fit with outlier rejection, the observability report, the per-frame results) with
-the attitude known (attitude file) and estimated (QUEST start; also without the
-outlier rule, whose one-row-at-a-time re-solves dominate at large K), best of
-``--repeat`` runs, one BLAS thread. It also times one parameter-Jacobian evaluation
-of all rows with :class:`~alignest.calibration.focal_plane_model.FramedSensorModel`
-(rotation per frame) against the plain chain with per-row parameters (rotation per
-star), the path a star list of unequal frames would take otherwise.
+For K frames (default 10, 30, 90, 95, 150, 500, 1500, 5000; ``--quick``: 30, 100) of
+the example star tracker (``scenarios/star_tracker/example.toml``: 20 deg field,
+Hipparcos stars to Hp 6, at most 40 per frame, order-3 distortion, 1.8 arcsec noise,
+random pointings) it simulates the star list and times ``calibrate_focal_plane`` (the
+whole pipeline after reading: identifiers, QUEST, attitude check, the Schur
+Levenberg-Marquardt fit with outlier rejection, the observability report, the
+per-frame results) with the attitude known (attitude file) and estimated (QUEST
+start), the latter also without the outlier rule, best of ``--repeat`` runs (default
+3), one BLAS thread. At the largest K it also times reading the star list from its
+CSV file and writing the calibration's four outputs (``calibration.json``,
+``residuals.csv``, ``residuals.png``, ``report.txt``), the import of ``alignest.cli``
+in a fresh interpreter (with the machine's load beside it: the CPU is shared), and one
+parameter-Jacobian evaluation of all rows with
+:class:`~alignest.calibration.focal_plane_model.FramedSensorModel` (rotation per
+frame) against the plain chain with per-row parameters (rotation per star).
+
+Targets (issue 14): ``seconds`` non-decreasing in K within 10 %; ``exponent`` (the
+least-squares slope of log seconds on log K over 150 <= K <= 5000) <= 1.05;
+``rejection_ratio_1500`` (estimated with / without the outlier rule at 1500 frames)
+<= 1.3; ``read_s`` and ``write_s`` each <= ``fit_s`` at 5000 frames.
+
+Measured on the shared 2-core development machine (load 4-9 from other work), the
+code before issue 14 -> after (``seconds``, estimated attitude with rejection):
+
+=======  =======  ===========  ===========
+frames   rows     before       after
+=======  =======  ===========  ===========
+90       3158     0.75 s       see docs
+95       3339     0.18 s
+1500     52,976   5.2 s (8.6)
+5000     176,401  26-30 s
+=======  =======  ===========  ===========
+
+Before, the 90-frame list (290 free parameters, under the dense-check limit of 300)
+spent 0.5 s in the SVD of its 6316 x 290 Jacobian; rejection cost one re-solve per
+rejected row; reading 176,401 rows took 13 s and writing the outputs more than the
+fit. The full figures of a run are in docs/star_tracker_calibration.md
+("Performance").
 
 Usage::
 
     python benchmarks/bench_star_tracker.py [--quick] [--json] [--repeat N] [--frames K ...]
 
 With ``--json`` the last line is one JSON object: ``benchmark``, ``frames``, ``rows``,
-``known_s``, ``estimated_s``, ``estimated_no_reject_s`` (lists, one per K; the last with
-``--no-reject``), ``jacobian_framed_s``,
-``jacobian_rowwise_s`` (at the largest K).
+``known_s``, ``estimated_s``, ``estimated_no_reject_s``, ``seconds`` (= ``estimated_s``),
+``rejected`` (lists, one per K), ``non_decreasing`` (every ``seconds`` at least 0.9 x
+the one before), ``exponent`` (None with fewer than two K in 150..5000),
+``rejection_ratio_1500`` (None without K = 1500), ``io_frames`` (the K of the next
+three), ``read_s``, ``write_s``, ``fit_s``, ``import_s``, ``load`` (1-minute load
+average before the import timing), ``jacobian_framed_s``, ``jacobian_rowwise_s``.
 """
 
 from __future__ import annotations
@@ -32,7 +61,9 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 from dataclasses import replace  # noqa: E402
 from functools import partial  # noqa: E402
@@ -44,6 +75,7 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from alignest.calibration.focal_plane import PixelGeometry, calibrate_focal_plane  # noqa: E402
+from alignest.calibration.focal_plane_cli import write_outputs  # noqa: E402
 from alignest.calibration.focal_plane_model import FramedSensorModel  # noqa: E402
 from alignest.instruments.shuster_lopes import sensor_chain  # noqa: E402
 from alignest.simulation.star_tracker import (  # noqa: E402
@@ -52,8 +84,11 @@ from alignest.simulation.star_tracker import (  # noqa: E402
 )
 from alignest.stars.attitude_file import AttitudeFile  # noqa: E402
 from alignest.stars.readers import read_hipparcos  # noqa: E402
+from alignest.stars.starlist import read_starlist, write_starlist  # noqa: E402
 
 EXAMPLE = ROOT / "scenarios" / "star_tracker" / "example.toml"
+FRAMES = [10, 30, 90, 95, 150, 500, 1500, 5000]
+EXPONENT_RANGE = (150, 5000)
 
 
 def _best(fun, repeat: int) -> tuple[float, object]:
@@ -65,21 +100,49 @@ def _best(fun, repeat: int) -> tuple[float, object]:
     return best, out
 
 
+def exponent(frames, seconds, lo: int = EXPONENT_RANGE[0], hi: int = EXPONENT_RANGE[1]):
+    """Least-squares slope of log(seconds) on log(frames) over ``lo <= frames <= hi``
+    (None with fewer than two such points)."""
+    pts = [(k, s) for k, s in zip(frames, seconds, strict=True) if lo <= k <= hi]
+    if len(pts) < 2:
+        return None
+    x = np.log([k for k, _ in pts])
+    y = np.log([s for _, s in pts])
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def non_decreasing(seconds, slack: float = 0.10) -> bool:
+    """Every time at least ``1 - slack`` times the one before (frames ascending)."""
+    return all(b >= (1.0 - slack) * a for a, b in zip(seconds, seconds[1:], strict=False))
+
+
+def import_seconds(repeat: int) -> float:
+    """Best time to import ``alignest.cli`` in a fresh interpreter."""
+    code = ("import time; t = time.perf_counter(); import alignest.cli; "
+            "print(time.perf_counter() - t)")
+    best = np.inf
+    for _ in range(repeat):
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             check=True, cwd=ROOT)
+        best = min(best, float(out.stdout.strip().splitlines()[-1]))
+    return best
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true")
     p.add_argument("--json", action="store_true")
-    p.add_argument("--repeat", type=int, default=2)
+    p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--frames", type=int, nargs="+")
     args = p.parse_args(argv)
-    ks = args.frames or ([30, 100] if args.quick else [100, 500, 2000])
+    ks = sorted(args.frames or ([30, 100] if args.quick else FRAMES))
     cat = read_hipparcos()
     base = load_starlist_scenario(EXAMPLE)
     pix = PixelGeometry(base.focal_px, base.centre_px)
     out = {"benchmark": "star_tracker", "frames": ks, "rows": [], "known_s": [],
-           "estimated_s": [], "estimated_no_reject_s": []}
+           "estimated_s": [], "estimated_no_reject_s": [], "rejected": []}
     print(f"{'frames':>7} {'rows':>8} {'known s':>9} {'estimated s':>12} {'no-reject s':>12} "
-          f"{'rejected':>9}")
+          f"{'ratio':>6} {'rejected':>9}")
     sim = None
     for k in ks:
         sim = simulate_starlist(replace(base, count=k), catalog=cat)
@@ -95,19 +158,53 @@ def main(argv=None) -> int:
         out["known_s"].append(round(tk, 4))
         out["estimated_s"].append(round(te, 4))
         out["estimated_no_reject_s"].append(round(tn, 4))
-        print(f"{k:>7} {n:>8} {tk:>9.3f} {te:>12.3f} {tn:>12.3f} "
-              f"{len(ck.estimate.rejected):>4}/{len(ce.estimate.rejected):<4}")
+        out["rejected"].append(len(ce.estimate.rejected))
+        print(f"{k:>7} {n:>8} {tk:>9.3f} {te:>12.3f} {tn:>12.3f} {te / tn:>6.2f} "
+              f"{len(ck.estimate.rejected):>4}/{len(ce.estimate.rejected):<4}", flush=True)
+    sec = out["estimated_s"]
+    out["seconds"] = list(sec)
+    out["non_decreasing"] = non_decreasing(sec)
+    out["exponent"] = exponent(ks, sec)
+    out["rejection_ratio_1500"] = (round(sec[ks.index(1500)]
+                                         / out["estimated_no_reject_s"][ks.index(1500)], 3)
+                                   if 1500 in ks else None)
+    expo = "-" if out["exponent"] is None else f"{out['exponent']:.3f}"
+    print(f"time non-decreasing in frames (10 % slack): {out['non_decreasing']}; exponent "
+          f"over {EXPONENT_RANGE[0]}-{EXPONENT_RANGE[1]} frames: {expo}; rejection on/off at "
+          f"1500 frames: {out['rejection_ratio_1500']}")
+
+    # reading and writing at the largest K, against its fit
+    with tempfile.TemporaryDirectory(prefix="bench-star-tracker-") as tmp:
+        d = Path(tmp)
+        path = write_starlist(d / "stars.csv", sim.starlist)
+        tr, sl = _best(lambda: read_starlist(path), args.repeat)
+        assert len(sl) == len(sim.starlist)
+        runs = iter(range(args.repeat))  # the estimated calibration of the largest K
+        tw, _ = _best(lambda: write_outputs(ce, d / f"out{next(runs)}"), args.repeat)
+    out["io_frames"] = ks[-1]
+    out["read_s"] = round(tr, 4)
+    out["write_s"] = round(tw, 4)
+    out["fit_s"] = sec[-1]
+    print(f"{ks[-1]} frames ({out['rows'][-1]} rows): read {tr:.3f} s, fit {sec[-1]:.3f} s, "
+          f"write {tw:.3f} s (read/fit {tr / sec[-1]:.2f}, write/fit {tw / sec[-1]:.2f})")
+    load = os.getloadavg()[0]
+    ti = import_seconds(args.repeat)
+    out["import_s"] = round(ti, 4)
+    out["load"] = round(load, 2)
+    print(f"import alignest.cli: {ti:.3f} s (fresh interpreter, best of {args.repeat}; "
+          f"1-minute load {load:.2f} on {os.cpu_count()} CPUs)")
+
     frame = np.asarray(sim.starlist.frame, dtype=int)
     rng = np.random.default_rng(0)
     x = rng.uniform(-0.17, 0.17, (len(frame), 2))
     pk = rng.normal(0.0, 1e-4, (ks[-1], 23))[frame]
     framed, chain = FramedSensorModel(3, frame), sensor_chain(3)
     tf, _ = _best(lambda: framed.evaluate(x, pk, input_jacobian=False), 3)
-    tr, _ = _best(lambda: chain.evaluate(x, pk, input_jacobian=False), 3)
+    tr2, _ = _best(lambda: chain.evaluate(x, pk, input_jacobian=False), 3)
     out["jacobian_framed_s"] = round(tf, 5)
-    out["jacobian_rowwise_s"] = round(tr, 5)
+    out["jacobian_rowwise_s"] = round(tr2, 5)
     print(f"one parameter Jacobian of {len(frame)} rows: rotation per frame {tf * 1e3:.1f} ms, "
-          f"per star {tr * 1e3:.1f} ms ({tr / tf:.1f}x)")
+          f"per star {tr2 * 1e3:.1f} ms ({tr2 / tf:.1f}x)")
     if args.json:
         print(json.dumps(out))
     return 0

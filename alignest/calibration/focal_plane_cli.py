@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 from pathlib import Path
 
 from ..errors import InputError
+from .json_text import dumps_indented
 from .reporting import output_directory
 from .request import CalibrationRequest
 
@@ -117,7 +117,7 @@ def write_outputs(cal, out_dir: str | os.PathLike) -> list[Path]:
 
     d = output_directory(out_dir)
     paths = [d / name for name in OUTPUT_FILES]
-    paths[0].write_text(json.dumps(cal.to_json(), indent=2) + "\n", encoding="utf-8")
+    paths[0].write_text(dumps_indented(cal.to_json()) + "\n", encoding="utf-8")
     write_residuals_csv(cal, paths[1])
     plot_residuals(cal, paths[2])
     paths[3].write_text(format_report(cal) + "\n", encoding="utf-8")

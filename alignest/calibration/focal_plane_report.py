@@ -10,13 +10,15 @@ import numpy as np
 from ..stars.catalog import ARCSEC_PER_RAD
 from .focal_plane import FocalPlaneCalibration
 from .reporting import (
+    column,
     draw_residual_vectors,
     estimator_line,
+    float_texts,
     observability_section,
     pyplot,
     residual_vectors,
     save_figure,
-    write_csv,
+    write_csv_columns,
 )
 from .reporting import format_value as _fmt
 
@@ -159,11 +161,23 @@ def format_identifications(cal: FocalPlaneCalibration, limit: int = 200) -> list
 
 
 def write_residuals_csv(cal: FocalPlaneCalibration, path: str | os.PathLike) -> Path:
-    """Write ``residuals.csv`` (:data:`RESIDUAL_COLUMNS`)."""
-    return write_csv(path, RESIDUAL_COLUMNS, (
-        [r.frame, r.star, "" if r.line is None else r.line, repr(r.x), repr(r.y),
-         repr(r.x_model), repr(r.y_model), repr(r.x - r.x_model), repr(r.y - r.y_model),
-         repr(r.error), int(r.discarded), r.reason] for r in cal.residuals))
+    """Write ``residuals.csv`` (:data:`RESIDUAL_COLUMNS`), a column at a time."""
+    rows = cal.residuals
+    x, y = column(rows, "x"), column(rows, "y")
+    xm, ym = column(rows, "x_model"), column(rows, "y_model")
+    dx = np.subtract(x, xm, dtype=float)  # measured - model, as the rows' own floats
+    dy = np.subtract(y, ym, dtype=float)
+    lines = column(rows, "line")
+    line_text = {v: "" if v is None else str(v) for v in set(lines)}  # int or None
+    return write_csv_columns(path, RESIDUAL_COLUMNS, [
+        list(map(str, column(rows, "frame"))), column(rows, "star"),
+        list(map(line_text.__getitem__, lines)), float_texts(x), float_texts(y),
+        float_texts(xm), float_texts(ym), float_texts(dx), float_texts(dy),
+        float_texts(column(rows, "error")),
+        list(map(_BIT.__getitem__, column(rows, "discarded"))), column(rows, "reason")])
+
+
+_BIT = {True: "1", False: "0"}
 
 
 def plot_residuals(cal: FocalPlaneCalibration, path: str | os.PathLike,

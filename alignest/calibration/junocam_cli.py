@@ -17,12 +17,12 @@ and the single-swath outputs have no estimator to report.
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
 from ..errors import InputError
 from ..stars.starlist import read_starlist
+from .json_text import dumps_indented
 from .junocam import JunoCamCalibration, calibrate_junocam
 from .junocam_multiswath import MultiSwathCalibration, calibrate_junocam_swaths
 from .junocam_report import format_calibration, plot_residuals, write_residuals_csv
@@ -119,12 +119,12 @@ def write_outputs(cal: JunoCamCalibration | MultiSwathCalibration,
             plot_multiswath_residuals,
             write_multiswath_residuals_csv,
         )
-        paths[0].write_text(json.dumps(cal.to_json(), indent=2) + "\n", encoding="utf-8")
+        paths[0].write_text(dumps_indented(cal.to_json()) + "\n", encoding="utf-8")
         write_multiswath_residuals_csv(cal, paths[1])
         plot_multiswath_residuals(cal, paths[2])
         paths[3].write_text(format_report(cal) + "\n", encoding="utf-8")
         return paths
-    paths[0].write_text(json.dumps(cal.to_json(), indent=2) + "\n", encoding="utf-8")
+    paths[0].write_text(dumps_indented(cal.to_json()) + "\n", encoding="utf-8")
     write_residuals_csv(cal, paths[1])
     plot_residuals(cal, paths[2])
     paths[3].write_text(format_report(cal) + "\n", encoding="utf-8")

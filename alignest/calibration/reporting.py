@@ -9,8 +9,11 @@ alike is written once here so that the reports stay consistent.
 from __future__ import annotations
 
 import csv
+import io
 import os
+import re
 from collections.abc import Iterable, Sequence
+from operator import attrgetter
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +25,8 @@ from ..estimation.result import EstimationResult
 
 __all__ = ["format_value", "estimator_line", "observability_section", "junocam_residual_fields",
            "junocam_sample_header", "junocam_sample_line", "residual_vectors",
-           "draw_residual_vectors", "write_csv", "pyplot", "save_figure", "output_directory"]
+           "draw_residual_vectors", "write_csv", "pyplot", "save_figure", "output_directory",
+           "column", "float_texts", "csv_texts", "write_csv_columns", "MAX_DRAWN_VECTORS"]
 
 
 def format_value(value: float | None, digits: int = 12) -> str:
@@ -69,14 +73,31 @@ def junocam_sample_line(r: Any, width: int) -> str:
             f"{r.subframe:>2}  {'discarded' if r.discarded else ''}")
 
 
+#: at most this many used rows' residual vectors are drawn (evenly spaced in row order);
+#: more arrows only overprint each other and cost seconds per 100,000
+MAX_DRAWN_VECTORS = 10_000
+
+
+def column(rows: Sequence[Any], name: str) -> list:
+    """Attribute ``name`` of every row, as a list (one C-level pass)."""
+    return list(map(attrgetter(name), rows))
+
+
+def float_texts(values) -> list[str]:
+    """``repr`` of every value as a Python float (the shortest text that reads back
+    exactly), for a whole column at once."""
+    return list(map(float.__repr__, np.asarray(values, dtype=float).tolist()))
+
+
 def residual_vectors(rows: Sequence[Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                    np.ndarray]:
     """Measured ``x``, ``y``, residual vectors ``d`` (measured - model, shape (n, 2)) and
     the discarded mask of residual rows."""
-    x = np.array([r.x for r in rows], dtype=float)
-    y = np.array([r.y for r in rows], dtype=float)
-    d = np.array([[r.x - r.x_model, r.y - r.y_model] for r in rows], dtype=float).reshape(-1, 2)
-    disc = np.array([r.discarded for r in rows], dtype=bool)
+    x = np.array(column(rows, "x"), dtype=float)
+    y = np.array(column(rows, "y"), dtype=float)
+    d = np.stack([x - np.array(column(rows, "x_model"), dtype=float),
+                  y - np.array(column(rows, "y_model"), dtype=float)], axis=-1).reshape(-1, 2)
+    disc = np.array(column(rows, "discarded"), dtype=bool)
     return x, y, d, disc
 
 
@@ -84,6 +105,10 @@ def draw_residual_vectors(ax: Any, rows: Sequence[Any], scale: float, width: flo
                           labels: bool = True) -> None:
     """Draw residual arrows on a matplotlib axis: used rows in blue at ``scale``,
     discarded rows in red at a tenth of it, every measured point as a dot.
+
+    Above :data:`MAX_DRAWN_VECTORS` used rows, every ``k``-th used row is drawn (evenly
+    spaced in row order, ``k`` the smallest step that keeps the count under the limit;
+    the legend says how many) -- every discarded row always.
 
     Parameters
     ----------
@@ -97,16 +122,22 @@ def draw_residual_vectors(ax: Any, rows: Sequence[Any], scale: float, width: flo
         Attach legend labels with the counts.
     """
     x, y, d, disc = residual_vectors(rows)
-    if np.any(~disc):
-        ax.quiver(x[~disc], y[~disc], d[~disc, 0], d[~disc, 1], angles="xy",
+    used = np.flatnonzero(~disc)
+    step = -(-used.size // MAX_DRAWN_VECTORS) if used.size else 1
+    shown = used[::step]
+    if used.size:
+        what = f"used ({used.size})" if step == 1 else \
+            f"used ({used.size}; {shown.size} drawn, 1 in {step})"
+        ax.quiver(x[shown], y[shown], d[shown, 0], d[shown, 1], angles="xy",
                   scale_units="xy", scale=1.0 / scale, color="tab:blue", width=width,
-                  label=f"used ({int((~disc).sum())})" if labels else None)
+                  label=what if labels else None)
     if np.any(disc):
         # discarded errors can be tens of times the RMS: a tenth of the scale
         ax.quiver(x[disc], y[disc], d[disc, 0], d[disc, 1], angles="xy", scale_units="xy",
                   scale=10.0 / scale, color="tab:red", width=width,
                   label=f"discarded ({int(disc.sum())}, arrows 1/10)" if labels else None)
-    ax.plot(x, y, ".", color="k", ms=2)
+    dots = np.sort(np.concatenate([shown, np.flatnonzero(disc)]))
+    ax.plot(x[dots], y[dots], ".", color="k", ms=2)
 
 
 def write_csv(path: str | os.PathLike, columns: Sequence[str], rows: Iterable[Sequence]) -> Path:
@@ -116,6 +147,47 @@ def write_csv(path: str | os.PathLike, columns: Sequence[str], rows: Iterable[Se
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(columns)
         w.writerows(rows)
+    return p
+
+
+_NEEDS_QUOTES = re.compile(r'[,"\r\n]')
+
+
+def csv_texts(values: Iterable[str]) -> list[str]:
+    """A text column as :func:`csv.writer` writes its fields (minimal quoting: a field
+    with a comma, a quote or a line break is quoted, quotes doubled); each distinct
+    value is quoted once."""
+    values = list(values)
+    if not _NEEDS_QUOTES.search("".join(values)):
+        return values
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    quoted = {}
+    for v in set(values):
+        if v == "" or not _NEEDS_QUOTES.search(v):
+            quoted[v] = v
+            continue
+        buf.seek(0)
+        buf.truncate()
+        writer.writerow([v, ""])  # two fields: a lone empty field would be written ""
+        quoted[v] = buf.getvalue()[:-2]
+    return list(map(quoted.__getitem__, values))
+
+
+def write_csv_columns(path: str | os.PathLike, names: Sequence[str],
+                      columns: Sequence[Iterable[str]]) -> Path:
+    """Write a CSV file from text columns, the bytes :func:`write_csv` writes for the
+    same rows (UTF-8, ``\n`` line ends), a column at a time: every column is quoted as
+    :func:`csv_texts` says and the rows joined, with no per-field work in Python."""
+    if len(names) == 1:  # csv writes a lone empty field as "": leave that to csv
+        return write_csv(path, names, ([v] for v in columns[0]))
+    cols = [csv_texts(c) for c in columns]
+    head = ",".join(csv_texts(names))
+    p = Path(path)
+    with p.open("w", newline="", encoding="utf-8") as fh:
+        fh.write(head + "\n")
+        if cols and cols[0]:
+            fh.write("\n".join(map(",".join, zip(*cols, strict=True))) + "\n")
     return p
 
 

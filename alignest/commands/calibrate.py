@@ -52,7 +52,6 @@ output ever replaces an input (a star list, settings or attitude file in DIR).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -161,7 +160,9 @@ def _finish(model, result, written: list, args: argparse.Namespace) -> int:
     for message in model.warnings(result):
         print(f"alignest: {message}", file=sys.stderr)
     if args.json:
-        print(json.dumps(result.to_json(), indent=2))
+        from ..calibration.json_text import dumps_indented
+
+        print(dumps_indented(result.to_json()))
     else:
         print(model.format_report(result))
         print()

@@ -93,18 +93,6 @@ class Prediction:
     residuals: np.ndarray
 
 
-def _frame_sums(values: np.ndarray, problem: MeasurementProblem) -> np.ndarray:
-    """Per-frame sums of per-row ``values`` (n, ...) -> (K, ...)."""
-    k = problem.n_frames
-    order, starts = problem._frame_order, problem._frame_starts
-    out = np.zeros((k,) + values.shape[1:])
-    counts = np.diff(starts)
-    present = np.flatnonzero(counts > 0)
-    if len(present):
-        out[present] = np.add.reduceat(values[order], starts[:-1][present], axis=0)
-    return out
-
-
 def _scaled_ok(a: np.ndarray) -> bool:
     """Whether the symmetric matrix is clearly positive definite after column scaling."""
     if not a.size:
@@ -158,30 +146,47 @@ def predict_rejections(problem: MeasurementProblem, g: np.ndarray, f: np.ndarray
         Starting with ``first``; it has only that step when even the first removal
         could be refused by a solve (too few measurements, a singular block).
     """
+    from .schur import _plan
+
     lay = problem.layout
     ng, nf, kk = lay.n_free_global, lay.n_free_frame, problem.n_frames
     no = problem.model.n_out
     priors = priors_of(problem)
     g = np.array(g, dtype=float)
     f = np.array(f, dtype=float).reshape(kk, nf)
-    lin = problem.linearize(g, f if nf else None)
-    jg = np.ascontiguousarray(lin.jg)  # (n, no, ng), whitened
-    jf = np.ascontiguousarray(lin.jf)  # (n, no, nf)
-    r = np.array(lin.r)  # (n, no), whitened residuals
-    n = len(r)
     frame = problem.frame
     unwhiten = _Unwhiten(problem)
-
-    # normal-equation blocks and gradient at the solution (priors included)
-    V = np.einsum("noi,noj->ij", jg, jg)
-    bg = np.einsum("noi,no->i", jg, r)
+    n = problem.n_rows
+    jg = np.empty((n, no, ng))  # whitened Jacobians and residuals of every row
+    jf = np.empty((n, no, nf))
+    r = np.empty((n, no))
+    V = np.zeros((ng, ng))
+    bg = np.zeros(ng)
+    U = np.zeros((kk, nf, nf))
+    WT = np.zeros((kk, nf, ng))
+    bf = np.zeros((kk, nf))
+    for ch in _plan(problem):  # whole frames, a few thousand rows at a time (cache)
+        lin = problem.linearize(g, f if nf else None, ch.rows)
+        jg[ch.rows], jf[ch.rows], r[ch.rows] = lin.jg, lin.jf, lin.r
+        m = len(ch.rows)
+        packed = np.empty((m, no, nf + ng + 1))  # [jf | jg | r]
+        packed[..., :nf], packed[..., nf:nf + ng], packed[..., -1] = lin.jf, lin.jg, lin.r
+        gram = packed.reshape(m * no, -1).T @ packed.reshape(m * no, -1)
+        V += gram[nf:nf + ng, nf:nf + ng]
+        bg += gram[nf:nf + ng, -1]
+        if nf:
+            prod = packed[:, 0, :nf, None] * packed[:, 0, None, :]  # per row J_f^T [J | r]
+            for o in range(1, no):
+                prod += packed[:, o, :nf, None] * packed[:, o, None, :]
+            sums = np.add.reduceat(prod, ch.starts // no, axis=0)  # per frame of the chunk
+            U[ch.frames] = sums[..., :nf]
+            WT[ch.frames] = sums[..., nf:nf + ng]
+            bf[ch.frames] = sums[..., -1]
+    # normal-equation blocks and gradient at the solution, priors included
     if priors.n_global:
         V[priors.g_idx, priors.g_idx] += 1.0 / priors.g_sigma**2
         bg += priors.g_b(g)
     if nf:
-        U = _frame_sums(np.einsum("noi,noj->nij", jf, jf), problem)
-        WT = _frame_sums(np.einsum("noi,noj->nij", jf, jg), problem)
-        bf = _frame_sums(np.einsum("noi,no->ni", jf, r), problem)
         if priors.has_frame:
             U = U + priors.f_info
             bf = bf + priors.f_b(f)
@@ -192,7 +197,7 @@ def predict_rejections(problem: MeasurementProblem, g: np.ndarray, f: np.ndarray
             return Prediction([_first_step(first, n)], [(g, f)], np.empty((0, no)))
         S = V - np.einsum("kfi,kfj->ij", WT, Y)
     else:
-        U = WT = Y = None
+        Y = None
         z = np.zeros((kk, 0))
         S = V.copy()
     S = 0.5 * (S + S.T)

@@ -28,6 +28,24 @@ def csv_records(path: str, text: str) -> Iterator[tuple[int, list[str]]]:
         yield lineno, [f.strip() for f in fields]
 
 
+def csv_table(text: str) -> tuple[list[int], list[list[str]]] | None:
+    """``(line_numbers, fields)`` of every data or header line, by one ``csv.reader``
+    pass (fields not stripped); None when the file needs :func:`csv_records` (a CSV
+    syntax error, or a quoted field running over the end of its line)."""
+    lines = text.splitlines()
+    numbers = [i for i, line in enumerate(lines, start=1)
+               if (s := line.strip()) and not s.startswith("#")]
+    kept = [lines[i - 1] for i in numbers]
+    reader = csv.reader(kept, skipinitialspace=True, strict=True)
+    try:
+        records = list(reader)
+    except csv.Error:
+        return None
+    if len(records) != len(kept) or reader.line_num != len(kept):
+        return None
+    return numbers, records
+
+
 def read_header(
     path: str,
     records: Iterator[tuple[int, list[str]]],

@@ -37,13 +37,14 @@ import csv
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from operator import itemgetter
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import InputError
-from ._csvio import csv_records, number, read_header
+from ._csvio import csv_records, csv_table, number, read_header
 from .catalog import normalize_identifier
 
 __all__ = ["StarList", "read_starlist", "write_starlist", "STARLIST_COLUMNS",
@@ -140,15 +141,7 @@ class StarList:
             raw = np.asarray(self.star, dtype=object)
             if raw.shape != (n,):
                 raise InputError(f"star must have shape ({n},), got {raw.shape}")
-            out = []
-            for i, s in enumerate(raw.tolist()):
-                s = "" if s is None else str(s).strip()
-                if s:
-                    try:
-                        s = normalize_identifier(s)
-                    except InputError as exc:
-                        raise InputError(f"{self.where(i)}: {exc}") from None
-                out.append(s)
+            out = self._identifiers(raw.tolist())
             star = np.array(out, dtype=str) if out else np.zeros(0, dtype="<U1")
         set_(self, "star", _ro(star))
         if self.sigma is not None:
@@ -180,18 +173,7 @@ class StarList:
                  else np.asarray(self.frame, dtype=object))
         if frame.shape != (n,):
             raise InputError(f"frame must have shape ({n},), got {frame.shape}")
-        labels = np.empty(n, dtype=object)
-        for i, f in enumerate(frame.tolist()):
-            if isinstance(f, np.integer):
-                f = int(f)
-            elif isinstance(f, np.str_):
-                f = str(f)
-            if isinstance(f, bool) or not isinstance(f, int | str):
-                raise InputError(f"{self.where(i)}: frame must be an int or a str, got {f!r}")
-            if isinstance(f, str) and not f.strip():
-                raise InputError(f"{self.where(i)}: frame label is empty")
-            labels[i] = f
-        set_(self, "frame", _ro(labels))
+        set_(self, "frame", _ro(self._frame_labels(frame.tolist())))
         note = np.full(n, "", dtype=str) if self.note is None else np.asarray(self.note, dtype=str)
         if note.shape != (n,):
             raise InputError(f"note must have shape ({n},), got {note.shape}")
@@ -206,6 +188,52 @@ class StarList:
                 raise InputError(f"extra column {key!r} must have shape ({n},), got {arr.shape}")
             extra[name] = _ro(arr)
         set_(self, "extra", extra)
+
+    def _identifiers(self, values: list) -> list[str]:
+        """Canonical identifiers, each distinct value normalised once; an error names
+        the first row whose identifier is malformed."""
+        distinct = set(values) if set(map(type, values)) <= {str, type(None)} else None
+        if distinct is not None:
+            canon, bad = {}, set()
+            for v in distinct:
+                t = "" if v is None else str(v).strip()
+                try:
+                    canon[v] = normalize_identifier(t) if t else ""
+                except InputError:
+                    bad.add(v)
+            if not bad:
+                return list(map(canon.__getitem__, values))
+        out = []
+        for i, v in enumerate(values):  # the reference loop (and the first bad row)
+            t = "" if v is None else str(v).strip()
+            if t:
+                try:
+                    t = normalize_identifier(t)
+                except InputError as exc:
+                    raise InputError(f"{self.where(i)}: {exc}") from None
+            out.append(t)
+        return out
+
+    def _frame_labels(self, values: list) -> np.ndarray:
+        """Frame labels as Python ints and strs (object array); an error names the
+        first row with a label that is neither, or an empty one."""
+        labels = np.empty(len(values), dtype=object)
+        types = set(map(type, values))
+        if types <= {int, str} and not any(not t.strip() for t in
+                                           {v for v in set(values) if type(v) is str}):
+            labels[:] = values
+            return labels
+        for i, f in enumerate(values):  # the reference loop (and the first bad row)
+            if isinstance(f, np.integer):
+                f = int(f)
+            elif isinstance(f, np.str_):
+                f = str(f)
+            if isinstance(f, bool) or not isinstance(f, int | str):
+                raise InputError(f"{self.where(i)}: frame must be an int or a str, got {f!r}")
+            if isinstance(f, str) and not f.strip():
+                raise InputError(f"{self.where(i)}: frame label is empty")
+            labels[i] = f
+        return labels
 
     def __len__(self) -> int:
         return int(self.x.shape[0])
@@ -290,6 +318,83 @@ def read_starlist(path: str | os.PathLike) -> StarList:
         text = p.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read star list {str(p)!r}: {exc}") from None
+    fast = _read_columns(p, text)
+    return fast if fast is not None else _read_rows(p, text)
+
+
+class _RowByRow(Exception):
+    """Something in the file needs the row-by-row reader (which names it)."""
+
+
+def _floats(texts: list[str]) -> np.ndarray:
+    """A column of finite numbers (``float()`` of every text, as the row reader does)."""
+    try:
+        out = np.array(list(map(float, texts)), dtype=float)
+    except ValueError:
+        raise _RowByRow from None
+    if not np.all(np.isfinite(out)):
+        raise _RowByRow
+    return out
+
+
+def _read_columns(p: Path, text: str) -> StarList | None:
+    """The star list read a column at a time; None when a line needs :func:`_read_rows`.
+
+    The lines are split into fields by one ``csv.reader`` pass and every column is
+    converted by one ``map`` (numbers with ``float``, identifiers and frame labels once
+    per distinct value). Any irregularity -- a CSV syntax error, a record over two
+    lines, a wrong field count, a bad number, identifier or label -- hands the file
+    to the row-by-row reader, so that the error names the first offending line
+    exactly as before. Header errors are raised here (they are the same either way).
+    """
+    table = csv_table(text)
+    if table is None or len(table[0]) < 2:
+        return None
+    numbers, records = table
+    header = [f.strip() for f in records[0]]
+    _, names, col = read_header(str(p), iter([(numbers[0], header)]), _REQUIRED, _ALIASES)
+    cov_given = [name for name in COVARIANCE_COLUMNS if name in col]
+    if cov_given and len(cov_given) != len(COVARIANCE_COLUMNS):
+        return None  # the row reader's header message
+    data = records[1:]
+    if set(map(len, data)) != {len(names)}:
+        return None
+    field_of = {name: list(map(str.strip, map(itemgetter(j), data))) for name, j in col.items()}
+    try:
+        stars = field_of["star"]
+        ids = {}
+        for s in set(stars):
+            ids[s] = normalize_identifier(s) if s else ""
+        x, y = _floats(field_of["x"]), _floats(field_of["y"])
+        sigma = _floats(field_of["sigma"]) if "sigma" in col else None
+        if sigma is not None and not np.all(sigma > 0):
+            raise _RowByRow
+        cov = {name: _floats(field_of[name]) for name in cov_given}
+        if cov and not (np.all(cov["sigma_x"] > 0) and np.all(cov["sigma_y"] > 0)
+                        and np.all(np.abs(cov["rho_xy"]) < 1)):
+            raise _RowByRow
+        if "frame" in col:
+            labels = {t: _frame_label(t) for t in set(field_of["frame"])}
+            if "" in labels:
+                raise _RowByRow
+            frame = list(map(labels.__getitem__, field_of["frame"]))
+        else:
+            frame = [0] * len(data)
+    except (InputError, _RowByRow):
+        return None
+    frame_arr = np.empty(len(frame), dtype=object)
+    frame_arr[:] = frame
+    extra_cols = [name for name in col if name not in STARLIST_COLUMNS]
+    return StarList(
+        x=x, y=y, star=np.array(list(map(ids.__getitem__, stars)), dtype=object), sigma=sigma,
+        frame=frame_arr,
+        note=np.array(field_of["note"], dtype=str) if "note" in col else None,
+        extra={name: np.array(field_of[name], dtype=str) for name in extra_cols},
+        path=p, line_numbers=np.asarray(numbers[1:], dtype=np.int64), **cov)
+
+
+def _read_rows(p: Path, text: str) -> StarList:
+    """The star list read row by row (the reference reader; names any bad line)."""
     records = csv_records(str(p), text)
     header_line, names, col = read_header(str(p), records, _REQUIRED, _ALIASES)
     cov_given = [name for name in COVARIANCE_COLUMNS if name in col]
@@ -384,21 +489,26 @@ def write_starlist(path: str | os.PathLike, starlist: StarList, *,
     if has_cov:
         header += list(COVARIANCE_COLUMNS)
     header += ["frame", "note"]
-    rows = []
-    for i in range(len(starlist)):
-        for k in ("note", *starlist.extra):
-            value = starlist.note[i] if k == "note" else starlist.extra[k][i]
-            if "\n" in value or "\r" in value:
-                raise InputError(f"{starlist.where(i)}: {k} contains a line break, which "
-                                 "the one-record-per-line star-list format cannot hold")
-        row = [starlist.star[i], *(starlist.extra[k][i] for k in starlist.extra),
-               repr(float(starlist.x[i])), repr(float(starlist.y[i]))]
-        if starlist.sigma is not None:
-            row.append(repr(float(starlist.sigma[i])))
-        if has_cov:
-            row += [repr(float(getattr(starlist, name)[i])) for name in COVARIANCE_COLUMNS]
-        row += [str(starlist.frame[i]), starlist.note[i]]
-        rows.append(row)
+    texts = {"note": starlist.note.tolist(), **{k: v.tolist() for k, v in starlist.extra.items()}}
+    broken = {k: {v for v in set(col) if "\n" in v or "\r" in v} for k, col in texts.items()}
+    if any(broken.values()):  # name the first row with one, and its first such column
+        i = next(j for j in range(len(starlist))
+                 if any(texts[k][j] in broken[k] for k in texts))
+        k = next(k for k in texts if texts[k][i] in broken[k])
+        raise InputError(f"{starlist.where(i)}: {k} contains a line break, which "
+                         "the one-record-per-line star-list format cannot hold")
+
+    def floats(a: np.ndarray) -> list[str]:  # the shortest text that reads back exactly
+        return list(map(float.__repr__, np.asarray(a, dtype=float).tolist()))
+
+    columns = [starlist.star.tolist(), *(texts[k] for k in starlist.extra),
+               floats(starlist.x), floats(starlist.y)]
+    if starlist.sigma is not None:
+        columns.append(floats(starlist.sigma))
+    if has_cov:
+        columns += [floats(getattr(starlist, name)) for name in COVARIANCE_COLUMNS]
+    columns += [list(map(str, starlist.frame.tolist())), texts["note"]]
+    rows = zip(*columns, strict=True)
     with p.open("w", newline="", encoding="utf-8") as fh:
         for line in comments or []:
             for part in str(line).splitlines() or [""]:

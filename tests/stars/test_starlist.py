@@ -226,3 +226,54 @@ def test_covariance_in_memory_validation():
         StarList(x=[1.0], y=[0.0], sigma_x=[1, 2], sigma_y=[1], rho_xy=[0])
     with pytest.raises(InputError, match="clashes"):
         StarList(x=[1.0], y=[0.0], extra={"rho_xy": ["0"]})
+
+
+def _same(a: StarList, b: StarList):
+    for name in ("x", "y", "star", "sigma", "frame", "note", "line_numbers", "sigma_x",
+                 "sigma_y", "rho_xy"):
+        u, v = getattr(a, name), getattr(b, name)
+        assert (u is None) == (v is None), name
+        if u is not None:
+            assert u.dtype == v.dtype and u.tolist() == v.tolist(), name
+            assert [type(t) for t in u.tolist()] == [type(t) for t in v.tolist()], name
+    assert a.extra.keys() == b.extra.keys()
+    for k in a.extra:
+        assert a.extra[k].tolist() == b.extra[k].tolist()
+    assert a.path == b.path
+
+
+@pytest.mark.parametrize("body", [
+    GOOD,
+    "star,x,y\nHR 1,1,2\n\n  # indented comment\nHIP 7, 3.5 ,-4e-3\n",
+    "STAR,X,Y,SIGMA_X,SIGMA_Y,RHO_XY,FRAME,mag\nHR 2,1,2,0.1,0.2,-0.3,img-1,5.5\n"
+    ",3,4,0.1,0.1,0.9,7,\n",
+])
+def test_column_reader_equals_the_row_reader(tmp_path, body):
+    from alignest.stars.starlist import _read_columns, _read_rows
+
+    path = tmp_path / "list.csv"
+    path.write_text(body, encoding="utf-8")
+    fast = _read_columns(path, body)
+    assert fast is not None  # the column path served it
+    _same(fast, _read_rows(path, body))
+    _same(read_starlist(path), fast)
+
+
+def test_irregular_files_go_to_the_row_reader(tmp_path):
+    """A quoted field over two lines is one CSV record but two star-list lines: the row
+    reader names the first (as before); a bad value deep in a long file is named by its
+    line, the first one when there are several."""
+    from alignest.stars.starlist import _read_columns
+
+    body = HEADER + 'HR 1,1,2,1,"0\nmore",\n'
+    path = tmp_path / "two.csv"
+    path.write_text(body)
+    assert _read_columns(path, body) is None
+    with pytest.raises(InputError, match=loc(path, 2) + ".*CSV syntax error"):
+        read_starlist(path)
+    rows = [f"HR {i + 1},{i}.5,2,1,{i // 30}" for i in range(3000)]
+    rows[1700] = "HR 1701,1,2,0,56"  # sigma 0 at line 1702 ...
+    rows[2500] = "HR 2501,x,2,1,83"  # ... before a bad x at line 2502
+    path.write_text(HEADER + "\n".join(rows) + "\n")
+    with pytest.raises(InputError, match=loc(path, 1702) + ".*sigma must be > 0"):
+        read_starlist(path)

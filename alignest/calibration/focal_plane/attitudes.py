@@ -70,9 +70,9 @@ def apriori_attitudes(rows, v_all: np.ndarray, attitude_file: AttitudeFile | Non
     check = np.full(k_all, np.nan)
     sources = [""] * k_all
     if attitude_file is None:
+        n_in = np.bincount(frame_all[sel], minlength=k_all)  # one pass, not one per frame
         for k in np.flatnonzero(in_fit):
-            n_k = int(np.sum(frame_all[sel] == k))
-            sources[k] = f"QUEST from the frame's {n_k} stars"
+            sources[k] = f"QUEST from the frame's {int(n_in[k])} stars"
         lost = np.flatnonzero(in_fit & ~quest_ok)
         if lost.size:
             k = int(lost[0])
