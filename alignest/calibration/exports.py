@@ -12,7 +12,14 @@
 ``sip``        ``focal-plane``    ``DIR/sip.hdr`` (the sensor with the attitude of frame
                                   ``--sip-frame``, default the first) and ``DIR/sip.txt``;
                                   needs pixel coordinates (``--focal-px``, ``--centre``) and
-                                  ``--detector-size W,H``
+                                  ``--detector-size W,H``; with ``--distortion brown-conrady``
+                                  the camera as its exact polynomial of degree 7
+``opencv``     ``focal-plane``    ``DIR/opencv_camera.yaml``: camera matrix, distortion
+                                  coefficients ``(k1, k2, p1, p2, k3)``, image size, as
+                                  ``cv2.FileStorage`` YAML (:mod:`alignest.export.opencv`);
+                                  needs ``--distortion brown-conrady``, pixel coordinates
+                                  and the image size (``--detector-size W,H``, else the
+                                  star list's frames table ``STARLIST.frames.csv``)
 =============  =================  ============================================================
 
 A joint calibration of several JunoCam star lists (``alignest calibrate A.csv
@@ -40,12 +47,17 @@ import argparse
 import os
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import InputError
 
 __all__ = ["EXPORTS", "add_arguments", "check_exports", "write_exports", "JUNOCAM_FILTERS",
            "ik_filters"]
 
-EXPORTS = ("spice", "sip")
+EXPORTS = ("spice", "sip", "opencv")
+
+#: the file of --export opencv
+OPENCV_FILE = "opencv_camera.yaml"
 
 #: first CCD line of each JunoCam filter's readout region (bottom-up), docs/exports.md
 JUNOCAM_FILTERS = {306: "RED", 461: "GREEN", 616: "BLUE", 773: "METHANE"}
@@ -54,8 +66,10 @@ JUNOCAM_FILTERS = {306: "RED", 461: "GREEN", 616: "BLUE", 773: "METHANE"}
 def add_arguments(group) -> None:
     """The ``--export`` options of ``alignest calibrate``."""
     group.add_argument("--export", action="append", default=[], metavar="KIND",
-                       help="also write the calibration as spice (junocam: DIR/junocam.ti) or "
-                            "sip (DIR/sip.hdr, DIR/sip.txt); repeatable or comma-separated")
+                       help="also write the calibration as spice (junocam: DIR/junocam.ti), "
+                            "sip (DIR/sip.hdr, DIR/sip.txt) or opencv (focal-plane with "
+                            "--distortion brown-conrady: DIR/opencv_camera.yaml); repeatable or "
+                            "comma-separated")
     group.add_argument("--sip-frame", metavar="LABEL",
                        help="--export sip: the frame (focal-plane; default the first) or the "
                             "subframe (junocam; default 0) the header describes")
@@ -63,8 +77,9 @@ def add_arguments(group) -> None:
                        help="--export sip: A_ORDER = B_ORDER (default: focal-plane max(order, 2), "
                             "junocam 9)")
     group.add_argument("--detector-size", metavar="W,H",
-                       help="--export sip with --model focal-plane: detector width and height, "
-                            "px (pixels 0 .. W-1, 0 .. H-1 of the star list)")
+                       help="--export sip or opencv with --model focal-plane: detector width "
+                            "and height, px (pixels 0 .. W-1, 0 .. H-1 of the star list; "
+                            "opencv: default from STARLIST.frames.csv)")
     group.add_argument("--ik-filter", metavar="NAME",
                        help="--export spice: JunoCam filter of the swath (RED, GREEN, BLUE, "
                             "METHANE; default from the readout start line); with several star "
@@ -161,11 +176,25 @@ def check_exports(model: str, args: argparse.Namespace, options: dict,
     if getattr(args, "ik_filter", None) is not None and "spice" not in kinds:
         raise InputError("--ik-filter applies only with --export spice")
     if getattr(args, "detector_size", None) is not None:
-        if model != "focal-plane" or "sip" not in kinds:
-            raise InputError("--detector-size applies only to --export sip with "
+        if model != "focal-plane" or not ({"sip", "opencv"} & set(kinds)):
+            raise InputError("--detector-size applies only to --export sip or opencv with "
                              "--model focal-plane")
         _detector_size(args.detector_size)
+    if "opencv" in kinds and model != "focal-plane":
+        raise InputError(f"--export opencv writes OpenCV's pinhole camera with Brown-Conrady "
+                         f"distortion: only --model focal-plane --distortion brown-conrady has "
+                         f"it, not --model {model}")
     if model == "focal-plane":
+        if "opencv" in kinds:
+            if options.get("distortion", "polynomial") != "brown-conrady":
+                raise InputError("--export opencv needs --distortion brown-conrady: OpenCV's "
+                                 "camera model is Brown-Conrady's k1, k2, k3, p1, p2; the "
+                                 "polynomial distortion (the default) has no OpenCV form")
+            if options.get("focal_px") is None:
+                raise InputError("--export opencv needs pixel coordinates: give --focal-px F and "
+                                 "--centre CX,CY (OpenCV's camera matrix is in pixels)")
+            if getattr(args, "detector_size", None) is None:
+                _frames_table_size(args)
         if "spice" in kinds:
             raise InputError("--export spice writes JunoCam's SPICE IK keywords (INS-615nn_*); "
                              "the focal-plane model has no SPICE export: use --export sip")
@@ -226,6 +255,9 @@ def write_exports(model: str, cal, out_dir: str | os.PathLike, args: argparse.Na
     written: list[Path] = []
     joint = model == "junocam" and hasattr(cal, "swaths")  # a MultiSwathCalibration
     for kind in kinds:
+        if model == "focal-plane" and kind == "opencv":
+            written.append(_focal_plane_opencv(cal, d, args))
+            continue
         if joint and kind == "sip":
             written += _junocam_swaths_sip(cal, d, args)
         elif joint and kind == "spice":
@@ -252,7 +284,7 @@ def _focal_plane_sip(cal, d: Path, args) -> list[Path]:
     export = sip_header(
         coefficient_values(cal), focal_length_px=px.focal_px,
         crpix=(px.centre[0] + 1.0, px.centre[1] + 1.0), detector_size=size,
-        theta=tuple(float(t) for t in fr.theta), order=cal.order,
+        theta=tuple(float(t) for t in fr.theta), order=cal.sensor.polynomial_order,
         sip_order=getattr(args, "sip_order", None), attitude=fr.apriori)
     head = [f"FITS TAN-SIP header of the focal-plane calibration of {cal.starlist.path}",
             f"frame {label!r}: a priori attitude from {fr.apriori_source}, theta = "
@@ -263,7 +295,63 @@ def _focal_plane_sip(cal, d: Path, args) -> list[Path]:
             f"{px.focal_px:g} px",
             "The header describes this frame's pointing; the distortion (A/B, AP/BP) is that "
             "of every frame."]
+    if cal.distortion == "brown-conrady":
+        head.append("Brown-Conrady camera: written as its exact polynomial of degree 7 "
+                    "(a_ij, b_ij of (1 + dfocal) BC(x) + (ppx, ppy)); --export opencv writes "
+                    "the camera itself")
     return _write_sip(export, d, head)
+
+
+def _frames_table_size(args) -> tuple[int, int]:
+    """The image size of every frame from the frames table beside the star list."""
+    from ..stars.frames_table import frames_table_path, read_frames_table
+
+    starlist = args.starlist if isinstance(args.starlist, str | os.PathLike) else \
+        args.starlist[0]
+    path = frames_table_path(starlist)
+    if not path.is_file():
+        raise InputError(f"--export opencv needs the image size: give --detector-size W,H (no "
+                         f"frames table {path} beside the star list)")
+    sizes = {(f.width, f.height) for f in read_frames_table(path).values()}
+    if len(sizes) != 1:
+        raise InputError(f"--export opencv: the frames of {path} have {len(sizes)} image sizes "
+                         f"({', '.join(f'{w}x{h}' for w, h in sorted(sizes))}); one camera "
+                         "model has one: give --detector-size W,H")
+    return sizes.pop()
+
+
+def _focal_plane_opencv(cal, d: Path, args) -> Path:
+    """``DIR/opencv_camera.yaml`` of a Brown-Conrady calibration."""
+    from ..export.opencv import OpenCVCamera, opencv_yaml, rotation_vector_opencv
+
+    size = (_detector_size(args.detector_size) if getattr(args, "detector_size", None)
+            is not None else _frames_table_size(args))
+    it = cal.intrinsics
+    v, s = cal.values, cal.sigma
+    order = ("k1", "k2", "p1", "p2", "k3")
+    camera = OpenCVCamera(
+        focal_px=it.focal_px, principal_point=it.principal_point,
+        distortion=tuple(float(v[n]) for n in order), image_size=size,
+        focal_px_sigma=it.focal_px_sigma, principal_point_sigma=it.principal_point_sigma,
+        distortion_sigma=tuple(0.0 if s[n] is None else float(s[n]) for n in order),
+        rms_px=float(cal.rms),
+        rotation_vectors=rotation_vector_opencv(np.array([f.attitude for f in cal.frames])),
+        frame_labels=tuple(str(f.label) for f in cal.frames))
+    comments = [
+        f"OpenCV camera model of the alignest focal-plane calibration of {cal.starlist.path}",
+        f"{len(cal.frames)} frames, {cal.n_used} stars, RMS {cal.rms:.4g} px, attitude "
+        f"{cal.attitude_mode}",
+        "read with cv2.FileStorage(path, cv2.FILE_STORAGE_READ)",
+        "pixels: 0-based, (0, 0) the centre of the first pixel, x right, y down",
+        "distortion_coefficients: k1, k2, p1, p2, k3 (OpenCV's order)",
+        "principal point " + ("held at --centre (sigma 0)" if it.principal_point_fixed
+                              else "fitted"),
+        "frame_rotation_vectors: cv2.Rodrigues of each frame's calibrated attitude",
+        "(inertial ICRS -> camera), with tvec = 0 (stars at infinity)",
+    ]
+    p = d / OPENCV_FILE
+    p.write_text(opencv_yaml(camera, comments), encoding="utf-8")
+    return p
 
 
 def _sip_subframe(args, config) -> int:

@@ -33,7 +33,17 @@ def add_arguments(group) -> None:
     """The options of ``--model focal-plane`` (their defaults are absent unless given)."""
     s = argparse.SUPPRESS
     group.add_argument("--order", type=int, metavar="N", default=s,
-                       help="distortion order, 1-9 (required with --model focal-plane)")
+                       help="polynomial distortion order, 1-9 (required with --model "
+                            "focal-plane and the polynomial distortion)")
+    group.add_argument("--distortion", choices=("polynomial", "brown-conrady"), default=s,
+                       help="distortion model: polynomial (default; Shuster & Lopes, --order N) "
+                            "or brown-conrady (OpenCV's k1, k2, k3, p1, p2 and the focal "
+                            "length; principal point held at --centre)")
+    group.add_argument("--noise-floor", metavar="auto|PX", default=s,
+                       help="error floor per axis added to each row's stated uncertainty, "
+                            "sigma^2 = C + floor^2, in the star list's units; auto: estimated "
+                            "so that chi2 = dof (default auto with the sigma_x, sigma_y, "
+                            "rho_xy columns, none otherwise)")
     group.add_argument("--constraints", metavar="NAME", default=s,
                        help="constraint set: shuster-lopes (default, eq 26), orthogonal (needs "
                             "--fov-deg), full, alternative")
@@ -73,6 +83,7 @@ def calibrate_request(request: CalibrationRequest):
     from ..stars.attitude_file import read_attitude_file
     from ..stars.starlist import read_starlist
     from .focal_plane import PixelGeometry, calibrate_focal_plane
+    from .focal_plane.models import sensor_model
 
     o = dict(request.options)
     for flag, bad in (("--config", request.config is not None),
@@ -97,11 +108,14 @@ def calibrate_request(request: CalibrationRequest):
     if "mag_limit" in o and not request.match_radius_px:
         raise InputError("--mag-limit applies only with --match-radius R (the identification "
                          "of unidentified blips)")
-    if "order" not in o:
-        raise InputError("--model focal-plane needs --order N (the distortion order, 1-9)")
+    # the model's options first, before any file is read
+    sensor_model(o.get("distortion", "polynomial"), o.get("order"), o.get("constraints"),
+                 fov_deg=o.get("fov_deg"),
+                 distribution=o.get("star_distribution", "uniform-angle"))
     starlist = read_starlist(request.starlist)
     return calibrate_focal_plane(
-        starlist, order=o["order"], constraints=o.get("constraints", "shuster-lopes"),
+        starlist, order=o.get("order"), constraints=o.get("constraints"),
+        distortion=o.get("distortion", "polynomial"), noise_floor=o.get("noise_floor"),
         attitude=mode, attitude_file=attitudes, catalog=request.catalog, epoch=request.epoch,
         pixels=pixels, fix=request.fix, reject_k=request.reject_k, fov_deg=o.get("fov_deg"),
         distribution=o.get("star_distribution", "uniform-angle"),

@@ -11,7 +11,10 @@ pads the frames to equal size, evaluates the chain's first-order fused path
 (:mod:`alignest.transforms._fused`, one rotation per frame) and gathers the rows
 back. Values and derivatives are those of the chain to rounding (tested); when
 the rows of one frame do not share a parameter vector, or second derivatives are
-asked for, it evaluates the chain row by row.
+asked for, it evaluates the chain row by row. The chain may be any focal-plane
+chain with the rotation first (the Brown-Conrady camera of
+:mod:`alignest.instruments.brown_conrady` too); the fused first-order path is the
+polynomial sensor's, the others take the chain's general path per frame block.
 """
 
 from __future__ import annotations
@@ -19,25 +22,27 @@ from __future__ import annotations
 import numpy as np
 
 from ..instruments.shuster_lopes import sensor_chain
-from ..transforms.base import Evaluation, Transform
+from ..transforms.base import Chain, Evaluation, Transform
 
 __all__ = ["FramedSensorModel"]
 
 
 class FramedSensorModel(Transform):
-    """``sensor_chain(order)`` whose rows belong to frames (``frame[i]`` of row ``i``).
+    """A sensor chain whose rows belong to frames (``frame[i]`` of row ``i``).
 
     Parameters
     ----------
-    order : int
-        Distortion order.
+    order : int or Chain
+        Distortion order of ``sensor_chain(order)``, or the chain itself (e.g.
+        :func:`~alignest.instruments.brown_conrady.camera_chain`).
     frame : array_like of int, shape (n_rows,)
         Frame of each row; rows of one frame must be given one parameter vector.
 
     Notes
     -----
     Input: a priori focal-plane point (2,); output: measured point (2,);
-    parameters: ``theta1..3`` then every ``a_ij``, ``b_ij`` (the chain's).
+    parameters: the chain's (``theta1..3`` then every ``a_ij``, ``b_ij`` for the
+    polynomial sensor).
     """
 
     n_in = 2
@@ -46,10 +51,15 @@ class FramedSensorModel(Transform):
     rows_reshapable = False
     default_name = "sensor"
 
-    def __init__(self, order: int, frame):
-        self.order = int(order)
-        self.chain = sensor_chain(self.order)
+    def __init__(self, order: int | Chain, frame):
+        if isinstance(order, Chain):
+            self.order = None
+            self.chain = order
+        else:
+            self.order = int(order)
+            self.chain = sensor_chain(self.order)
         self.param_names = self.chain.param_names
+        self.supports_second = self.chain.supports_second
         fr = np.asarray(frame, dtype=np.intp).reshape(-1)
         self.frame = fr
         uniq, local = np.unique(fr, return_inverse=True)
@@ -74,7 +84,8 @@ class FramedSensorModel(Transform):
 
     def select_rows(self, rows) -> FramedSensorModel:
         """The model for the rows ``rows`` (indices into ``frame``)."""
-        return FramedSensorModel(self.order, self.frame[np.asarray(rows)])
+        return FramedSensorModel(self.chain if self.order is None else self.order,
+                                 self.frame[np.asarray(rows)])
 
     def _per_frame(self, x: np.ndarray, p: np.ndarray) -> np.ndarray | None:
         """One parameter vector per frame, or None when the grouping does not apply."""

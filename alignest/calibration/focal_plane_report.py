@@ -22,7 +22,8 @@ from .reporting import (
 )
 from .reporting import format_value as _fmt
 
-__all__ = ["format_report", "format_parameters", "format_frames", "format_identifications",
+__all__ = ["format_report", "format_parameters", "format_intrinsics", "format_frames",
+           "format_identifications",
            "write_residuals_csv", "plot_residuals", "RESIDUAL_COLUMNS"]
 
 RESIDUAL_COLUMNS = ("frame", "star", "line", "x", "y", "x_model", "y_model", "dx", "dy",
@@ -43,6 +44,26 @@ def format_parameters(cal: FocalPlaneCalibration) -> str:
         lines.append(f"{n:<7} {_fmt(v):>20} {_fmt(s, 4):>11} {ratio:>9} {cal.unit_of(n):<17} "
                      f"{st}")
     return "\n".join(lines)
+
+
+def format_intrinsics(cal: FocalPlaneCalibration) -> list[str]:
+    """The intrinsics in camera terms (lines; :mod:`.focal_plane.intrinsics`)."""
+    it = cal.intrinsics
+    if it.pixels is not None:
+        pp, pps = it.principal_point, it.principal_point_sigma
+        held = " (held by the constraint set)" if it.principal_point_fixed else ""
+        lines = [f"intrinsics: focal length {it.focal_px:.6g} +- {it.focal_px_sigma:.3g} px; "
+                 f"principal point ({pp[0]:.6g}, {pp[1]:.6g}) +- ({pps[0]:.3g}, {pps[1]:.3g}) "
+                 f"px{held}"]
+        if cal.distortion == "polynomial":
+            fx = [it.pixels.focal_px * v for v in it.focal_scale_xy]
+            lines.append(f"  f_x = F (1 + a10) = {fx[0]:.6g} px, f_y = F (1 + b01) = "
+                         f"{fx[1]:.6g} px")
+        return lines
+    pp, pps = it.principal_point_fp, it.principal_point_fp_sigma
+    return [f"intrinsics (no pixel geometry): focal length {it.focal_scale:.8g} +- "
+            f"{it.focal_scale_sigma:.3g} x the star list's (x = X/f); principal point "
+            f"({pp[0]:.4g}, {pp[1]:.4g}) +- ({pps[0]:.3g}, {pps[1]:.3g}) focal-plane units"]
 
 
 def format_frames(cal: FocalPlaneCalibration, limit: int = 50) -> str:
@@ -72,9 +93,7 @@ def format_report(cal: FocalPlaneCalibration, title: str = "Focal-plane calibrat
                    f"y_fp = (y - {cal.pixels.centre[1]:g}) / {cal.pixels.focal_px:g}")
     else:
         out.append("units: focal-plane units (x = X / f, y = Y / f)")
-    cs = cal.constraints
-    out.append(f"model: Shuster & Lopes focal-plane sensor, rotation then distortion of order "
-               f"{cal.order} (eq 29); constraint set {cs.name!r}: {cs.description}")
+    out.append(f"model: {cal.sensor.describe()}")
     if cal.attitude_mode == "known":
         src = cal.attitude_file.path if cal.attitude_file is not None else "-"
         out.append(f"attitude: known, from {src}; theta is the alignment correction, global "
@@ -91,6 +110,8 @@ def format_report(cal: FocalPlaneCalibration, title: str = "Focal-plane calibrat
     out.append(estimator_line(est))
     out.append("")
     out.append(format_parameters(cal))
+    if cal.intrinsics is not None:
+        out += format_intrinsics(cal)
     out.append("")
     out.append(f"RMS error: {cal.rms:.6g} {cal.units} ({cal.rms_arcsec:.4g} arcsec) over "
                f"{cal.n_used} used rows; {cal.n_discarded} discarded; chi2 / dof = "

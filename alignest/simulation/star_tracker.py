@@ -16,9 +16,11 @@ where they fit, plus ``[observation]``), and for every frame
    by default, propagated to ``[observation] epoch``) through the exact model
    of :mod:`alignest.instruments.shuster_lopes` -- ``x = focal(A*_k V)`` (with
    ``E_k``), the collinearity rotation ``R(theta)`` and the polynomial
-   distortion (eq 29) -- and keeps the stars whose noise-free point falls inside
-   the square field of ``fov_deg`` (and on the detector, in pixel mode),
-   brightest first up to ``max_stars_per_frame``;
+   distortion (eq 29), or with ``[sensor] distortion_model = "brown-conrady"``
+   the camera of :mod:`alignest.instruments.brown_conrady` (Brown-Conrady
+   ``k1, k2, k3, p1, p2``, then the focal length ``1 + dfocal``) -- and keeps the
+   stars whose noise-free point falls inside the square field of ``fov_deg`` (and
+   on the detector, in pixel mode), brightest first up to ``max_stars_per_frame``;
 4. adds isotropic Gaussian noise of ``radians(noise_deg)`` focal-plane units per
    axis (eq 51), and writes the points in focal-plane units or, with
    ``[sensor] focal_px``, in pixels (``x = cx + F x_fp``).
@@ -71,8 +73,8 @@ class StarListScenario:
         Catalog stars with ``mag <= mag_limit`` are seen.
     noise_deg : float
         1-sigma noise per focal-plane axis, degrees.
-    order : int
-        Distortion order.
+    order : int or None
+        Polynomial distortion order (None for Brown-Conrady).
     distribution : str
         Star distribution for field-dependent constraint sets (``orthogonal``).
     max_stars : int or None
@@ -89,7 +91,9 @@ class StarListScenario:
     theta_deg : (float, float, float)
         True alignment correction, degrees.
     distortion : dict of str to float
-        Given true coefficients (focal-plane units).
+        Given true coefficients (focal-plane units; Brown-Conrady: ``k1, k2, k3, p1,
+        p2, dfocal, ppx, ppy``).
+    distortion_model : {"polynomial", "brown-conrady"}
     constraints : str or mapping
         The set the truth satisfies: its fixed values and ties complete
         ``distortion``.
@@ -109,7 +113,7 @@ class StarListScenario:
     fov_deg: float
     mag_limit: float
     noise_deg: float
-    order: int
+    order: int | None
     distribution: str = "uniform-angle"
     max_stars: int | None = None
     min_stars: int = 3
@@ -126,6 +130,15 @@ class StarListScenario:
     catalog: str = "hipparcos"
     source: str = "<string>"
     text: str = ""
+    distortion_model: str = "polynomial"
+
+    def chain(self):
+        """The measurement chain of the scenario's sensor."""
+        if self.distortion_model == "brown-conrady":
+            from ..instruments.brown_conrady import camera_chain
+
+            return camera_chain()
+        return sensor_chain(self.order)
 
     @property
     def sigma(self) -> float:
@@ -135,6 +148,12 @@ class StarListScenario:
     def truth_parameters(self) -> dict[str, float]:
         """Every parameter's true value (theta in rad, then every coefficient), completed by
         the constraint set's fixed values and ties."""
+        if self.distortion_model == "brown-conrady":
+            from ..instruments.brown_conrady import CAMERA_NAMES
+
+            th = dict(zip(THETA_NAMES, (math.radians(t) for t in self.theta_deg), strict=True))
+            return {n: float(th[n]) if n in th else float(self.distortion.get(n, 0.0))
+                    for n in CAMERA_NAMES}
         cs = constraint_set(self.constraints, self.order, fov_deg=self.fov_deg,
                             distribution=self.distribution)
         lay = sensor_layout(self.order, cs)
@@ -192,7 +211,15 @@ def parse_starlist_scenario(text: str, source: str = "<string>") -> StarListScen
     fov = se.number("fov_deg", positive=True, below=180.0)
     mag = se.number("mag_limit", maximum=MAX_MAG)
     noise = se.number("noise_deg", positive=True)
-    order = se.integer("distortion_order", minimum=1, maximum=9)
+    model = se.string("distortion_model", "polynomial", choices=("polynomial", "brown-conrady"))
+    if model == "brown-conrady":
+        if se.has("distortion_order"):
+            raise se.error("distortion_order", "does not apply to distortion_model = "
+                           "\"brown-conrady\" (its terms are k1, k2, k3, p1, p2 and dfocal, "
+                           "in [truth.distortion])")
+        order = None
+    else:
+        order = se.integer("distortion_order", minimum=1, maximum=9)
     dist = se.string("star_distribution", "uniform-angle", choices=STAR_DISTRIBUTIONS)
     max_stars = se.integer("max_stars_per_frame", minimum=1, maximum=MAX_STARS_PER_FRAME) \
         if se.has("max_stars_per_frame") else None
@@ -215,14 +242,25 @@ def parse_starlist_scenario(text: str, source: str = "<string>") -> StarListScen
 
     tr = top.table("truth")
     theta = tr.numbers("theta_deg", 3, default=(0.0, 0.0, 0.0))
+    if model == "brown-conrady" and tr.has("constraints"):
+        raise tr.error("constraints", "applies to the polynomial distortion only (the "
+                       "Brown-Conrady truth is given term by term in [truth.distortion])")
     cons = tr.raw("constraints", "shuster-lopes")
     if not isinstance(cons, str | Mapping):
         raise tr.error("constraints", f"must be a set name or a table, got {cons!r}")
     dt = tr.table("distortion", "[truth.distortion]")
-    known = set(coefficient_names(order))
+    if model == "brown-conrady":
+        from ..instruments.brown_conrady import CAMERA_NAMES
+
+        known = set(CAMERA_NAMES) - set(THETA_NAMES)
+    else:
+        known = set(coefficient_names(order))
     dist_vals = {}
     for key in list(dt.data):
         if key not in known:
+            if model == "brown-conrady":
+                raise dt.error(key, "is not a Brown-Conrady camera parameter (k1, k2, k3, p1, "
+                               "p2, dfocal, ppx, ppy)")
             raise dt.error(key, f"is not a coefficient of order {order} (a_ij, b_ij with "
                            f"i + j <= {order})")
         dist_vals[key] = dt.number(key)
@@ -273,7 +311,7 @@ def parse_starlist_scenario(text: str, source: str = "<string>") -> StarListScen
         min_stars=min_stars, focal_px=focal_px, centre_px=centre, detector_px=detector,
         theta_deg=tuple(theta), distortion=dist_vals, constraints=cons, count=count,
         pointings=pointings, attitude_noise_deg=noise_att, epoch=epoch, catalog=catalog,
-        source=source, text=text)
+        source=source, text=text, distortion_model=model)
     try:
         scen.truth_parameters()
     except InputError as exc:
@@ -380,6 +418,7 @@ class SimulatedStarList:
         return {
             "scenario": s.name, "source": s.source, "seed": s.seed,
             "order": s.order,
+            "distortion_model": s.distortion_model,
             "constraints": s.constraints if isinstance(s.constraints, str) else dict(
                 s.constraints),
             "fov_deg": s.fov_deg, "star_distribution": s.distribution,
@@ -436,9 +475,8 @@ def simulate_starlist(scenario: StarListScenario, catalog: str | Catalog | None 
     mags = cat.mag[bright]
     ids = cat.ids[bright]
     params = s.truth_parameters()
-    names = sensor_chain(s.order).param_names
-    p = np.array([params[n] for n in names])
-    chain = sensor_chain(s.order)
+    chain = s.chain()
+    p = np.array([params[n] for n in chain.param_names])
     rot = rotation_matrix(np.array([params[n] for n in THETA_NAMES]))
     half = math.tan(math.radians(s.fov_deg) / 2.0)
     cos_cone = math.cos(min(math.atan(half * math.sqrt(2.0)) * 1.5 + math.radians(1.0),

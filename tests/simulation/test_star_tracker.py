@@ -165,3 +165,47 @@ def test_pixel_mode_and_given_pointings(hipparcos):
                                         frames="pointings_deg = [[84, -1, 10]]"), "x.toml")
     with pytest.raises(InsufficientDataError, match=r"pointings_deg entry 1 .* sees \d+ star"):
         simulate_starlist(bad, catalog=hipparcos)
+
+
+BROWN_CONRADY = ROOT / "scenarios" / "star_tracker" / "brown_conrady.toml"
+
+
+def test_brown_conrady_scenario_simulates_the_camera_chain(hipparcos):
+    from alignest.instruments.brown_conrady import CAMERA_NAMES, camera_chain
+
+    s = load_starlist_scenario(BROWN_CONRADY)
+    assert s.distortion_model == "brown-conrady" and s.order is None
+    p = s.truth_parameters()
+    assert tuple(p) == CAMERA_NAMES and p["k1"] == -0.05 and p["ppx"] == 0.0
+    assert p["theta3"] == pytest.approx(math.radians(0.05))
+    text = BROWN_CONRADY.read_text().replace("count = 30", "count = 3").replace(
+        "noise_deg = 0.0005", "noise_deg = 1e-9")
+    sim = simulate_starlist(parse_starlist_scenario(text, "bc.toml"), catalog=hipparcos)
+    assert sim.truth_json()["distortion_model"] == "brown-conrady"
+    # the simulated points are the camera chain's, not the polynomial's
+    sl = sim.starlist
+    k = 0
+    rows = np.flatnonzero(np.asarray(sl.frame, dtype=int) == k)
+    v = hipparcos.unit_vectors(sim.epoch, indices=np.array([hipparcos.lookup(x)
+                                                            for x in sl.star[rows]]))
+    w = v @ sim.apriori[k].T
+    x0 = w[:, :2] / w[:, 2:]
+    z = camera_chain()(x0, np.array([p[n] for n in CAMERA_NAMES]))
+    pix = np.array(s.centre_px) + s.focal_px * z
+    assert np.max(np.abs(pix - sl.xy[rows])) < 1e-5
+
+
+@pytest.mark.parametrize("edit, message", [
+    (("distortion_model = \"brown-conrady\"", "distortion_model = \"brown-conrady\"\n"
+      "distortion_order = 3"), r"\[sensor\] distortion_order does not apply"),
+    (("k1 = -0.05\n", "k1 = -0.05\na30 = 1.0\n"), "a30 is not a Brown-Conrady camera parameter"),
+    (("theta_deg", "constraints = \"shuster-lopes\"\ntheta_deg"),
+     r"\[truth\] constraints applies to the polynomial distortion only"),
+    (("distortion_model = \"brown-conrady\"", "distortion_model = \"fisheye\""),
+     "distortion_model"),
+])
+def test_brown_conrady_scenario_errors(edit, message):
+    text = BROWN_CONRADY.read_text().replace(*edit)
+    with pytest.raises(InputError, match=message) as err:
+        parse_starlist_scenario(text, "bc.toml")
+    assert str(err.value).startswith("bc.toml")

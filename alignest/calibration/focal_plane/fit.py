@@ -15,13 +15,21 @@ from ...estimation.observability import ObservabilityReport, observability_repor
 from ...estimation.problem import MeasurementProblem
 from ...estimation.result import EstimationResult
 from ...geometry.focal_plane import unit_to_focal
-from ...instruments.shuster_lopes import sensor_chain
 from ...params import Layout
+from .models import SensorModel
+from .noise import (
+    FLOOR_RTOL,
+    MAX_FLOOR_ITERATIONS,
+    NoiseModel,
+    chi2_with_floor,
+    floor_for_dof,
+    with_floor,
+)
 from .rows import Rows, drop_sparse_frames
 from .where import row_where
 
 __all__ = ["FitRows", "Fit", "apriori_points", "fit", "reduced_information",
-           "report_from_information", "apply_fix"]
+           "report_from_information", "apply_fix", "unwhitened"]
 
 
 @dataclass(frozen=True)
@@ -59,15 +67,21 @@ class Fit:
     problem : MeasurementProblem
         The problem of the final fit (rows of ``FitRows.rows``, weights ``sigma``).
     result : EstimationResult
-    sigma : float or ndarray
+    sigma : float or ndarray or None
         The 1-sigma the rows were weighted with (focal-plane units): the sigma
-        column, or the scatter of a first unit-weight fit.
+        column, or the scatter of a first unit-weight fit; None when the rows were
+        weighted by ``covariance``.
     estimator : str
         ``"schur"`` or ``"kalman"``.
     n_free : int
         Free parameters, every frame's counted.
     per_frame : bool
         Rows evaluated frame by frame (estimated attitude, or the Kalman filter).
+    covariance : ndarray or None
+        The rows' covariance ``C_i + floor^2 I`` (n, 2, 2) when the rows were weighted
+        by it (covariance columns, or a floor), focal-plane units squared.
+    noise : NoiseModel
+        How the rows were weighted (and the floor).
     """
 
     problem: MeasurementProblem
@@ -76,6 +90,8 @@ class Fit:
     estimator: str
     n_free: int
     per_frame: bool
+    covariance: np.ndarray | None = None
+    noise: NoiseModel | None = None
 
 
 def apriori_points(rows: Rows, apriori: np.ndarray, v_all: np.ndarray, *, estimated: bool,
@@ -104,32 +120,43 @@ def apriori_points(rows: Rows, apriori: np.ndarray, v_all: np.ndarray, *, estima
                    x0=x0_all[order_rows])
 
 
-def fit(rows: Rows, fr: FitRows, layout: Layout, order: int, *, estimated: bool, kalman: bool,
-        reject_k: float | None) -> Fit:
+def fit(rows: Rows, fr: FitRows, layout: Layout, sensor: SensorModel, *, estimated: bool,
+        kalman: bool, reject_k: float | None, floor_mode: str = "none",
+        floor_value: float = 0.0, floor_given_by: str = "") -> Fit:
     """Step 6: Levenberg-Marquardt (Schur) or the Kalman filter, with the outlier rule.
 
     Without a sigma column the rows are first fitted with unit weights and then
-    weighted by that fit's scatter (the convergence tests are in sigmas).
+    weighted by that fit's scatter (the convergence tests are in sigmas). With the
+    covariance columns every row is weighted by its own 2x2 covariance plus the
+    error floor (:mod:`.noise`): a given floor, none, or (``floor_mode="auto"``) the
+    floor estimated so that chi2 = dof, alternated with the fit.
+
+    Parameters
+    ----------
+    floor_mode : {"none", "given", "auto"}
+    floor_value : float
+        The given floor, focal-plane units.
+    floor_given_by : str
+        Where a given floor came from (for the report).
 
     Raises
     ------
     InsufficientDataError
         Fewer measurements than free parameters.
     """
-    from ..focal_plane_model import FramedSensorModel
-
     starlist, idx = rows.starlist, fr.rows
     row_labels = tuple(f"{starlist.star[i]} ({starlist.where(int(i))}, frame "
                        f"{starlist.frame[i]!r})" for i in idx)
     per_frame = estimated or kalman
     # one frame of every row when every parameter is global: the chain's fused path
-    model = FramedSensorModel(order, fr.fidx) if per_frame else sensor_chain(order)
+    model = sensor.framed(fr.fidx) if per_frame else sensor.chain()
 
-    def make_problem(sigma):
+    def make_problem(sigma=None, covariance=None):
         return MeasurementProblem(
             model, layout, fr.x0, rows.xy[idx],
             frame=fr.fidx if per_frame else np.zeros(idx.size, dtype=int),
-            n_frames=fr.n_frames if per_frame else 1, sigma=sigma, row_labels=row_labels)
+            n_frames=fr.n_frames if per_frame else 1, sigma=sigma, covariance=covariance,
+            row_labels=row_labels)
 
     n_free = layout.n_free_global + (fr.n_frames if per_frame else 1) * layout.n_free_frame
     if 2 * idx.size < n_free:
@@ -137,8 +164,31 @@ def fit(rows: Rows, fr: FitRows, layout: Layout, order: int, *, estimated: bool,
             f"{starlist.path or 'the star list'}: {idx.size} usable star(s) give "
             f"{2 * idx.size} measurements for {n_free} free parameters: lower --order or "
             "add frames")
+    weights = ("covariance" if rows.cov is not None else
+               "sigma" if rows.sigma is not None else "scatter")
+    base_cov = None
+    if weights == "covariance":
+        base_cov = rows.cov[idx]
+    elif weights == "sigma" and floor_mode != "none":
+        base_cov = (rows.sigma[idx] ** 2)[:, None, None] * np.eye(2)
+
+    def make_solver(problem):
+        if kalman:
+            return "kalman", kalman_solver(diffuse_sigmas(problem))
+        return "schur", schur_solver()
+
+    def solve(solver, problem, warm):
+        if reject_k is None:
+            return solver(problem, **warm)
+        from ...estimation.robust import reject_outliers
+
+        min_rows = int(np.ceil(n_free / 2))
+        return reject_outliers(solver, problem, k=reject_k,
+                               max_rejections=max(idx.size - min_rows, 0), **warm)
+
     warm = {}
-    if rows.sigma is None:
+    covariance = None
+    if weights == "scatter":
         # no stated noise: the convergence tests are in sigmas, so first find the scatter
         # (a plain fit with unit weights), then weight every row by it
         first = schur_solver()(make_problem(1.0))
@@ -146,23 +196,64 @@ def fit(rows: Rows, fr: FitRows, layout: Layout, order: int, *, estimated: bool,
         s0 = float(np.sqrt(np.sum(first.residuals**2) / n_dof)) if n_dof > 0 else 0.0
         sigma = s0 if np.isfinite(s0) and s0 > 0 else 1.0
         warm = dict(initial_global=first.x, initial_frame=first.frame_values)
-    else:
+        problem = make_problem(sigma)
+        estimator, solver = make_solver(problem)
+        result = solve(solver, problem, warm)
+        noise = NoiseModel("scatter")
+    elif base_cov is None:
+        # the sigma column alone, no floor: exactly as before the noise model existed
         sigma = rows.sigma[idx]
-    problem = make_problem(sigma)
-    if kalman:
-        estimator, solver = "kalman", kalman_solver(diffuse_sigmas(problem))
+        problem = make_problem(sigma)
+        estimator, solver = make_solver(problem)
+        result = solve(solver, problem, warm)
+        noise = NoiseModel("sigma")
     else:
-        estimator, solver = "schur", schur_solver()
-    if reject_k is None:
-        result = solver(problem, **warm)
-    else:
-        from ...estimation.robust import reject_outliers
-
-        min_rows = int(np.ceil(n_free / 2))
-        result = reject_outliers(solver, problem, k=reject_k,
-                                 max_rejections=max(idx.size - min_rows, 0), **warm)
+        sigma = None
+        floor = float(floor_value) if floor_mode == "given" else 0.0
+        estimator = solver = None
+        iterations, converged = 0, True
+        while True:
+            covariance = with_floor(base_cov, floor)
+            problem = make_problem(covariance=covariance)
+            if solver is None:
+                estimator, solver = make_solver(problem)
+            result = solve(solver, problem, warm)
+            iterations += 1
+            if floor_mode != "auto":
+                break
+            used = np.asarray(result.used, dtype=bool)
+            dof = 2 * int(used.sum()) - n_free
+            res = np.asarray(result.residuals, dtype=float)
+            new = floor_for_dof(res[used], base_cov[used], dof) if dof > 0 else floor
+            if abs(new - floor) <= FLOOR_RTOL * max(new, floor):
+                break
+            if iterations >= MAX_FLOOR_ITERATIONS:
+                converged = False
+                break
+            floor = new
+            warm = dict(initial_global=result.x, initial_frame=result.frame_values)
+        used = np.asarray(result.used, dtype=bool)
+        dof = 2 * int(used.sum()) - n_free
+        res = np.asarray(result.residuals, dtype=float)
+        stated = (chi2_with_floor(res[used], base_cov[used], 0.0) / dof if dof > 0 else None)
+        source = "estimated" if floor_mode == "auto" else ("given" if floor > 0 else "none")
+        noise = NoiseModel(weights, floor=floor, source=source, iterations=iterations,
+                           converged=converged, reduced_chi2_stated=stated,
+                           given_by=floor_given_by if source == "given" else "")
     return Fit(problem=problem, result=result, sigma=sigma, estimator=estimator,
-               n_free=n_free, per_frame=per_frame)
+               n_free=n_free, per_frame=per_frame, covariance=covariance, noise=noise)
+
+
+def unwhitened(problem: MeasurementProblem, j: np.ndarray) -> np.ndarray:
+    """``L j`` for the whitened rows ``j`` (n, n_out, ...) of ``problem``: back in
+    measurement units (``L L^T`` the measurement covariance)."""
+    w = np.asarray(problem._whiten)
+    if problem.covariance is not None:
+        chol = np.linalg.cholesky(np.asarray(problem.covariance, dtype=float))
+        return np.einsum("rij,rj...->ri...", chol, j)
+    if problem._whiten_scalar is not None:
+        return j / problem._whiten_scalar
+    return j / w.reshape(w.shape + (1,) * (j.ndim - 2))
 
 
 def reduced_information(jg: np.ndarray, jf: np.ndarray, frame: np.ndarray, n_frames: int
@@ -215,8 +306,8 @@ def report_from_information(S: np.ndarray, names: tuple[str, ...], n_measurement
 def apply_fix(layout: Layout, fix: Mapping[str, float] | None) -> Layout:
     for name, value in (fix or {}).items():
         if name not in layout.names:
-            raise InputError(f"unknown parameter {name!r}: the focal-plane model of this order "
-                             f"has {', '.join(layout.names)}")
+            raise InputError(f"unknown parameter {name!r}: the focal-plane model here has "
+                             f"{', '.join(layout.names)}")
         p = layout.param(name)
         if not p.is_free:
             how = "fixed" if p.fixed else "tied to " + ", ".join(p.tie.terms)

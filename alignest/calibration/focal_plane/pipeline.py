@@ -2,24 +2,32 @@
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 
 import numpy as np
 
-from ..._validation import check_order
-from ...constraints import ConstraintSet, constraint_set
+from ...constraints import ConstraintSet
 from ...errors import InputError
 from ...geometry.rotations import rotation_matrix
 from ...geometry.star_field import STAR_DISTRIBUTIONS
-from ...instruments.shuster_lopes import THETA_NAMES, sensor_layout
+from ...instruments.shuster_lopes import THETA_NAMES
 from ...stars.attitude_file import AttitudeFile, matrix_to_quaternion
 from ...stars.catalog import ARCSEC_PER_RAD, Catalog, julian_year
 from ...stars.identify import DEFAULT_AMBIGUITY_RATIO
 from ...stars.readers import load_catalog
 from ...stars.starlist import StarList
 from .attitudes import apriori_attitudes
-from .fit import apply_fix, apriori_points, fit, reduced_information, report_from_information
+from .fit import (
+    apply_fix,
+    apriori_points,
+    fit,
+    reduced_information,
+    report_from_information,
+    unwhitened,
+)
+from .intrinsics import derive_intrinsics
+from .models import Distortion, sensor_model
+from .noise import parse_noise_floor
 from .records import (
     AttitudeMode,
     FocalPlaneCalibration,
@@ -38,8 +46,9 @@ __all__ = ["calibrate_focal_plane"]
 def calibrate_focal_plane(
     starlist: StarList,
     *,
-    order: int,
-    constraints: str | Mapping | ConstraintSet = "shuster-lopes",
+    order: int | None = None,
+    constraints: str | Mapping | ConstraintSet | None = None,
+    distortion: Distortion = "polynomial",
     attitude: AttitudeMode = "known",
     attitude_file: AttitudeFile | None = None,
     catalog: str | Catalog = "hipparcos",
@@ -55,6 +64,8 @@ def calibrate_focal_plane(
     match_radius: float | None = None,
     match_ratio: float = DEFAULT_AMBIGUITY_RATIO,
     mag_limit: float | None = None,
+    noise_floor: float | str | None = None,
+    noise_floor_given_by: str = "--noise-floor",
 ) -> FocalPlaneCalibration:
     """Calibrate a framing sensor from a star list of many frames (module docstring).
 
@@ -63,10 +74,16 @@ def calibrate_focal_plane(
     starlist : StarList
         ``frame, star, x, y[, sigma]`` rows; x, y in focal-plane units or (with
         ``pixels``) px.
-    order : int
-        Distortion order, 1-9.
-    constraints : str, mapping or ConstraintSet
-        ``"shuster-lopes"`` (eq 26), ``"orthogonal"`` (needs ``fov_deg``), ...
+    order : int or None
+        Polynomial distortion order, 1-9 (required for ``distortion="polynomial"``,
+        refused for ``"brown-conrady"``).
+    constraints : str, mapping, ConstraintSet or None
+        The polynomial's set: ``"shuster-lopes"`` (eq 26, the default), ``"orthogonal"``
+        (needs ``fov_deg``), ...; refused for ``"brown-conrady"`` (its principal point
+        is held at the a priori centre).
+    distortion : {"polynomial", "brown-conrady"}
+        The S&L polynomial (default) or OpenCV's Brown-Conrady camera
+        (:mod:`.models`).
     attitude : {"known", "estimated"}
         ``known`` needs ``attitude_file``; ``estimated`` uses it, if given, as the
         a priori attitudes, else QUEST.
@@ -104,6 +121,13 @@ def calibrate_focal_plane(
         Catalog stars with ``mag <= mag_limit`` are candidates (catalog
         magnitudes, Hipparcos Hp). Default: the faintest identified star plus
         0.5 mag (6.5 if no identified star has a magnitude).
+    noise_floor : float, "auto" or None
+        Error floor per axis in the star list's units (px with ``pixels``) added to
+        each row's stated covariance, ``sigma^2 = C + floor^2 I`` (:mod:`.noise`);
+        ``"auto"`` estimates it so that chi2 = dof. Default: ``"auto"`` for a star list
+        with the ``sigma_x, sigma_y, rho_xy`` columns, none otherwise.
+    noise_floor_given_by : str
+        Where a given floor came from (report text).
 
     Returns
     -------
@@ -119,9 +143,6 @@ def calibrate_focal_plane(
     """
     if not isinstance(starlist, StarList):
         raise InputError(f"calibrate_focal_plane needs a StarList, got {type(starlist).__name__}")
-    order = check_order(order, "--order")
-    if order < 1:
-        raise InputError("--order must be at least 1 for the focal-plane model")
     if attitude not in ("known", "estimated"):
         raise InputError(f"--attitude must be 'known' or 'estimated', got {attitude!r}")
     if attitude == "known" and attitude_file is None:
@@ -138,18 +159,21 @@ def calibrate_focal_plane(
         fov_deg = float(fov_deg)
         if not (np.isfinite(fov_deg) and 0 < fov_deg < 180):
             raise InputError(f"--fov-deg must be in (0, 180) degrees, got {fov_deg!r}")
-    if constraints == "orthogonal" and fov_deg is None:
-        raise InputError("constraint set 'orthogonal' depends on the field of view and the star "
-                         "distribution: give --fov-deg (and --star-distribution)")
     if reject_k is not None and not (np.isfinite(reject_k) and reject_k > 0):
         raise InputError(f"the outlier factor k must be a positive number, got {reject_k!r}")
     tol = float(attitude_tolerance_deg)
     if not tol > 0:
         raise InputError(f"the attitude tolerance must be > 0 degrees, got {tol!r}")
     radius = check_match_options(match_radius, match_ratio, mag_limit, pixels)
+    sensor = sensor_model(distortion, order, constraints, fov_deg=fov_deg,
+                          distribution=distribution)
+    cs, order = sensor.constraints, sensor.order
+    weights = ("covariance" if starlist.covariance is not None else
+               "sigma" if starlist.sigma is not None else "scatter")
+    floor_mode, floor_units = parse_noise_floor(noise_floor, pixels=pixels is not None,
+                                                weights=weights)
     cat = load_catalog(catalog)
-    cs = constraint_set(constraints, order, fov_deg=fov_deg, distribution=distribution)
-    layout = sensor_layout(order, cs, attitude=attitude)
+    layout = sensor.layout(attitude)
     layout = apply_fix(layout, fix)
 
     # -- steps 1-2: rows ------------------------------------------------------------------
@@ -168,14 +192,18 @@ def calibrate_focal_plane(
     # -- steps 4-6: a priori points, fit ---------------------------------------------------------
     fr = apriori_points(rows, apr.attitude, v_all, estimated=estimated,
                         drop_sparse=drop_sparse_frames)
-    solved = fit(rows, fr, layout, order, estimated=estimated, kalman=kalman, reject_k=reject_k)
-    return _calibration(rows, fr, apr, solved, layout, order=order, cs=cs, attitude=attitude,
+    solved = fit(rows, fr, layout, sensor, estimated=estimated, kalman=kalman,
+                 reject_k=reject_k, floor_mode=floor_mode,
+                 floor_value=floor_units / (pixels.focal_px if pixels is not None else 1.0),
+                 floor_given_by=noise_floor_given_by)
+    return _calibration(rows, fr, apr, solved, layout, sensor=sensor, cs=cs,
+                        attitude=attitude,
                         attitude_file=attitude_file, pixels=pixels, reject_k=reject_k,
                         cat=cat, ep=ep, fov_deg=fov_deg, distribution=distribution,
                         radius=radius, match_ratio=match_ratio)
 
 
-def _calibration(rows, fr, apr, solved, layout, *, order, cs, attitude, attitude_file, pixels,
+def _calibration(rows, fr, apr, solved, layout, *, sensor, cs, attitude, attitude_file, pixels,
                  reject_k, cat, ep, fov_deg, distribution, radius, match_ratio
                  ) -> FocalPlaneCalibration:
     """Steps 7-8: uncertainties, observability, the per-frame and per-row records."""
@@ -201,15 +229,18 @@ def _calibration(rows, fr, apr, solved, layout, *, order, cs, attitude, attitude
         scale = s_fit / float(sigma)  # the rows were weighted by sigma = the first scatter
         if not (np.isfinite(scale) and scale > 0):
             scale = 1.0
-    else:
+    elif solved.noise.weights == "sigma" and solved.noise.source == "none":
         scale = 1.0
         sigma_source = "the star list's sigma column (covariance not rescaled)"
+    else:
+        scale = 1.0
+        sigma_source = (solved.noise.describe(pixels.focal_px if pixels else 1.0,
+                                              "px" if pixels else "focal-plane units")
+                        + " (covariance not rescaled)")
     sub = np.flatnonzero(used)
-    lin_problem = dataclasses.replace(
-        problem, inputs=problem.inputs[sub], measurements=problem.measurements[sub],
-        frame=problem.frame[sub],
-        sigma=sigma if np.ndim(sigma) == 0 else np.asarray(sigma)[sub],
-        row_labels=tuple(problem.row_labels[i] for i in sub))
+    from ...estimation.robust import subproblem
+
+    lin_problem = subproblem(problem, sub)
     lin = lin_problem.linearize(g, f if layout.n_free_frame else None)
     jg = lin.jg / scale
     jf = lin.jf / scale
@@ -217,9 +248,7 @@ def _calibration(rows, fr, apr, solved, layout, *, order, cs, attitude, attitude
     report = report_from_information(S, layout.free_global, 2 * n_used)
     # unwhitened, in the star list's units, for the words
     unit_scale = pixels.focal_px if pixels is not None else 1.0
-    sig_rows = (np.full(sub.size, float(sigma)) if np.ndim(sigma) == 0
-                else np.asarray(sigma)[sub])
-    jac_units = lin.jg * (sig_rows * unit_scale)[:, None, None]
+    jac_units = unwhitened(lin_problem, lin.jg) * unit_scale
     errors_u = np.linalg.norm(res_fp, axis=1) * unit_scale
     rms = float(np.sqrt(np.sum(errors_u[used] ** 2) / max(n_used, 1)))
     rms_fp = float(np.sqrt(np.sum(np.sum(res_fp[used] ** 2, axis=1)) / max(n_used, 1)))
@@ -291,8 +320,11 @@ def _calibration(rows, fr, apr, solved, layout, *, order, cs, attitude, attitude
             note=str(starlist.note[i])))
     order_back = np.argsort([r.row for r in residuals], kind="stable")
     residuals = [residuals[i] for i in order_back]
+    intrinsics = derive_intrinsics(sensor, layout, values, result.covariance * scale**2,
+                                   pixels)
     return FocalPlaneCalibration(
-        order=order, constraints=cs, attitude_mode=attitude, estimator=estimator,
+        order=sensor.order, distortion=sensor.distortion, intrinsics=intrinsics,
+        noise=solved.noise, constraints=cs, attitude_mode=attitude, estimator=estimator,
         names=names, values=values, sigma=sig_out, status=status, units=units, pixels=pixels,
         frames=tuple(frames_out), rms=rms, rms_arcsec=rms_fp * ARCSEC_PER_RAD, n_used=n_used,
         n_discarded=int(rows_idx.size - n_used), residuals=tuple(residuals),

@@ -11,13 +11,14 @@ from ...constraints import ConstraintSet
 from ...errors import InputError
 from ...estimation.observability import ObservabilityReport
 from ...estimation.result import EstimationResult
-from ...geometry.monomials import coefficient_names
-from ...instruments.shuster_lopes import THETA_NAMES
 from ...params import Layout
 from ...stars.attitude_file import AttitudeFile
 from ...stars.identify import DEFAULT_AMBIGUITY_RATIO
 from ...stars.starlist import StarList
 from ..focal_plane_identify import FocalPlaneIdentification
+from .intrinsics import Intrinsics
+from .models import SensorModel
+from .noise import NoiseModel
 
 __all__ = ["AttitudeMode", "PixelGeometry", "FocalPlaneResidual", "FrameAttitude",
            "FocalPlaneCalibration", "coefficient_values", "MIN_STARS_ESTIMATED",
@@ -173,14 +174,20 @@ class FocalPlaneCalibration:
 
     Attributes
     ----------
-    order : int
+    order : int or None
+        Polynomial order (None for Brown-Conrady).
+    distortion : {"polynomial", "brown-conrady"}
+    intrinsics : Intrinsics
+        Focal length and principal point derived from the fit.
+    noise : NoiseModel
+        How the rows were weighted, and the error floor.
     constraints : ConstraintSet
     attitude_mode : {"known", "estimated"}
     estimator : str
         ``"schur"`` or ``"kalman"`` (``estimate.method`` has the variant).
     names : tuple of str
         Global parameters (theta1..3 with known attitude, then every ``a_ij``,
-        ``b_ij``), model order.
+        ``b_ij``, or ``k1, k2, k3, p1, p2, dfocal, ppx, ppy``), model order.
     values : dict of str to float
     sigma : dict of str to float or None
         1-sigma (None for fixed parameters).
@@ -227,7 +234,7 @@ class FocalPlaneCalibration:
         How it was chosen.
     """
 
-    order: int
+    order: int | None
     constraints: ConstraintSet
     attitude_mode: AttitudeMode
     estimator: str
@@ -262,6 +269,18 @@ class FocalPlaneCalibration:
     match_ratio: float = DEFAULT_AMBIGUITY_RATIO
     mag_limit: float | None = None
     mag_limit_source: str = ""
+    distortion: str = "polynomial"
+    intrinsics: Intrinsics | None = None
+    noise: NoiseModel | None = None
+
+    @property
+    def sensor(self) -> SensorModel:
+        """The measurement model (distortion, order, constraint set)."""
+        return SensorModel(self.distortion, self.order, self.constraints)
+
+    @property
+    def _unit_scale(self) -> float:
+        return 1.0 if self.pixels is None else self.pixels.focal_px
 
     @property
     def condition_number(self) -> float | None:
@@ -275,7 +294,7 @@ class FocalPlaneCalibration:
                          f"{[f.label for f in self.frames[:5]]}...)")
 
     def unit_of(self, name: str) -> str:
-        return "rad" if name in THETA_NAMES else "focal-plane units"
+        return self.sensor.unit_of(name)
 
     def parameters_json(self) -> dict:
         """``{NAME: {"value", "sigma", "fixed", "tied", "unit"}}``."""
@@ -299,7 +318,8 @@ class FocalPlaneCalibration:
         est = self.estimate
         return {
             "model": "focal-plane",
-            "order": int(self.order),
+            "distortion": self.distortion,
+            "order": None if self.order is None else int(self.order),
             "constraints": self.constraints_json(),
             "attitude": self.attitude_mode,
             "estimator": est.method,
@@ -309,6 +329,7 @@ class FocalPlaneCalibration:
             "catalog": self.catalog_name,
             "epoch": float(self.epoch),
             "parameters": self.parameters_json(),
+            "intrinsics": None if self.intrinsics is None else self.intrinsics.to_json(),
             "frames": [f.to_json() for f in self.frames],
             "rms": float(self.rms),
             "rms_arcsec": float(self.rms_arcsec),
@@ -318,6 +339,8 @@ class FocalPlaneCalibration:
             "chi2": float(est.chi2) / self.scale**2,
             "dof": int(est.dof),
             "sigma_scale": float(self.scale),
+            **({} if self.noise is None else self.noise.to_json(self._unit_scale,
+                                                                 self.pixels is not None)),
             "residuals": [
                 {"frame": r.frame, "star": r.star, "x": r.x, "y": r.y, "x_model": r.x_model,
                  "y_model": r.y_model, "error": r.error, "discarded": r.discarded}
@@ -346,5 +369,8 @@ class FocalPlaneCalibration:
 
 
 def coefficient_values(cal: FocalPlaneCalibration) -> dict[str, float]:
-    """Every distortion coefficient ``a_ij``, ``b_ij`` of a calibration, by name."""
-    return {n: cal.values[n] for n in coefficient_names(cal.order)}
+    """Every distortion coefficient ``a_ij``, ``b_ij`` of a calibration, by name.
+
+    For Brown-Conrady: the exact polynomial of degree 7 of the camera model
+    (:meth:`~.models.SensorModel.polynomial_coefficients`)."""
+    return cal.sensor.polynomial_coefficients(cal.values)

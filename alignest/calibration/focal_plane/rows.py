@@ -50,7 +50,11 @@ class Rows:
         Frame labels in star-list order; ``seen`` maps a label to its index.
     xy, sigma : ndarray
         Points (n, 2) and 1-sigma (n,) in focal-plane units (``sigma`` None without
-        a sigma column).
+        a sigma column; with only the covariance columns, the per-axis RMS
+        ``sqrt(trace(C) / 2)``, for the QUEST weights).
+    cov : ndarray or None
+        The covariance columns' 2x2 matrices (n, 2, 2), focal-plane units squared
+        (None without them).
     sel : ndarray of int
         Rows that go on to the next step.
     exclusions, notes : list of str
@@ -71,6 +75,7 @@ class Rows:
     xy: np.ndarray
     sigma: np.ndarray | None
     sel: np.ndarray
+    cov: np.ndarray | None = None
     exclusions: list = field(default_factory=list)
     notes: list = field(default_factory=list)
     identifications: list = field(default_factory=list)
@@ -106,6 +111,12 @@ def select_rows(starlist: StarList, cat: Catalog, ep: float, *, pixels: PixelGeo
     sig_all = None
     if starlist.sigma is not None:
         sig_all = starlist.sigma if pixels is None else starlist.sigma / pixels.focal_px
+    cov_all = starlist.covariance
+    if cov_all is not None:
+        if pixels is not None:
+            cov_all = cov_all / pixels.focal_px**2
+        if sig_all is None:
+            sig_all = np.sqrt(0.5 * (cov_all[:, 0, 0] + cov_all[:, 1, 1]))
     if pixels is None and len(starlist):
         big = float(np.max(np.abs(xy_all)))
         if big > MAX_FOCAL_PLANE:
@@ -117,7 +128,7 @@ def select_rows(starlist: StarList, cat: Catalog, ep: float, *, pixels: PixelGeo
     src = str(starlist.path) if starlist.path is not None else "the star list"
     rows = Rows(starlist=starlist, source=src, cat_index=cat_index, cat_id=cat_id,
                 given_ids=cat_index >= 0, frame=frame_all, labels=labels_all, seen=seen,
-                xy=xy_all, sigma=sig_all, sel=np.zeros(0, dtype=np.intp))
+                xy=xy_all, sigma=sig_all, sel=np.zeros(0, dtype=np.intp), cov=cov_all)
     if radius is not None:
         unit_scale = pixels.focal_px if pixels is not None else 1.0
         rows.identifications, rows.mag_used, rows.mag_source = _identify_step(
