@@ -1,0 +1,121 @@
+"""Extract the stars of images: centroids with their covariance, as a star list.
+
+Reads FITS, TIFF, PNG and JPEG images (8/16-bit, float; colour turned into
+luminance), estimates each image's background and noise, detects stars above
+``--threshold-sigma`` and fits every star with a pixel-integrated 2-D Gaussian
+(docs/images.md). Writes one star list of all images (docs/catalogs.md): one
+frame per image, the frame being the image's 0-based index in the order given,
+``star`` empty, ``x, y`` in pixels (0-based pixel centres: the centre of the
+top-left pixel is (0, 0); x right, y down), ``sigma`` (px), the full covariance
+``sigma_x, sigma_y, rho_xy``, the instrumental magnitude ``mag``, ``flag``
+(``saturated``) and ``note`` = the image's file name; and beside it
+``STARLIST.frames.csv`` (frame, file, time, width, height).
+
+Example::
+
+    alignest extract ../shared/data/esa_tetra3/*.tiff --out stars.csv
+    alignest identify stars.csv --fov-deg 11.4 --out ids.csv --attitude-out att.csv
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+NAME = "extract"
+HELP = "extract star centroids (with covariance) from images into a star list"
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    return value
+
+
+def _window(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 5 or value % 2 == 0 or value > 51:
+        raise argparse.ArgumentTypeError(f"must be odd, 5 to 51 px, got {value}")
+    return value
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("images", nargs="+", metavar="IMAGE",
+                   help="image files (FITS, TIFF, PNG, JPEG); frame k is the k-th (0-based)")
+    p.add_argument("--out", required=True, type=Path, metavar="STARLIST.csv",
+                   help="star list to write (STARLIST.frames.csv is written beside it)")
+    p.add_argument("--threshold-sigma", type=_positive_float, default=5.0, metavar="S",
+                   help="detection threshold in sigma of the matched-filtered noise "
+                        "(default 5)")
+    p.add_argument("--json", action="store_true",
+                   help="print a JSON summary on stdout (every other message on stderr)")
+    p.add_argument("--force", action="store_true",
+                   help="replace existing output files (never an input)")
+    p.add_argument("--window", type=_window, default=9, metavar="PX",
+                   help="side of the fitting window, odd (default 9 px; larger for "
+                        "defocused or wide star images)")
+    p.add_argument("--gain", type=_positive_float, metavar="E_PER_ADU",
+                   help="electrons per ADU, for the stars' photon noise (default: "
+                        "estimated from each image)")
+    p.add_argument("--saturation", type=_positive_float, metavar="ADU",
+                   help="saturation level (default: the largest value of the image's "
+                        "integer type, or FITS SATURATE)")
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import time
+
+    from ..errors import InputError
+    from ..files import check_outputs
+    from ..images.extraction import ExtractionSettings, extract_stars
+    from ..images.output import extraction_summary, frames_path, write_extraction
+    from ..images.reading import read_image
+
+    out = Path(args.out)
+    images = [Path(f) for f in args.images]
+    check_outputs([("--out", out), ("frames table", frames_path(out))],
+                  inputs=[("image", p) for p in images], force=args.force)
+    settings = ExtractionSettings(threshold_sigma=args.threshold_sigma, window=args.window,
+                                  gain=args.gain, saturation=args.saturation)
+    info = sys.stderr if args.json else sys.stdout
+    t0 = time.perf_counter()
+    extractions = []
+    for k, path in enumerate(images):
+        ex = extract_stars(read_image(path), settings)
+        extractions.append(ex)
+        for w in ex.warnings:
+            print(f"alignest: warning: {w}", file=sys.stderr)
+        rej = ", ".join(f"{n.replace('_', ' ')} {v}" for n, v in ex.rejected.items() if v)
+        print(f"frame {k}: {path.name}: {len(ex)} stars of {ex.n_detected} detected"
+              + (f" (rejected: {rej})" if rej else "")
+              + (f", {int(ex.saturated.sum())} saturated" if ex.saturated.any() else "")
+              + f"; background {ex.background:.6g}, noise {ex.noise:.4g} ADU"
+              + (f", PSF sigma {ex.summary()['psf_sigma_px']:.3f} px" if len(ex) else ""),
+              file=info)
+    total = sum(len(e) for e in extractions)
+    if total == 0:
+        raise InputError(f"no stars found in any of the {len(images)} image(s) (threshold "
+                         f"{args.threshold_sigma:g} sigma); try a lower --threshold-sigma, "
+                         "or check the images (exposure, focus, lens cap)")
+    seconds = time.perf_counter() - t0
+    head = (f"stars extracted by alignest extract from {len(images)} image(s), threshold "
+            f"{args.threshold_sigma:g} sigma, window {args.window} px; x, y in px (0-based "
+            "pixel centres, x right, y down); frames in "
+            f"{frames_path(out).name}")
+    star_path, frames = write_extraction(out, extractions, comments=[head])
+    if args.json:
+        print(json.dumps(extraction_summary(extractions, out=star_path, frames=frames,
+                                            seconds=seconds), indent=1))
+    else:
+        print(f"{total} stars in {len(images)} image(s) in {seconds:.2f} s; wrote {star_path}, "
+              f"{frames}")
+    return 0

@@ -1,0 +1,195 @@
+"""Finding star candidates: matched filter, threshold, connected components, cuts.
+
+1. The background is subtracted and the result smoothed with a Gaussian of
+   ``filter_sigma`` px (default 1): the matched filter of a star image about
+   that wide, which raises a faint star's signal-to-noise ratio about
+   two-fold before thresholding.
+2. A pixel is *above threshold* when the filtered value exceeds
+   ``threshold_sigma`` times the noise of the filtered image there (the
+   background noise times ``sqrt(sum k^2)`` of the filter kernel ``k``, the
+   noise of filtered independent pixels): ``threshold_sigma`` is the
+   detection signal-to-noise ratio in the filtered image.
+3. Above-threshold pixels are grouped into connected components (8-connected,
+   ``scipy.ndimage.label``); each is one candidate, at its filtered maximum.
+4. Cuts, each counted under its name in :attr:`Detections.rejected`:
+
+   ``too_small``
+       fewer than ``min_pixels`` pixels (default 3);
+   ``too_large``
+       more than ``max_pixels`` (default 2000: a trail, a planet's glare, the
+       Moon);
+   ``elongated``
+       the ratio of the axes of the component's second moments (weighted by
+       the filtered values) exceeds ``max_elongation`` (default 3: trails,
+       streaks);
+   ``hot_pixel``
+       the peak pixel stands alone: sharpness ``(peak - mean of its 8
+       neighbours) / peak`` (background subtracted, unfiltered) above
+       ``max_sharpness`` (default 0.9; a star image of 0.5 px standard
+       deviation scores about 0.75, one of 1 px about 0.45).
+
+   Components with a pixel at or above the image's saturation level are kept
+   and marked :attr:`Detections.saturated`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["Detections", "detect_stars", "filter_noise_factor"]
+
+
+@dataclass(frozen=True, eq=False)
+class Detections:
+    """Star candidates of one image (the ones that passed the cuts).
+
+    Attributes
+    ----------
+    labels : ndarray of int32, shape (height, width)
+        Component label of every above-threshold pixel (0: background); the
+        candidates' components and the rejected ones.
+    label : ndarray of int, shape (n,)
+        Label of each candidate's component.
+    row, col : ndarray of int, shape (n,)
+        Pixel of each candidate's filtered maximum.
+    npix : ndarray of int, shape (n,)
+        Pixels in the component.
+    snr : ndarray, shape (n,)
+        Filtered peak over the filtered noise.
+    saturated : ndarray of bool, shape (n,)
+        Whether the component has a pixel at or above the saturation level.
+    n_saturated : ndarray of int, shape (n,)
+        Its pixels at or above the saturation level.
+    n_components : int
+        Connected components found above threshold (before the cuts).
+    rejected : dict of str to int
+        Components removed by each cut.
+    """
+
+    labels: np.ndarray
+    label: np.ndarray
+    row: np.ndarray
+    col: np.ndarray
+    npix: np.ndarray
+    snr: np.ndarray
+    saturated: np.ndarray
+    n_saturated: np.ndarray
+    n_components: int
+    rejected: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.label.shape[0])
+
+
+_TRUNCATE = 3.0  # the filter kernel reaches 3 sigma
+
+
+def filter_noise_factor(filter_sigma: float) -> float:
+    """``sqrt(sum k^2)`` of the normalised Gaussian kernel ``k`` of ``filter_sigma`` px
+    (scipy's ``gaussian_filter`` with ``truncate=3``): the noise of independent pixels
+    after filtering, per unit noise before. The kernel is separable, ``k = k1 k1^T``,
+    so ``sum k^2 = (sum k1^2)^2``."""
+    if filter_sigma <= 0:
+        return 1.0
+    radius = int(_TRUNCATE * filter_sigma + 0.5)
+    x = np.arange(-radius, radius + 1, dtype=float)
+    k1 = np.exp(-0.5 * (x / filter_sigma) ** 2)
+    k1 /= k1.sum()
+    return float(np.sum(k1 * k1))
+
+
+def detect_stars(residual: np.ndarray, noise: np.ndarray, *, threshold_sigma: float = 5.0,
+                 saturated_mask: np.ndarray | None = None, filter_sigma: float = 1.0,
+                 min_pixels: int = 3, max_pixels: int = 2000, max_elongation: float = 3.0,
+                 max_sharpness: float = 0.9) -> Detections:
+    """Star candidates in a background-subtracted image (see the module docstring).
+
+    Parameters
+    ----------
+    residual : ndarray, shape (height, width)
+        Image minus background (ADU).
+    noise : ndarray, shape (height, width)
+        Background noise (ADU).
+    threshold_sigma : float
+        Detection threshold, in sigma of the filtered noise.
+    saturated_mask : ndarray of bool, optional
+        Pixels at or above the saturation level.
+    filter_sigma, min_pixels, max_pixels, max_elongation, max_sharpness
+        See the module docstring.
+
+    Returns
+    -------
+    Detections
+    """
+    from scipy import ndimage as ndi
+
+    residual = np.asarray(residual, dtype=np.float32)
+    factor = filter_noise_factor(filter_sigma)
+    filtered = (ndi.gaussian_filter(residual, filter_sigma, mode="nearest", truncate=_TRUNCATE)
+                if filter_sigma > 0 else residual)
+    snr_map = filtered / (np.asarray(noise, dtype=np.float32) * np.float32(factor))
+    labels, n = ndi.label(snr_map > threshold_sigma, structure=np.ones((3, 3), dtype=int))
+    rejected = {"too_small": 0, "too_large": 0, "elongated": 0, "hot_pixel": 0}
+    empty = np.zeros(0, dtype=np.int64)
+    if n == 0:
+        return Detections(labels=labels, label=empty, row=empty, col=empty, npix=empty,
+                          snr=np.zeros(0), saturated=np.zeros(0, dtype=bool),
+                          n_saturated=empty, n_components=0, rejected=rejected)
+    flat = labels.ravel()
+    on = flat > 0
+    lab_on = flat[on]
+    npix = np.bincount(lab_on, minlength=n + 1)[1:]
+    # peak of the filtered image in each component: the first pixel of each label
+    # once the component pixels are sorted by label, then by decreasing value
+    index = np.arange(1, n + 1)
+    h, w = residual.shape
+    where_on = np.flatnonzero(on)
+    values_on = snr_map.ravel()[where_on]
+    by_label = np.lexsort((-values_on, lab_on))
+    first = np.concatenate([[0], np.cumsum(npix)[:-1]])
+    pr, pc = np.divmod(where_on[by_label[first]], w)
+    snr = snr_map[pr, pc].astype(float)
+    # second moments weighted by the filtered signal
+    rows, cols = np.divmod(where_on, w)
+    wt = np.maximum(filtered.ravel()[on].astype(float), 0.0)
+    sw = np.bincount(lab_on, wt, minlength=n + 1)[1:]
+    sw = np.where(sw > 0, sw, 1.0)
+    mr = np.bincount(lab_on, wt * rows, minlength=n + 1)[1:] / sw
+    mc = np.bincount(lab_on, wt * cols, minlength=n + 1)[1:] / sw
+    dr, dc = rows - mr[lab_on - 1], cols - mc[lab_on - 1]
+    crr = np.bincount(lab_on, wt * dr * dr, minlength=n + 1)[1:] / sw
+    ccc = np.bincount(lab_on, wt * dc * dc, minlength=n + 1)[1:] / sw
+    crc = np.bincount(lab_on, wt * dr * dc, minlength=n + 1)[1:] / sw
+    tr, det = crr + ccc, crr * ccc - crc * crc
+    disc = np.sqrt(np.maximum(tr * tr / 4 - det, 0.0))
+    l1, l2 = tr / 2 + disc, np.maximum(tr / 2 - disc, 1e-12)
+    elongation = np.sqrt(l1 / l2)
+    # sharpness of the unfiltered peak pixel (the brightest unfiltered pixel near the peak)
+    nb = np.stack([residual[np.clip(pr + di, 0, h - 1), np.clip(pc + dj, 0, w - 1)]
+                   for di in (-1, 0, 1) for dj in (-1, 0, 1)]).astype(float)
+    centre = nb[4]
+    neighbours = (nb.sum(axis=0) - centre) / 8.0
+    sharp = np.where(centre > 0, (centre - neighbours) / np.where(centre > 0, centre, 1.0), 0.0)
+    if saturated_mask is not None:
+        n_sat = np.bincount(lab_on, np.asarray(saturated_mask).ravel()[on].astype(np.int64),
+                            minlength=n + 1)[1:]
+    else:
+        n_sat = np.zeros(n, dtype=np.int64)
+    sat = n_sat > 0
+    keep = np.ones(n, dtype=bool)
+    cuts = (
+        ("too_small", npix < min_pixels),
+        ("too_large", npix > max_pixels),
+        ("elongated", (elongation > max_elongation) & ~sat),
+        ("hot_pixel", (sharp > max_sharpness) & ~sat),
+    )
+    for name, bad in cuts:
+        bad = bad & keep
+        rejected[name] = int(bad.sum())
+        keep &= ~bad
+    k = np.flatnonzero(keep)
+    return Detections(labels=labels, label=index[k], row=pr[k], col=pc[k], npix=npix[k],
+                      snr=snr[k], saturated=sat[k], n_saturated=n_sat[k], n_components=int(n),
+                      rejected=rejected)

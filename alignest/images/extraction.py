@@ -1,0 +1,646 @@
+"""Star extraction: from an image to centroids with their covariance.
+
+:func:`extract_stars` runs, on one :class:`~alignest.images.reading.StarImage`:
+
+1. background and noise (:mod:`alignest.images.background`, photutils);
+2. candidates (:mod:`alignest.images.detection`: matched filter, threshold,
+   connected components, size / elongation / hot-pixel cuts; saturated
+   components marked);
+3. a window of ``window x window`` pixels (default 9) about each candidate's
+   peak, background subtracted, and a batched least-squares fit of a
+   pixel-integrated 2-D Gaussian to all of them (:mod:`alignest.images.psf`).
+   Pixels left out of a star's fit (weight 0): those outside the image,
+   those at or above the saturation level (a saturated star is centred by
+   its unsaturated wings: its window is widened by the radius of its
+   saturated core, up to 51 px), and those of *other* candidates'
+   components (a neighbour does not pull the fit);
+4. the noise model of the fit and the covariance (below);
+5. cuts on the fit, each counted under its name: ``fit_failed`` (no
+   convergence, flux <= 0, singular normal matrix), ``off_centre`` (the
+   fitted centre more than 2 px from the candidate's peak: a blend or a
+   fit that ran off), ``hot_pixel`` (a width below 0.3 px), ``too_wide``
+   (a width above a quarter of the window: enlarge ``window``),
+   ``elongated`` (width ratio above ``max_elongation``), ``duplicate``
+   (within 1.5 px of a brighter star: one star found twice).
+
+Noise model and covariance
+    The variance of pixel ``i`` is ``v_i = n_i^2 + s_i / g``, with ``n_i``
+    the background noise there and ``s_i >= 0`` the fitted star signal
+    (``model - B``): background noise plus the star's own photon noise, ``g``
+    being the gain in electrons per ADU. The fit runs twice. The first,
+    weighted by the background noise alone, gives the image's PSF width (the
+    median fitted widths of the unsaturated stars with S/N >= 20) and, when
+    ``gain`` is not given, an estimate of ``1/g`` from the residuals of all
+    stars (:func:`_inverse_gain`: leverage-corrected squared residuals summed
+    per star, regressed on the star's signal). The
+    second fit, from the first's solution, is weighted by ``1 / v_i`` and
+    holds each width to the PSF width with a prior of 0.25 in ``ln s`` (which
+    only faint stars feel). Each star's 2 x 2 covariance of ``(x, y)`` is the
+    position block of the inverse normal matrix of that fit.
+
+    On rendered images (Gaussian PSF) these covariances are right: the mean of
+    ``chi^2 / 2`` of the true errors is 1.00 +- 0.03 with the gain given and
+    about 1.1 with it estimated (tests/images/test_extraction.py). They are
+    the *formal* covariances: on real images the scatter about a camera model
+    is larger (the PSF is not exactly Gaussian, the atmosphere moves stars),
+    an error floor for calibration to estimate, not for the extractor to
+    guess (docs/images.md gives the figures of the ESA images).
+
+Pixel convention (:mod:`alignest.images.reading`): pixel ``(x, y) = (column,
+row)`` has its centre at integer coordinates, 0-based, x to the right, y down.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+from .background import estimate_background
+from .detection import detect_stars
+from .psf import fit_gaussians
+from .reading import StarImage
+
+__all__ = ["ExtractionSettings", "Extraction", "extract_stars", "extract_images", "FIT_CUTS"]
+
+FIT_CUTS = ("fit_failed", "off_centre", "hot_pixel", "too_wide", "elongated", "duplicate")
+"""Names of the cuts applied after the fit."""
+
+_MIN_WIDTH_PX = 0.3
+_MAX_OFFSET_PX = 2.0
+_DUPLICATE_PX = 1.5
+_BRIGHT_SNR = 20.0   # stars whose widths the image's PSF width is taken from
+_WIDTH_PRIOR = 0.25  # standard deviation of the prior on ln(width)
+_MAX_HALF_WINDOW = 25  # largest half-width of a saturated star's window (px)
+
+
+@dataclass(frozen=True)
+class ExtractionSettings:
+    """Settings of :func:`extract_stars` (all have defaults).
+
+    Attributes
+    ----------
+    threshold_sigma : float
+        Detection threshold in sigma of the filtered noise (default 5).
+    window : int
+        Side of the fitting window, odd (px; default 9).
+    box_size : int or None
+        Background box (px); None: 64, or a quarter of the smaller side.
+    filter_sigma : float
+        Matched-filter width for detection (px; default 1).
+    min_pixels, max_pixels : int
+        Size cuts of the connected components (default 3, 2000).
+    max_elongation : float
+        Largest axis ratio, of the components and of the fitted widths (3).
+    max_sharpness : float
+        Hot-pixel cut on the peak's sharpness (0.9).
+    gain : float or None
+        Electrons per ADU for the photon noise of the stars; None: estimated
+        from the image.
+    saturation : float or None
+        Saturation level (ADU); None: the image's (from its sample type or
+        FITS ``SATURATE``).
+    max_stars : int or None
+        Keep only the brightest (by fitted flux); None: all.
+    """
+
+    threshold_sigma: float = 5.0
+    window: int = 9
+    box_size: int | None = None
+    filter_sigma: float = 1.0
+    min_pixels: int = 3
+    max_pixels: int = 2000
+    max_elongation: float = 3.0
+    max_sharpness: float = 0.9
+    gain: float | None = None
+    saturation: float | None = None
+    max_stars: int | None = None
+
+    def __post_init__(self):
+        def positive(name, value, integer=False):
+            ok = isinstance(value, int | float) and not isinstance(value, bool) and \
+                np.isfinite(value) and value > 0
+            if integer:
+                ok = ok and float(value).is_integer()
+            if not ok:
+                kind = "a positive integer" if integer else "a positive number"
+                raise InputError(f"{name} must be {kind}, got {value!r}")
+
+        positive("threshold_sigma", self.threshold_sigma)
+        positive("window", self.window, integer=True)
+        if int(self.window) % 2 == 0 or self.window < 5:
+            raise InputError(f"window must be odd and at least 5, got {self.window}")
+        if self.box_size is not None:
+            positive("box_size", self.box_size, integer=True)
+        if self.filter_sigma != 0:
+            positive("filter_sigma", self.filter_sigma)
+        positive("min_pixels", self.min_pixels, integer=True)
+        positive("max_pixels", self.max_pixels, integer=True)
+        positive("max_elongation", self.max_elongation)
+        positive("max_sharpness", self.max_sharpness)
+        if self.gain is not None:
+            positive("gain", self.gain)
+        if self.saturation is not None:
+            positive("saturation", self.saturation)
+        if self.max_stars is not None:
+            positive("max_stars", self.max_stars, integer=True)
+
+
+@dataclass(frozen=True, eq=False)
+class Extraction:
+    """The stars extracted from one image, brightest first.
+
+    Attributes
+    ----------
+    image : StarImage
+        The image (file, size, time...).
+    x, y : ndarray, shape (n,)
+        Centroids (px; 0-based pixel centres, x right, y down).
+    covariance : ndarray, shape (n, 2, 2)
+        Formal covariance of ``(x, y)`` (px^2).
+    flux : ndarray, shape (n,)
+        Fitted flux above background (ADU).
+    width_x, width_y : ndarray, shape (n,)
+        Fitted Gaussian standard deviations (px).
+    snr : ndarray, shape (n,)
+        Detection signal-to-noise ratio (filtered peak over filtered noise).
+    saturated : ndarray of bool, shape (n,)
+        The star had pixels at or above the saturation level (left out of
+        its fit).
+    chi2_dof : ndarray, shape (n,)
+        Chi-square of each star's fit per degree of freedom.
+    background, noise : float
+        Median background level and noise over the image (ADU).
+    threshold : float
+        Detection threshold (``threshold_sigma``).
+    gain : float
+        Electrons per ADU used for the stars' photon noise (given or
+        estimated; ``inf`` when no photon noise was found).
+    gain_estimated : bool
+        Whether ``gain`` was estimated from the image.
+    n_detected : int
+        Connected components above threshold.
+    rejected : dict of str to int
+        Candidates removed by each cut (detection and fit).
+    saturation : float or None
+        Saturation level used (ADU), or None.
+    seconds : float
+        Time taken (s), reading and the first import of the libraries excluded.
+    warnings : tuple of str
+        Problems found (no stars, defocused, saturated...), as sentences that
+        name the file.
+    """
+
+    image: StarImage
+    x: np.ndarray
+    y: np.ndarray
+    covariance: np.ndarray
+    flux: np.ndarray
+    width_x: np.ndarray
+    width_y: np.ndarray
+    snr: np.ndarray
+    saturated: np.ndarray
+    chi2_dof: np.ndarray
+    background: float
+    noise: float
+    threshold: float
+    gain: float
+    gain_estimated: bool
+    n_detected: int
+    rejected: dict = field(default_factory=dict)
+    saturation: float | None = None
+    seconds: float = 0.0
+    warnings: tuple = ()
+
+    def __len__(self) -> int:
+        return int(self.x.shape[0])
+
+    @property
+    def sigma_x(self) -> np.ndarray:
+        """Standard deviation of x (px)."""
+        return np.sqrt(self.covariance[:, 0, 0])
+
+    @property
+    def sigma_y(self) -> np.ndarray:
+        """Standard deviation of y (px)."""
+        return np.sqrt(self.covariance[:, 1, 1])
+
+    @property
+    def rho_xy(self) -> np.ndarray:
+        """Correlation coefficient of x and y."""
+        return self.covariance[:, 0, 1] / (self.sigma_x * self.sigma_y)
+
+    @property
+    def sigma(self) -> np.ndarray:
+        """Per-axis RMS standard deviation ``sqrt((sigma_x^2 + sigma_y^2) / 2)`` (px)."""
+        return np.sqrt(0.5 * (self.covariance[:, 0, 0] + self.covariance[:, 1, 1]))
+
+    @property
+    def mag(self) -> np.ndarray:
+        """Instrumental magnitude ``-2.5 log10(flux / ADU)``."""
+        return -2.5 * np.log10(self.flux)
+
+    @property
+    def n_rejected(self) -> int:
+        """Candidates removed by all cuts."""
+        return int(sum(self.rejected.values()))
+
+    def summary(self) -> dict:
+        """A JSON-ready summary (the keys are documented in docs/images.md)."""
+        def num(v):
+            v = float(v)
+            return v if np.isfinite(v) else None
+
+        return {
+            "file": str(self.image.path),
+            "width": self.image.width,
+            "height": self.image.height,
+            "time": self.image.time,
+            "background": num(self.background),
+            "noise": num(self.noise),
+            "threshold_sigma": num(self.threshold),
+            "saturation": None if self.saturation is None else num(self.saturation),
+            "gain": num(self.gain),
+            "gain_estimated": bool(self.gain_estimated),
+            "n_detected": int(self.n_detected),
+            "n_kept": len(self),
+            "n_flagged": int(np.count_nonzero(self.saturated)),
+            "n_rejected": self.n_rejected,
+            "rejected": {k: int(v) for k, v in self.rejected.items()},
+            "psf_sigma_px": num(np.median(np.sqrt(self.width_x * self.width_y)))
+            if len(self) else None,
+            "median_sigma_px": num(np.median(self.sigma)) if len(self) else None,
+            "seconds": round(float(self.seconds), 4),
+            "warnings": list(self.warnings),
+        }
+
+
+def _stamps(residual: np.ndarray, labels: np.ndarray, rows: np.ndarray, cols: np.ndarray,
+            own: np.ndarray, half: int, bad: np.ndarray | None):
+    """Windows about ``(rows, cols)``: values, usable-pixel mask, and their origins."""
+    h, w = residual.shape
+    offs = np.arange(-half, half + 1)
+    rr = rows[:, None] + offs[None, :]
+    cc = cols[:, None] + offs[None, :]
+    inside = ((rr >= 0) & (rr < h))[:, :, None] & ((cc >= 0) & (cc < w))[:, None, :]
+    rci = np.clip(rr, 0, h - 1)[:, :, None]
+    cci = np.clip(cc, 0, w - 1)[:, None, :]
+    values = residual[rci, cci].astype(float)
+    lab = labels[rci, cci]
+    usable = inside & ((lab == 0) | (lab == own[:, None, None]))
+    if bad is not None:
+        usable &= ~bad[rci, cci]
+    values = np.where(usable, values, 0.0)
+    return values, usable, rows - half, cols - half
+
+
+def _initial(values: np.ndarray, usable: np.ndarray, half: int) -> np.ndarray:
+    """Starting parameters: 3 x 3 centre of mass about the peak, flux from the window."""
+    n = values.shape[0]
+    core = values[:, half - 1:half + 2, half - 1:half + 2] * usable[:, half - 1:half + 2,
+                                                                    half - 1:half + 2]
+    wpos = np.maximum(core, 0.0)
+    tot = wpos.sum(axis=(1, 2))
+    tot = np.where(tot > 0, tot, 1.0)
+    d = np.array([-1.0, 0.0, 1.0])
+    dx = np.clip((wpos.sum(axis=1) * d).sum(axis=1) / tot, -0.5, 0.5)
+    dy = np.clip((wpos.sum(axis=2) * d).sum(axis=1) / tot, -0.5, 0.5)
+    flux = np.maximum((values * usable).sum(axis=(1, 2)), tot)
+    p0 = np.empty((n, 6))
+    p0[:, 0] = half + dx
+    p0[:, 1] = half + dy
+    p0[:, 2] = np.maximum(flux, 1e-6)
+    p0[:, 3] = 0.0
+    p0[:, 4:] = 0.0  # ln(1 px)
+    return p0
+
+
+_LOADED = []
+
+
+def _load_libraries() -> None:
+    """Import what extraction uses (photutils and astropy take a second or more) and
+    load the compiled fit (from numba's cache) once per process, so that
+    :attr:`Extraction.seconds` times the extraction alone."""
+    if _LOADED:
+        return
+    import photutils.background  # noqa: F401
+    import scipy.ndimage  # noqa: F401
+    import scipy.special  # noqa: F401
+
+    fit_gaussians(np.zeros((1, 5, 5)), np.ones((1, 5, 5)), np.array([[2.0, 2.0, 1.0, 0, 0, 0]]),
+                  max_iterations=1)
+    _LOADED.append(True)
+
+
+def _psf_width(fit, snr: np.ndarray, saturated: np.ndarray) -> np.ndarray:
+    """``(ln sx, ln sy)`` of the image's PSF: the median over the bright, unsaturated,
+    converged stars of a first fit (all converged stars if there are fewer than 3
+    bright ones; 1 px if none converged)."""
+    par = fit.params
+    good = fit.converged & np.all(np.isfinite(par), axis=1) & ~saturated
+    bright = good & (snr >= _BRIGHT_SNR)
+    use = bright if bright.sum() >= 3 else good
+    if not np.any(use):
+        return np.zeros(2)
+    return np.median(par[use, 4:], axis=0)
+
+
+def _gain_terms(fit, usable: np.ndarray, noise2: np.ndarray) -> np.ndarray:
+    """Per-star sums for :func:`_inverse_gain` from a first fit: rows ``(S, Q, sum n^4,
+    sum n^2 s, sum s^2)`` over each star's pixels with ``s > n`` (stars with at least 2).
+
+    The residual of pixel ``i`` of a least-squares fit has variance
+    ``v_i (1 - h_i)``, ``h_i = w_i J_i C J_i^T`` its leverage (``C`` the fit's
+    covariance): the fit absorbs part of the noise of the pixels that
+    determine it, the star's core most. So ``q_i = r_i^2 / (1 - h_i) - n_i^2``
+    estimates the star's share of the variance of pixel ``i``; ``Q = sum q_i``
+    and ``S = sum s_i`` over the star's pixels.
+    """
+    from .psf import gaussian_model
+
+    par = fit.params
+    good = np.all(np.isfinite(par), axis=1) & np.all(np.isfinite(fit.covariance), axis=(1, 2))
+    if not np.any(good):
+        return np.zeros((0, 5))
+    _, jac = gaussian_model(par[good], fit.model.shape[1:])
+    use, n2 = usable[good], noise2[good]
+    w0 = np.where(use, 1.0 / n2, 0.0)
+    lev = w0 * np.einsum("nijp,npq,nijq->nij", jac, fit.covariance[good], jac)
+    signal = np.maximum(fit.model[good] - par[good, 3][:, None, None], 0.0)
+    star = use & (signal > np.sqrt(n2)) & (lev < 0.9)
+    q = np.where(star, fit.residuals[good] ** 2 / np.where(star, 1.0 - lev, 1.0) - n2, 0.0)
+    s_ = np.where(star, signal, 0.0)
+    n2s = np.where(star, n2, 0.0)
+    terms = np.column_stack([s_.sum(axis=(1, 2)), q.sum(axis=(1, 2)),
+                             (n2s * n2s).sum(axis=(1, 2)), (n2s * s_).sum(axis=(1, 2)),
+                             (s_ * s_).sum(axis=(1, 2))])
+    return terms[star.sum(axis=(1, 2)) >= 2]
+
+
+def _inverse_gain(terms: np.ndarray) -> float:
+    """Estimate of ``1/g`` (ADU per electron) from the per-star sums of
+    :func:`_gain_terms` of all stars of an image.
+
+    ``Q_k`` is modelled as ``a S_k`` (``a = 1/g``: photon noise): ``a`` by least
+    squares over the stars weighted by the inverse variance of ``Q``,
+    ``2 sum v_i^2`` with ``v_i = n_i^2 + a s_i``, three times from ``a = 0``;
+    clipped at 0. A PSF unlike the model adds a misfit that grows as
+    ``S^2`` and is counted here as photon noise: the weights then spread a
+    bright star's fit over more of its pixels and its covariance is larger
+    (on a rendered PSF elongated 1.5 : 1 and turned by 0.5 rad against the
+    model's axes, the reported sigmas are twice the scatter). A model
+    ``a S + c S^2`` separates the two on rendered images but is not stable on
+    real ones (``a`` and ``c`` trade off from iteration to iteration). The
+    saturated stars take part with their unsaturated wings.
+    """
+    if terms.shape[0] < 3:
+        return 0.0
+    big_s, big_q, a0, a1, a2 = terms.T
+    a = 0.0
+    for _ in range(3):
+        var_q = 2.0 * (a0 + 2.0 * a * a1 + a * a * a2)
+        wt = 1.0 / np.maximum(var_q, 1e-300)
+        den = float(np.sum(wt * big_s * big_s))
+        if not den > 0:
+            return 0.0
+        a = max(float(np.sum(wt * big_s * big_q)) / den, 0.0)
+    return a
+
+
+def extract_stars(image: StarImage, settings: ExtractionSettings | None = None,
+                  **overrides) -> Extraction:
+    """Extract the stars of one image (see the module docstring).
+
+    Parameters
+    ----------
+    image : StarImage
+        From :func:`~alignest.images.reading.read_image`.
+    settings : ExtractionSettings, optional
+    **overrides
+        Fields of :class:`ExtractionSettings` (``threshold_sigma=4``...).
+
+    Returns
+    -------
+    Extraction
+        Stars brightest first. An image without stars gives an empty
+        extraction with a warning, not an error.
+
+    Raises
+    ------
+    InputError
+        Naming the file: an image with no usable background (almost all
+        pixels saturated or constant).
+    """
+    from dataclasses import replace
+
+    _load_libraries()
+    t0 = _time.perf_counter()
+    settings = settings or ExtractionSettings()
+    if overrides:
+        settings = replace(settings, **overrides)
+    data = image.data
+    name = str(image.path)
+    saturation = settings.saturation if settings.saturation is not None else image.saturation
+    sat_mask = (data >= saturation) if saturation is not None else None
+    sat_fraction = float(sat_mask.mean()) if sat_mask is not None else 0.0
+    if sat_fraction > 0.5:
+        raise InputError(f"{name}: {100 * sat_fraction:.0f} % of the pixels are saturated "
+                         f"(at or above {saturation:g}); take a shorter exposure")
+    try:
+        bkg = estimate_background(data, box_size=settings.box_size, mask=sat_mask)
+    except ValueError as exc:
+        raise InputError(f"{name}: cannot estimate the background ({exc})") from None
+    if not np.all(bkg.noise_boxes > 0):
+        raise InputError(f"{name}: the background has no noise in places (a constant or "
+                         "noiseless synthetic image?); cannot set a detection threshold")
+    noise = bkg.noise
+    residual = data.astype(np.float32) - bkg.level
+    det = detect_stars(residual, noise, threshold_sigma=settings.threshold_sigma,
+                       saturated_mask=sat_mask, filter_sigma=settings.filter_sigma,
+                       min_pixels=settings.min_pixels, max_pixels=settings.max_pixels,
+                       max_elongation=settings.max_elongation,
+                       max_sharpness=settings.max_sharpness)
+    rejected = dict(det.rejected)
+    for cut in FIT_CUTS:
+        rejected.setdefault(cut, 0)
+    half = settings.window // 2
+    n = len(det)
+    warnings: list[str] = []
+    gain, gain_estimated = (float(settings.gain) if settings.gain else np.inf,
+                            settings.gain is None)
+    if n:
+        # saturated stars in wider windows: their saturated core (radius r from its
+        # pixel count) left out, the usual window's worth of wings around it
+        groups = [(np.flatnonzero(~det.saturated), half)]
+        if det.saturated.any():
+            r_core = np.sqrt(det.n_saturated.max() / np.pi)
+            groups.append((np.flatnonzero(det.saturated),
+                           int(min(half + np.ceil(r_core), _MAX_HALF_WINDOW))))
+        stages = []
+        for sel, hw in groups:
+            if sel.size == 0:
+                continue
+            values, usable, row0, col0 = _stamps(residual, det.labels, det.row[sel],
+                                                 det.col[sel], det.label[sel], hw, sat_mask)
+            n2 = noise[det.row[sel], det.col[sel]].astype(float) ** 2
+            noise2 = np.broadcast_to(n2[:, None, None], values.shape)
+            p0 = _initial(values, usable, hw)
+            # first fit weighted by the background noise alone
+            first = fit_gaussians(values, np.where(usable, 1.0 / noise2, 0.0), p0,
+                                  max_iterations=12, tol=1e-2)
+            stages.append((sel, hw, values, usable, row0, col0, noise2, p0, first))
+        # from the first fit: the image's PSF width (median of the bright unsaturated
+        # stars) and, unless the gain is given, the photon noise (all stars)
+        sel0, _, _, _, _, _, _, _, first0 = stages[0]
+        if settings.gain is None:
+            inv_gain = _inverse_gain(np.concatenate([_gain_terms(st[8], st[3], st[6])
+                                                     for st in stages]))
+            gain = 1.0 / inv_gain if inv_gain > 0 else np.inf
+        else:
+            inv_gain = 1.0 / float(settings.gain)
+        ln_psf = _psf_width(first0, det.snr[sel0], det.saturated[sel0])
+        # the fit continued with the full weights and the PSF width as a prior
+        par = np.empty((n, 6))
+        cov = np.empty((n, 6, 6))
+        converged = np.zeros(n, dtype=bool)
+        chi2_dof = np.empty(n)
+        centre = np.empty(n)
+        x = np.empty(n)
+        y = np.empty(n)
+        for sel, hw, values, usable, row0, col0, noise2, p0, first in stages:
+            p1 = np.where(np.isfinite(first.params), first.params, p0)
+            faint = det.snr[sel] < _BRIGHT_SNR
+            p1[faint, 4:] = ln_psf
+            signal = np.maximum(first.model - first.params[:, 3][:, None, None], 0.0)
+            weights = np.where(usable, 1.0 / (noise2 + inv_gain * signal), 0.0)
+            fit = fit_gaussians(values, weights, p1, width_prior=(ln_psf, _WIDTH_PRIOR))
+            par[sel], cov[sel], converged[sel] = fit.params, fit.covariance, fit.converged
+            chi2_dof[sel] = fit.chi2 / np.maximum(fit.dof, 1)
+            centre[sel] = hw
+            x[sel] = col0 + fit.params[:, 0]
+            y[sel] = row0 + fit.params[:, 1]
+        sx, sy = np.exp(par[:, 4]), np.exp(par[:, 5])
+        pos_cov = cov[:, :2, :2]
+        finite = np.all(np.isfinite(par), axis=1) & np.all(np.isfinite(pos_cov), axis=(1, 2))
+        det_cov = pos_cov[:, 0, 0] * pos_cov[:, 1, 1] - pos_cov[:, 0, 1] ** 2
+        ok_cov = finite & (pos_cov[:, 0, 0] > 0) & (pos_cov[:, 1, 1] > 0) & (det_cov > 0)
+        ratio = np.maximum(sx, sy) / np.minimum(sx, sy)
+        cuts = (
+            ("fit_failed", ~converged | ~ok_cov | ~(par[:, 2] > 0)),
+            ("off_centre", (np.abs(par[:, 0] - centre) > _MAX_OFFSET_PX)
+             | (np.abs(par[:, 1] - centre) > _MAX_OFFSET_PX)),
+            ("hot_pixel", np.minimum(sx, sy) < _MIN_WIDTH_PX),
+            ("too_wide", np.maximum(sx, sy) > settings.window / 4.0),
+            ("elongated", ratio > settings.max_elongation),
+        )
+        keep = np.ones(n, dtype=bool)
+        for cut, bad in cuts:
+            bad = bad & keep
+            rejected[cut] += int(bad.sum())
+            keep &= ~bad
+        order = np.argsort(-np.where(keep, par[:, 2], -np.inf), kind="stable")
+        order = order[keep[order]]
+        order = _drop_duplicates(order, x, y, rejected)
+        if settings.max_stars is not None:
+            order = order[:int(settings.max_stars)]
+        result = dict(
+            x=x[order], y=y[order], covariance=pos_cov[order], flux=par[order, 2],
+            width_x=sx[order], width_y=sy[order], snr=det.snr[order],
+            saturated=det.saturated[order], chi2_dof=chi2_dof[order])
+        too_wide = rejected["too_wide"]
+        if too_wide and too_wide >= max(3, len(order)):
+            warnings.append(f"{name}: {too_wide} star image(s) are wider than the fitting "
+                            f"window of {settings.window} px allows (defocused?); refocus, "
+                            "or give a larger window")
+    else:
+        empty = np.zeros(0)
+        result = dict(x=empty, y=empty, covariance=np.zeros((0, 2, 2)), flux=empty,
+                      width_x=empty, width_y=empty, snr=empty,
+                      saturated=np.zeros(0, dtype=bool), chi2_dof=empty)
+    kept = len(result["x"])
+    if kept == 0:
+        why = (f"{det.n_components} candidate(s) above threshold, all rejected "
+               f"({_reasons(rejected)})" if det.n_components else "nothing above threshold")
+        warnings.append(f"{name}: no stars found ({why}; threshold {settings.threshold_sigma:g} "
+                        f"sigma, background {bkg.median_level:.6g}, noise "
+                        f"{bkg.median_noise:.4g}); try a lower --threshold-sigma (e.g. 3), "
+                        "or check that the image shows stars (exposure, lens cap, focus)")
+    elif kept and np.mean(result["saturated"]) > 0.5 and kept >= 4:
+        warnings.append(f"{name}: {int(np.sum(result['saturated']))} of {kept} stars are "
+                        "saturated (centred from their wings only); a shorter exposure gives "
+                        "better centroids")
+    out = Extraction(image=image, background=bkg.median_level, noise=bkg.median_noise,
+                     threshold=float(settings.threshold_sigma), gain=float(gain),
+                     gain_estimated=bool(gain_estimated), n_detected=det.n_components,
+                     rejected=rejected, saturation=saturation,
+                     seconds=_time.perf_counter() - t0, warnings=tuple(warnings), **result)
+    return out
+
+
+def extract_images(paths, settings: ExtractionSettings | None = None, *,
+                   progress=None, **overrides) -> list[Extraction]:
+    """Read and extract several images, in order (frame ``k`` is ``paths[k]``).
+
+    Parameters
+    ----------
+    paths : iterable of path-like
+    settings : ExtractionSettings, optional
+    progress : callable, optional
+        Called as ``progress(k, extraction)`` after each image (a progress bar,
+        messages).
+    **overrides
+        Fields of :class:`ExtractionSettings`.
+
+    Returns
+    -------
+    list of Extraction
+
+    Raises
+    ------
+    InputError
+        The first image that cannot be read or has no usable background,
+        naming the file. An image without stars is not an error (its
+        extraction is empty and carries a warning).
+    """
+    from dataclasses import replace
+
+    from .reading import read_image
+
+    settings = settings or ExtractionSettings()
+    if overrides:
+        settings = replace(settings, **overrides)
+    out = []
+    for k, path in enumerate(paths):
+        ex = extract_stars(read_image(path), settings)
+        out.append(ex)
+        if progress is not None:
+            progress(k, ex)
+    return out
+
+
+def _reasons(rejected: dict) -> str:
+    parts = [f"{k.replace('_', ' ')} {v}" for k, v in rejected.items() if v]
+    return ", ".join(parts) if parts else "none"
+
+
+def _drop_duplicates(order: np.ndarray, x: np.ndarray, y: np.ndarray,
+                     rejected: dict) -> np.ndarray:
+    """Keep, of stars closer than 1.5 px to each other, the brightest (first in ``order``)."""
+    if order.size < 2:
+        return order
+    from scipy.spatial import cKDTree
+
+    pts = np.column_stack([x[order], y[order]])
+    pairs = cKDTree(pts).query_pairs(_DUPLICATE_PX, output_type="ndarray")
+    if pairs.size == 0:
+        return order
+    drop = np.zeros(order.size, dtype=bool)
+    for i, j in sorted(map(tuple, np.sort(pairs, axis=1))):
+        if not drop[i]:
+            drop[j] = True
+    rejected["duplicate"] += int(drop.sum())
+    return order[~drop]
+

@@ -1,0 +1,47 @@
+"""Background and noise (photutils Background2D on a lattice, bilinear between boxes)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from alignest.images.background import estimate_background
+from alignest.images.render import render_stars, star_field_positions
+
+
+def test_flat_background_and_noise_despite_stars():
+    rng = np.random.default_rng(0)
+    xy = star_field_positions((512, 640), 150, rng=rng)
+    r = render_stars((512, 640), xy[:, 0], xy[:, 1], 2e4, sigma=1.0, background=1000.0,
+                     read_noise=8.0, gain=None, rng=rng)
+    b = estimate_background(r.data)
+    assert b.box_size == 64 and b.level.shape == (512, 640) and b.level.dtype == np.float32
+    assert b.median_level == pytest.approx(1000.0, abs=0.5)
+    # 3-sigma clipping trims the Gaussian's tails: the std is ~1.5 % low
+    assert b.median_noise == pytest.approx(8.0, rel=0.04)
+    assert np.abs(b.level - 1000.0).max() < 2.0
+
+
+def test_gradient_is_followed():
+    """Vignetting-like sky (the ESA images: 1700 ADU across 1024 px, noise 150): about
+    one noise sigma per box."""
+    rng = np.random.default_rng(1)
+    yy, xx = np.mgrid[0:400, 0:600]
+    sky = 500.0 + 0.3 * xx - 0.2 * yy + 4e-4 * (xx - 300.0) ** 2
+    data = sky + rng.normal(0.0, 20.0, sky.shape)
+    b = estimate_background(data)
+    inner = (slice(32, -32), slice(32, -32))  # constant beyond the outer box centres
+    err = np.abs(b.level[inner] - sky[inner])
+    assert np.median(err) < 0.1 * 20.0 and err.max() < 0.4 * 20.0  # corners included
+    assert np.median(b.noise) == pytest.approx(20.0, rel=0.05)
+
+
+def test_small_image_and_mask():
+    rng = np.random.default_rng(2)
+    data = rng.normal(50.0, 2.0, (60, 90))
+    data[10:20, 10:20] = 1e5  # a masked blob (saturated) does not count
+    mask = data > 1e4
+    b = estimate_background(data, mask=mask)
+    assert b.box_size == 15  # a quarter of the smaller side
+    assert b.median_level == pytest.approx(50.0, abs=0.3)
+    assert np.abs(b.level - 50.0).max() < 1.0

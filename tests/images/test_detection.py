@@ -1,0 +1,48 @@
+"""Detection: matched-filter threshold, connected components and the cuts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.ndimage import gaussian_filter
+
+from alignest.images.detection import detect_stars, filter_noise_factor
+from alignest.images.render import render_stars
+
+
+def test_filter_noise_factor_is_the_noise_of_filtered_white_noise():
+    rng = np.random.default_rng(0)
+    noise = rng.normal(size=(600, 600))
+    for s in (0.7, 1.0, 2.0):
+        measured = gaussian_filter(noise, s, mode="nearest", truncate=3.0)[20:-20, 20:-20].std()
+        assert filter_noise_factor(s) == pytest.approx(measured, rel=0.02)
+    assert filter_noise_factor(0) == 1.0
+
+
+def test_threshold_is_in_sigma_of_the_filtered_noise():
+    """Pure noise: at 3 sigma many components, at 5 sigma (nearly) none."""
+    rng = np.random.default_rng(1)
+    noise = rng.normal(0.0, 10.0, (400, 400))
+    sigma = np.full(noise.shape, 10.0)
+    assert detect_stars(noise, sigma, threshold_sigma=3.0).n_components > 50
+    assert detect_stars(noise, sigma, threshold_sigma=5.0).n_components <= 1
+
+
+def test_cuts_and_saturation_flag():
+    rng = np.random.default_rng(2)
+    xs, ys = [50.0, 150.0, 250.0], [60.0, 60.0, 60.0]
+    r = render_stars((200, 320), xs, ys, [3000.0, 3000.0, 4e5], sigma=1.0, background=0.0,
+                     read_noise=5.0, gain=None, saturation=2000.0, rng=rng)
+    data = r.data.copy()
+    data[150, 40] = 800.0  # hot pixel
+    data[150, 100:140] += 150.0  # streak
+    data[120:190, 200:300] += 60.0  # a 7000-pixel glow
+    noise = np.full(data.shape, 5.0)
+    det = detect_stars(data, noise, saturated_mask=data >= 2000.0, max_pixels=2000)
+    assert sorted(det.col.tolist()) == [50, 150, 250]
+    assert det.saturated.tolist() == [c == 250 for c in det.col]
+    assert det.rejected["hot_pixel"] == 1
+    assert det.rejected["elongated"] == 1
+    assert det.rejected["too_large"] == 1
+    assert det.labels[150, 40] > 0 and det.n_components == 6
+    assert np.all(det.snr > 5)

@@ -1,0 +1,181 @@
+"""Star extraction on rendered images of known truth: every star found, centroids within
+4 sigma, the reported covariances right (pull distribution), bad images named."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from alignest.errors import InputError
+from alignest.images.extraction import ExtractionSettings, extract_stars
+from alignest.images.reading import StarImage
+from alignest.images.render import render_stars, star_field_positions
+
+SHAPE = (384, 512)
+
+
+def _image(data, name="synthetic.tif", saturation=None):
+    return StarImage(data=np.asarray(data, dtype=float), path=Path(name), format="tiff",
+                     dtype=str(np.asarray(data).dtype), saturation=saturation)
+
+
+def _field(seed, n=120, flux=(400.0, 3e4), **kw):
+    rng = np.random.default_rng(seed)
+    xy = star_field_positions(SHAPE, n, rng=rng)
+    f = np.exp(rng.uniform(np.log(flux[0]), np.log(flux[1]), len(xy)))
+    args = dict(sigma=0.8, background=200.0, read_noise=5.0, gain=1.0)
+    args.update(kw)
+    return render_stars(SHAPE, xy[:, 0], xy[:, 1], f, rng=rng, **args)
+
+
+def _match(ex, r, radius=1.0):
+    d, i = cKDTree(np.column_stack([r.x, r.y])).query(np.column_stack([ex.x, ex.y]))
+    ok = d < radius
+    res = np.column_stack([ex.x - r.x[i], ex.y - r.y[i]])
+    return ok, i, res
+
+
+def _pulls(ex, r):
+    ok, _, res = _match(ex, r)
+    cov = ex.covariance[ok]
+    chi2 = np.einsum("ni,nij,nj->n", res[ok], np.linalg.inv(cov), res[ok])
+    return ok, chi2
+
+
+@pytest.mark.parametrize("known_gain", [True, False])
+def test_centroids_within_4_sigma_and_pulls(known_gain):
+    chi2, found, n_true, false = [], 0, 0, 0
+    for seed in range(10):  # 1200 stars: the mean of chi2/2 to +-0.03 (1 sigma)
+        r = _field(seed)
+        ex = extract_stars(_image(r.data), gain=1.0 if known_gain else None)
+        ok, c2 = _pulls(ex, r)
+        chi2.append(c2)
+        found += int(ok.sum())
+        n_true += len(r.x)
+        false += int((~ok).sum())
+        assert not ex.warnings
+        assert ex.gain_estimated is (not known_gain)
+        assert np.all(np.diff(ex.flux) <= 0)  # brightest first
+    chi2 = np.concatenate(chi2)
+    assert false == 0
+    assert found >= 0.97 * n_true  # the faintest (S/N ~ 5) may be missed
+    # every centroid within 4 sigma of the truth (2-D: chi2 with 2 dof < 18.4 is 4 sigma)
+    assert chi2.max() < 18.4
+    # the covariances are right: mean chi2/2 = 1 (3 sigma: 0.09), with the gain
+    # estimated from the image itself within 15 %
+    assert np.mean(chi2) / 2 == pytest.approx(1.0, abs=0.09 if known_gain else 0.15)
+
+
+def test_estimated_gain_is_the_photon_noise():
+    for gain in (0.25, 4.0):
+        r = _field(7, gain=gain)
+        ex = extract_stars(_image(r.data))
+        assert ex.gain == pytest.approx(gain, rel=0.5)
+
+
+def test_flux_and_width_are_recovered():
+    r = _field(3, sigma=1.3)
+    ex = extract_stars(_image(r.data), gain=1.0)
+    ok, i, _ = _match(ex, r)
+    bright = ok & (ex.snr > 30)
+    ratio = ex.flux[ok] / r.flux[i[ok]]
+    assert np.median(ratio) == pytest.approx(1.0, abs=0.01)  # unbiased
+    very = ok & (ex.snr > 150)
+    np.testing.assert_allclose(ex.flux[very], r.flux[i[very]], rtol=0.05)
+    assert np.median(ex.width_x[bright]) == pytest.approx(1.3, rel=0.03)
+    assert np.median(ex.width_y[bright]) == pytest.approx(1.3, rel=0.03)
+    np.testing.assert_allclose(ex.mag, -2.5 * np.log10(ex.flux))
+
+
+def test_elliptical_turned_psf_still_centred():
+    """A PSF unlike the model (elliptical, turned by 0.5 rad): centroids stay unbiased
+    and within 4 of the reported sigmas, which err on the large side (the misfit is
+    counted as photon noise, docs/images.md)."""
+    r = _field(4, sigma=(1.3, 0.8), theta=0.5)
+    ex = extract_stars(_image(r.data))
+    ok, c2 = _pulls(ex, r)
+    assert ok.sum() >= 0.95 * len(r.x)
+    assert np.percentile(c2, 99) < 18.4
+    assert np.mean(c2) / 2 < 1.0
+    _, _, res = _match(ex, r)
+    mean, sem = np.mean(res[ok], axis=0), np.std(res[ok], axis=0) / np.sqrt(ok.sum())
+    assert np.all(np.abs(mean) < 4 * sem)
+
+
+def test_saturated_stars_are_centred_from_their_wings_and_flagged():
+    rng = np.random.default_rng(5)
+    xy = star_field_positions(SHAPE, 40, rng=rng)
+    flux = np.full(len(xy), 2e4)
+    flux[:10] = 2e6  # peaks far above the 4095 of a 12-bit sensor
+    r = render_stars(SHAPE, xy[:, 0], xy[:, 1], flux, sigma=1.0, background=200.0,
+                     read_noise=5.0, gain=1.0, saturation=4095.0, dtype="uint16", rng=rng)
+    ex = extract_stars(_image(r.data, saturation=4095.0), gain=1.0)
+    ok, i, res = _match(ex, r)
+    assert ok.all() and ok.sum() == 40
+    sat = ex.saturated
+    assert set(i[sat]) == set(range(10))
+    assert np.abs(res[sat]).max() < 0.1
+    c2 = np.einsum("ni,nij,nj->n", res, np.linalg.inv(ex.covariance), res)
+    assert c2.max() < 18.4
+    assert ex.summary()["n_flagged"] == 10
+
+
+def test_hot_pixels_and_trails_are_rejected():
+    rng = np.random.default_rng(6)
+    xy = star_field_positions(SHAPE, 30, rng=rng, min_separation=20)
+    hot = np.array([[30, 40], [100, 200], [400, 300], [250, 17]])
+    r = render_stars(SHAPE, xy[:, 0], xy[:, 1], 5000.0, sigma=1.0, background=100.0,
+                     read_noise=5.0, gain=1.0, hot_pixels=hot, hot_value=3000.0, rng=rng)
+    data = r.data.copy()
+    data[200, 60:90] += 400.0  # a trail: one row, 30 px long
+    ex = extract_stars(_image(data))
+    ok, _, _ = _match(ex, r)
+    assert ok.all() and len(ex) == 30
+    assert ex.rejected["hot_pixel"] == 4
+    assert ex.rejected["elongated"] == 1
+
+
+def test_image_without_stars_warns_and_says_what_to_try():
+    r = render_stars(SHAPE, [], [], [], background=100.0, read_noise=5.0, gain=1.0,
+                     rng=np.random.default_rng(7))
+    ex = extract_stars(_image(r.data, name="dark.fits"))
+    assert len(ex) == 0 and ex.n_detected <= 1
+    (w,) = ex.warnings
+    assert w.startswith("dark.fits: no stars found") and "--threshold-sigma" in w
+
+
+def test_defocused_image_warns():
+    r = _field(8, n=40, flux=(5e4, 1e5), sigma=4.0)
+    ex = extract_stars(_image(r.data, name="blurred.png"))
+    assert any("blurred.png" in w and "defocused" in w for w in ex.warnings)
+    wide = extract_stars(_image(r.data), window=35)
+    assert len(wide) >= 35 and not any("defocused" in w for w in wide.warnings)
+
+
+def test_saturated_and_constant_images_are_errors():
+    full = np.full(SHAPE, 65535, dtype=np.uint16)
+    full[::7, ::5] = 100
+    with pytest.raises(InputError, match=r"over\.tif: \d+ % of the pixels are saturated"):
+        extract_stars(_image(full, name="over.tif", saturation=65535.0))
+    with pytest.raises(InputError, match="flat.tif: the background has no noise"):
+        extract_stars(_image(np.full(SHAPE, 7.0), name="flat.tif"))
+
+
+def test_settings_are_validated():
+    with pytest.raises(InputError, match="window must be odd"):
+        ExtractionSettings(window=8)
+    with pytest.raises(InputError, match="threshold_sigma must be a positive number"):
+        ExtractionSettings(threshold_sigma=-1)
+    with pytest.raises(InputError, match="gain must be a positive number"):
+        ExtractionSettings(gain=0.0)
+
+
+def test_threshold_sets_the_depth():
+    r = _field(9, n=100, flux=(100.0, 2000.0))
+    shallow = extract_stars(_image(r.data), threshold_sigma=8.0)
+    deep = extract_stars(_image(r.data), threshold_sigma=4.0)
+    assert len(deep) > len(shallow)
+    assert shallow.snr.min() >= 8.0 and deep.snr.min() >= 4.0
