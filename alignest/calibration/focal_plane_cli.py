@@ -12,7 +12,7 @@ from .reporting import output_directory
 from .request import CalibrationRequest
 
 __all__ = ["add_arguments", "calibrate_request", "write_outputs", "format_report", "warnings",
-           "OUTPUT_FILES"]
+           "notes", "OUTPUT_FILES"]
 
 OUTPUT_FILES = ("calibration.json", "residuals.csv", "residuals.png", "report.txt")
 """Files written into the output directory."""
@@ -58,6 +58,9 @@ def add_arguments(group) -> None:
                        help="x, y are pixels: focal length in pixels (with --centre)")
     group.add_argument("--centre", metavar="CX,CY", default=s,
                        help="pixel of the a priori boresight (with --focal-px)")
+    group.add_argument("--detector-px", metavar="W,H", default=s,
+                       help="detector size in px (pixel centres 0 .. W-1, 0 .. H-1; with "
+                            "--focal-px): rows outside it are excluded before the fit")
     group.add_argument("--kalman", action="store_true", default=s,
                        help="estimate with the iterated Kalman filter instead of the batch "
                             "(Schur) solver; also --model junocam with several star lists "
@@ -86,6 +89,7 @@ def calibrate_request(request: CalibrationRequest):
     from .focal_plane.models import sensor_model
 
     o = dict(request.options)
+    earlier = _earlier(request, o)
     for flag, bad in (("--config", request.config is not None),
                       ("--replica-paper", request.replica_paper),
                       ("--seam-margin", request.seam_margin_px is not None),
@@ -100,6 +104,9 @@ def calibrate_request(request: CalibrationRequest):
     if (focal is None) != (centre is None):
         raise InputError("pixel coordinates need both --focal-px F and --centre CX,CY")
     pixels = None if focal is None else PixelGeometry(focal, _pair(centre, "--centre"))
+    detector = o.get("detector_px")
+    if detector is not None:
+        detector = _pair(detector, "--detector-px")
     att_path = o.get("attitude_file")
     attitudes = None
     if att_path is not None:
@@ -116,13 +123,48 @@ def calibrate_request(request: CalibrationRequest):
     return calibrate_focal_plane(
         starlist, order=o.get("order"), constraints=o.get("constraints"),
         distortion=o.get("distortion", "polynomial"), noise_floor=o.get("noise_floor"),
+        calibration=earlier,
         attitude=mode, attitude_file=attitudes, catalog=request.catalog, epoch=request.epoch,
         pixels=pixels, fix=request.fix, reject_k=request.reject_k, fov_deg=o.get("fov_deg"),
         distribution=o.get("star_distribution", "uniform-angle"),
         kalman=bool(o.get("kalman", False)),
         drop_sparse_frames=bool(o.get("drop_sparse_frames", False)),
         attitude_tolerance_deg=o.get("attitude_tolerance_deg", 1.0),
-        match_radius=request.match_radius_px, mag_limit=o.get("mag_limit"))
+        match_radius=request.match_radius_px, mag_limit=o.get("mag_limit"),
+        detector_px=detector)
+
+
+def _earlier(request: CalibrationRequest, o: dict):
+    """``--calibration FILE``: the earlier calibration; its distortion model, order,
+    constraint set and pixel geometry become the defaults of ``o`` (options given on the
+    command line win)."""
+    if request.calibration is None:
+        return None
+    from .earlier import read_calibration
+
+    earlier = read_calibration(request.calibration)
+    if earlier.family != "focal-plane":
+        raise InputError(f"{earlier.describe()}: --model focal-plane needs the calibration.json "
+                         "of a focal-plane calibration")
+    d = earlier.data
+    if "distortion" not in o and d.get("distortion") in ("polynomial", "brown-conrady"):
+        o["distortion"] = d["distortion"]
+    polynomial = o.get("distortion", "polynomial") == "polynomial"
+    if polynomial and "order" not in o and isinstance(d.get("order"), int):
+        o["order"] = d["order"]
+    cs = d.get("constraints")
+    if polynomial and "constraints" not in o and isinstance(cs, dict):
+        o["constraints"] = {"name": cs.get("name", "user"),
+                            "description": cs.get("description", ""),
+                            "fixed": dict(cs.get("fixed", {})),
+                            "ties": {k: {**dict(t.get("terms", {})),
+                                         "offset": float(t.get("offset", 0.0))}
+                                     for k, t in dict(cs.get("ties", {})).items()}}
+    if ("focal_px" not in o and "centre" not in o and d.get("focal_px") is not None
+            and d.get("centre") is not None):
+        o["focal_px"] = float(d["focal_px"])
+        o["centre"] = ",".join(repr(float(c)) for c in d["centre"])
+    return earlier
 
 
 def write_outputs(cal, out_dir: str | os.PathLike) -> list[Path]:
@@ -146,5 +188,12 @@ def format_report(cal) -> str:
 
 
 def warnings(cal) -> list[str]:
-    """Messages for stderr: rows and frames not used, remarks."""
-    return list(cal.exclusions) + list(cal.notes)
+    """The warnings for stderr (``alignest: warning: ...``; ``--strict`` exits 3): the fit's
+    quality, parameters not determined in practice, rows and frames not used, remarks."""
+    return list(cal.warnings)
+
+
+def notes(cal) -> list[str]:
+    """Remarks for stderr that are not warnings (``alignest: note: ...``): a noise that was
+    not checked."""
+    return list(cal.quality.notes) if cal.quality is not None else []

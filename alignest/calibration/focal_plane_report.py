@@ -9,6 +9,7 @@ import numpy as np
 
 from ..stars.catalog import ARCSEC_PER_RAD
 from .focal_plane import FocalPlaneCalibration
+from .focal_plane.quality import ATTITUDE_CHECK_SIGMAS
 from .reporting import (
     column,
     draw_residual_vectors,
@@ -16,6 +17,7 @@ from .reporting import (
     float_texts,
     observability_section,
     pyplot,
+    quality_section,
     residual_vectors,
     save_figure,
     write_csv_columns,
@@ -84,6 +86,7 @@ def format_frames(cal: FocalPlaneCalibration, limit: int = 50) -> str:
 def format_report(cal: FocalPlaneCalibration, title: str = "Focal-plane calibration") -> str:
     """The full text report of a calibration."""
     out = [title, "=" * len(title)]
+    out += quality_section(cal.quality, cal.warnings)
     sl = cal.starlist
     out.append(f"star list: {sl.path if sl.path is not None else '(in memory)'}  "
                f"({len(sl)} rows, {len(cal.frames)} frames in the fit)")
@@ -106,6 +109,8 @@ def format_report(cal: FocalPlaneCalibration, title: str = "Focal-plane calibrat
         out.append(f"field for the constraint set: {cal.fov_deg:g} deg square, "
                    f"{cal.distribution} stars")
     out.append(f"weights: {cal.sigma_source}")
+    if cal.held:
+        out.append(f"calibration: {cal.held}")
     est = cal.estimate
     out.append(estimator_line(est))
     out.append("")
@@ -129,6 +134,14 @@ def format_report(cal: FocalPlaneCalibration, title: str = "Focal-plane calibrat
     if checks:
         out.append(f"attitude file vs QUEST of each frame's stars: median {np.median(checks):.3g} "
                    f"deg, largest {max(checks):.3g} deg")
+    own = [(f.disagreement_sigma, f.disagreement_deg) for f in cal.frames
+           if f.disagreement_sigma is not None]
+    if own:
+        sig = np.array([o[0] for o in own])
+        out.append(f"R(theta) A_file vs each frame's own attitude through the calibrated model: "
+                   f"median {np.median(sig):.3g} sigma ({np.median([o[1] for o in own]):.3g} "
+                   f"deg), largest {sig.max():.3g} sigma (a warning beyond "
+                   f"{ATTITUDE_CHECK_SIGMAS:g} sigma)")
     if cal.match_radius is not None:
         out.append("")
         out += format_identifications(cal)

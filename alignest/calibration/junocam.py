@@ -84,6 +84,7 @@ from ..errors import (
     InsufficientDataError,
 )
 from ..estimation.attitude import three_star_attitude
+from ..estimation.fit_quality import FitQuality
 from ..estimation.observability import ObservabilityReport, observability_report
 from ..estimation.problem import MeasurementProblem
 from ..estimation.result import EstimationResult
@@ -100,7 +101,9 @@ from ..stars.defects import DEFECT_A, replica_unit_vectors
 from ..stars.identify import match_points
 from ..stars.readers import load_catalog
 from ..stars.starlist import StarList
+from .junocam_quality import judge_junocam_fit, undetermined_warnings
 from .junocam_settings import JunoCamSettings
+from .screening import duplicate_exclusions, duplicate_rows
 
 __all__ = [
     "PARAM_NAMES",
@@ -350,6 +353,17 @@ class JunoCamCalibration:
         The final estimator result.
     settings : JunoCamSettings
     starlist : StarList
+    quality : FitQuality
+        The judgement of the final fit (converged, chi-square against its band).
+    warnings : tuple of str
+        Everything the user must see (``alignest: warning: ...``): the fit's
+        quality, parameters not determined in practice, and ``exclusions``.
+    sigma_scale : float
+        Factor applied to the 1-sigmas (the scatter ``s`` in px without a sigma
+        column, else 1).
+    held : str
+        With ``alignest calibrate --calibration FILE``: the intrinsics held at its
+        values (empty otherwise).
     """
 
     mode: Mode
@@ -377,6 +391,10 @@ class JunoCamCalibration:
     estimate: EstimationResult
     settings: JunoCamSettings
     starlist: StarList = field(repr=False)
+    quality: FitQuality | None = None
+    warnings: tuple[str, ...] = ()
+    held: str = ""
+    sigma_scale: float = 1.0
 
     @property
     def condition_number(self) -> float | None:
@@ -400,7 +418,9 @@ class JunoCamCalibration:
 def calibration_json(cal) -> dict:
     """The keys of ``calibration.json`` that a single-swath and a joint calibration share:
     ``parameters, R0, B1, rms_px, n_used, n_discarded, residuals, correlation,
-    condition_number`` (docs/junocam_calibration.md)."""
+    condition_number``, the fit quality ``converged, termination, chi2, dof,
+    reduced_chi2, chi2_band, noise_checked, sigma_scale``, ``warnings`` and ``held``
+    (docs/junocam_calibration.md)."""
     return {
         "parameters": cal.parameters_json(),
         "R0": cal.R0.tolist(),
@@ -416,6 +436,10 @@ def calibration_json(cal) -> dict:
         "correlation": cal.correlation_json(),
         "condition_number": (None if cal.condition_number is None
                              else float(cal.condition_number)),
+        **cal.quality.to_json(),
+        "sigma_scale": float(cal.sigma_scale),
+        "warnings": list(cal.warnings),
+        "held": cal.held or None,
     }
 
 
@@ -976,6 +1000,9 @@ def calibrate_junocam(
         exclusions.append(f"{_row_where(starlist, int(i))}: blip ({starlist.x[i]:g}, "
                           f"{starlist.y[i]:g}) is outside the {config.width_px} x {height} px "
                           "swath: excluded")
+    repeats = np.where(outside, -1, duplicate_rows(starlist))
+    exclusions += duplicate_exclusions(starlist, repeats)
+    outside = outside | (repeats >= 0)  # neither enters the fit
     layout = build_layout(settings.initial, fix=fix, free=free)
     n_free = layout.n_free_global
     source = starlist_source(starlist)
@@ -1106,6 +1133,13 @@ def calibrate_junocam(
     # the same linearisation, unwhitened (px per parameter unit)
     jac_px = lin.jg if rows.sigma is None else lin.jg * rows.sigma[sel_used][:, None, None]
     words = explain_observability(report, jac_px, rms, config)
+    stated = rows.sigma is not None
+    quality = judge_junocam_fit(result, stated=stated, scale=scale if not stated else 1.0)
+    noise_px = float(np.median(rows.sigma[sel_used])) if stated else float(scale)
+    # (sigmas of an unfinished fit mean nothing: the not-converged warning says so)
+    weak = (undetermined_warnings(report, jac_px, noise_px, PARAM_DESCRIPTIONS, PARAM_UNITS)
+            if quality.converged else [])
+    sigma_scale = 1.0 if stated or not (np.isfinite(scale) and scale > 0) else float(scale)
     return JunoCamCalibration(
         mode=mode, names=PARAM_NAMES, values=values, sigma=sigma,
         fixed={n: bool(layout.param(n).fixed) for n in PARAM_NAMES},
@@ -1114,4 +1148,5 @@ def calibrate_junocam(
         observability=report, observability_words=tuple(words), seam_choices=seam_choices,
         identifications=tuple(idents), exclusions=tuple(exclusions), start=start,
         catalog_name=cat.name, epoch=ep, defects=applied, sigma_source=sigma_source,
-        estimate=result, settings=settings, starlist=starlist)
+        estimate=result, settings=settings, starlist=starlist, quality=quality,
+        warnings=(*quality.warnings, *weak, *exclusions), sigma_scale=sigma_scale)

@@ -17,6 +17,7 @@ and the single-swath outputs have no estimator to report.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -31,7 +32,7 @@ from .reporting import output_directory
 from .request import CalibrationRequest
 
 __all__ = ["calibrate_request", "calibrate_requests", "write_outputs", "format_report",
-           "warnings", "OUTPUT_FILES", "SHARED_OPTIONS"]
+           "warnings", "notes", "OUTPUT_FILES", "SHARED_OPTIONS"]
 
 SHARED_OPTIONS = ("kalman",)
 """Options of other models this model accepts too (``--kalman``: several star lists only)."""
@@ -65,10 +66,40 @@ def calibrate_request(request: CalibrationRequest) -> JunoCamCalibration:
     if request.config is not None and not Path(request.config).is_file():
         raise InputError(f"settings file {str(request.config)!r} does not exist")
     settings = load_settings(config)
-    return calibrate_junocam(
-        starlist, settings, catalog=request.catalog, epoch=request.epoch, fix=request.fix,
+    fix, held = held_intrinsics(request)
+    cal = calibrate_junocam(
+        starlist, settings, catalog=request.catalog, epoch=request.epoch, fix=fix,
         free=request.free, replica=request.replica_paper, reject_k=request.reject_k,
         seam_margin_px=request.seam_margin_px, match_radius_px=request.match_radius_px)
+    return cal if not held else dataclasses.replace(cal, held=held)
+
+
+def held_intrinsics(request: CalibrationRequest) -> tuple[dict, str]:
+    """``--calibration FILE``: the ``--fix`` values with the camera's intrinsics ``p5 ..
+    K2`` of an earlier JunoCam calibration (single or joint) added; the attitude and
+    spin ``p1 .. p4`` belong to each image and stay free. ``--fix`` wins for a name it
+    gives, ``--free NAME`` releases one. Returns the fixes and a sentence for the report.
+    """
+    if request.calibration is None:
+        return dict(request.fix), ""
+    from .earlier import read_calibration
+    from .junocam_quality import INTRINSICS
+
+    earlier = read_calibration(request.calibration)
+    if earlier.family != "junocam":
+        raise InputError(f"{earlier.describe()}: --model junocam needs the calibration.json "
+                         "of a JunoCam calibration")
+    missing = [n for n in INTRINSICS if n not in earlier.values]
+    if missing:
+        raise InputError(f"{earlier.path}: no {', '.join(missing)} in its parameters")
+    loaded = {n: earlier.values[n] for n in INTRINSICS
+              if n not in request.fix and n not in request.free}
+    text = (f"held at the values of {earlier.path}: {', '.join(loaded) or 'none'}"
+            + (f"; given by --fix: {', '.join(n for n in INTRINSICS if n in request.fix)}"
+               if any(n in request.fix for n in INTRINSICS) else "")
+            + (f"; freed by --free: {', '.join(n for n in INTRINSICS if n in request.free)}"
+               if any(n in request.free for n in INTRINSICS) else ""))
+    return {**loaded, **request.fix}, text
 
 
 def _settings_of(request: CalibrationRequest):
@@ -102,11 +133,13 @@ def calibrate_requests(requests) -> MultiSwathCalibration:
                          "list")
     starlists = [read_starlist(r.starlist) for r in requests]
     settings = [_settings_of(r) for r in requests]
-    return calibrate_junocam_swaths(
-        starlists, settings, catalog=first.catalog, epoch=first.epoch, fix=first.fix,
+    fix, held = held_intrinsics(first)
+    cal = calibrate_junocam_swaths(
+        starlists, settings, catalog=first.catalog, epoch=first.epoch, fix=fix,
         free=first.free, reject_k=first.reject_k, seam_margin_px=first.seam_margin_px,
         match_radius_px=first.match_radius_px,
         estimator="kalman" if first.options.get("kalman") else "schur")
+    return cal if not held else dataclasses.replace(cal, held=held)
 
 
 def write_outputs(cal: JunoCamCalibration | MultiSwathCalibration,
@@ -140,10 +173,17 @@ def format_report(cal: JunoCamCalibration | MultiSwathCalibration) -> str:
 
 
 def warnings(cal: JunoCamCalibration | MultiSwathCalibration) -> list[str]:
-    """Messages for stderr: rows not used, seam moves, identifications."""
+    """The warnings for stderr (``alignest: warning: ...``; ``--strict`` exits 3): the fit's
+    quality, parameters not determined in practice, rows not used."""
+    return list(cal.warnings)
+
+
+def notes(cal: JunoCamCalibration | MultiSwathCalibration) -> list[str]:
+    """Remarks for stderr that are not warnings (``alignest: note: ...``): seam moves,
+    identifications, a noise that was not checked."""
     if isinstance(cal, MultiSwathCalibration):
-        return list(cal.exclusions)
-    out = list(cal.exclusions)
+        return list(cal.notes)
+    out = list(cal.quality.notes if cal.quality is not None else ())
     out += [f"seam: {s.describe()}" for s in cal.seam_choices if s.chosen != s.floor_subframe]
     out += [f"identified: {m.describe()}" for m in cal.identifications if m.status == "matched"]
     return out

@@ -52,6 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import AlignestError, InputError, InsufficientDataError
+from ..estimation.fit_quality import FitQuality
 from ..estimation.observability import ObservabilityReport, observability_report
 from ..estimation.problem import MeasurementProblem
 from ..estimation.result import EstimationResult
@@ -78,6 +79,7 @@ from .junocam import (
     parameters_json,
     starlist_source,
 )
+from .junocam_quality import judge_junocam_fit, undetermined_warnings
 from .junocam_settings import JunoCamSettings
 
 __all__ = ["SwathData", "multiswath_problem", "SwathResult", "MultiSwathCalibration",
@@ -271,6 +273,16 @@ class MultiSwathCalibration:
         ``"schur"`` or ``"kalman"``.
     estimate : EstimationResult
     layout : Layout
+    quality : FitQuality
+        The judgement of the joint fit.
+    warnings : tuple of str
+        The joint fit's quality, parameters not determined in practice, and every
+        swath's rows left out before the fits.
+    notes : tuple of str
+        Remarks that are not warnings: seam moves, identifications, swaths
+        calibrated alone with the intrinsics held.
+    sigma_scale : float
+        Factor applied to the 1-sigmas (the scatter in px without sigma columns).
     """
 
     names: tuple[str, ...]
@@ -293,6 +305,11 @@ class MultiSwathCalibration:
     estimator: str
     estimate: EstimationResult = field(repr=False)
     layout: Layout = field(repr=False)
+    quality: FitQuality | None = None
+    warnings: tuple[str, ...] = ()
+    held: str = ""
+    notes: tuple[str, ...] = ()
+    sigma_scale: float = 1.0
 
     @property
     def condition_number(self) -> float | None:
@@ -600,23 +617,38 @@ def _finish(alone, notes, data, problem, layout, result, estimator, reject_k
     report = observability_report(jw, qnames, rotation_names=tuple(
         qualified_name(nm, k) for k in range(n) for nm in ("p1", "p2", "p3") if nm in fnames))
     words = _explain(report, swaths, all_sigma, layout)
-    exclusions = []
+    exclusions, left_out, remarks = [], [], []
     for k, cal in enumerate(alone):
         tag = f"swath {k + 1} ({swaths[k].label})"
-        exclusions += [f"{tag}: {e}" for e in cal.exclusions]
-        exclusions += [f"{tag}: seam: {s.describe()}" for s in cal.seam_choices
-                       if s.chosen != s.floor_subframe]
-        exclusions += [f"{tag}: identified: {m.describe()}" for m in cal.identifications
-                       if m.status == "matched"]
+        left_out += [f"{tag}: {e}" for e in cal.exclusions]
+        remarks += [f"{tag}: seam: {s.describe()}" for s in cal.seam_choices
+                    if s.chosen != s.floor_subframe]
+        remarks += [f"{tag}: identified: {m.describe()}" for m in cal.identifications
+                    if m.status == "matched"]
         if notes[k]:
-            exclusions.append(f"{tag}: {notes[k]}")
+            remarks.append(f"{tag}: {notes[k]}")
+    for k in range(n):  # the report's list, swath by swath as before
+        tag = f"swath {k + 1} ({swaths[k].label}): "
+        exclusions += [e for e in left_out + remarks if e.startswith(tag)]
+    stated = problem.sigma is not None
+    quality = judge_junocam_fit(result, stated=stated, scale=scale)
+    noise_px = (float(np.median(np.asarray(problem.sigma, dtype=float)[used_rows])) if stated
+                else float(scale))
+    jac_px = jac if not stated else jac * np.asarray(problem.sigma, dtype=float)[
+        used_rows][:, None, None]
+    weak = undetermined_warnings(report, jac_px, noise_px, PARAM_DESCRIPTIONS, PARAM_UNITS,
+                                 where="the swaths", base_name=lambda nm: nm.split("_s")[0]
+                                 ) if quality.converged else []
     return MultiSwathCalibration(
         names=PARAM_NAMES, values=all_values, sigma=all_sigma, fixed=all_fixed,
         free_names=qnames, swaths=tuple(swaths), R0=s0.R0, B1=s0.B1, rms_px=rms,
         n_used=n_used, n_discarded=int(len(residuals) - n_used), residuals=tuple(residuals),
         residual_swath=np.asarray(rswath, dtype=np.int64), observability=report,
         observability_words=tuple(words), exclusions=tuple(exclusions),
-        sigma_source=sigma_source, estimator=estimator, estimate=result, layout=layout)
+        sigma_source=sigma_source, estimator=estimator, estimate=result, layout=layout,
+        quality=quality, warnings=(*quality.warnings, *weak, *left_out),
+        notes=(*quality.notes, *remarks),
+        sigma_scale=1.0 if stated or not (np.isfinite(scale) and scale > 0) else float(scale))
 
 
 def _explain(report: ObservabilityReport, swaths, sigma, layout) -> list[str]:

@@ -17,6 +17,7 @@ from .reporting import (
     junocam_sample_line,
     observability_section,
     pyplot,
+    quality_section,
     save_figure,
     write_csv,
 )
@@ -73,11 +74,14 @@ def format_multiswath(cal: MultiSwathCalibration, title: str | None = None) -> s
     out = []
     if title:
         out += [title, "=" * len(title)]
+    out += quality_section(cal.quality, cal.warnings)
     out.append(f"{len(cal.swaths)} swaths calibrated jointly: per swath the attitude p1, p2, "
                "p3 (on top of its own B1) and the spin p4; shared intrinsics p5, p6, p7, K1, K2")
     est = cal.estimate
     out.append(estimator_line(est, cal.estimator))
     out.append(f"weights: {cal.sigma_source}")
+    if cal.held:
+        out.append(f"calibration: {cal.held}")
     out.append("")
     out.append("Intrinsics (joint; the sigma of each swath calibrated alone beside):")
     out += _parameter_table(cal)

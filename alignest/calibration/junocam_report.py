@@ -17,6 +17,7 @@ from .reporting import (
     junocam_sample_line,
     observability_section,
     pyplot,
+    quality_section,
     save_figure,
     write_csv,
 )
@@ -75,6 +76,7 @@ def format_calibration(cal: JunoCamCalibration, paper: Mapping[str, float] | Non
     out = []
     if title:
         out += [title, "=" * len(title)]
+    out += quality_section(cal.quality, cal.warnings)
     src = cal.starlist.path if cal.starlist.path is not None else "(in memory)"
     out.append(f"star list: {src}  ({len(cal.starlist)} rows)")
     out.append(f"settings: {st.describe()}")
@@ -99,6 +101,8 @@ def format_calibration(cal: JunoCamCalibration, paper: Mapping[str, float] | Non
             out += [f"  * {d}" for d in cal.defects]
     out.append(f"start: {cal.start.description}")
     out.append(f"weights: {cal.sigma_source}")
+    if cal.held:
+        out.append(f"calibration: {cal.held}")
     est = cal.estimate
     out.append(estimator_line(est))
     out.append("")

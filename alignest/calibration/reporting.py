@@ -23,7 +23,8 @@ from ..errors import InputError
 from ..estimation.observability import ObservabilityReport
 from ..estimation.result import EstimationResult
 
-__all__ = ["format_value", "estimator_line", "observability_section", "junocam_residual_fields",
+__all__ = ["format_value", "estimator_line", "quality_section", "observability_section",
+           "junocam_residual_fields",
            "junocam_sample_header", "junocam_sample_line", "residual_vectors",
            "draw_residual_vectors", "write_csv", "pyplot", "save_figure", "output_directory",
            "column", "float_texts", "csv_texts", "write_csv_columns", "MAX_DRAWN_VECTORS"]
@@ -39,10 +40,32 @@ def format_value(value: float | None, digits: int = 12) -> str:
 
 
 def estimator_line(est: EstimationResult, name: str | None = None) -> str:
-    """``estimator: METHOD, N iterations, STATUS (MESSAGE)``; ``name`` before the method."""
+    """``estimator: METHOD: TERMINATION`` (how it stopped, iteration counts of an
+    outlier-rejection loop apart: :func:`~alignest.estimation.fit_quality.termination`);
+    ``name`` before the method."""
     what = est.method if name is None else f"{name} ({est.method})"
-    return (f"estimator: {what}, {est.iterations} iterations, {est.status}"
-            + (f" ({est.message})" if est.message else ""))
+    return f"estimator: {what}: {est.termination or est.status}"
+
+
+def quality_section(quality: Any, warnings: Sequence[str]) -> list[str]:
+    """The first lines of a calibration report: the fit's judgement and every warning
+    (the same sentences ``alignest calibrate`` prints as ``alignest: warning: ...``).
+
+    Parameters
+    ----------
+    quality : FitQuality or None
+    warnings : sequence of str
+    """
+    out = [] if quality is None else [quality.summary()]
+    if quality is not None and quality.notes:
+        out += [f"note: {n}" for n in quality.notes]
+    if warnings:
+        out.append(f"WARNINGS ({len(warnings)}; alignest calibrate --strict exits with "
+                   "status 3):")
+        out += [f"  ! {w}" for w in warnings]
+    else:
+        out.append("warnings: none")
+    return out
 
 
 def observability_section(heading: str, words: Sequence[str],

@@ -42,6 +42,9 @@ class CalibrationRequest:
         Options of one model only (``--model focal-plane``: ``order``,
         ``constraints``, ``attitude``, ...), by argparse destination; only those
         given on the command line are present.
+    calibration : pathlib.Path or None
+        ``--calibration FILE.json``: an earlier calibration whose global
+        parameters are held at their values.
     """
 
     starlist: Path
@@ -55,6 +58,7 @@ class CalibrationRequest:
     seam_margin_px: float | None = None
     match_radius_px: float | None = None
     options: dict = field(default_factory=dict)
+    calibration: Path | None = None
 
 
 def parse_fix(items: Iterable[str] | None) -> dict[str, float]:

@@ -106,6 +106,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true",
                    help="replace the outputs of an earlier calibration in DIR")
     p.add_argument("--json", action="store_true", help="print calibration.json to stdout")
+    p.add_argument("--calibration", type=Path, metavar="FILE.json",
+                   help="hold every global parameter at its value in an earlier "
+                        "calibration.json (apply a calibration to new frames); --fix wins")
+    p.add_argument("--strict", action="store_true",
+                   help="exit with status 3 when the calibration has any warning (the outputs "
+                        "are written all the same)")
     _exports.add_arguments(p.add_argument_group("exports"))
     add_model_arguments(p)
 
@@ -156,9 +162,16 @@ def _write(model, result, od, args: argparse.Namespace, kinds: list) -> list:
     return [od.final(p) for p in staged]
 
 
+#: exit status of ``--strict`` when a calibration has warnings
+STRICT_EXIT = 3
+
+
 def _finish(model, result, written: list, args: argparse.Namespace) -> int:
-    for message in model.warnings(result):
-        print(f"alignest: {message}", file=sys.stderr)
+    warnings = list(model.warnings(result))
+    for message in getattr(model, "notes", lambda r: [])(result):
+        print(f"alignest: note: {message}", file=sys.stderr)
+    for message in warnings:
+        print(f"alignest: warning: {message}", file=sys.stderr)
     if args.json:
         from ..calibration.json_text import dumps_indented
 
@@ -167,6 +180,10 @@ def _finish(model, result, written: list, args: argparse.Namespace) -> int:
         print(model.format_report(result))
         print()
         print("wrote " + ", ".join(str(p) for p in written))
+    if warnings and args.strict:
+        print(f"alignest: {len(warnings)} warning(s) and --strict: exit status {STRICT_EXIT}",
+              file=sys.stderr)
+        return STRICT_EXIT
     return 0
 
 
@@ -182,7 +199,7 @@ def run(args: argparse.Namespace) -> int:
         epoch=args.epoch, fix=parse_fix(args.fix), free=_free_names(args),
         replica_paper=args.replica_paper, reject_k=None if args.no_reject else args.reject_k,
         seam_margin_px=args.seam_margin, match_radius_px=args.match_radius,
-        options=model_options(args, args.model))
+        options=model_options(args, args.model), calibration=args.calibration)
     kinds = _exports.check_exports(args.model, args, request.options)
     model = model_module(args.model)
     out = args.out if args.out is not None else Path("runs") / Path(args.starlist).stem
@@ -208,7 +225,7 @@ def _run_several(args: argparse.Namespace, starlists: list[str], configs: list[P
         starlist=Path(sl), config=configs[k] if configs else None, catalog=args.catalog,
         epoch=args.epoch, fix=fix, free=_free_names(args), replica_paper=args.replica_paper,
         reject_k=None if args.no_reject else args.reject_k, seam_margin_px=args.seam_margin,
-        match_radius_px=args.match_radius, options=options)
+        match_radius_px=args.match_radius, options=options, calibration=args.calibration)
         for k, sl in enumerate(starlists)]
     if kinds and hasattr(model, "request_settings"):
         _exports.check_joint_exports(args.model, kinds, args, [

@@ -52,6 +52,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="overwrite the outputs of an earlier run in DIR")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print summary.json to stdout")
+    p.add_argument("--strict", action="store_true",
+                   help="exit with status 3 when the run has any warning (updates that hit "
+                        "the iteration limit); the outputs are written all the same")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -73,18 +76,15 @@ def run(args: argparse.Namespace) -> int:
         raise
     if args.json:
         print(json.dumps(res.summary, indent=2))
-        return 0
+        return _warn(res.summary, args)
     info = res.info
     if res.computed_chunks == 0 and args.resume:
         print(f"{res.out}: run already complete ({scen.experiments} experiments)")
-        return 0
+        return _warn(res.summary, args)
     rate = info.get("experiments_per_second")
     print(f"{scen.name}: {scen.experiments} experiments x {scen.frames} frames, "
           f"{len(scen.methods)} methods, seed {scen.seed} ({info.get('executor')}"
           + (f", {rate:.0f} experiments/s" if rate else "") + ")")
-    nc = {k: v for k, v in info.get("not_converged", {}).items() if v}
-    if nc:
-        print(f"warning: updates that hit the iteration limit: {nc}", file=sys.stderr)
     last = scen.frames - 1
     names = [q for q in scen.output.quantities] or list(
         next(iter(res.summary["methods"].values()))["std"])[:3]
@@ -97,4 +97,30 @@ def run(args: argparse.Namespace) -> int:
     print("  units: " + "; ".join(f"{q} {units[q]}" for q in names))
     print(f"wrote {res.out}/summary.json, estimates.npz and "
           f"{len(info.get('figures', [])) // 2} figures (PNG and PDF)")
+    return _warn(res.summary, args)
+
+
+def run_warnings(summary: dict) -> list[str]:
+    """The warnings of a run: per method, the updates (experiment x frame) that hit the
+    iteration limit (``summary.json``: ``methods.METHOD.not_converged``)."""
+    total = int(summary.get("experiments", 0)) * int(summary.get("frames", 0))
+    out = []
+    for name, r in summary.get("methods", {}).items():
+        n = int(r.get("not_converged", 0))
+        if n:
+            out.append(f"method {name!r}: {n} of {total} updates (experiment x frame) hit the "
+                       "iteration limit without converging; their estimates are in the "
+                       "statistics (summary.json: not_converged)")
+    return out
+
+
+def _warn(summary: dict, args: argparse.Namespace) -> int:
+    """Print the warnings (``alignest: warning: ...``); the exit status (3 with --strict)."""
+    warnings = run_warnings(summary)
+    for w in warnings:
+        print(f"alignest: warning: {w}", file=sys.stderr)
+    if warnings and getattr(args, "strict", False):
+        print(f"alignest: {len(warnings)} warning(s) and --strict: exit status 3",
+              file=sys.stderr)
+        return 3
     return 0

@@ -192,16 +192,17 @@ def iterate(backend, x0: np.ndarray, *, method: str, max_iterations: int,
         step_sigma = _sigma_step(step0, state.diag)
         if step_sigma <= step_tolerance:
             converged, status = True, "converged"
-            message = (f"converged: the {kind} step "
+            message = (f"converged after {iterations} iteration(s): the {kind} step "
                        f"(largest component {step_sigma:.3g} sigma) is below "
-                       f"step_tolerance = {step_tolerance:g} after {iterations} iteration(s)")
+                       f"step_tolerance = {step_tolerance:g}")
             break
         pred0 = 0.5 * float(step0 @ state.b)
         if pred0 <= max(cost_tolerance, ROUNDING) * state.cost:
             converged, status = True, "converged"
-            message = (f"converged: the {kind} step predicts a relative cost decrease of "
+            message = (f"converged after {iterations} iteration(s): the {kind} step "
+                       "predicts a relative cost decrease of "
                        f"{pred0 / max(state.cost, np.finfo(float).tiny):.3g} <= cost_tolerance "
-                       f"= {cost_tolerance:g} after {iterations} iteration(s)")
+                       f"= {cost_tolerance:g}")
             break
         if iterations >= max_iterations:
             status = "max-iterations"
@@ -226,15 +227,15 @@ def iterate(backend, x0: np.ndarray, *, method: str, max_iterations: int,
                     used_mu = max(10.0 * used_mu, NEWTON_MIN_DAMPING)
             if delta is None:
                 status = "stalled"
-                message = ("stalled: the Hessian stays indefinite even with damping "
-                           f"mu = {used_mu:.3g}")
+                message = (f"stalled after {iterations} iteration(s): the Hessian stays "
+                           f"indefinite even with damping mu = {used_mu:.3g}")
                 break
             mu = used_mu
         pred = 0.5 * (float(delta @ state.b) + used_mu * float(delta @ (state.diag * delta)))
         if not pred > 0.0:
             converged, status = True, "converged"
-            message = (f"converged: the quadratic model predicts no further decrease "
-                       f"(predicted {pred:.3g}) after {iterations} iteration(s)")
+            message = (f"converged after {iterations} iteration(s): the quadratic model "
+                       f"predicts no further decrease (predicted {pred:.3g})")
             break
         iterations += 1
         trial, why = _try(backend, state.x + delta)
@@ -249,8 +250,9 @@ def iterate(backend, x0: np.ndarray, *, method: str, max_iterations: int,
                 evaluations += 1
             if trial is None or trial.cost > state.cost:
                 status = "stalled"
-                message = (f"stalled: no decrease of the cost along the Gauss-Newton step "
-                           f"after {MAX_HALVINGS} halvings" + (f" ({why})" if why else ""))
+                message = (f"stalled after {iterations} iteration(s): no decrease of the "
+                           f"cost along the Gauss-Newton step after {MAX_HALVINGS} halvings"
+                           + (f" ({why})" if why else ""))
                 break
             accepted = True
         else:
@@ -271,8 +273,8 @@ def iterate(backend, x0: np.ndarray, *, method: str, max_iterations: int,
                     mu = max(10.0 * mu, NEWTON_MIN_DAMPING)
             if not accepted and mu > MAX_DAMPING:
                 status = "stalled"
-                message = (f"stalled: no step decreases the cost even with damping "
-                           f"mu = {mu:.3g}" + (f" ({why})" if why else ""))
+                message = (f"stalled after {iterations} iteration(s): no step decreases the "
+                           f"cost even with damping mu = {mu:.3g}" + (f" ({why})" if why else ""))
                 break
         if not accepted:
             continue
@@ -283,8 +285,8 @@ def iterate(backend, x0: np.ndarray, *, method: str, max_iterations: int,
         history.append(state.cost)
         if last_rel <= cost_tolerance:
             converged, status = True, "converged"
-            message = (f"converged: relative cost change {last_rel:.3g} <= cost_tolerance = "
-                       f"{cost_tolerance:g} after {iterations} iteration(s)")
+            message = (f"converged after {iterations} iteration(s): relative cost change "
+                       f"{last_rel:.3g} <= cost_tolerance = {cost_tolerance:g}")
             break
     return Outcome(state=state, iterations=iterations, converged=converged, status=status,
                    message=message, evaluations=evaluations, cost_history=history,

@@ -21,7 +21,8 @@ Wahba's problem
       characteristic polynomial of ``K`` from ``lambda_0 = sum a_i``, then
       ``q ~ ((alpha I + beta S + S^2) Z, gamma)``; the method of sequential
       rotations (reference axes turned by 180 deg about x, y or z) avoids its
-      singularity at 180 deg.
+      singularity at 180 deg. A frame where Newton's method does not settle (a
+      near-double root: nearly collinear vectors) is solved by the q-method.
 
     Quaternions are ``q = (q1, q2, q3, q4)``, vector part first, scalar last,
     ``q4 >= 0``, with ``A(q) = (q4^2 - |q|^2) I + 2 q q^T + 2 q4 [[q]]``
@@ -55,7 +56,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._validation import as_finite_array
-from ..errors import ConvergenceError, InputError, InsufficientDataError, UnobservableError
+from ..errors import InputError, InsufficientDataError, UnobservableError
 from ..geometry.rotations import rotation_vector_from_matrix, shuster_skew
 
 __all__ = [
@@ -295,7 +296,10 @@ _FLIPS = np.array([np.eye(3), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1
 
 
 def _quest_raw(b, lam0, max_iter: int = 50):
-    """QUEST quaternion (X, gamma) for profile matrices b; returns (q unnormalised, |gamma|)."""
+    """QUEST quaternion (X, gamma) for profile matrices b; returns (q unnormalised, |gamma|,
+    converged). ``converged`` is False where Newton's method for the largest eigenvalue
+    did not settle (a near-double root: nearly collinear vectors); the caller solves
+    those frames by the q-method."""
     s, sigma, z = _davenport_parts(b)
     delta = np.linalg.det(s)
     # kappa = trace(adj S) = sum of the principal 2x2 minors
@@ -309,18 +313,15 @@ def _quest_raw(b, lam0, max_iter: int = 50):
     c_ = delta + np.sum(z * sz, axis=-1)
     d_ = np.sum(sz * sz, axis=-1)
     lam = np.array(lam0, dtype=float, copy=True)
+    tol = 1e-14 * np.maximum(np.abs(lam0), 1e-300)
     for _ in range(max_iter):
         f = lam**4 - (a_ + b_) * lam**2 - c_ * lam + (a_ * b_ + c_ * sigma - d_)
         fp = 4.0 * lam**3 - 2.0 * (a_ + b_) * lam - c_
         step = f / np.where(fp == 0.0, 1.0, fp)
         lam = lam - step
-        if np.all(np.abs(step) <= 1e-14 * np.maximum(np.abs(lam0), 1e-300)):
+        if np.all(np.abs(step) <= tol):
             break
-    else:
-        worst = float(np.max(np.abs(step)))
-        raise ConvergenceError(f"QUEST: Newton's method for the largest eigenvalue did not "
-                               f"converge in {max_iter} iterations (last step {worst:.3g}); "
-                               "use method='q-method' or 'svd'")
+    converged = np.abs(step) <= tol
     alpha = lam**2 - sigma**2 + kappa
     beta = lam - sigma
     gamma = (lam + sigma) * alpha - delta
@@ -329,7 +330,7 @@ def _quest_raw(b, lam0, max_iter: int = 50):
     # (X, gamma) is the last column of adj(lambda I - K) = p'(lambda) q q^T, i.e.
     # p'(lambda) q4 q: gamma = p'(lambda) q4^2 with p'(lambda) the same for every
     # flipped frame, so the frame with the largest |gamma| has the largest |q4|.
-    return np.concatenate([x, gamma[..., None]], axis=-1), np.abs(gamma)
+    return np.concatenate([x, gamma[..., None]], axis=-1), np.abs(gamma), converged
 
 
 def _quest(b, a):
@@ -337,11 +338,16 @@ def _quest(b, a):
     b = b / np.sum(a, axis=-1)[..., None, None]
     # method of sequential rotations: B' = B T for reference axes flipped by T (T = T^T = T^-1)
     bs = b[..., None, :, :] @ _FLIPS  # (..., 4, 3, 3)
-    q, cond = _quest_raw(bs, np.ones(bs.shape[:-2]))
+    q, cond, ok = _quest_raw(bs, np.ones(bs.shape[:-2]))
     best = np.argmax(cond, axis=-1)
     q = np.take_along_axis(q, best[..., None, None], axis=-2)[..., 0, :]
     flip = _FLIPS[best]
-    return attitude_from_quaternion(q) @ flip
+    att = attitude_from_quaternion(q) @ flip
+    slow = ~np.take_along_axis(ok, best[..., None], axis=-1)[..., 0]
+    if np.any(slow):  # Newton did not settle (near-double root): the eigenvector itself
+        att = np.array(att, copy=True)
+        att[slow] = _q_method(b[slow])
+    return att
 
 
 def attitude_covariance(

@@ -517,17 +517,23 @@ class KalmanGlobalEstimator:
             converged = steps[-1] < self.pass_tol
             stalled = not converged and passes < self.max_passes
             status = "converged" if converged else ("stalled" if stalled else "max-iterations")
-            message = f"{passes} filter passes; last change {steps[-1]:.3g} sigma " + (
-                f"< pass_tol {self.pass_tol:g}" if converged else
-                f"did not decrease (rounding level?) and is >= pass_tol {self.pass_tol:g}"
-                if stalled else f">= pass_tol {self.pass_tol:g} after max_passes")
+            change = f"the last pass changed the estimate by {steps[-1]:.3g} sigma"
+            message = (
+                f"converged after {passes} filter passes: {change} < pass_tol = "
+                f"{self.pass_tol:g}" if converged else
+                f"stalled after {passes} filter passes: {change}, no less than the pass "
+                f"before (rounding level?), and >= pass_tol = {self.pass_tol:g}" if stalled
+                else f"stopped after max_passes = {self.max_passes} filter passes without "
+                f"converging: {change} >= pass_tol = {self.pass_tol:g}")
         elif self.iterated:
             converged = first_converged
             status = "converged" if converged else "max-iterations"
             n_bad = int(np.sum(~cur.update_converged))
-            message = ("one iterated-EKF pass; every frame update converged" if converged else
-                       f"one iterated-EKF pass; {n_bad} frame update(s) reached "
-                       f"max_update_iterations = {self.max_update_iterations}")
+            message = ("converged in one iterated-EKF pass: every frame update converged"
+                       if converged else
+                       f"stopped after one iterated-EKF pass: {n_bad} frame update(s) reached "
+                       f"max_update_iterations = {self.max_update_iterations} without "
+                       "converging")
         else:
             converged, status = True, "linear"
             message = ("one EKF pass, each frame linearised once at the prediction "

@@ -37,7 +37,7 @@ from .._validation import as_finite_array
 from ..errors import InputError
 
 __all__ = ["ObservabilityReport", "observability_report", "format_combination",
-           "DEFAULT_TOLERANCE"]
+           "undetermined_in_practice", "DEFAULT_TOLERANCE"]
 
 DEFAULT_TOLERANCE = 1e-12
 ROTATION_NAMES = ("theta1", "theta2", "theta3")
@@ -200,7 +200,8 @@ class ObservabilityReport:
         lines = [title] if title else []
         lines.append(f"parameters: {self.n_parameters}   scalar measurements: "
                      f"{self.n_measurements}   rank: {self.rank}")
-        cn = "singular" if self.condition_number is None else f"{self.condition_number:.4g}"
+        cn = ("- (no free parameter)" if not self.n_parameters else "singular"
+              if self.condition_number is None else f"{self.condition_number:.4g}")
         lines.append(f"condition number (column-scaled information matrix): {cn}")
         for m in self.messages:
             lines.append(f"  * {m}")
@@ -257,13 +258,25 @@ def observability_report(
     names = tuple(names)
     if j.shape[-1] != len(names):
         raise InputError(f"jacobian has {j.shape[-1]} columns but {len(names)} names")
+    # The whitened Jacobian is J_w = gain * jh with max |jh| = 1: every result but the
+    # sigmas and the information is invariant to the gain, and the gain is kept out of the
+    # arithmetic, so that a tiny stated noise (1e-300) cannot overflow the norms.
+    s_min = 1.0
     if sigma is not None:
         s = as_finite_array(sigma, "sigma")
         if np.any(s <= 0):
             raise InputError("sigma must be > 0")
-        j = j / np.broadcast_to(s, j.shape[:-1])[..., None]
+        s_b = np.broadcast_to(s, j.shape[:-1])
+        s_min = float(np.min(s_b)) if s_b.size else 1.0
+        j = j * (s_min / s_b)[..., None]  # = s_min * J_w, entries no larger than |J|
+    if not j.shape[-1]:
+        return _empty_report(int(np.prod(j.shape[:-1])), tolerance)
     j = j.reshape(-1, j.shape[-1])
     m, n = j.shape
+    peak = float(np.max(np.abs(j))) if j.size else 0.0
+    peak = peak if peak > 0 else 1.0
+    j = j / peak
+    inv_gain = s_min / peak  # J_w = jh / inv_gain
     col = np.linalg.norm(j, axis=0)
     dead = col == 0.0
     col_safe = np.where(dead, 1.0, col)
@@ -281,17 +294,21 @@ def observability_report(
     if v_null.size:
         determinable = np.linalg.norm(v_null, axis=1) < 1e-6
     determinable &= ~dead
-    d = 1.0 / col_safe
+    d = inv_gain / col_safe  # column scales of the whitened Jacobian, inverted
     cov = cov_s * np.outer(d, d)
     cov[~determinable, :] = np.nan
     cov[:, ~determinable] = np.nan
-    sig = {nm: (float(np.sqrt(cov[i, i])) if determinable[i] else None)
+    # sqrt(cov_ii) without forming d_i^2, which underflows for a tiny stated noise
+    sig = {nm: (float(np.sqrt(cov_s[i, i]) * d[i]) if determinable[i] else None)
            for i, nm in enumerate(names)}
     infl = {nm: (float(np.sqrt(cov_s[i, i])) if determinable[i] else None)
             for i, nm in enumerate(names)}
     with np.errstate(invalid="ignore", divide="ignore"):
         dd = np.sqrt(np.diag(cov))
-        corr = cov / np.outer(dd, dd)
+        corr = cov_s / np.outer(np.sqrt(np.diag(cov_s)), np.sqrt(np.diag(cov_s)))
+        corr[~determinable, :] = np.nan
+        corr[:, ~determinable] = np.nan
+    del dd
     # null space in own units, RREF pivoted on rotations first
     null: list[dict] = []
     if v_null.size:
@@ -307,6 +324,11 @@ def observability_report(
                     # 10 significant digits: the rank tolerance leaves no more
                     comb[names[i]] = float(f"{row[i]:.10g}")
             null.append(comb)
+        if not null:  # the echelon form lost every row: say the raw null directions
+            for row in n_own:
+                big = np.max(np.abs(row))
+                null.append({names[i]: float(f"{row[i] / big:.10g}") for i in order
+                             if abs(row[i]) > 1e-9 * big})
     near: list[NearNullDirection] = []
     if rank == n and n:
         for k in range(n - 1, -1, -1):
@@ -341,9 +363,80 @@ def observability_report(
         for d_ in weak:
             msgs.append(f"nearly unobservable (ratio {d_.ratio:.2g}): "
                         f"{format_combination(d_.combination, 3)}")
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        # beyond the float range for a tiny stated noise
+        information = (j.T @ j) / inv_gain / inv_gain
     return ObservabilityReport(
         names=names, n_measurements=m, n_parameters=n, rank=rank, tolerance=tolerance,
-        singular_values=lam, condition_number=cond, information=j.T @ j, covariance=cov,
+        singular_values=lam, condition_number=cond, information=information, covariance=cov,
         sigma=sig, correlation=corr, variance_inflation=infl, null_space=null,
         near_null_space=near, messages=msgs,
     )
+
+
+def _empty_report(m: int, tolerance: float) -> ObservabilityReport:
+    """The report of no free parameter (every one fixed): nothing to determine."""
+    return ObservabilityReport(
+        names=(), n_measurements=int(m), n_parameters=0, rank=0, tolerance=tolerance,
+        singular_values=np.zeros(0), condition_number=None, information=np.zeros((0, 0)),
+        covariance=np.zeros((0, 0)), sigma={}, correlation=np.zeros((0, 0)),
+        variance_inflation={}, null_space=[], near_null_space=[],
+        messages=["no free parameter: every parameter is fixed, so there is nothing to "
+                  "determine"])
+
+
+def undetermined_in_practice(names: Sequence[str], sigma, jacobian, noise: float
+                             ) -> list[tuple[str, float]]:
+    """Free parameters that the data do not determine in practice (issue 12, item 6).
+
+    A parameter is determined in the rank sense (the report above) yet useless
+    when its 1-sigma still moves a predicted point by more than the measurement
+    noise where the instrument is used: then the calibration does not predict
+    the points there to within the noise. The rule: warn when
+
+        max over the points and axes of |d h / d p_j| sigma_j  >  noise (per axis)
+
+    over ``jacobian``'s points (the edge of the field). A coefficient that is
+    merely consistent with zero (``|p_j| < sigma_j``) passes when its 1-sigma is
+    small in this sense.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Free parameters (last axis of ``jacobian``).
+    sigma : mapping of str to float or None, or array_like
+        Their 1-sigma (parameter units); None (undeterminable) is skipped: the
+        rank report speaks of those.
+    jacobian : array_like, shape (n_points, n_out, n)
+        Unwhitened derivatives of the predicted points at the points where the
+        effect is judged, measurement units per parameter unit.
+    noise : float
+        Per-axis 1-sigma of the measurements, measurement units (> 0).
+
+    Returns
+    -------
+    list of (name, effect)
+        ``effect`` = the largest displacement of one axis by the 1-sigma
+        (measurement units), worst ratio to ``noise`` first.
+    """
+    names = list(names)
+    jac = np.asarray(jacobian, dtype=float)
+    if jac.ndim == 2:
+        jac = jac[:, None, :]
+    if jac.shape[-1] != len(names):
+        raise InputError(f"jacobian has {jac.shape[-1]} columns but {len(names)} names")
+    if not (np.isfinite(noise) and noise > 0) or not jac.shape[0]:
+        return []
+    if isinstance(sigma, dict):
+        sig = [sigma.get(n) for n in names]
+    else:
+        sig = list(np.asarray(sigma, dtype=float))
+    out = []
+    for i, (name, s) in enumerate(zip(names, sig, strict=True)):
+        if s is None or not np.isfinite(s):
+            continue
+        effect = float(np.max(np.abs(jac[..., i]))) * float(s)
+        if effect > noise:
+            out.append((name, effect))
+    out.sort(key=lambda t: -t[1])
+    return out

@@ -127,6 +127,22 @@ class EstimationResult:
         """1-sigma of ``x``."""
         return np.sqrt(np.diag(self.covariance))
 
+    @property
+    def termination(self) -> str:
+        """How the estimator stopped, in words
+        (:func:`~alignest.estimation.fit_quality.termination`)."""
+        from .fit_quality import termination
+
+        return termination(self)
+
+    def quality(self, noise: str = "stated", scale: float = 1.0, **kwargs):
+        """The judgement of this estimate: converged, chi-square against its band
+        (:func:`~alignest.estimation.fit_quality.judge_fit`; ``noise`` is
+        ``"stated"`` or ``"scatter"``)."""
+        from .fit_quality import judge_fit
+
+        return judge_fit(self, noise=noise, scale=scale, **kwargs)
+
     def value(self, name: str) -> float:
         """Value of global parameter ``name``."""
         return self.values[name]

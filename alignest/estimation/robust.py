@@ -164,10 +164,13 @@ def reject_outliers(
         include the rejected rows (at the final estimate), ``rejected`` lists the
         :class:`~alignest.estimation.result.Rejection` records in order,
         ``iterations`` is the total over all solves, ``extra["rms"]`` the final
-        RMS over the kept rows (measurement units) and ``extra["rejection_solves"]``
-        the number of solves after the first. Rejection also stops, with the reason
-        in the message, when removing the next row would leave too few measurements
-        or an unobservable parameter.
+        RMS over the kept rows (measurement units), ``extra["rejection_solves"]``
+        the number of solves after the first, ``extra["solves"]`` the number of
+        solves in all, ``extra["last_message"]`` the last solve's own message and
+        ``extra["rejection_summary"]`` the rejections in words (for
+        :func:`~alignest.estimation.fit_quality.termination`). Rejection also stops,
+        with the reason in the message, when removing the next row would leave too
+        few measurements or an unobservable parameter.
     """
     if not (np.isfinite(k) and k > 0):
         raise InputError(f"k must be finite and > 0, got {k!r}")
@@ -253,9 +256,11 @@ def reject_outliers(
     extra["rms"] = float(np.sqrt(np.sum(res.residuals**2) / max(len(res.residuals), 1)))
     extra["outlier_k"] = float(k)
     extra["rejection_solves"] = solves
-    msg = res.message + (f"; {len(rejections)} row(s) rejected as outliers "
-                         f"(|z - h| > {k:g} x RMS, one at a time)" if rejections else
-                         f"; no row exceeds {k:g} x RMS") + stop_note
+    what = (f"{len(rejections)} row(s) rejected as outliers (|z - h| > {k:g} x RMS, one at "
+            "a time)" if rejections else f"no row exceeds {k:g} x RMS") + stop_note
+    msg = f"{res.message}; {what}"
+    # for fit_quality.termination: the counts of all solves apart from the last one's
+    extra.update(solves=1 + solves, last_message=res.message, rejection_summary=what)
     out = build_result(
         problem, method=res.method, g=res.x, cov_g=res.covariance,
         f=res.frame_values if lay.n_free_frame else None,

@@ -855,6 +855,8 @@ def _merge(out: Path, scenario: Scenario, quantities: Quantities, bounds, info: 
                 **{f"predicted_std_{name}": {q: p[m, :, j].tolist()
                                              for j, q in enumerate(quantities.names)}
                    for name, p in others.items()},
+                # updates (experiment x frame) that hit the iteration limit (issue 12)
+                "not_converged": int(nconv[m]),
             } for m, meth in enumerate(scenario.methods)
         },
         "units": dict(quantities.units),

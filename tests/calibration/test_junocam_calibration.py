@@ -18,7 +18,10 @@ from alignest.stars.starlist import StarList, read_starlist
 
 SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "junocam"
 JSON_KEYS = {"parameters", "R0", "B1", "rms_px", "n_used", "n_discarded", "residuals",
-             "correlation", "condition_number"}
+             "correlation", "condition_number",
+             # issue 12: the fit quality
+             "converged", "termination", "chi2", "dof", "reduced_chi2", "warnings",
+             "chi2_band", "noise_checked", "sigma_scale", "held"}
 RESIDUAL_KEYS = {"star", "x", "y", "x_model", "y_model", "error_px", "discarded", "subframe"}
 
 

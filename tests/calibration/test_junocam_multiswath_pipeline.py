@@ -15,7 +15,8 @@ from alignest.errors import InputError, InsufficientDataError
 from alignest.stars.starlist import StarList, read_starlist, write_starlist
 
 SINGLE_KEYS = {"parameters", "R0", "B1", "rms_px", "n_used", "n_discarded", "residuals",
-               "correlation", "condition_number"}
+               "correlation", "condition_number", "converged", "termination", "chi2", "dof",
+               "reduced_chi2", "warnings", "chi2_band", "noise_checked", "sigma_scale", "held"}
 
 
 def _config(filt, seed, extra=""):

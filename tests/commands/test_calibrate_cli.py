@@ -8,7 +8,8 @@ from alignest.cli import main
 REPO = Path(__file__).resolve().parents[2]
 STARLIST = REPO / "scenarios" / "junocam" / "JNCE_2014038_00R117_V01.csv"
 KEYS = {"parameters", "R0", "B1", "rms_px", "n_used", "n_discarded", "residuals",
-        "correlation", "condition_number"}
+        "correlation", "condition_number", "converged", "termination", "chi2", "dof",
+        "reduced_chi2", "warnings", "chi2_band", "noise_checked", "sigma_scale", "held"}
 
 
 def test_writes_the_outputs_and_prints_json(capsys, tmp_path):

@@ -91,3 +91,36 @@ def test_generic_report_on_a_hand_made_jacobian():
     assert rep.rank == 2
     assert rep.null_space == [{"u": 1.0, "v": -1.0}]
     assert rep.sigma["w"] is not None and rep.sigma["u"] is None
+
+
+def test_tiny_noise_gives_the_same_report():
+    # issue 12, item 17: noise 1e-300 deg gave rank 0 and an empty "changes no measurement"
+    # combination (the whitened Jacobian's norms overflowed)
+    one = focal_plane_observability(2, "full", **{**PAPER, "noise_deg": 1.0})
+    tiny = focal_plane_observability(2, "full", **{**PAPER, "noise_deg": 1e-300})
+    assert tiny.rank == one.rank == 12
+    assert tiny.null_space == one.null_space and len(tiny.null_space) == 3
+    assert tiny.condition_number == one.condition_number
+    np.testing.assert_allclose(tiny.singular_values, one.singular_values, rtol=1e-12)
+    for n in one.names:
+        if one.sigma[n] is None:
+            assert tiny.sigma[n] is None
+        else:  # sigmas scale with the noise, down to 1e-302 without underflow
+            assert tiny.sigma[n] == pytest.approx(one.sigma[n] * 1e-300, rel=1e-10)
+    text = " ".join(tiny.messages)
+    assert "changes no measurement: (theta1 - a11 - b00 - b02)" in text
+    assert "changes no measurement: \n" not in tiny.format()
+    # and a hand-made null space that the echelon form drops is still written out
+    rep = observability_report(np.zeros((4, 2)), ["u", "v"])
+    assert rep.rank == 0 and all(c for c in rep.null_space) and "()" not in rep.messages[-1]
+
+
+def test_no_free_parameter_is_an_empty_report():
+    # issue 12, item 16: every global fixed raised "cannot reshape array of size 0"
+    for j in (np.zeros((10, 0)), np.zeros((5, 2, 0))):
+        rep = observability_report(j, [])
+        assert rep.n_parameters == 0 and rep.rank == 0 and rep.full_rank
+        assert rep.n_measurements == 10 and rep.sigma == {} and rep.null_space == []
+        assert "no free parameter" in rep.messages[0]
+        assert json.loads(json.dumps(rep.to_json()))["n_parameters"] == 0
+        assert "parameters: 0" in rep.format()

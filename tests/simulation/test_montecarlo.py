@@ -86,7 +86,7 @@ def test_outputs(tmp_path):
     assert list(summary["methods"]) == ["alt full", "sim"]
     for res_m in summary["methods"].values():
         assert set(res_m) == {"std", "mean", "predicted_std", "predicted_std_at_truth",
-                              "predicted_std_at_estimates"}
+                              "predicted_std_at_estimates", "not_converged"}
         for q, p in res_m["predicted_std"].items():  # the mean of the two linearisations
             t = np.asarray(res_m["predicted_std_at_truth"][q])
             e = np.asarray(res_m["predicted_std_at_estimates"][q])

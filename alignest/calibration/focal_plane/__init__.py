@@ -35,6 +35,9 @@ Pipeline
    file, line and star. Catalog directions are propagated to the observation
    epoch. Unidentified blips are excluded and reported -- unless a match radius
    is given (2b).
+1b. **Screening** (:mod:`.screening`, before anything is fitted): exact repeats
+   of an earlier row (:mod:`~alignest.calibration.screening`), rows outside the
+   detector (``detector_px``) or far outside the field are excluded and reported.
 2b. **Identification** (``match_radius``,
    :mod:`~alignest.calibration.focal_plane_identify`). Each frame's a priori
    attitude is the attitude file's, or QUEST on the frame's identified stars (at
@@ -68,20 +71,35 @@ Pipeline
    fit, so that the convergence tests in sigmas mean what they say) and the
    covariance is scaled by ``s^2 = sum |r|^2 / (2 n_used - n_free)``, ``n_free``
    counting every frame's angles.
+2c. **Wild rows** (:mod:`.screening`): in every frame of three or more rows, a
+   row whose angles to the frame's other stars disagree with the catalog's far
+   beyond the star list's typical disagreement is excluded and reported, so that
+   QUEST (step 3, the start and the attitude-file check) is robust to it.
 8. **Observability.** The report of
    :func:`~alignest.estimation.observability.observability_report` on the global
    parameters at the solution, frames marginalised (the Schur-reduced
    information ``S = V - sum_k W_k U_k^-1 W_k^T`` with estimated attitude), with
    the findings in words (:func:`explain_observability`).
 
+9. **Fit quality** (:mod:`.quality`): converged and chi2 / dof against its band
+   (:func:`~alignest.estimation.fit_quality.judge_fit`), parameters not
+   determined in practice, and with known attitude each frame's own attitude
+   fitted through the calibrated model against ``R(theta) A_file`` (warned beyond
+   :data:`~.quality.ATTITUDE_CHECK_SIGMAS` of its own sigma); every warning in
+   ``FocalPlaneCalibration.warnings``.
+
+With ``calibration`` (``--calibration FILE``) every global parameter of an
+earlier calibration is held at its value (:func:`~.fit.apply_held`).
+
 RMS is ``sqrt(sum_i |r_i|^2 / n_used)`` in the star list's units (and in arcsec).
 
 Modules
 -------
 :mod:`.records` (the result and its rows), :mod:`.rows` (steps 1-2, 5),
-:mod:`.attitudes` (step 3), :mod:`.fit` (steps 4-6), :mod:`.words` (step 8 in
-words), :mod:`.pipeline` (:func:`calibrate_focal_plane`, steps 7-8);
-:mod:`.where` names rows and frames in messages.
+:mod:`.screening` (1b, 2c), :mod:`.attitudes` (step 3), :mod:`.fit` (steps 4-6),
+:mod:`.words` (step 8 in words), :mod:`.quality` (step 9), :mod:`.pipeline`
+(:func:`calibrate_focal_plane`, steps 7-9); :mod:`.where` names rows and frames in
+messages.
 """
 
 from .attitudes import frame_quest

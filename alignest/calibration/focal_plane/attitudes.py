@@ -38,7 +38,7 @@ class Apriori:
 
 
 def apriori_attitudes(rows, v_all: np.ndarray, attitude_file: AttitudeFile | None,
-                      tol: float) -> Apriori:
+                      tol: float, pixels=None) -> Apriori:
     """Step 3 (module docstring of :mod:`alignest.calibration.focal_plane`).
 
     Parameters
@@ -51,6 +51,8 @@ def apriori_attitudes(rows, v_all: np.ndarray, attitude_file: AttitudeFile | Non
     attitude_file : AttitudeFile or None
     tol : float
         Largest accepted angle between the file's attitude and QUEST, degrees.
+    pixels : PixelGeometry, optional
+        For the words of a mismatch that grows with the distance from the boresight.
 
     Raises
     ------
@@ -122,7 +124,10 @@ def apriori_attitudes(rows, v_all: np.ndarray, attitude_file: AttitudeFile | Non
                 f"{attitude_file.where(e)}: the attitude differs by {check[k]:.3g} deg from "
                 f"the attitude of the frame's own {n_k} stars (QUEST, tolerance "
                 f"{tol:g} deg){more}"
-                + _attitude_hint(attitude_file, e, q_chk[k], tol))
+                + _attitude_hint(attitude_file, e, q_chk[k], tol,
+                                 _mismatch_growth(rows, v_all, chk[frame_all[chk] == k],
+                                                  apriori[k], pixels)
+                                 or _common_rotation(apriori[both], q_chk[both], tol, pixels)))
     unused = [lab for lab in attitude_file.labels if lab not in rows.seen]
     if unused:
         rows.notes.append(f"{attitude_file.path}: {len(unused)} frame(s) without stars in the "
@@ -196,8 +201,84 @@ def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                                      axis=-1))
 
 
-def _attitude_hint(att: AttitudeFile, entry: int, quest: np.ndarray, tol: float) -> str:
-    """Which misreading of the file would fit the stars (transpose, scalar-first)."""
+def _mismatch_growth(rows, v_all: np.ndarray, mine: np.ndarray, attitude: np.ndarray,
+                     pixels) -> str:
+    """What the mismatch of a frame's stars with the file's attitude looks like.
+
+    The measured points minus those the file's attitude predicts, ``d = x - focal(A v)``,
+    are fitted by a common shift (an attitude error off the boresight), plus a roll
+    about it (``J x``, an attitude error about the boresight), plus a scale
+    (``a x``: the mismatch grows with the distance from the boresight -- the focal
+    length or the star list's scale). Returns the words for a mismatch that the scale
+    explains (RMS at least halved by it), else ``""``.
+    """
+    from ...geometry.focal_plane import unit_to_focal
+
+    if mine.size < 4:
+        return ""
+    u = np.einsum("ij,rj->ri", attitude, v_all[mine])
+    pred, _, ok = unit_to_focal(u, on_invalid="mask", jacobian=False)
+    if not np.all(ok):
+        return ""
+    d = (rows.xy[mine] - pred).ravel()
+    x, y = pred[:, 0], pred[:, 1]
+    one, zero = np.ones_like(x), np.zeros_like(x)
+    cols = {"shift": [np.column_stack([one, zero]).ravel(), np.column_stack([zero, one]).ravel()],
+            "roll": [np.column_stack([-y, x]).ravel()],
+            "scale": [np.column_stack([x, y]).ravel()]}
+
+    def rms(names):
+        a = np.column_stack([c for n in names for c in cols[n]])
+        coef, *_ = np.linalg.lstsq(a, d, rcond=None)
+        return float(np.sqrt(np.mean((d - a @ coef) ** 2))), coef
+
+    r_attitude, _ = rms(["shift", "roll"])
+    r_scale, coef = rms(["shift", "roll", "scale"])
+    if not r_scale < 0.5 * r_attitude:
+        return ""
+    s = 1.0 + float(coef[-1])
+    if pixels is not None:
+        what = (f"the focal length (--focal-px {pixels.focal_px:g}; these stars suggest "
+                f"about {pixels.focal_px * s:.6g} px) or the boresight pixel (--centre)")
+    else:
+        what = "the scale of the star list (x = X/f: the focal length it was made with)"
+    return (f"; the mismatch grows with the distance from the boresight (the stars lie at "
+            f"{s:.4g} times the distance from it that the file's attitude predicts): {what} "
+            "is suspect, as are")
+
+
+def _common_rotation(file: np.ndarray, quest: np.ndarray, tol: float, pixels) -> str:
+    """Words for frames whose stars differ from the file by nearly one common rotation in
+    sensor axes (a misalignment beyond the tolerance, or a wrong boresight pixel), else
+    ``""``. ``file``, ``quest``: (n, 3, 3) of the frames that have both."""
+    if len(file) < 3:
+        return ""
+    r = rotation_vector_from_matrix(quest @ np.swapaxes(file, -1, -2))  # sensor axes
+    mean = np.mean(r, axis=0)
+    spread = float(np.max(np.linalg.norm(r - mean, axis=1)))
+    size = float(np.linalg.norm(mean))
+    if not (np.degrees(size) > tol and spread < 0.2 * size):
+        return ""
+    text = (f"; the stars of all {len(file)} frames differ from the file by nearly one common "
+            f"rotation in sensor axes ({np.degrees(size):.3g} deg, spread "
+            f"{np.degrees(spread):.2g} deg): a misalignment of the sensor larger than the "
+            "tolerance (--attitude-tolerance-deg)")
+    if pixels is not None:
+        from ...geometry.focal_plane import unit_to_focal
+        from ...geometry.rotations import rotation_matrix
+
+        shift = unit_to_focal(rotation_matrix(mean) @ np.array([0.0, 0.0, 1.0]),
+                              jacobian=False)[0]
+        cx, cy = np.asarray(pixels.centre) + pixels.focal_px * shift
+        text += (f" or a wrong boresight pixel (--centre {pixels.centre[0]:g},"
+                 f"{pixels.centre[1]:g}; the stars suggest about {cx:.1f},{cy:.1f})")
+    return text + " is suspect, as are"
+
+
+def _attitude_hint(att: AttitudeFile, entry: int, quest: np.ndarray, tol: float,
+                   growth: str = "") -> str:
+    """Which misreading of the file would fit the stars (transpose, scalar-first); what
+    else is suspect (``growth``: the words of :func:`_mismatch_growth`)."""
     m = att.matrices[entry]
     alternatives = [("the transposed matrix (sensor -> inertial given instead of "
                      "inertial -> sensor)", m.T)]
@@ -211,6 +292,9 @@ def _attitude_hint(att: AttitudeFile, entry: int, quest: np.ndarray, tol: float)
     for text, alt in alternatives:
         if float(angle_deg(alt, quest)) <= tol:
             return f"; the stars fit {text}"
+    if growth:
+        return (f"{growth} the file's attitude, a wrong frame label or wrong star "
+                "identifications")
     return ("; the file's attitude, a wrong frame label or wrong star identifications "
             "are suspect")
 

@@ -382,3 +382,69 @@ def diffuse_sigmas(problem: MeasurementProblem) -> dict[str, float]:
         for i, n in enumerate(lay.free_frame):
             out[n] = 1e3 * float(np.median(sig[:, i]))
     return out
+
+
+def apply_held(layout: Layout, earlier, fix: Mapping[str, float] | None, sensor: SensorModel
+               ) -> tuple[Layout, str]:
+    """Hold the global parameters of an earlier calibration (``--calibration FILE``).
+
+    Every parameter of ``earlier`` that is free in ``layout`` is fixed at its value
+    (a ``--fix`` of the same name wins); ``theta1..3`` of a known-attitude
+    calibration are not globals of an estimated-attitude layout and are skipped;
+    a parameter that the constraint set fixes or ties must come out at the file's
+    value.
+
+    Returns
+    -------
+    (Layout, str)
+        The layout and a sentence for the report.
+
+    Raises
+    ------
+    InputError
+        Another distortion model, a coefficient beyond the order, or a fixed or tied value that the
+        constraint set cannot reproduce (naming the file and the parameter).
+    """
+    from ...instruments.shuster_lopes import THETA_NAMES
+
+    src = str(earlier.path)
+    fix = dict(fix or {})
+    theirs = str(earlier.data.get("distortion", "polynomial"))
+    if theirs != sensor.distortion:
+        raise InputError(f"{src}: a calibration with --distortion {theirs}, this one has "
+                         f"--distortion {sensor.distortion}: give --distortion {theirs} (or "
+                         "leave it out)")
+    beyond = [n for n in earlier.values if n not in layout.names]
+    if beyond:
+        raise InputError(f"{src}: a calibration of order {earlier.data.get('order')} with "
+                         f"{', '.join(beyond[:6])}{' ...' if len(beyond) > 6 else ''}, which "
+                         f"the model of order {sensor.order} does not have: give --order "
+                         f"{earlier.data.get('order')} (or leave --order out)")
+    held, skipped = [], []
+    for name, value in earlier.values.items():
+        p = layout.param(name)
+        if p.scope != "global":
+            skipped.append(name)
+        elif name not in fix and p.is_free:
+            layout = layout.fix(name, value)
+            held.append(name)
+    full = layout.full(layout.initial_global())
+    for name, value in earlier.values.items():
+        p = layout.param(name)
+        if p.scope != "global" or p.is_free or name in fix or name in held:
+            continue
+        got = float(np.ravel(full)[layout.index(name)])
+        if not np.isclose(got, value, rtol=1e-9, atol=1e-15):
+            how = "fixes" if p.fixed else "ties"
+            raise InputError(f"{src}: {name} = {value!r} in the calibration, but the constraint "
+                             f"set {how} it at {got!r} here: give the constraint set the "
+                             "calibration was made with (--constraints, or leave it out)")
+    free_left = [n for n in layout.free_global if n not in fix]
+    text = f"held at the values of {src}: {len(held)} parameter(s)"
+    if skipped:
+        text += (f"; {', '.join(skipped)} not held (frame parameters here: "
+                 + ("each frame's attitude is estimated)" if set(skipped) <= set(THETA_NAMES)
+                    else "estimated per frame)"))
+    if free_left:
+        text += f"; still free: {', '.join(free_left)}"
+    return layout, text

@@ -19,6 +19,7 @@ from ...stars.starlist import StarList
 from .attitudes import apriori_attitudes
 from .fit import (
     apply_fix,
+    apply_held,
     apriori_points,
     fit,
     reduced_information,
@@ -28,6 +29,13 @@ from .fit import (
 from .intrinsics import derive_intrinsics
 from .models import Distortion, sensor_model
 from .noise import parse_noise_floor
+from .quality import (
+    attitude_warning,
+    check_known_attitudes,
+    field_of,
+    judge,
+    undetermined_warnings,
+)
 from .records import (
     AttitudeMode,
     FocalPlaneCalibration,
@@ -37,6 +45,7 @@ from .records import (
 )
 from .rows import check_match_options, select_rows
 from .rows import drop_sparse_frames as _drop_sparse
+from .screening import check_detector, inconsistent_rows
 from .where import line_of
 from .words import explain_observability
 
@@ -66,6 +75,8 @@ def calibrate_focal_plane(
     mag_limit: float | None = None,
     noise_floor: float | str | None = None,
     noise_floor_given_by: str = "--noise-floor",
+    detector_px: tuple[float, float] | None = None,
+    calibration=None,
 ) -> FocalPlaneCalibration:
     """Calibrate a framing sensor from a star list of many frames (module docstring).
 
@@ -128,6 +139,15 @@ def calibrate_focal_plane(
         with the ``sigma_x, sigma_y, rho_xy`` columns, none otherwise.
     noise_floor_given_by : str
         Where a given floor came from (report text).
+    detector_px : (float, float), optional
+        Detector width and height, px (needs ``pixels``; pixel centres ``0 .. W - 1``):
+        rows outside it are excluded before the fit, and the field whose edge
+        judges the parameters is the detector.
+    calibration : path or EarlierCalibration, optional
+        An earlier focal-plane ``calibration.json`` (``--calibration``): every
+        global parameter it has is held at its value (``fix`` wins for a name it
+        gives), so that only what belongs to these frames is estimated (with
+        estimated attitude: each frame's attitude).
 
     Returns
     -------
@@ -165,6 +185,7 @@ def calibrate_focal_plane(
     if not tol > 0:
         raise InputError(f"the attitude tolerance must be > 0 degrees, got {tol!r}")
     radius = check_match_options(match_radius, match_ratio, mag_limit, pixels)
+    detector = check_detector(detector_px, pixels)
     sensor = sensor_model(distortion, order, constraints, fov_deg=fov_deg,
                           distribution=distribution)
     cs, order = sensor.constraints, sensor.order
@@ -174,20 +195,33 @@ def calibrate_focal_plane(
                                                 weights=weights)
     cat = load_catalog(catalog)
     layout = sensor.layout(attitude)
+    held_text = ""
+    if calibration is not None:
+        from ..earlier import EarlierCalibration, read_calibration
+
+        earlier = (calibration if isinstance(calibration, EarlierCalibration)
+                   else read_calibration(calibration))
+        if earlier.family != "focal-plane":
+            raise InputError(f"{earlier.describe()}: --model focal-plane needs the "
+                             "calibration.json of a focal-plane calibration")
+        layout, held_text = apply_held(layout, earlier, fix, sensor)
     layout = apply_fix(layout, fix)
 
     # -- steps 1-2: rows ------------------------------------------------------------------
     rows = select_rows(starlist, cat, ep, pixels=pixels, attitude_file=attitude_file,
-                       radius=radius, match_ratio=match_ratio, mag_limit=mag_limit)
+                       radius=radius, match_ratio=match_ratio, mag_limit=mag_limit,
+                       detector=detector, fov_deg=fov_deg)
     starlist = rows.starlist
     estimated = attitude == "estimated"
     if estimated:
         rows.sel = _drop_sparse(rows, rows.sel, "identified", drop=drop_sparse_frames)
     v_all = np.full((len(starlist), 3), np.nan)
     v_all[rows.sel] = cat.unit_vectors(ep, indices=rows.cat_index[rows.sel])
+    # -- step 2c: rows whose angles to the frame's other stars are wild ------------------
+    rows.sel = inconsistent_rows(rows, v_all, rows.sel)  # leaves >= 2 stars in a frame
 
     # -- step 3: a priori attitudes -----------------------------------------------------------
-    apr = apriori_attitudes(rows, v_all, attitude_file, tol)
+    apr = apriori_attitudes(rows, v_all, attitude_file, tol, pixels)
 
     # -- steps 4-6: a priori points, fit ---------------------------------------------------------
     fr = apriori_points(rows, apr.attitude, v_all, estimated=estimated,
@@ -200,13 +234,15 @@ def calibrate_focal_plane(
                         attitude=attitude,
                         attitude_file=attitude_file, pixels=pixels, reject_k=reject_k,
                         cat=cat, ep=ep, fov_deg=fov_deg, distribution=distribution,
-                        radius=radius, match_ratio=match_ratio)
+                        radius=radius, match_ratio=match_ratio, detector=detector, v_all=v_all,
+                        held_text=held_text)
 
 
 def _calibration(rows, fr, apr, solved, layout, *, sensor, cs, attitude, attitude_file, pixels,
-                 reject_k, cat, ep, fov_deg, distribution, radius, match_ratio
-                 ) -> FocalPlaneCalibration:
-    """Steps 7-8: uncertainties, observability, the per-frame and per-row records."""
+                 reject_k, cat, ep, fov_deg, distribution, radius, match_ratio, detector,
+                 v_all, held_text="") -> FocalPlaneCalibration:
+    """Steps 7-9: uncertainties, observability, the per-frame and per-row records, the fit's
+    quality and the warnings."""
     starlist, xy_all, sig_all = rows.starlist, rows.xy, rows.sigma
     labels_all, frame_all, cat_id = rows.labels, rows.frame, rows.cat_id
     apriori, sources, check = apr.attitude, apr.sources, apr.check_deg
@@ -290,13 +326,28 @@ def _calibration(rows, fr, apr, solved, layout, *, sensor, cs, attitude, attitud
     ss_f = np.bincount(fidx, weights=np.where(used, err_rows**2, 0.0), minlength=kk)
     with np.errstate(invalid="ignore", divide="ignore"):
         rms_f = np.sqrt(ss_f / n_used_f)
+    # step 9a: the known attitudes against the stars (each frame's own attitude, fitted
+    # through the calibrated model)
+    own = None
+    if attitude == "known" and result.converged:
+        u_rows = rows_idx[used]
+        own = check_known_attitudes(
+            sensor, values, full_g[theta_idx], apriori[used_frames], v_all[u_rows],
+            xy_all[u_rows], fidx[used], kk, scale=scale,
+            sigma=None if sigma is None else np.broadcast_to(np.asarray(
+                sigma, dtype=float), (rows_idx.size,))[used],
+            covariance=None if solved.covariance is None else solved.covariance[used])
     for j, k in enumerate(used_frames):
         frames_out.append(FrameAttitude(
             label=labels_all[k], n_stars=int(n_rows_f[j]), n_used=int(n_used_f[j]),
             apriori=apriori[k], apriori_source=sources[k], theta=np.array(th_all[j]),
             theta_sigma=sig_all_f[j], attitude=att_all[j], quaternion=q_all[j],
             rms=float(rms_f[j]) if n_used_f[j] else float("nan"),
-            check_deg=None if not np.isfinite(check[k]) else float(check[k])))
+            check_deg=None if not np.isfinite(check[k]) else float(check[k]),
+            disagreement_deg=None if own is None or not np.isfinite(own.distance[j])
+            else float(own.angle_deg[j]),
+            disagreement_sigma=None if own is None or not np.isfinite(own.distance[j])
+            else float(own.distance[j])))
 
     words = explain_observability(report, jac_units, rms, units, attitude_mode=attitude,
                                   constraints=cs.name,
@@ -322,6 +373,28 @@ def _calibration(rows, fr, apr, solved, layout, *, sensor, cs, attitude, attitud
     residuals = [residuals[i] for i in order_back]
     intrinsics = derive_intrinsics(sensor, layout, values, result.covariance * scale**2,
                                    pixels)
+
+    # -- step 9: fit quality and warnings --------------------------------------------------
+    quality = judge(result, solved.noise, scale=scale)
+    if solved.covariance is not None:  # per axis: the RMS of the two stated variances
+        axis = np.sqrt(0.5 * (solved.covariance[:, 0, 0] + solved.covariance[:, 1, 1]))
+    else:
+        axis = np.broadcast_to(np.asarray(sigma, dtype=float), (rows_idx.size,))
+    noise_fp = float(np.median(axis[sub])) * scale
+    field = field_of(xy_all[rows_idx][used], pixels, fov_deg, detector)
+    weak = undetermined_warnings(report, layout, g, sensor, sig_out, field, noise_fp,
+                                 unit_scale, units) if quality.converged else []
+    if weak:  # the rank words above say "determined": say in which sense
+        names_weak = [w.split(" ", 1)[0] for w in weak]
+        words.append(f"Determined in the rank sense only: the 1-sigma of {len(weak)} of them "
+                     f"({', '.join(names_weak)}) moves a star at the edge of {field.description} "
+                     "by more than the noise of the measurements (the warnings), so in "
+                     "practice the stars do not determine them.")
+    disagree = ([] if own is None else
+                attitude_warning(own, [labels_all[k] for k in used_frames],
+                                 str(attitude_file.path) if attitude_file is not None and
+                                 attitude_file.path is not None else "the attitude file"))
+    warnings = (*quality.warnings, *disagree, *weak, *rows.exclusions, *rows.notes)
     return FocalPlaneCalibration(
         order=sensor.order, distortion=sensor.distortion, intrinsics=intrinsics,
         noise=solved.noise, constraints=cs, attitude_mode=attitude, estimator=estimator,
@@ -334,6 +407,7 @@ def _calibration(rows, fr, apr, solved, layout, *, sensor, cs, attitude, attitud
         fov_deg=fov_deg, distribution=distribution, estimate=result, layout=layout,
         starlist=starlist, attitude_file=attitude_file,
         identifications=tuple(rows.identifications), match_radius=radius,
-        match_ratio=float(match_ratio), mag_limit=rows.mag_used, mag_limit_source=rows.mag_source)
+        match_ratio=float(match_ratio), mag_limit=rows.mag_used, mag_limit_source=rows.mag_source,
+        quality=quality, warnings=warnings, held=held_text)
 
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from ...constraints import ConstraintSet
 from ...errors import InputError
+from ...estimation.fit_quality import FitQuality
 from ...estimation.observability import ObservabilityReport
 from ...estimation.result import EstimationResult
 from ...params import Layout
@@ -141,6 +142,10 @@ class FrameAttitude:
     check_deg : float or None
         Angle between the attitude file's attitude and the frame's own QUEST
         attitude, degrees (None without a file or with fewer than two stars).
+    disagreement_deg, disagreement_sigma : float or None
+        Known attitude only: the angle between ``R(theta) A_file`` and the
+        frame's own attitude fitted through the calibrated model, degrees, and
+        its Mahalanobis distance in the frame's own 1-sigmas (None otherwise).
     """
 
     label: int | str
@@ -154,6 +159,8 @@ class FrameAttitude:
     quaternion: np.ndarray
     rms: float
     check_deg: float | None
+    disagreement_deg: float | None = None
+    disagreement_sigma: float | None = None
 
     def to_json(self) -> dict:
         return {
@@ -165,6 +172,8 @@ class FrameAttitude:
             "matrix": np.asarray(self.attitude, dtype=float).tolist(),
             "rms": None if not np.isfinite(self.rms) else float(self.rms),
             "attitude_check_deg": None if self.check_deg is None else float(self.check_deg),
+            "attitude_disagreement_deg": self.disagreement_deg,
+            "attitude_disagreement_sigma": self.disagreement_sigma,
         }
 
 
@@ -232,6 +241,15 @@ class FocalPlaneCalibration:
         Magnitude limit of the candidates (None without identification).
     mag_limit_source : str
         How it was chosen.
+    quality : FitQuality
+        The judgement of the final fit (converged, chi-square against its band).
+    warnings : tuple of str
+        Everything the user must see (``alignest: warning: ...``): the fit's
+        quality, parameters not determined in practice, ``exclusions`` and
+        ``notes``.
+    held : str
+        With ``--calibration FILE``: which parameters were held at its values
+        (empty otherwise).
     """
 
     order: int | None
@@ -281,6 +299,9 @@ class FocalPlaneCalibration:
     @property
     def _unit_scale(self) -> float:
         return 1.0 if self.pixels is None else self.pixels.focal_px
+    quality: FitQuality | None = None
+    warnings: tuple[str, ...] = ()
+    held: str = ""
 
     @property
     def condition_number(self) -> float | None:
@@ -336,11 +357,12 @@ class FocalPlaneCalibration:
             "n_used": int(self.n_used),
             "n_discarded": int(self.n_discarded),
             "n_frames": len(self.frames),
-            "chi2": float(est.chi2) / self.scale**2,
-            "dof": int(est.dof),
+            **self.quality.to_json(),
             "sigma_scale": float(self.scale),
             **({} if self.noise is None else self.noise.to_json(self._unit_scale,
                                                                  self.pixels is not None)),
+            "warnings": list(self.warnings),
+            "held": self.held or None,
             "residuals": [
                 {"frame": r.frame, "star": r.star, "x": r.x, "y": r.y, "x_model": r.x_model,
                  "y_model": r.y_model, "error": r.error, "discarded": r.discarded}

@@ -20,8 +20,10 @@ from ..focal_plane_identify import (
     FocalPlaneIdentification,
     identify_blips,
 )
+from ..screening import duplicate_exclusions, duplicate_rows
 from .attitudes import frame_quest
 from .records import MAX_FOCAL_PLANE, MIN_STARS_ESTIMATED, PixelGeometry
+from .screening import position_exclusions
 from .where import frame_lines as _frame_lines
 from .where import row_where as _row_where
 
@@ -89,8 +91,11 @@ class Rows:
 
 def select_rows(starlist: StarList, cat: Catalog, ep: float, *, pixels: PixelGeometry | None,
                 attitude_file: AttitudeFile | None, radius: float | None, match_ratio: float,
-                mag_limit: float | None) -> Rows:
-    """Steps 1, 2 and 2b: units, catalog stars, identification, unidentified blips.
+                mag_limit: float | None, detector: tuple[float, float] | None = None,
+                fov_deg: float | None = None) -> Rows:
+    """Steps 1, 1b, 2 and 2b: units, repeats and rows outside the detector or far outside
+    the field (:func:`~.screening.position_exclusions`), catalog stars, identification,
+    unidentified blips.
 
     Raises
     ------
@@ -118,17 +123,29 @@ def select_rows(starlist: StarList, cat: Catalog, ep: float, *, pixels: PixelGeo
         if sig_all is None:
             sig_all = np.sqrt(0.5 * (cov_all[:, 0, 0] + cov_all[:, 1, 1]))
     if pixels is None and len(starlist):
-        big = float(np.max(np.abs(xy_all)))
-        if big > MAX_FOCAL_PLANE:
-            i = int(np.argmax(np.max(np.abs(xy_all), axis=1)))
+        # most rows beyond the limit: pixels given as focal-plane units (a few: wild rows,
+        # excluded below)
+        size = np.max(np.abs(xy_all), axis=1)
+        if float(np.median(size)) > MAX_FOCAL_PLANE:
+            i = int(np.argmax(size))
+            big = float(size[i])
             raise InputError(
                 f"{starlist.where(i)}: x, y reach {big:g}, {np.degrees(np.arctan(big)):.1f} deg "
-                "from the boresight in focal-plane units (x = X/f): are they pixels? Give "
-                "--focal-px F and --centre CX,CY")
+                "from the boresight in focal-plane units (x = X/f), and most rows lie beyond "
+                f"{MAX_FOCAL_PLANE:g}: are they pixels? Give --focal-px F and --centre CX,CY")
     src = str(starlist.path) if starlist.path is not None else "the star list"
     rows = Rows(starlist=starlist, source=src, cat_index=cat_index, cat_id=cat_id,
                 given_ids=cat_index >= 0, frame=frame_all, labels=labels_all, seen=seen,
                 xy=xy_all, sigma=sig_all, sel=np.zeros(0, dtype=np.intp), cov=cov_all)
+    # exact repeats (frame, star, x, y) are not more measurements: out before anything else
+    repeats = duplicate_rows(starlist)
+    rows.exclusions += duplicate_exclusions(starlist, repeats)
+    repeated = repeats >= 0
+    cat_index[repeated] = -2  # neither identified nor a blip to identify
+    outside, messages = position_exclusions(starlist, xy_all, pixels, detector, fov_deg)
+    rows.exclusions += [m for i, m in zip(np.flatnonzero(outside), messages, strict=True)
+                        if not repeated[i]]
+    cat_index[outside] = -2
     if radius is not None:
         unit_scale = pixels.focal_px if pixels is not None else 1.0
         rows.identifications, rows.mag_used, rows.mag_source = _identify_step(
@@ -143,7 +160,7 @@ def select_rows(starlist: StarList, cat: Catalog, ep: float, *, pixels: PixelGeo
                 cat_id[m.row] = m.star
             rows.starlist = starlist = starlist.with_stars(star)
     why_left = {m.row: m for m in rows.identifications}
-    for i in np.flatnonzero(cat_index < 0):
+    for i in np.flatnonzero(cat_index == -1):
         m = why_left.get(int(i))
         extra = "" if m is None else f"; identification: {_short(m, pixels)}"
         rows.exclusions.append(f"{_row_where(starlist, int(i))}: unidentified blip: not used "
@@ -247,7 +264,7 @@ def _identify_step(starlist: StarList, cat: Catalog, ep: float, cat_index: np.nd
     are noted. Returns the records, the magnitude limit used (None: the catalog has
     no magnitudes) and how it was chosen.
     """
-    unid = np.flatnonzero(cat_index < 0)
+    unid = np.flatnonzero(cat_index == -1)
     ident = np.flatnonzero(cat_index >= 0)
     if not np.any(np.isfinite(cat.mag)):
         mag, how = None, "the catalog has no magnitudes: every star is a candidate"

@@ -48,6 +48,17 @@ def explain_observability(report: ObservabilityReport, jacobian: np.ndarray, sca
     names = list(report.names)
     out = []
     cond = report.condition_number
+    if report.n_parameters == 0:  # every global held: applying a calibration
+        if attitude_mode == "estimated" and frame_sigma is not None and len(frame_sigma):
+            med = np.median(frame_sigma, axis=0) * ARCSEC_PER_RAD
+            return [f"No global parameter is free (every one held at a given value): the "
+                    f"stars determine only each frame's attitude, through the given "
+                    f"calibration: median 1-sigma {med[0]:.3g}, {med[1]:.3g} arcsec about the "
+                    f"sensor x and y axes and {med[2]:.3g} arcsec in roll over "
+                    f"{len(frame_sigma)} frames."]
+        return ["No parameter is free (every one held at a given value, the attitudes "
+                "known): nothing is estimated; the calibration is evaluated on these stars "
+                "(residuals and chi-square)."]
     if cond is None:
         out.append("The data cannot determine every free parameter: " + "; ".join(
             report.messages))
