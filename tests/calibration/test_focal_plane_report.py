@@ -31,7 +31,7 @@ def calibration():
     sim = simulate_starlist(replace(base, count=12), catalog=cat)
     sl = sim.starlist
     x = np.array(sl.x)
-    x[5] += 40.0  # px
+    x[5] += 5.0  # px: 100 sigma, for the outlier rule (40 px is excluded before the fit)
     bad = StarList(x=x, y=sl.y, star=sl.star, sigma=sl.sigma, frame=sl.frame, note=sl.note)
     cal = calibrate_focal_plane(bad, order=3, catalog=cat, epoch="2025-01-01",
                                 pixels=PixelGeometry(base.focal_px, base.centre_px),
