@@ -205,35 +205,26 @@ def test_parser_imports_nothing_heavy():
     assert got == "[]"
 
 
-def test_identify_esa_images(tmp_path, capsys):
-    """The eight ESA images (centroids by tetra3rs's extractor until alignest extract
-    exists), frames table beside the star list: all eight identified."""
-    tetra3rs = pytest.importorskip("tetra3rs")
-    from PIL import Image
-
+def test_identify_esa_images(tmp_path_factory, tmp_path, capsys):
+    """The eight ESA images: ``alignest extract`` (once per session), its frames table
+    beside the star list, then ``alignest identify``: all eight identified."""
     files = sorted(ESA.glob("*.tiff"))
     if len(files) != 8:
         pytest.skip(f"the ESA images are not present in {ESA} (../shared is not shipped "
                     "with the repository)")
-    xs, ys, fr, mags, rows = [], [], [], [], []
-    for k, f in enumerate(files):
-        img = np.array(Image.open(f))
-        h, w = img.shape
-        rows.append((k, "2019-07-29T20:47:26", w, h))
-        for c in tetra3rs.extract_centroids(img, sigma_threshold=5.0).centroids:
-            xs.append(c.x + (w - 1) / 2)
-            ys.append(c.y + (h - 1) / 2)
-            fr.append(k)
-            mags.append(f"{-2.5 * math.log10(max(c.brightness, 1e-9)):.4f}")
-    sl = tmp_path / "esa.csv"
-    write_starlist(sl, StarList(x=xs, y=ys, frame=np.array(fr, dtype=object),
-                                extra={"mag": np.array(mags)}))
-    _frames_table(tmp_path / "esa.frames.csv", rows)
+    sl = tmp_path_factory.getbasetemp() / "esa-extract" / "stars.csv"
+    if not sl.is_file():  # shared with tests/stars/test_lost_in_space.py
+        sl.parent.mkdir(exist_ok=True)
+        assert main(["extract", *map(str, files), "--out", str(sl)]) == 0
+    capsys.readouterr()
     out, att = tmp_path / "esa_ids.csv", tmp_path / "esa_att.csv"
-    assert main(["identify", str(sl), "--fov-deg", "11.4", "--mag-limit", "8", "--out",
-                 str(out), "--attitude-out", str(att), "--json"]) == 0
+    assert main(["identify", str(sl), "--fov-deg", "11.4", "--mag-limit", "8", "--epoch",
+                 "2019-07-29", "--out", str(out), "--attitude-out", str(att), "--json"]) == 0
     obj = json.loads(capsys.readouterr().out)
     assert obj["n_solved"] == 8 and obj["centre_px"] == [511.5, 383.5]
-    assert all(f["matches"] >= 40 for f in obj["frames"])
-    assert obj["identified"] == read_starlist(out).identified.sum() >= 400
+    assert all(f["matches"] >= 40 and f["rms_px"] < 0.25 for f in obj["frames"])
+    got = read_starlist(out)
+    assert obj["identified"] == got.identified.sum() >= 400
+    # the extractor's columns (covariance, flag, note) come through
+    assert got.sigma_x is not None and "flag" in got.extra
     assert len(read_attitude_file(att)) == 8

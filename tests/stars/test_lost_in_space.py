@@ -4,8 +4,8 @@ The databases are built once per test session in a temporary cache directory
 (``ALIGNEST_CACHE_DIR``), with magnitude limits that keep each build to a few
 seconds. Star lists with known truth come from ``alignest simulate-starlist``
 (scenarios/star_tracker/example.toml); the real images are the eight ESA
-star-camera TIFFs of ../shared/data/esa_tetra3 (skipped where absent), with
-centroids from tetra3rs's own extractor until ``alignest extract`` exists.
+star-camera TIFFs of ../shared/data/esa_tetra3 (skipped where absent), their
+centroids from ``alignest extract`` (run once per session).
 """
 
 from __future__ import annotations
@@ -378,34 +378,30 @@ def test_catalog_object_without_hip_numbers(cache):
 
 
 # ------------------------------------------------------------------- real images
-def _esa_centroids():
-    tetra3rs = pytest.importorskip("tetra3rs")
-    from PIL import Image
-
+def esa_starlist(tmp_path_factory) -> tuple[Path, list[Path]]:
+    """``alignest extract`` of the eight ESA images, once per session (shared with
+    tests/commands/test_identify_cli.py): the star list path and the image files."""
     files = sorted(ESA.glob("*.tiff"))
     if len(files) != 8:
         pytest.skip(f"the ESA images are not present in {ESA} (../shared is not shipped "
                     "with the repository)")
-    xs, ys, fr, mags, sizes = [], [], [], [], {}
-    for k, f in enumerate(files):
-        img = np.array(Image.open(f))
-        h, w = img.shape
-        sizes[k] = (w, h)
-        for c in tetra3rs.extract_centroids(img, sigma_threshold=5.0).centroids:
-            xs.append(c.x + (w - 1) / 2)
-            ys.append(c.y + (h - 1) / 2)
-            fr.append(k)
-            mags.append(f"{-2.5 * math.log10(max(c.brightness, 1e-9)):.4f}")
-    return (StarList(x=xs, y=ys, frame=np.array(fr, dtype=object),
-                     extra={"mag": np.array(mags)}), sizes, files)
+    out = tmp_path_factory.getbasetemp() / "esa-extract" / "stars.csv"
+    if not out.is_file():
+        out.parent.mkdir(exist_ok=True)
+        assert main(["extract", *map(str, files), "--out", str(out)]) == 0
+    return out, files
 
 
 @pytest.fixture(scope="module")
-def esa(cache):
-    starlist, sizes, files = _esa_centroids()
+def esa(cache, tmp_path_factory):
+    from alignest.stars.frames_table import frames_table_path, read_frames_table
+
+    path, files = esa_starlist(tmp_path_factory)
+    table = read_frames_table(frames_table_path(path))
+    sizes = {lab: (info.width, info.height) for lab, info in table.items()}
     db = lis.open_database("hipparcos", min_fov_deg=ESA_FOV * 0.9, max_fov_deg=ESA_FOV * 1.1,
                            epoch=ESA_EPOCH, mag_limit=ESA_MAG, notify=None)
-    return starlist, sizes, files, db
+    return read_starlist(path), sizes, files, db
 
 
 def test_all_eight_esa_images_are_identified(esa):
@@ -416,7 +412,7 @@ def test_all_eight_esa_images_are_identified(esa):
     for f in res.frames:
         assert f.matches >= 40 and f.probability < 1e-100
         assert 11.38 < f.fov_deg < 11.46
-        assert f.rms_px < 0.35  # pinhole, no distortion: tetra3rs's own is 0.24 px
+        assert f.rms_px < 0.25  # pinhole, no distortion (measured 0.14-0.19 px)
         assert f.centre == (511.5, 383.5) and f.rejected <= 3
     # one star per blip and one blip per star in each frame
     for lab in range(8):
