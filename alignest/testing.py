@@ -11,9 +11,9 @@ The relative error of a block ``A`` against its numerical estimate ``N`` is
 the block, so that structurally zero entries do not divide by zero. For the
 second-derivative blocks the floor is at least ``1e-5`` times the size of the
 first-derivative block they are differenced from: the differences of analytic
-Jacobians carry a rounding error of about ``eps |J| / h`` (~1e-12 |J|), so a
+Jacobians carry a rounding error of about ``eps |J| / h`` (``~1e-12 |J|``), so a
 second-derivative block that is essentially zero (a rotation near the identity at
-the centre of the field) is checked to ``rtol * 1e-5 |J|`` absolute, 1e-11 |J| at
+the centre of the field) is checked to ``rtol * 1e-5 |J|`` absolute, ``1e-11 |J|`` at
 the default tolerance.
 """
 
@@ -49,7 +49,7 @@ def numerical_jacobian(fun, v: np.ndarray, step=None) -> np.ndarray:
 
     Returns
     -------
-    ndarray, shape (..., *out_shape, n)
+    ndarray, shape ``(..., *out_shape, n)``
     """
     v = np.asarray(v, dtype=float)
     h = _steps(v, step)

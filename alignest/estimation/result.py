@@ -148,7 +148,7 @@ class EstimationResult:
         return self.values[name]
 
     def rms(self, rows=None) -> float:
-        """RMS of the 2-D residual norm over the used rows: sqrt(sum |z - h|^2 / n_used)."""
+        """RMS of the 2-D residual norm over the used rows: ``sqrt(sum |z - h|^2 / n_used)``."""
         used = self.used if rows is None else rows
         res = self.residuals[used]
         return float(np.sqrt(np.sum(res * res) / max(len(res), 1)))

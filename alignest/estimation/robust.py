@@ -3,7 +3,7 @@
 :func:`reject_outliers` implements the documented rule (after Eichstaedt 2016,
 whose star lists discard the blips that do not fit, and whose RMS is
 ``sqrt(sum d_i^2 / n)`` over the kept stars, ``d_i`` the distance between
-measured and predicted point):
+measured and predicted point)::
 
     while the largest residual norm |z_i - h_i| of the rows in use exceeds
     k * RMS, RMS = sqrt(sum_used |z - h|^2 / n_used) (measurement units),

@@ -291,7 +291,7 @@ def rotation_matrix_derivatives(theta, *, second: bool = False):
 
 
 def rotation_vector_from_matrix(r) -> np.ndarray:
-    """Rotation vector ``theta`` with ``rotation_matrix(theta) = r`` (|theta| <= pi).
+    """Rotation vector ``theta`` with ``rotation_matrix(theta) = r`` (``|theta| <= pi``).
 
     Parameters
     ----------

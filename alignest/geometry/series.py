@@ -4,7 +4,7 @@ A rotation ``R`` of the focal plane, written through the collinearity equations
 (eq 15), is a power series in ``(x, y)``. Writing ``x' = x + F1``, ``y' = y + F2``
 with ``F1 = sum a_ij x^i y^j`` and ``F2 = sum b_ij x^i y^j`` (eq 10), the
 coefficients are, for ``i + j >= 1`` (eq 17, corrected; derivation in
-``docs/math.md``):
+``docs/math.md``)::
 
     a_ij = (-1)^(i+j+1) / R33^(i+j+1) * [
                C(i+j-1, i) R31^i     R32^(j-1) (R12 R33 - R13 R32)

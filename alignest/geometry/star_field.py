@@ -56,7 +56,7 @@ def sample_focal_plane(
 
     Returns
     -------
-    ndarray, shape (*size, n_stars, 2)
+    ndarray, shape ``(*size, n_stars, 2)``
         Specific focal-plane coordinates (dimensionless).
     """
     half = np.radians(check_fov_deg(fov_deg)) / 2.0

@@ -9,19 +9,19 @@ in subframe ``s`` to its blip position in the assembled swath image:
 i.e. camera vector ``c = B5(s p4) R0 v`` with ``R0 = B4 B3 B2 B1``, CCD position
 ``U7(U6(c))`` plus the TDI shift, then the swath mapping.
 
-========  =========================================  ==============================
-stage     transform                                  paper
-========  =========================================  ==============================
-``B1``    :class:`LinearMap` (configuration)         eqs 50-52
-``B2``    ``ElementaryRotation("z", "p1")``          eqs 53-59
-``B3``    ``ElementaryRotation("y", "p2")``          eqs 60-65 (printed sign layout)
-``B4``    ``ElementaryRotation("x", "p3")``          eqs 66-71
-``B5``    :class:`SubframeRotation` (``s p4``)       eqs 72-77 (eq 77 corrected)
-``U6``    :class:`Pinhole`                           eqs 78-86 (eq 86 corrected)
-``U7``    :class:`RadialDistortion`                  eqs 87-97, section 3.8
-``TDI``   :class:`TDIShift`                          eqs 98-100
-``swath`` :class:`SwathMapping`                      Appendix A header
-========  =========================================  ==============================
+=========  =========================================  ==============================
+stage      transform                                  paper
+=========  =========================================  ==============================
+``B1``     :class:`LinearMap` (configuration)         eqs 50-52
+``B2``     ``ElementaryRotation("z", "p1")``          eqs 53-59
+``B3``     ``ElementaryRotation("y", "p2")``          eqs 60-65 (printed sign layout)
+``B4``     ``ElementaryRotation("x", "p3")``          eqs 66-71
+``B5``     :class:`SubframeRotation` (``s p4``)       eqs 72-77 (eq 77 corrected)
+``U6``     :class:`Pinhole`                           eqs 78-86 (eq 86 corrected)
+``U7``     :class:`RadialDistortion`                  eqs 87-97, section 3.8
+``TDI``    :class:`TDIShift`                          eqs 98-100
+``swath``  :class:`SwathMapping`                      Appendix A header
+=========  =========================================  ==============================
 
 Public parameter names (Brown-Conrady, ``k2=True``): ``p1, p2, p3`` (rad),
 ``p4`` (rad per subframe), ``p5`` (px), ``p6, p7`` (px; shared by U6 and U7),

@@ -9,7 +9,7 @@ columns (case-insensitive, any order); blank lines and lines starting with
 
 ``frame, q1, q2, q3, q4``
     A unit quaternion, vector part first and scalar ``q4`` last (Shuster, "A
-    Survey of Attitude Representations", 1993), with
+    Survey of Attitude Representations", 1993), with::
 
         A(q) = (q4^2 - |q|^2) I + 2 q q^T + 2 q4 [[q]]
 
@@ -271,7 +271,7 @@ def write_attitude_file(path: str | os.PathLike, labels: Sequence, matrices, *,
     form : {"quaternion", "matrix"}
         ``frame, q1, q2, q3, q4`` (scalar last, ``q4 >= 0``) or ``frame, m11 .. m33``.
     comments : sequence of str
-        Lines written first, each prefixed with ``# ``.
+        Lines written first, each prefixed with ``"# "``.
     """
     m = np.asarray(matrices, dtype=float)
     if m.ndim != 3 or m.shape[1:] != (3, 3) or len(m) != len(labels):

@@ -472,7 +472,7 @@ def write_starlist(path: str | os.PathLike, starlist: StarList, *,
     path : path-like
     starlist : StarList
     comments : list of str, optional
-        Lines written first, each prefixed with ``# ``.
+        Lines written first, each prefixed with ``"# "``.
 
     Returns
     -------

@@ -35,10 +35,12 @@ Pipeline
    file, line and star. Catalog directions are propagated to the observation
    epoch. Unidentified blips are excluded and reported -- unless a match radius
    is given (2b).
-1b. **Screening** (:mod:`.screening`, before anything is fitted): exact repeats
+
+   1b. **Screening** (:mod:`.screening`, before anything is fitted): exact repeats
    of an earlier row (:mod:`~alignest.calibration.screening`), rows outside the
    detector (``detector_px``) or far outside the field are excluded and reported.
-2b. **Identification** (``match_radius``,
+
+   2b. **Identification** (``match_radius``,
    :mod:`~alignest.calibration.focal_plane_identify`). Each frame's a priori
    attitude is the attitude file's, or QUEST on the frame's identified stars (at
    least two; a frame with fewer is noted and its blips stay unidentified). The
