@@ -87,7 +87,7 @@ class StarList:
         list gives none.
     sigma_x, sigma_y, rho_xy : ndarray, shape (n,), or None
         The full covariance of each blip's (x, y): standard deviations of x and
-        y (same unit, > 0) and their correlation coefficient (|rho_xy| < 1); all
+        y (same unit, > 0) and their correlation coefficient (``|rho_xy| < 1``); all
         three or none. :attr:`covariance` assembles the 2x2 matrices.
     frame : ndarray of object, shape (n,)
         Frame/swath label of each blip (int or str); default 0.

@@ -20,6 +20,7 @@ def bench():
     return mod
 
 
+@pytest.mark.slow
 def test_benchmark_smoke():
     out = subprocess.run([sys.executable, str(BENCH), "--frames", "20", "--repeat", "1",
                           "--json"], capture_output=True, text=True, check=True, timeout=300)

@@ -163,6 +163,7 @@ def test_ambiguous_conflicting_and_taken_blips_stay_unidentified(sim, hip):
     assert cal.mag_limit_source == "given (--mag-limit)"
 
 
+@pytest.mark.slow
 def test_quest_frames_need_two_identified_stars(tmp_path, sim, hip):
     truth, sl, att = sim
     star = np.array(sl.star, dtype=object)
@@ -249,6 +250,7 @@ def misaligned(tmp_path_factory, hip, request):
         base.SCENARIO = saved
 
 
+@pytest.mark.slow
 def test_known_attitude_predictions_hold_the_alignment(misaligned, hip):
     """With known attitude the predictions come from each frame's QUEST (or the file's
     attitude turned by the mean file -> QUEST rotation), so a misaligned sensor still

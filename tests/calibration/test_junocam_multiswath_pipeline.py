@@ -96,6 +96,7 @@ def test_single_list_through_the_multi_path_matches_calibrate_junocam(lists):
         assert one.sigma[n] == pytest.approx(ref.sigma[n], rel=1e-4)
 
 
+@pytest.mark.slow
 def test_cli_several_star_lists(lists, tmp_path, capsys):
     out = tmp_path / "joint"
     args = ["calibrate", *(str(lists[n][0]) for n in ("red", "green", "blue")),

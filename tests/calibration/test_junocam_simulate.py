@@ -100,6 +100,7 @@ def test_empty_swath_is_an_error():
         simulate_swath(sim)
 
 
+@pytest.mark.slow
 def test_round_trip_through_the_command_line(tmp_path, capsys):
     """simulate-swath, then `alignest calibrate STARLIST.csv --model junocam`: the truth
     within 4 sigma (the unidentified blips identified on the way)."""
@@ -176,6 +177,7 @@ def test_aberration_round_trip_needs_the_velocity(tmp_path, capsys):
     assert bad["rms_px"] > 3 * cal["rms_px"]
 
 
+@pytest.mark.slow
 def test_aberration_in_a_joint_calibration_of_two_swaths(tmp_path, capsys):
     """Each swath's settings carry its own velocity into the joint fit."""
     paths = []

@@ -60,6 +60,7 @@ def test_simulate_writes_list_attitudes_and_truth(simulated, capsys):
         capsys, ["simulate-starlist", str(bad), "--out", str(d / "y.csv")])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("attitude", ["known", "estimated"])
 def test_calibrate_round_trip_and_sip_export(simulated, capsys, attitude):
     d, sl, att = simulated
@@ -104,6 +105,7 @@ def test_calibrate_round_trip_and_sip_export(simulated, capsys, attitude):
     assert np.sqrt(np.mean(sep**2)) < 2.5 * math.sqrt(2) * 1.8  # the noise, 1.8 arcsec per axis
 
 
+@pytest.mark.slow
 def test_kalman_option_and_pixels_without_sigma(simulated, capsys):
     d, sl, att = simulated
     out = d / "kal"
@@ -114,6 +116,7 @@ def test_kalman_option_and_pixels_without_sigma(simulated, capsys):
     assert "a priori from QUEST" in text
 
 
+@pytest.mark.slow
 def test_focal_plane_bad_input(simulated, capsys, tmp_path):
     d, sl, att = simulated
     base = ["calibrate", str(sl), "--model", "focal-plane", "--epoch", "2025-01-01", "--out",
@@ -163,6 +166,7 @@ def test_focal_plane_bad_input(simulated, capsys, tmp_path):
         capsys, ["calibrate", str(JUNOCAM), "--model", "junocam", "--detector-size", "1,1"])
 
 
+@pytest.mark.slow
 def test_junocam_exports(tmp_path, capsys):
     from alignest.export.spice import junocam_params_from_ik, read_ik_keywords
 
@@ -182,6 +186,7 @@ def test_junocam_exports(tmp_path, capsys):
         capsys, ["calibrate", str(JUNOCAM), "--model", "junocam", "--ik-filter", "RED"])
 
 
+@pytest.mark.slow
 def test_match_radius_identifies_blips(simulated, capsys, tmp_path):
     """--match-radius for --model focal-plane: px with --focal-px; default off."""
     from alignest.stars.starlist import read_starlist, write_starlist

@@ -29,6 +29,7 @@ def _calibrate(out, *extra):
                  "--json", *extra])
 
 
+@pytest.mark.slow
 def test_second_calibration_is_refused_before_the_fit_then_forced(tmp_path, capsys,
                                                                     monkeypatch):
     out = tmp_path / "cal"
@@ -59,6 +60,7 @@ def test_second_calibration_is_refused_before_the_fit_then_forced(tmp_path, caps
     assert not [n for n in after if ".tmp-" in n]
 
 
+@pytest.mark.slow
 def test_a_directory_with_other_files_needs_no_force(tmp_path, capsys):
     (tmp_path / "notes.txt").write_text("x")
     assert _calibrate(tmp_path) == 0
@@ -80,6 +82,7 @@ def test_output_never_replaces_an_input_star_list(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["residuals.csv", "residuals.toml"]
 
 
+@pytest.mark.slow
 def test_failed_write_leaves_the_old_calibration_whole(tmp_path):
     """`ulimit -f` (a real file-size limit in a child process) while a forced calibration
     writes: the old outputs stay as they were, no temporary is left, one error line."""

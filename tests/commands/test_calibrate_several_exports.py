@@ -61,6 +61,7 @@ def rgb_runs(lists, tmp_path_factory):
 
 
 # ------------------------------------------------------------------------------ --kalman
+@pytest.mark.slow
 def test_kalman_joint_calibration_gives_the_schur_intrinsics(rgb_runs):
     schur, kalman = rgb_runs["schur"][0], rgb_runs["kalman"][0]
     assert schur["estimator"] == "schur" and kalman["estimator"] == "kalman"
@@ -87,6 +88,7 @@ def test_kalman_with_one_junocam_star_list_is_refused(lists, tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------ --export spice
+@pytest.mark.slow
 def test_spice_export_round_trips_the_joint_intrinsics_for_every_swath(lists, rgb_runs):
     js, out = rgb_runs["schur"]
     text = (out / "junocam.ti").read_text()
@@ -130,6 +132,7 @@ def test_single_list_spice_export_writes_the_fixed_k2_the_fit_used(lists, tmp_pa
     assert "(held fixed)" in text and "not estimated" not in text
 
 
+@pytest.mark.slow
 def test_swaths_of_one_filter_share_its_block(lists, tmp_path, capsys):
     out = tmp_path / "rr"
     reds = [str(lists["red"][0]), str(lists["red2"][0])]
@@ -200,6 +203,7 @@ def _wcs(path):
     return WCS(fits.Header.fromstring(path.read_text(), sep="\n"))
 
 
+@pytest.mark.slow
 def test_sip_export_one_header_per_swath_reproduces_the_joint_fit(lists, rgb_runs):
     js, out = rgb_runs["schur"]
     epoch = load_settings(lists["red"][1]).epoch

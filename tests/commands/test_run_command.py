@@ -50,6 +50,7 @@ def tiny(tmp_path):
     return p
 
 
+@pytest.mark.slow
 def test_run_writes_outputs_and_prints_a_summary(tiny, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["run", str(tiny), "--out", str(out), "--quiet"]) == 0
@@ -72,6 +73,7 @@ def _has_bar(err: str) -> bool:
     return "exp/s" in err or "12/12" in err or "\r" in err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("quiet", [False, True])
 def test_no_progress_bar_when_stderr_is_not_a_terminal(tiny, tmp_path, capsys, quiet):
     """capsys' stderr is not a tty: no bar, with or without --quiet."""
@@ -82,6 +84,7 @@ def test_no_progress_bar_when_stderr_is_not_a_terminal(tiny, tmp_path, capsys, q
     assert "tiny: 12 experiments" in captured.out
 
 
+@pytest.mark.slow
 def test_progress_bar_on_a_terminal_unless_quiet(tiny, tmp_path, capsys, monkeypatch):
     tty = _Terminal()
     monkeypatch.setattr(sys, "stderr", tty)
@@ -93,6 +96,7 @@ def test_progress_bar_on_a_terminal_unless_quiet(tiny, tmp_path, capsys, monkeyp
     assert not _has_bar(quiet.getvalue()), quiet.getvalue()
 
 
+@pytest.mark.slow
 def test_run_overrides_and_json(tiny, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["run", str(tiny), "--out", str(out), "--experiments", "6", "--seed", "4",
@@ -127,6 +131,7 @@ def test_workers_and_scheduler_are_exclusive(tiny, capsys):
         main(["run", str(tiny), "--workers", "2", "--scheduler", "local"])
 
 
+@pytest.mark.slow
 def test_reproduce_prints_paper_beside_ours(tmp_path, capsys):
     out = tmp_path / "rep"
     assert main(["reproduce", "shuster-lopes-1994", "--experiments", "40", "--out", str(out),
@@ -154,6 +159,7 @@ def test_reproduce_prints_paper_beside_ours(tmp_path, capsys):
     assert rep["model"] == "exact" and rep["prediction_check"]["comparisons"] > 600
 
 
+@pytest.mark.slow
 def test_reproduce_with_the_linearised_model(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["reproduce", "shuster-lopes-1994", "--experiments", "20", "--model",

@@ -96,6 +96,7 @@ def test_simulate_starlist_disk_full_is_one_line_without_temporaries(tmp_path, c
     assert _names(tmp_path) == ["st.csv"]  # no partial outputs, no temporaries
 
 
+@pytest.mark.slow
 def test_simulate_starlist_file_size_limit(tmp_path):
     """A real `ulimit -f` below the star list's size, in a child process."""
     pytest.importorskip("resource")

@@ -180,6 +180,7 @@ def test_alternating_toy_follows_eqs_62_and_63_exactly(rng):
     assert res.converged.all()
 
 
+@pytest.mark.slow
 def test_alternating_toy_random_walks_with_the_predicted_variance(rng):
     """Components are independent trials: their spread after n steps is n R."""
     n, d, r = 40, 250, 1e-6
@@ -237,6 +238,7 @@ def _theta_step_spread(err, sig):
     return np.sqrt(np.mean(e * e, axis=0)), s.mean(axis=0)  # (n_theta_steps, 3)
 
 
+@pytest.mark.slow
 def test_non_redundant_set_does_not_random_walk(focal_plane_methods):
     """Method 2 (shuster-lopes): the theta error spread settles at the one-frame joint
     (Method 3) uncertainty and stays there."""
@@ -247,6 +249,7 @@ def test_non_redundant_set_does_not_random_walk(focal_plane_methods):
     assert np.all((0.6 < ratio) & (ratio < 1.5))
 
 
+@pytest.mark.slow
 def test_redundant_set_random_walks(focal_plane_methods):
     """Method 1 (full): theta1 and theta2 walk together with b00 and a00 (eq 21)."""
     spread1, _ = _theta_step_spread(*focal_plane_methods["method1"])
@@ -255,6 +258,7 @@ def test_redundant_set_random_walks(focal_plane_methods):
     assert np.all(spread1[-6:, :2].mean(axis=0) > 2.0 * spread2[-6:, :2].mean(axis=0))
 
 
+@pytest.mark.slow
 def test_reported_covariance_understates_the_spread_once_estimates_walk(focal_plane_methods):
     """Each team reports a one-frame covariance with the other team's values taken as
     exact: it does not grow while the actual error does (the paper's point)."""

@@ -5,6 +5,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.slow
+
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_frame_specific.py"
 KEYS = {"benchmark", "K", "schur_s", "scipy_s", "dense_s", "ratio_scipy_over_schur_K1000",
         "ratio_scipy_over_schur_K4000", "scaling_4000_over_1000", "peak_mib_K4000"}

@@ -611,6 +611,7 @@ def test_estimator_object_equals_function(frame_linear):
     np.testing.assert_array_equal(a.frame_covariance, b.frame_covariance)
 
 
+@pytest.mark.slow
 def test_docs_example_runs():
     doc = Path(__file__).resolve().parents[2] / "docs" / "estimators-kalman.md"
     blocks = re.findall(r"```python\n(.*?)```", doc.read_text(), flags=re.S)

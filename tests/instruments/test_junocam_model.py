@@ -182,6 +182,7 @@ def test_star_behind_the_camera_raises_or_masks():
 
 
 # --- derivatives --------------------------------------------------------------------------
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None)
 @given(angles=st.tuples(*[st.floats(-0.05, 0.05)] * 3), p4=st.floats(-0.0785, -0.0775),
        p5=st.floats(1480.0, 1500.0), p6=st.floats(805.0, 825.0), p7=st.floats(470.0, 610.0),

@@ -10,7 +10,7 @@ that 'shuster-lopes' still lets theta3 make.
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.pool]
 
 
 def std(run, method, q):

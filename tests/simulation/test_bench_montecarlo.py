@@ -5,6 +5,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+pytestmark = [pytest.mark.slow, pytest.mark.pool]
+
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_montecarlo.py"
 KEYS = {"benchmark", "naive_exp_per_s", "vectorised_exp_per_s", "ratio", "workers2_exp_per_s",
         "peak_mib_100k", "naive_max_abs_diff", "load_average", "vectorised_exp_per_cpu_s",

@@ -127,6 +127,7 @@ def test_engine_batch_equals_solve_schur_for_one_experiment():
     assert res.not_converged.sum() == 0
 
 
+@pytest.mark.slow
 def test_shipped_scenario_200_experiments_std_within_15_percent(tmp_path):
     """Acceptance: the shipped scenario at 200 experiments (its default), summary and
     figures, every Monte Carlo std within 15 % of the predicted std."""
@@ -178,6 +179,7 @@ def test_random_attitudes_pad_and_predict():
     np.testing.assert_array_equal(again.estimates, res.estimates)
 
 
+@pytest.mark.pool
 def test_serial_and_two_workers_give_identical_results(tmp_path):
     sc = parse_scenario(BASE, "jc.toml").with_overrides(experiments=12)
     a = run_scenario(sc, tmp_path / "a", quiet=True, chunk_size=5)

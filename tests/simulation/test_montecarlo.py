@@ -75,6 +75,7 @@ def test_chunk_bounds_are_canonical():
     assert chunk_bounds(10, 4) == [(0, 4), (4, 8), (8, 10)]
 
 
+@pytest.mark.slow
 def test_outputs(tmp_path):
     res = run_scenario(small(), tmp_path / "r", quiet=True, chunk_size=16)
     out = res.out
@@ -110,6 +111,7 @@ def test_outputs(tmp_path):
     assert json.loads((out / "manifest.json").read_text())["complete"] is True
 
 
+@pytest.mark.slow
 def test_existing_directory_refused_unless_resume_or_force(tmp_path):
     out = tmp_path / "r"
     out.mkdir()
@@ -126,12 +128,14 @@ def test_existing_directory_refused_unless_resume_or_force(tmp_path):
         run_scenario(small().with_overrides(seed=9), out, quiet=True, resume=True)
 
 
+@pytest.mark.slow
 def test_default_output_dir_is_runs_name(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     res = run_scenario(small(experiments=4), quiet=True)
     assert res.out == Path("runs") / "small" and (tmp_path / "runs/small/summary.json").exists()
 
 
+@pytest.mark.slow
 def test_statistics_do_not_depend_on_the_order_chunks_finish(tmp_path):
     """Chunks finishing out of order (as with workers) give the same bytes."""
     import alignest.simulation.montecarlo as mc
@@ -151,6 +155,7 @@ def test_statistics_do_not_depend_on_the_order_chunks_finish(tmp_path):
     assert (ref.out / "estimates.npz").read_bytes() == (rev.out / "estimates.npz").read_bytes()
 
 
+@pytest.mark.slow
 def test_estimates_written_in_several_passes_are_the_same(tmp_path, monkeypatch):
     import alignest.simulation.montecarlo as mc
 
@@ -161,6 +166,7 @@ def test_estimates_written_in_several_passes_are_the_same(tmp_path, monkeypatch)
     assert ref.summary == few.summary
 
 
+@pytest.mark.slow
 def test_resume_cleans_up_after_a_killed_finalisation(tmp_path):
     out = tmp_path / "r"
     ref = run_scenario(small(), tmp_path / "ref", quiet=True, chunk_size=16)
@@ -184,6 +190,7 @@ def test_resume_cleans_up_after_a_killed_finalisation(tmp_path):
     assert (out / "summary.json").read_bytes() == (ref.out / "summary.json").read_bytes()
 
 
+@pytest.mark.pool
 @pytest.mark.slow
 def test_identical_serial_workers_and_dask(tmp_path, paper_2000):
     """summary.json is bit-identical for serial, --workers 2 and --scheduler local."""
@@ -198,6 +205,7 @@ def test_identical_serial_workers_and_dask(tmp_path, paper_2000):
     assert dask.info["executor"] == "dask local"
 
 
+@pytest.mark.pool
 @pytest.mark.slow
 def test_scheduler_address_connects_to_an_existing_cluster(tmp_path):
     distributed = pytest.importorskip("distributed")
@@ -210,6 +218,7 @@ def test_scheduler_address_connects_to_an_existing_cluster(tmp_path):
     assert res.info["executor"].startswith("dask tcp://")
 
 
+@pytest.mark.slow
 def test_scheduler_address_unreachable(tmp_path, monkeypatch):
     pytest.importorskip("distributed")
     import alignest.simulation.montecarlo as mc
@@ -219,6 +228,7 @@ def test_scheduler_address_unreachable(tmp_path, monkeypatch):
         run_scenario(small(), tmp_path / "x", scheduler="tcp://127.0.0.1:9", quiet=True)
 
 
+@pytest.mark.pool
 @pytest.mark.slow
 def test_sigkill_then_resume_gives_the_same_summary(tmp_path, paper_2000):
     out = tmp_path / "killed"

@@ -48,9 +48,10 @@ def test_hipparcos_shape_epoch_and_units(hipparcos):
 
 def test_hipparcos_reads_fast_uncached():
     key = _file_key(hipparcos_path())
-    start = time.perf_counter()
+    # CPU time of this process: other tests running beside it (pytest -n) do not count
+    start = time.process_time()
     cat = _read_hipparcos_cached.__wrapped__(*key)
-    elapsed = time.perf_counter() - start
+    elapsed = time.process_time() - start
     assert len(cat) == 117955
     assert elapsed < 3.0, f"reading hip2.dat took {elapsed:.2f} s"
     assert read_hipparcos() is read_hipparcos()  # cached in-process

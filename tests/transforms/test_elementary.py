@@ -160,6 +160,7 @@ def test_printed_eq77_fails_finite_differences_and_correction_passes(s):
         assert bad.errors[k] <= 1e-6
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(p4=st.floats(-0.1, 0.1), seed=st.integers(0, 2**32 - 1))
 def test_subframe_jacobians_realistic(p4, seed):

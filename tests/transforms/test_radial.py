@@ -102,6 +102,7 @@ def test_first_derivatives_match_printed_eqs_90_to_94_and_96_97():
 BROWN_STEPS = [0.05, 0.05, 1e-10, 1e-16]
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(p6=st.floats(800.0, 830.0), p7=st.floats(470.0, 610.0),
        k1=st.floats(-7.5e-8, -2.5e-8), k2=st.floats(0.0, 6e-14),
@@ -116,6 +117,7 @@ def test_brown_jacobians_realistic(p6, p7, k1, k2, seed):
                     step_p=np.array(BROWN_STEPS) / scale)
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(c=st.tuples(st.floats(800.0, 830.0), st.floats(470.0, 610.0)),
        k=st.tuples(st.floats(-1e-5, 1e-5), st.floats(-7e-8, -2e-8), st.floats(-3e-11, 3e-11),

@@ -25,12 +25,14 @@ def coeffs(order, scale=0.05):
     return arrays(np.float64, (n,), elements=st.floats(-scale, scale))
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None)
 @given(points, angles)
 def test_focal_plane_rotation(xy, theta):
     assert_jacobian(FocalPlaneRotation(), xy, theta, second=True, rtol=RTOL)
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None)
 @given(points, angles, angles)
 def test_focal_plane_rotation_about_reference(xy, theta, ref):
@@ -54,7 +56,7 @@ def test_projection(v):
     assert_jacobian(FocalPlaneProjection(), v, second=True, rtol=RTOL)
 
 
-@pytest.mark.parametrize("order", [0, 1, 2, 3, 5, 9])
+@pytest.mark.parametrize("order", [0, 1, 2, 3, 5, pytest.param(9, marks=pytest.mark.slow)])
 def test_polynomial_distortion_every_order(order):
     rng = np.random.default_rng(order)
     xy = rng.uniform(-0.3, 0.3, (6, 2))
@@ -62,6 +64,7 @@ def test_polynomial_distortion_every_order(order):
     assert_jacobian(PolynomialDistortion(order), xy, p, second=True, rtol=RTOL)
 
 
+@pytest.mark.slow
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 9), arrays(np.float64, (5, 2), elements=st.floats(-0.3, 0.3)),
        st.integers(0, 2**32 - 1))
@@ -93,6 +96,7 @@ def test_polynomial_distortion_column_by_column(order, xy, seed):
     np.testing.assert_allclose(ev.dy_dp[:, 1, k:], m, rtol=1e-12, atol=0)
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None)
 @given(points, angles, coeffs(3))
 def test_both_compositions_eq29_eq30(xy, theta, lam):
@@ -101,6 +105,7 @@ def test_both_compositions_eq29_eq30(xy, theta, lam):
         assert_jacobian(sensor_chain(3, comp), xy, p, second=True, rtol=RTOL)
 
 
+@pytest.mark.slow
 @settings(max_examples=15, deadline=None)
 @given(arrays(np.float64, (3, 3), elements=st.floats(-0.2, 0.2)), angles, coeffs(2), angles)
 def test_long_chain_with_per_row_parameters(v, theta, lam, theta2):
