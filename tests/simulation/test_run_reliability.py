@@ -297,6 +297,8 @@ def _start_two_worker_run(out: Path) -> tuple[subprocess.Popen, set[int]]:
     return proc, workers
 
 
+@pytest.mark.slow
+@pytest.mark.pool
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc")
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_no_worker_outlives_the_main_process_by_10_s(tmp_path, sig):
@@ -359,6 +361,7 @@ def test_progress_advances_within_a_chunk(tmp_path, monkeypatch):
         assert nb - na <= 0.02 * 500 or tb - ta <= 1.0, (ta - t0, na, tb - t0, nb)
 
 
+@pytest.mark.pool
 def test_progress_from_workers(tmp_path, monkeypatch):
     bar = _RecordingBar()
     monkeypatch.setattr(mc._Progress, "_make_bar", staticmethod(lambda *a: bar))
