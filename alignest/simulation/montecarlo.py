@@ -28,7 +28,7 @@ streamed chunk by chunk and ``estimates.npz`` is written array by array from
 per-array temporary files, never holding all experiments in memory.
 
 Checks (docs/reliability.md, "Sizes and signals")
-------------------------------------------------
+-------------------------------------------------
 Before anything is allocated, the memory a chunk needs (the kind's estimate, or a
 two-experiment probe measured with :mod:`tracemalloc`) times the processes that
 run chunks at once, and the disk the outputs need at their peak (the chunks, the
