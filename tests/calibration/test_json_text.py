@@ -27,6 +27,7 @@ def records(draw_keys, inner):
         st.fixed_dictionaries({k: inner for k in draw_keys}), min_size=n, max_size=n))
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(values)
 def test_random_objects(obj):

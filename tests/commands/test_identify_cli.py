@@ -126,6 +126,7 @@ def test_identify_json_frames_table_and_partial_success(sim, capsys):
     assert read_attitude_file(att).labels == tuple(range(30))
 
 
+@pytest.mark.slow
 def test_fov_off_by_more_than_the_tolerance(sim, capsys):
     d, full, blank = sim
     out = d / "off.csv"

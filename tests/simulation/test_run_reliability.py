@@ -177,6 +177,7 @@ def _small_file(tmp_path: Path, experiments: int = 40) -> Path:
     return p
 
 
+@pytest.mark.slow
 def test_file_size_limit_in_run_is_one_line_without_temporaries(tmp_path):
     """A real `ulimit -f` (in a child process) below the size of estimates.npz."""
     pytest.importorskip("resource")
@@ -344,6 +345,7 @@ class _RecordingBar:
         pass
 
 
+@pytest.mark.slow
 def test_progress_advances_within_a_chunk(tmp_path, monkeypatch):
     """One 500-experiment chunk: the bar moves by at most 2 % of the work between two
     updates, or within a second."""
@@ -361,6 +363,7 @@ def test_progress_advances_within_a_chunk(tmp_path, monkeypatch):
         assert nb - na <= 0.02 * 500 or tb - ta <= 1.0, (ta - t0, na, tb - t0, nb)
 
 
+@pytest.mark.slow
 @pytest.mark.pool
 def test_progress_from_workers(tmp_path, monkeypatch):
     bar = _RecordingBar()
@@ -372,6 +375,7 @@ def test_progress_from_workers(tmp_path, monkeypatch):
     assert any(0 < n < 500 for n in values)  # before any chunk finished
 
 
+@pytest.mark.slow
 def test_compile_notice_before_the_first_compile(tmp_path):
     """A fresh numba cache: the notice comes first; with the cache filled, none."""
     env = dict(ENV, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
@@ -396,6 +400,7 @@ def test_summary_json_keys_unchanged(tmp_path):
     assert res.summary["experiments"] == 40
 
 
+@pytest.mark.slow
 def test_compile_notice_from_the_listener_wherever_the_compile_happens(tmp_path):
     """Any first compile in a process (not only the run's warm-up) is announced, once."""
     env = dict(ENV, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
