@@ -25,6 +25,7 @@ def extractions():
     return extract_images(files)
 
 
+@pytest.mark.slow
 def test_esa_extraction(extractions):
     """Sizes, noise and PSF as the README of the data describes them (1024 x 768, 16-bit,
     undersampled stars), no warnings, and the faint limit of a 5-sigma threshold."""
@@ -38,6 +39,7 @@ def test_esa_extraction(extractions):
     assert [len(e) for e in extractions][0] >= 60 and len(extractions[1]) >= 250
 
 
+@pytest.mark.slow
 def test_esa_stars_are_identified_with_a_pinhole_fit_below_tetra3rs(extractions, tmp_path,
                                                                      monkeypatch):
     """Lost-in-space identification of the extracted stars (alignest identify's Python
