@@ -392,7 +392,7 @@ def undetermined_in_practice(names: Sequence[str], sigma, jacobian, noise: float
     A parameter is determined in the rank sense (the report above) yet useless
     when its 1-sigma still moves a predicted point by more than the measurement
     noise where the instrument is used: then the calibration does not predict
-    the points there to within the noise. The rule: warn when
+    the points there to within the noise. The rule: warn when::
 
         max over the points and axes of |d h / d p_j| sigma_j  >  noise (per axis)
 
