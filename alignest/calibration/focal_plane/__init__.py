@@ -73,10 +73,12 @@ Pipeline
    fit, so that the convergence tests in sigmas mean what they say) and the
    covariance is scaled by ``s^2 = sum |r|^2 / (2 n_used - n_free)``, ``n_free``
    counting every frame's angles.
-2c. **Wild rows** (:mod:`.screening`): in every frame of three or more rows, a
+
+   2c. **Wild rows** (:mod:`.screening`): in every frame of three or more rows, a
    row whose angles to the frame's other stars disagree with the catalog's far
    beyond the star list's typical disagreement is excluded and reported, so that
    QUEST (step 3, the start and the attitude-file check) is robust to it.
+
 8. **Observability.** The report of
    :func:`~alignest.estimation.observability.observability_report` on the global
    parameters at the solution, frames marginalised (the Schur-reduced
