@@ -60,6 +60,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import gc  # noqa: E402
 import json  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -92,8 +93,13 @@ EXPONENT_RANGE = (150, 5000)
 
 
 def _best(fun, repeat: int) -> tuple[float, object]:
+    """Best time of ``repeat`` calls, each after a garbage collection with the previous
+    result released (a calibration of 5000 frames holds 176,401 row records, which the
+    collector would otherwise traverse during the next run)."""
     best, out = np.inf, None
     for _ in range(repeat):
+        out = None
+        gc.collect()
         t = time.perf_counter()
         out = fun()
         best = min(best, time.perf_counter() - t)

@@ -21,23 +21,26 @@ after every rejection costs one solve per rejected row (at 1500 frames of 35 sta
 seven rejections doubled the calibration time). Instead, from each solution the
 rule is *predicted* on the linearised problem by downdating its normal equations
 (:func:`~alignest.estimation.downdate.predict_rejections`: the leave-one-out update
-of least squares, ``O(n_g^3 + rows)`` per removal, no linearisation and no
-nonlinear solve); the predicted rows are removed together and the problem is
-re-solved once. The prediction is then verified: the largest difference ``eta``
-between the predicted and the re-solved residuals (row norms, measurement units)
-bounds how wrong the predicted residuals were, and a predicted decision is kept
-only if its margin -- ``(e - k RMS) / (1 + k)`` for "this row exceeds the
-threshold" and half the gap to the runner-up for "this row is the worst" -- exceeds
-``SAFETY * eta``. At the first decision that does not, the batch is cut there
-and the problem re-solved at that point, where the rule decides on the solution
-itself. The first rejection of every batch, and every "stop", are decided on a
-nonlinear solution, exactly as before; a prediction also stops, leaving the
+of least squares, ``O(n_g^3)`` per removal plus the residuals it follows, no
+nonlinear solve; for large lists with one sigma the solver's own normal equations
+and only the rows near the threshold); the predicted rows are removed together and
+the problem is re-solved once. The prediction is then verified against that
+re-solve: ``eta``, the largest difference between predicted and re-solved residuals
+of the rows the prediction followed, ``eta_rest`` that of the rows it did not follow,
+and ``eta_rms`` that of the RMS bound how wrong it was, and a predicted decision
+stands only if it clears them by ``SAFETY``: ``e - k RMS > SAFETY (eta + k eta_rms)``
+(the row is over the threshold), and its lead over the runner-up exceeds
+``SAFETY 2 eta`` among the followed rows and ``SAFETY (eta + eta_rest)`` over the
+others (it is the worst). At the first decision that does not, the batch is cut
+there and the problem re-solved at that point, where the rule decides on the
+solution itself. The first rejection of every batch, and every "stop", are decided
+on a nonlinear solution, exactly as before; a prediction also stops, leaving the
 decision to a solve, where the real solve could refuse the removal (too few
 measurements, a frame short of stars, a singular block).
 
 The kept set is therefore the one-at-a-time rule's, except where a row's
-residual is within about ``SAFETY * eta`` of the threshold (``eta`` is of the
-order of the solver's convergence tolerance) -- a case in which the one-at-a-time
+residual is within about ``SAFETY`` times those errors of the threshold (they are of
+the order of the solver's convergence tolerance) -- a case in which the one-at-a-time
 result itself depends on where its warm-started solves stopped. The ``error``
 and ``threshold`` of a row rejected inside a batch (not its first) are the
 predicted values; they agree with a re-solve to within ``eta``. With a robust
@@ -93,8 +96,8 @@ def subproblem(problem: MeasurementProblem, rows) -> MeasurementProblem:
         sig = np.asarray(problem.sigma, dtype=float)
         kw["sigma"] = sig if sig.ndim == 0 else sig[rows]
     labels = problem.row_labels
-    labels = (tuple(labels[i] for i in rows) if labels is not None
-              else tuple(str(int(i)) for i in rows))
+    labels = (tuple(map(labels.__getitem__, rows.tolist())) if labels is not None
+              else tuple(map(str, rows.tolist())))
     return MeasurementProblem(
         problem._model_for(rows), problem.layout, problem.inputs[rows],
         problem.measurements[rows], frame=problem.frame[rows], n_frames=problem.n_frames,
@@ -106,12 +109,26 @@ def _label(problem: MeasurementProblem, i: int) -> str:
     return problem.row_labels[i] if problem.row_labels is not None else str(i)
 
 
-def _first_unverified(steps: list, predicted: np.ndarray, solved: np.ndarray) -> int | None:
-    """Index of the first predicted decision whose margin does not exceed ``SAFETY``
-    times the prediction error measured after the batch (None: all verified)."""
-    eta = float(np.max(np.linalg.norm(predicted - solved, axis=1))) if len(solved) else 0.0
+def _first_unverified(steps: list, pred, solved: np.ndarray) -> int | None:
+    """Index of the first predicted decision that the re-solve does not confirm beyond
+    ``SAFETY`` times the prediction's measured errors (None: all confirmed).
+
+    ``eta`` is the largest difference between predicted and re-solved residuals (row
+    norms) of the rows the prediction followed, ``eta_rest`` that of the others (their
+    value at the start against the re-solve's), ``eta_rms`` that of the RMS. A row's
+    error is then uncertain by ``eta`` and the threshold ``k RMS`` by ``k eta_rms``; the
+    runner-up by ``eta`` among the followed rows and ``eta_rest`` among the others."""
+    if not len(solved):
+        return None
+    diff = np.linalg.norm(pred.residuals - solved, axis=1)
+    eta = float(np.max(diff[pred.followed], initial=0.0))
+    eta_rest = float(np.max(diff[~pred.followed], initial=0.0))
+    rms = float(np.sqrt(np.sum(solved * solved) / len(solved)))
+    eta_rms = abs(pred.rms - rms) if np.isfinite(pred.rms) else np.inf
     for t, st in enumerate(steps[1:], start=1):
-        if not st.margin > SAFETY * eta:
+        k = st.threshold / st.rms if st.rms > 0 else 0.0
+        if not (st.above > SAFETY * (eta + k * eta_rms) and st.ahead > SAFETY * 2.0 * eta
+                and st.ahead_rest > SAFETY * (eta + eta_rest)):
             return t
     return None
 
@@ -201,12 +218,15 @@ def reject_outliers(
             stop_note = (f"; stopped at max_rejections = {max_rejections} with row "
                          f"{_label(problem, int(kept[worst]))} still above {k:g} x RMS")
             break
-        steps = [PredictedRejection(worst, float(err[worst]), thr, rms, len(err), np.inf)]
+        steps = [PredictedRejection(worst, float(err[worst]), thr, rms, len(err), np.inf,
+                                    np.inf, np.inf)]
         states = [(res.x, res.frame_values)]
         pred = None
         allowance = n if max_rejections is None else max_rejections - len(rejections)
         if batched and allowance > 1:
-            pred = predict_rejections(current, res.x, res.frame_values, worst, k, allowance)
+            pred = predict_rejections(current, res.x, res.frame_values, worst, k, allowance,
+                                      residuals=res.residuals,
+                                      normal_equations=res.extra.get("normal_equations"))
             if len(pred.steps) > 1:
                 steps = steps + pred.steps[1:]
                 states = pred.states
@@ -232,7 +252,7 @@ def reject_outliers(
             solves += 1
             total_iterations += new.iterations
             if pred is not None:  # verify the predicted decisions once, on the whole batch
-                cut = _first_unverified(steps, pred.residuals, new.residuals)
+                cut = _first_unverified(steps, pred, new.residuals)
                 pred = None
                 if cut is not None:
                     steps = steps[:cut]

@@ -465,7 +465,11 @@ def solve_schur(
     EstimationResult
         ``covariance`` is ``S^-1`` (frames marginalised) and ``frame_covariance[k]``
         is ``U_k^-1 + U_k^-1 W_k^T S^-1 W_k U_k^-1``; ``method`` is ``"schur"`` plus the
-        variant (``"schur-gauss-newton"``, ``"schur-levenberg-marquardt"``).
+        variant (``"schur-gauss-newton"``, ``"schur-levenberg-marquardt"``). Without a
+        robust loss ``extra["normal_equations"]`` holds the blocks at the estimate,
+        ``{"U", "WT", "V", "bg", "bf"}`` (whitened, priors included; ``bg``, ``bf`` the
+        gradient ``J^T r``), which :func:`~alignest.estimation.robust.reject_outliers`
+        reuses.
     """
     check_options(method, max_iterations, step_tolerance, cost_tolerance, loss, loss_scale,
                   ("gauss-newton", "levenberg-marquardt"))
@@ -486,6 +490,11 @@ def solve_schur(
                             check and not separate)
     outcome = iterate(backend, stack(g0, f0), method=method, max_iterations=max_iterations,
                       step_tolerance=step_tolerance, cost_tolerance=cost_tolerance)
+    extra = {"chunks": len(backend.plan)}
+    if loss == "linear":  # the blocks at the estimate (reused by outlier rejection)
+        bl = outcome.state.data["blocks"]
+        extra["normal_equations"] = {"U": bl.U, "WT": bl.WT, "V": bl.V, "bg": bl.bg,
+                                     "bf": bl.bf}
     return finish(problem, backend, outcome, method=f"schur-{method}", priors=priors,
                   loss=loss, loss_scale=loss_scale, raise_on_failure=raise_on_failure,
-                  extra={"chunks": len(backend.plan)})
+                  extra=extra)

@@ -223,3 +223,41 @@ def test_robust_loss_and_bad_strategy():
     assert a.extra["rejection_solves"] == len(a.rejected)  # reweighted: one solve each
     with pytest.raises(InputError, match="strategy"):
         reject_outliers(solve_batch, prob, strategy="batch")
+
+
+def test_tracked_prediction_equals_the_full_one(monkeypatch):
+    """The tracked path (one sigma, no priors: only the rows near the threshold and the
+    frames that lose a row followed, the RMS by the leave-one-out identity) predicts the
+    same steps as following every row, with the solver's normal equations or its own."""
+    from alignest.estimation import downdate
+    from alignest.estimation._common import priors_of
+
+    for attitude, seed in (("estimated", 2), ("known", 1)):
+        sp = focal_plane_problem(np.random.default_rng(seed), n_frames=30,
+                                 stars_per_frame=30, order=3, attitude=attitude)
+        p = sp.problem
+        res = _lm(p)
+        err = np.linalg.norm(res.residuals, axis=1)
+        w = int(np.argmax(err))
+        pri = priors_of(p)
+        full = downdate._full(p, pri, res.x, res.frame_values, w, 2.5, 10)
+        assert len(full.steps) >= 3
+        for ne in (res.extra["normal_equations"], None):
+            tr = downdate._tracked(p, pri, res.x, res.frame_values, w, 2.5, 10,
+                                   res.residuals, ne)
+            assert [s.index for s in tr.steps] == [s.index for s in full.steps]
+            for a, b in zip(tr.steps[1:], full.steps[1:], strict=True):
+                assert a.error == pytest.approx(b.error, rel=1e-9)
+                assert a.threshold == pytest.approx(b.threshold, rel=1e-9)
+            assert tr.rms == pytest.approx(full.rms, rel=1e-9)
+            np.testing.assert_allclose(tr.states[-1][0], full.states[-1][0], rtol=1e-9,
+                                       atol=1e-15)
+            assert 0 < tr.followed.sum() < len(tr.followed)  # most rows not followed
+            np.testing.assert_allclose(tr.residuals[tr.followed],
+                                       full.residuals[tr.followed], rtol=1e-9, atol=1e-15)
+    # and through the rule: the one-at-a-time rows
+    monkeypatch.setattr(downdate, "TRACKED_MIN_ROWS", 0)
+    sp = focal_plane_problem(np.random.default_rng(2), n_frames=30, stars_per_frame=30,
+                             order=3, attitude="estimated")
+    _same_rule(reject_outliers(_lm, sp.problem, k=2.5),
+               reject_outliers(_lm, sp.problem, k=2.5, strategy="one-at-a-time"))
