@@ -21,7 +21,7 @@ def duplicate_rows(starlist: StarList) -> np.ndarray:
     """For every row, the earlier row it repeats exactly (-1 if none).
 
     Two rows are the same when ``frame``, ``star``, ``x`` and ``y`` are equal (x and y
-    compared as the floats read, exactly).
+    compared as the floats read, exactly; -0.0 equals 0.0).
 
     Returns
     -------
@@ -30,16 +30,23 @@ def duplicate_rows(starlist: StarList) -> np.ndarray:
     """
     n = len(starlist)
     out = np.full(n, -1, dtype=np.intp)
-    first: dict = {}
-    frames = starlist.frame.tolist()
-    stars = [str(s) for s in starlist.star]
-    xs = np.asarray(starlist.x, dtype=float).tolist()
-    ys = np.asarray(starlist.y, dtype=float).tolist()
-    for i in range(n):
-        key = (str(frames[i]), stars[i], xs[i], ys[i])
-        j = first.setdefault(key, i)
-        if j != i:
-            out[i] = j
+    if n < 2:
+        return out
+    # one integer key per column (labels and identifiers by their distinct values, x and y
+    # by their bits), then the first row of every distinct key
+    _, frame = np.unique(np.asarray([str(f) for f in starlist.frame.tolist()]),
+                         return_inverse=True)
+    _, star = np.unique(np.asarray(starlist.star, dtype=str), return_inverse=True)
+    keys = np.column_stack([frame.ravel(), star.ravel(),
+                            (np.asarray(starlist.x, dtype=float) + 0.0).view(np.int64),
+                            (np.asarray(starlist.y, dtype=float) + 0.0).view(np.int64)])
+    order = np.lexsort(keys.T[::-1])  # stable: equal keys stay in row order
+    ks = keys[order]
+    start = np.concatenate([[True], np.any(ks[1:] != ks[:-1], axis=1)])
+    owner = np.empty(n, dtype=np.intp)
+    owner[order] = order[np.flatnonzero(start)[np.cumsum(start) - 1]]
+    rep = owner != np.arange(n)
+    out[rep] = owner[rep]
     return out
 
 

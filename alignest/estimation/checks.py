@@ -329,6 +329,8 @@ def check_blocks(problem: MeasurementProblem, blocks, g, f, *,
             raise UnobservableError(
                 f"the information matrix of frame {k}'s parameters {list(lay.free_frame)} "
                 f"is singular to tolerance {tolerance:g} ({len(bad)} frame(s) affected)")
+        if ng == 0:  # every global held (applying a calibration): the frames were all
+            return
         from .schur import _cholesky_solve
 
         Y = _cholesky_solve(U, WT)  # U^-1 W^T, (K, nf, ng)

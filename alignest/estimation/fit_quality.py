@@ -59,14 +59,16 @@ def chi2_band(dof: int, probability: float = CHI2_BAND_PROBABILITY) -> tuple[flo
         ``F^-1(p / 2) / dof`` and ``F^-1(1 - p / 2) / dof`` of the chi-square
         distribution with ``dof`` degrees of freedom.
     """
-    from scipy.stats import chi2
+    # scipy.special's inverse survival function of chi-square (scipy.stats, the same
+    # numbers, costs seconds to import on a cold start)
+    from scipy.special import chdtri
 
     if dof <= 0:
         raise ValueError(f"dof must be > 0, got {dof}")
     if not 0.0 < probability < 1.0:
         raise ValueError(f"probability must be in (0, 1), got {probability}")
-    return (float(chi2.ppf(0.5 * probability, dof)) / dof,
-            float(chi2.isf(0.5 * probability, dof)) / dof)
+    return (float(chdtri(dof, 1.0 - 0.5 * probability)) / dof,
+            float(chdtri(dof, 0.5 * probability)) / dof)
 
 
 def termination(result: EstimationResult) -> str:

@@ -115,3 +115,23 @@ def test_quality_method_of_the_result_is_judge_fit():
     bad = dataclasses.replace(res, dof=0, reduced_chi2=float("nan"))
     q = bad.quality("stated")
     assert q.band is None and "0 degrees of freedom" in q.warnings[0]
+
+
+def test_every_global_fixed_above_the_dense_check_limit():
+    # issue 12, item 16: every global parameter held, more frame parameters than the dense
+    # observability check takes (its Schur-reduced test had no globals to reduce to:
+    # "cannot reshape array of size 0")
+    from alignest.estimation.checks import DENSE_LIMIT
+    from alignest.estimation.schur import solve_schur
+
+    sp = focal_plane_problem(np.random.default_rng(5), n_frames=DENSE_LIMIT // 3 + 20,
+                             stars_per_frame=8, order=2, attitude="estimated", noise=NOISE)
+    lay = sp.problem.layout
+    for i, name in enumerate(lay.free_global):
+        lay = lay.fix(name, float(sp.truth_global[i]))
+    prob = dataclasses.replace(sp.problem, layout=lay, sigma=NOISE)
+    assert lay.n_free_global == 0 and prob.n_frames * lay.n_free_frame > DENSE_LIMIT
+    res = solve_schur(prob, method="levenberg-marquardt")
+    assert res.converged and res.frame_values.shape == (prob.n_frames, lay.n_free_frame)
+    q = res.quality("stated")
+    assert q.chi2_in_band and q.warnings == ()

@@ -84,7 +84,8 @@ def apriori_attitudes(rows, v_all: np.ndarray, attitude_file: AttitudeFile | Non
                 "collinear, so they cannot fix the frame's attitude (give --attitude-file)")
         return Apriori(quest, sources, check)
     fit_labels = [labels_all[k] for k in np.flatnonzero(in_fit)]
-    lacking = [lab for lab in fit_labels if lab not in attitude_file.index()]
+    index = attitude_file.index()  # once: a dict per label made this quadratic in frames
+    lacking = [lab for lab in fit_labels if lab not in index]
     where = src
     if lacking:
         first = int(np.flatnonzero(frame_all == rows.seen[lacking[0]])[0])

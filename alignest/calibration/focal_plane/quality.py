@@ -147,6 +147,8 @@ def judge(result, noise, *, scale: float) -> FitQuality:
 #: correct attitudes the squared distance is chi-square with 3 degrees of freedom:
 #: P(d > 5) = 1.5e-5 per frame.
 ATTITUDE_CHECK_SIGMAS = 5.0
+#: Gauss-Newton steps of each frame's own attitude in the check
+GAUSS_NEWTON_STEPS = 2
 
 
 class AttitudeCheck:
@@ -200,7 +202,6 @@ def check_known_attitudes(sensor, values: dict, theta: np.ndarray,
         their covariance, as in the fit.
     """
     from ...estimation.problem import MeasurementProblem
-    from ...estimation.schur import solve_schur
     from ...geometry.focal_plane import unit_to_focal
     from ...geometry.rotations import rotation_matrix
 
@@ -226,11 +227,43 @@ def check_known_attitudes(sensor, values: dict, theta: np.ndarray,
              dict(sigma=sigma if np.ndim(sigma) == 0 else np.asarray(sigma)[keep]))
     problem = MeasurementProblem(sensor.framed(f), layout, x0, xy[keep], frame=f,
                                  n_frames=k, **noise)
-    res = solve_schur(problem, method="levenberg-marquardt")
+    # every global held: each frame's three angles are a separate small problem. Gauss-
+    # Newton from theta_k = 0, frame by frame in one pass over the rows; a second step
+    # only for the frames whose first step was large (its error is of second order)
+    nf = layout.n_free_frame
+    f_k = np.zeros((k, nf))
+    g0 = np.zeros(0)
+    rows_k = np.arange(f.size)
+    info = np.zeros((k, nf, nf))
+    solvable = np.ones(k, dtype=bool)
+    for _ in range(GAUSS_NEWTON_STEPS):
+        lin = problem.linearize(g0, f_k, rows_k)
+        jf = np.asarray(lin.jf, dtype=float)
+        fr = f[rows_k]
+        frames = np.unique(fr)
+        part = np.zeros((k, nf, nf))
+        grad = np.zeros((k, nf))
+        np.add.at(part, fr, np.einsum("roi,roj->rij", jf, jf))
+        np.add.at(grad, fr, np.einsum("roi,ro->ri", jf, np.asarray(lin.r, dtype=float)))
+        info[frames] = part[frames]
+        lam = np.linalg.eigvalsh(info)
+        solvable = lam[:, 0] > 1e-12 * np.maximum(lam[:, -1], np.finfo(float).tiny)
+        info = np.where(solvable[:, None, None], info, np.eye(nf))  # collinear: not judged
+        delta = np.where(solvable[:, None], np.linalg.solve(info, grad[..., None])[..., 0],
+                         0.0)
+        f_k = f_k + delta
+        # frames whose step moved them by more than 1e-4 rad: linearised again
+        big = np.flatnonzero(np.linalg.norm(delta, axis=1) > 1e-4)
+        if not big.size:
+            break
+        rows_k = np.flatnonzero(np.isin(f, big))
+    frame_cov = np.linalg.inv(info)
     tf = layout.T_frame[[layout.index(n) for n in ("theta1", "theta2", "theta3")]]
-    th = res.frame_values @ tf.T
-    cov = np.einsum("ai,kij,bj->kab", tf, res.frame_covariance, tf) * scale**2
+    th = f_k @ tf.T
+    cov = np.einsum("ai,kij,bj->kab", tf, frame_cov, tf) * scale**2
     d = np.sqrt(np.einsum("ka,ka->k", th, np.linalg.solve(cov, th[..., None])[..., 0]))
+    d[~solvable] = np.nan
+    th[~solvable] = np.nan
     theta_out[ok] = th
     dist[ok] = d
     return AttitudeCheck(theta_out, dist)

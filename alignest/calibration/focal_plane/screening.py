@@ -57,6 +57,8 @@ INCONSISTENT_FACTOR = 100.0
 SPAN_FACTOR = 1.5
 #: at most this many reference rows per frame in the pair test (cost n x 400)
 _MAX_REFERENCES = 400
+#: frames of the pair test are padded into batches of at most this many pairs
+_BATCH_PAIRS = 1_000_000
 
 
 def check_detector(detector, pixels: PixelGeometry | None) -> tuple[float, float] | None:
@@ -121,17 +123,65 @@ def position_exclusions(starlist: StarList, xy_fp: np.ndarray, pixels: PixelGeom
     return out, msgs
 
 
-def _pair_angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Angles between every row of ``a`` (n, 3) and of ``b`` (m, 3), rad, (n, m)."""
-    dot = a @ b.T
-    cross = np.linalg.norm(np.cross(a[:, None, :], b[None, :, :]), axis=-1)
-    return np.arctan2(cross, dot)
+def _chord_angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angles between the unit vectors ``a`` (..., n, 3) and ``b`` (..., m, 3), rad,
+    (..., n, m): ``2 asin(c / 2)`` of the chord ``c = sqrt(2 - 2 a.b)`` (one matrix
+    product; for pairs closer than 1e-4 rad the angle is good to about 1e-12 rad)."""
+    dot = a @ np.swapaxes(b, -1, -2)
+    half = 0.5 * np.sqrt(np.maximum(2.0 - 2.0 * dot, 0.0))
+    return 2.0 * np.arcsin(np.minimum(half, 1.0))
 
 
 def _references(n: int) -> np.ndarray:
     if n <= _MAX_REFERENCES:
         return np.arange(n)
     return np.unique(np.linspace(0, n - 1, _MAX_REFERENCES).round().astype(np.intp))
+
+
+def _disagreements(groups: list[np.ndarray], w_all: np.ndarray, v_all: np.ndarray):
+    """Batches of frames: ``(gs, ref, d, measured_max, catalog_max)`` with ``gs`` the
+    frames' rows (all of one size ``n``), ``d`` (b, n, r) the pairs'
+    ``|angle_measured - angle_catalog|`` (NaN for a row with itself), ``ref`` (r,) the
+    reference rows (all, or :data:`_MAX_REFERENCES` of a big frame, alone in its batch)
+    and the largest measured and catalog angle of each frame (b,). A batch holds at
+    most ``_BATCH_PAIRS`` pairs."""
+    out = []
+    by_size: dict[int, list[np.ndarray]] = {}
+    for g in groups:
+        by_size.setdefault(int(g.size), []).append(g)
+    for n, gs in sorted(by_size.items()):
+        ref = _references(n)
+        b = max(1, _BATCH_PAIRS // (n * ref.size))
+        self_pair = np.arange(n)[:, None] == ref[None, :]
+        for i in range(0, len(gs), b):
+            batch = gs[i:i + b]
+            idx = np.stack(batch)  # (b, n)
+            meas = _chord_angles(w_all[idx], w_all[idx[:, ref]])
+            cat = _chord_angles(v_all[idx], v_all[idx[:, ref]])
+            d = np.abs(meas - cat)
+            d[:, self_pair] = np.nan
+            out.append((batch, ref, d, meas.max(axis=(1, 2)), cat.max(axis=(1, 2))))
+    return out
+
+
+def _wild(bad: np.ndarray, ref: np.ndarray) -> list[int]:
+    """The rows (indices into the frame) removed one at a time while one disagrees beyond
+    the threshold with more than half of the frame's other (reference) rows left."""
+    n = bad.shape[0]
+    alive = np.ones(n, dtype=bool)
+    ref_alive = np.ones(ref.size, dtype=bool)
+    gone: list[int] = []
+    while True:
+        others = np.sum(ref_alive) - np.isin(np.arange(n), ref[ref_alive])
+        c = np.where(alive, np.sum(bad[:, ref_alive], axis=1), -1)
+        i = int(np.argmax(c))
+        if not (alive[i] and c[i] > 0.5 * others[i]):
+            return gone
+        gone.append(i)
+        alive[i] = False
+        ref_alive &= ref != i
+        if np.sum(alive) < 2:
+            return gone
 
 
 def inconsistent_rows(rows, v_all: np.ndarray, sel: np.ndarray) -> np.ndarray:
@@ -150,79 +200,69 @@ def inconsistent_rows(rows, v_all: np.ndarray, sel: np.ndarray) -> np.ndarray:
     counts = np.bincount(frame, minlength=rows.n_frames)
     w_all = np.full((len(rows.starlist), 3), np.nan)
     w_all[sel] = focal_to_unit(rows.xy[sel], jacobian=False)[0]
-    groups = [sel[frame == k] for k in np.flatnonzero(counts >= 2)]
+    order = sel[np.argsort(frame, kind="stable")]
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    groups = [order[starts[k]:starts[k + 1]] for k in np.flatnonzero(counts >= 2)]
     if not groups:
         return sel
-    # the pairs' disagreement, frame by frame (reference rows: at most _MAX_REFERENCES)
-    per_frame = []
-    pooled = []
-    for g in groups:
-        ref = _references(g.size)
-        measured = _pair_angles(w_all[g], w_all[g[ref]])
-        catalog = _pair_angles(v_all[g], v_all[g[ref]])
-        if catalog.max() > SPAN_FACTOR * measured.max() + 1e-3:
+    batches, pooled = [], []
+    for gs, ref, d, mmax, cmax in _disagreements(groups, w_all, v_all):
+        spanned = cmax > SPAN_FACTOR * mmax + 1e-3
+        for j in np.flatnonzero(spanned):
             # stars far apart in the sky, close on the detector: not one exposure
+            g = gs[j]
             k = int(rows.frame[g[0]])
             rows.notes.append(
                 f"{rows.source}: frame {rows.labels[k]!r} ({frame_lines(rows.starlist, g)}): "
-                f"its {g.size} stars are up to {np.degrees(catalog.max()):.3g} deg apart in "
-                f"the catalog but at most {np.degrees(measured.max()):.3g} deg apart as "
+                f"its {g.size} stars are up to {np.degrees(cmax[j]):.3g} deg apart in "
+                f"the catalog but at most {np.degrees(mmax[j]):.3g} deg apart as "
                 "measured: several exposures under one frame label, wrong identifications, "
                 "or a wrong --focal-px?")
-            continue
-        d = np.abs(measured - catalog)
-        self_pair = g[:, None] == g[ref][None, :]
-        d[self_pair] = np.nan
-        per_frame.append((g, ref, d))
-        pooled.append(d[~self_pair])
-    if not pooled:
+        batches.append((gs, ref, d, spanned))
+        rest = d[~spanned]
+        pooled.append(rest[np.isfinite(rest)])
+    pooled = np.concatenate(pooled)
+    if not pooled.size:
         return sel
-    med = float(np.median(np.concatenate(pooled)))
+    med = float(np.median(pooled))
     floor = 0.0
     if rows.sigma is not None:
         floor = INCONSISTENT_FACTOR * float(np.median(rows.sigma[sel]))
     thr = max(INCONSISTENT_FACTOR * med, floor, 1e-9)
     drop: list[int] = []
-    for g, ref, d in per_frame:
-        if g.size < 3:
+    for gs, ref, d, spanned in batches:
+        if d.shape[1] < 3:
             continue
         bad = d > thr  # NaN (a row with itself) compares False
-        alive = np.ones(g.size, dtype=bool)
-        ref_alive = np.ones(ref.size, dtype=bool)
-        gone: list[int] = []
-        while True:
-            others = np.sum(ref_alive) - (np.isin(np.arange(g.size), ref[ref_alive]))
-            c = np.where(alive, np.sum(bad[:, ref_alive], axis=1), -1)
-            i = int(np.argmax(c))
-            if not (alive[i] and c[i] > 0.5 * others[i]):
-                break
-            gone.append(i)
-            alive[i] = False
-            ref_alive &= ref != i
-            if np.sum(alive) < 2:
-                break
-        if not gone:
-            continue
-        if 2 * len(gone) > g.size:  # most of the frame: not a few wild rows
-            k = int(rows.frame[g[0]])
-            rows.notes.append(
-                f"{rows.source}: frame {rows.labels[k]!r} ({frame_lines(rows.starlist, g)}): "
-                f"the angles between its {g.size} stars disagree with the catalog's for most "
-                f"pairs (median {np.degrees(np.nanmedian(d)):.3g} deg, beyond "
-                f"{np.degrees(thr):.3g} deg): several exposures under one frame label, wrong "
-                "identifications, or a wrong --focal-px?")
-            continue
-        for i in gone:
-            row = int(g[i])
-            di = d[i][ref != i]
-            n_bad = int(np.sum(di > thr))
-            rows.exclusions.append(
-                f"{row_where(rows.starlist, row)}: its angles to the frame's other stars "
-                f"disagree with the catalog's by a median {np.degrees(np.nanmedian(di)):.3g} "
-                f"deg, beyond {np.degrees(thr):.3g} deg ({INCONSISTENT_FACTOR:g} x the median "
-                f"of all pairs) for {n_bad} of {di.size}: excluded before the fit (a wild "
-                "measurement or a wrong identification)")
-            drop.append(row)
+        # only frames where a row disagrees with most of the others are looked at
+        candidates = np.any(np.sum(bad, axis=2) > 0.5 * (ref.size - 1), axis=1) & ~spanned
+        for j in np.flatnonzero(candidates):
+            g = gs[j]
+            gone = _wild(bad[j], ref)
+            if not gone:
+                continue
+            if 2 * len(gone) > g.size:  # most of the frame: not a few wild rows
+                k = int(rows.frame[g[0]])
+                rows.notes.append(
+                    f"{rows.source}: frame {rows.labels[k]!r} "
+                    f"({frame_lines(rows.starlist, g)}): the angles between its {g.size} "
+                    "stars disagree with the catalog's for most pairs (median "
+                    f"{np.degrees(np.nanmedian(d[j])):.3g} deg, beyond "
+                    f"{np.degrees(thr):.3g} deg): several exposures under one frame label, "
+                    "wrong identifications, or a wrong --focal-px?")
+                continue
+            for i in gone:
+                row = int(g[i])
+                di = d[j, i][ref != i]
+                n_bad = int(np.sum(di > thr))
+                rows.exclusions.append(
+                    f"{row_where(rows.starlist, row)}: its angles to the frame's other stars "
+                    f"disagree with the catalog's by a median "
+                    f"{np.degrees(np.nanmedian(di)):.3g} deg, beyond {np.degrees(thr):.3g} deg "
+                    f"({INCONSISTENT_FACTOR:g} x the median of all pairs) for {n_bad} of "
+                    f"{di.size}: excluded before the fit (a wild measurement or a wrong "
+                    "identification)")
+                drop.append(row)
     if not drop:
         return sel
     return sel[~np.isin(sel, drop)]
