@@ -72,6 +72,7 @@ def test_small_check_names_the_null_space_in_every_parameter():
         np.testing.assert_allclose([got[n] for n in want], list(want.values()), rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_the_check_decomposes_no_tall_matrix(monkeypatch):
     """Just under the dense limit (the former cost cliff) the check runs no SVD and
     no eigen-analysis of anything taller than the normal matrix."""
@@ -125,3 +126,19 @@ def test_schur_solve_checks_the_first_linearisation_only_once(monkeypatch):
     res = solve_schur(sp.problem)
     assert calls == [1]
     assert res.extra["evaluations"] == len(seen)
+
+
+def test_frame_parameters_only_above_the_dense_limit():
+    """No global parameter and more frame parameters than the dense limit: the frame
+    blocks decide (the reduced matrix is empty), and a frame short of data is named."""
+    sp = focal_plane_problem(np.random.default_rng(4), n_frames=(DENSE_LIMIT // 3) + 5,
+                             stars_per_frame=6, order=1, attitude="estimated")
+    p = sp.problem
+    lay = p.layout
+    for name in lay.free_global:
+        lay = lay.fix(name)
+    prob = type(p)(p.model, lay, p.inputs, p.measurements, frame=p.frame, sigma=1e-3)
+    assert lay.n_free_global == 0 and prob.n_free > DENSE_LIMIT
+    check_observability(prob)
+    res = solve_schur(prob)
+    assert res.converged and res.frame_values.shape == (prob.n_frames, 3)
