@@ -222,3 +222,43 @@ def test_command_line_floor(floored, tmp_path, capsys):
     obj = json.loads(capsys.readouterr().out)
     assert obj["noise_floor_source"] == "given" and obj["noise_floor_px"] == 0.05
     assert obj["noise_model"]["given_by"] == "--noise-floor"
+
+
+def test_calibration_file_carries_the_floor(floored, hipparcos, tmp_path):
+    """Applying a calibration to held-out frames weights them with its floor (not a new
+    estimate), so their chi2 checks the calibration's noise model."""
+    import json
+
+    _, sl, _, _ = floored
+    frames = np.asarray(sl.frame, dtype=int)
+    train, test = sl.subset(np.flatnonzero(frames >= 5)), sl.subset(np.flatnonzero(frames < 5))
+    kw = dict(order=3, attitude="estimated", catalog=hipparcos, epoch=EPOCH,
+              pixels=PixelGeometry(F, C))
+    cal = calibrate_focal_plane(train, **kw)
+    assert cal.noise.source == "estimated"
+    path = tmp_path / "calibration.json"
+    path.write_text(json.dumps(cal.to_json()))
+    held = calibrate_focal_plane(test, calibration=path, **kw)
+    assert held.layout.n_free_global == 0 and held.order == 3
+    assert held.noise.source == "given" and held.noise.floor == pytest.approx(cal.noise.floor)
+    assert str(path) in held.noise.given_by and str(path) in held.sigma_source
+    # the held-out chi2 is a check now, and the floor was right: near 1, not exactly 1
+    red = held.estimate.chi2 / held.estimate.dof
+    print(f"held-out chi2/dof {red:.3f} with the calibration's floor "
+          f"{cal.noise.floor * F:.4f} px")
+    assert 0.85 < red < 1.15 and held.quality.noise == "stated"
+    # an explicit --noise-floor wins
+    again = calibrate_focal_plane(test, calibration=path, noise_floor="auto", **kw)
+    assert again.noise.source == "estimated"
+    # a list without stated noise cannot take the floor: said in a note
+    bare = StarList(x=test.x, y=test.y, star=test.star, frame=test.frame)
+    plain = calibrate_focal_plane(bare, calibration=path, **kw)
+    assert plain.noise.weights == "scatter"
+    assert any("error floor is not applied" in n for n in plain.notes)
+    # a star list in other pixels gets the same angular floor
+    other = PixelGeometry(2 * F, (10.0, 20.0))
+    moved = StarList(x=other.centre[0] + 2 * (test.x - C[0]),
+                     y=other.centre[1] + 2 * (test.y - C[1]), star=test.star, frame=test.frame,
+                     sigma_x=2 * test.sigma_x, sigma_y=2 * test.sigma_y, rho_xy=test.rho_xy)
+    m = calibrate_focal_plane(moved, calibration=path, **{**kw, "pixels": other})
+    assert m.noise.floor == pytest.approx(cal.noise.floor)

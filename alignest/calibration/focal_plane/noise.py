@@ -30,7 +30,8 @@ alone already give ``chi2 <= dof`` the floor is 0 (said so).
 With a floor estimated this way ``chi2 / dof = 1`` by construction: the chi-square
 is then not a check of the noise (the fit-quality words say so), only the floor is
 the finding. A floor given with ``--noise-floor PX`` (or carried by
-``--calibration FILE.json``) is not fitted, and the chi-square checks it.
+``--calibration FILE.json``, :func:`earlier_floor`: applying a calibration to new
+frames applies its noise model too) is not fitted, and the chi-square checks it.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ import numpy as np
 from ...errors import InputError
 
 __all__ = ["NoiseModel", "FLOOR_RTOL", "MAX_FLOOR_ITERATIONS", "floor_for_dof",
-           "chi2_with_floor", "parse_noise_floor", "with_floor"]
+           "chi2_with_floor", "parse_noise_floor", "with_floor", "earlier_floor"]
 
 #: the floor iteration stops when the floor changes by less than this (relative)
 FLOOR_RTOL = 1e-4
@@ -161,6 +162,34 @@ def parse_noise_floor(value, *, pixels: bool, weights: str) -> tuple[str, float]
                          "column and no sigma_x, sigma_y, rho_xy columns, so its rows are "
                          "weighted by the scatter of the fit (there is no floor to add)")
     return mode, v
+
+
+def earlier_floor(earlier, pixels) -> float | None:
+    """The error floor of an earlier calibration (``--calibration FILE``) in this star
+    list's units (px with ``pixels``, else focal-plane units); None when the file has none
+    (a calibration made before the noise model).
+
+    The file's ``noise_floor`` is in its own ``units``; it is converted through
+    focal-plane units (its ``focal_px``), so a star list in other pixels gets the same
+    angular floor.
+
+    Raises
+    ------
+    InputError
+        A floor that is not a number >= 0, or in px without the file's ``focal_px``.
+    """
+    d = earlier.data
+    if "noise_floor" not in d or d["noise_floor"] is None:
+        return None
+    v = d["noise_floor"]
+    if isinstance(v, bool) or not isinstance(v, int | float) or not (np.isfinite(v) and v >= 0):
+        raise InputError(f"{earlier.path}: noise_floor must be a number >= 0, got {v!r}")
+    if d.get("units") == "px":
+        f = d.get("focal_px")
+        if isinstance(f, bool) or not isinstance(f, int | float) or not f > 0:
+            raise InputError(f"{earlier.path}: noise_floor is in px but focal_px is {f!r}")
+        v = float(v) / float(f)
+    return float(v) * (pixels.focal_px if pixels is not None else 1.0)
 
 
 def with_floor(cov: np.ndarray, floor: float) -> np.ndarray:

@@ -28,7 +28,7 @@ from .fit import (
 )
 from .intrinsics import derive_intrinsics
 from .models import Distortion, sensor_model
-from .noise import parse_noise_floor
+from .noise import earlier_floor, parse_noise_floor
 from .quality import (
     attitude_warning,
     check_known_attitudes,
@@ -147,7 +147,10 @@ def calibrate_focal_plane(
         An earlier focal-plane ``calibration.json`` (``--calibration``): every
         global parameter it has is held at its value (``fix`` wins for a name it
         gives), so that only what belongs to these frames is estimated (with
-        estimated attitude: each frame's attitude).
+        estimated attitude: each frame's attitude). Its error floor comes with it
+        (``noise_floor`` None): the rows are weighted by ``C + floor^2`` with the
+        calibration's floor, not a new estimate, so that the chi-square of new frames
+        checks the calibration's noise model.
 
     Returns
     -------
@@ -191,11 +194,7 @@ def calibrate_focal_plane(
     cs, order = sensor.constraints, sensor.order
     weights = ("covariance" if starlist.covariance is not None else
                "sigma" if starlist.sigma is not None else "scatter")
-    floor_mode, floor_units = parse_noise_floor(noise_floor, pixels=pixels is not None,
-                                                weights=weights)
-    cat = load_catalog(catalog)
-    layout = sensor.layout(attitude)
-    held_text = ""
+    earlier = None
     if calibration is not None:
         from ..earlier import EarlierCalibration, read_calibration
 
@@ -204,6 +203,21 @@ def calibrate_focal_plane(
         if earlier.family != "focal-plane":
             raise InputError(f"{earlier.describe()}: --model focal-plane needs the "
                              "calibration.json of a focal-plane calibration")
+    floor_note = ""
+    if earlier is not None and noise_floor is None:
+        # the calibration's noise model travels with it: its floor, not a new estimate
+        carried = earlier_floor(earlier, pixels)
+        if carried is not None and weights != "scatter":
+            noise_floor, noise_floor_given_by = carried, f"the floor of {earlier.path}"
+        elif carried:
+            floor_note = (f"{earlier.path}: its error floor is not applied: the star list has "
+                          "no sigma or covariance columns (rows weighted by the scatter)")
+    floor_mode, floor_units = parse_noise_floor(noise_floor, pixels=pixels is not None,
+                                                weights=weights)
+    cat = load_catalog(catalog)
+    layout = sensor.layout(attitude)
+    held_text = ""
+    if earlier is not None:
         layout, held_text = apply_held(layout, earlier, fix, sensor)
     layout = apply_fix(layout, fix)
 
@@ -212,6 +226,8 @@ def calibrate_focal_plane(
                        radius=radius, match_ratio=match_ratio, mag_limit=mag_limit,
                        detector=detector, fov_deg=fov_deg)
     starlist = rows.starlist
+    if floor_note:
+        rows.notes.append(floor_note)
     estimated = attitude == "estimated"
     if estimated:
         rows.sel = _drop_sparse(rows, rows.sel, "identified", drop=drop_sparse_frames)
