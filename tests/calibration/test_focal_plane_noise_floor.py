@@ -203,6 +203,7 @@ def test_bad_floor_options(floored, hipparcos):
     assert parse_noise_floor("0.2", pixels=True, weights="sigma") == ("given", 0.2)
 
 
+@pytest.mark.slow
 def test_command_line_floor(floored, tmp_path, capsys):
     import json
 
