@@ -166,6 +166,11 @@ def iterate(backend, x0: np.ndarray, *, method: str, max_iterations: int,
     """
     newton = method in ("newton", "quasi-newton")
     state = backend.evaluate(x0, initial=True) if state0 is None else state0
+    if not np.size(x0):  # every parameter held (a calibration applied): nothing to solve
+        return Outcome(state=state, iterations=0, converged=True, status="converged",
+                       message="converged after 0 iteration(s): nothing to estimate, every "
+                               "parameter is held at a given value",
+                       evaluations=1, cost_history=[state.cost], final_step_sigma=0.0)
     if newton:
         backend.hessian(state)
     evaluations = 1

@@ -221,6 +221,8 @@ class _DenseBackend:
         return scipy.linalg.cho_solve(c, state.b, check_finite=False)
 
     def covariance(self, state: State):
+        if not self.n:  # every parameter held
+            return np.zeros((0, 0)), np.zeros((self.k, 0, 0))
         N = state.data["N"]
         c = scipy.linalg.cho_factor(N, lower=True, check_finite=False)
         cov = scipy.linalg.cho_solve(c, np.eye(self.n), check_finite=False)
@@ -332,6 +334,8 @@ class _SmallDenseBackend(_DenseBackend):
         return x
 
     def covariance(self, state: State):
+        if not self.n:  # every parameter held
+            return np.zeros((0, 0)), np.zeros((self.k, 0, 0))
         c, info = _potrf(state.data["N"], lower=1, clean=0)
         if info > 0:
             raise np.linalg.LinAlgError(f"{info}-th leading minor of the array is not "

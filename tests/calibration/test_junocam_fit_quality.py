@@ -219,3 +219,15 @@ def test_calibration_file_of_the_other_model_is_refused(tmp_path):
         calibrate_request(CalibrationRequest(starlist=EXAMPLE, calibration=path))
     with pytest.raises(InputError, match="no such file"):
         calibrate_request(CalibrationRequest(starlist=EXAMPLE, calibration=tmp_path / "x"))
+
+
+def test_every_parameter_fixed_evaluates_the_calibration():
+    # issue 12, item 16 for JunoCam: every parameter held (was: a LAPACK shape error)
+    first = calibrate_junocam(read_starlist(EXAMPLE), load_settings(EXAMPLE.with_suffix(
+        ".toml")))
+    held = calibrate_junocam(read_starlist(EXAMPLE), load_settings(EXAMPLE.with_suffix(
+        ".toml")), fix=dict(first.values))
+    assert held.free_names == () and all(held.fixed.values())
+    assert held.quality.converged and held.rms_px == pytest.approx(first.rms_px, rel=1e-9)
+    assert held.quality.termination.startswith("nothing to estimate")
+    assert held.n_discarded == first.n_discarded
