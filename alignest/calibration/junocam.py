@@ -45,7 +45,8 @@ Pipeline (corrected mode)
    misidentified star cannot spoil the start. ``B1`` is that proper rotation;
    ``p1 .. p3`` start at 0.
 4. **Fit.** Levenberg-Marquardt with analytic Jacobians
-   (:func:`alignest.estimation.batch.solve_batch`), wrapped by the outlier rule
+   (:func:`alignest.estimation.batch.solve_batch`'s, compiled whole with the model:
+   :func:`alignest.calibration.junocam_fit.solve_junocam`), wrapped by the outlier rule
    (:func:`alignest.estimation.robust.reject_outliers`), minimising the sum of
    squared 2-D pixel errors (eq 1) over the used rows.
 5. **Identification.** If the list has unidentified blips, every catalog star
@@ -90,11 +91,11 @@ from ..estimation.problem import MeasurementProblem
 from ..estimation.result import EstimationResult
 from ..geometry.rotations import nearest_rotation
 from ..instruments.junocam import (
-    JunoCamModel,
     invert_swath,
     reference_rotation,
     seam_neighbours,
 )
+from ..instruments.junocam_compiled import CompiledJunoCamModel
 from ..params import Layout
 from ..stars.catalog import Catalog, julian_year, normalize_identifier
 from ..stars.defects import DEFECT_A, replica_unit_vectors
@@ -500,10 +501,12 @@ def build_layout(initial: Mapping[str, float], *, fix: Mapping[str, float] | Non
 
 
 def _default_solver() -> Solver:
-    from ..estimation.batch import solve_batch
+    """Levenberg-Marquardt of :func:`~alignest.estimation.batch.solve_batch`, compiled whole
+    for this problem (:func:`alignest.calibration.junocam_fit.solve_junocam`)."""
+    from .junocam_fit import solve_junocam
 
     def solve(problem: MeasurementProblem, **kwargs) -> EstimationResult:
-        return solve_batch(problem, method="levenberg-marquardt", **kwargs)
+        return solve_junocam(problem, method="levenberg-marquardt", **kwargs)
 
     return solve
 
@@ -629,8 +632,8 @@ def three_star_start(xy: np.ndarray, subframe: np.ndarray, v: np.ndarray, star_k
     rots = three_star_attitude(v[trip], a_all[trip])  # (n_triplets, 3, 3), the paper's method
     best = None
     for t, rot in zip(trip, rots, strict=True):
-        pred = JunoCamModel(config, subframe, rot).evaluate(v, p, jacobians=False,
-                                                           on_invalid="mask").y
+        pred = CompiledJunoCamModel(config, subframe, rot).evaluate(
+            v, p, jacobians=False, on_invalid="mask").y
         err = np.linalg.norm(pred - xy, axis=1)
         med = float(np.nanmedian(err)) if np.any(np.isfinite(err)) else np.inf
         if best is None or med < best[0]:
@@ -663,7 +666,7 @@ class _Rows:
 
 
 def _problem(rows: _Rows, sel: np.ndarray, layout: Layout, config, B1) -> MeasurementProblem:
-    model = JunoCamModel(config, rows.subframe[sel], B1)
+    model = CompiledJunoCamModel(config, rows.subframe[sel], B1)
     sigma = 1.0 if rows.sigma is None else rows.sigma[sel]
     return MeasurementProblem(model, layout, rows.v[sel], rows.xy[sel], sigma=sigma,
                               row_labels=tuple(rows.labels[i] for i in sel))
@@ -693,8 +696,8 @@ def _predict(rows: _Rows, values: Mapping[str, float], config, B1,
              subframe: np.ndarray | None = None) -> np.ndarray:
     p = np.array([values[n] for n in PARAM_NAMES])
     s = rows.subframe if subframe is None else subframe
-    return JunoCamModel(config, s, B1).evaluate(rows.v, p, jacobians=False,
-                                                on_invalid="mask").y
+    return CompiledJunoCamModel(config, s, B1).evaluate(rows.v, p, jacobians=False,
+                                                        on_invalid="mask").y
 
 
 def _seam_pass(rows: _Rows, values, config, B1) -> tuple[bool, list[SeamChoice], np.ndarray]:
@@ -760,7 +763,7 @@ def _identify(starlist: StarList, unidentified: np.ndarray, catalog: Catalog,
     lines = config.framelet_lines
     p = np.array([values[n] for n in PARAM_NAMES])
     subs = np.arange(n_sub)
-    model = JunoCamModel(config, subs[:, None], B1)
+    model = CompiledJunoCamModel(config, subs[:, None], B1)
     ev = model.evaluate(v[None, :, :], p, jacobians=False, on_invalid="mask")
     y = ev.y  # (n_sub, m, 2)
     margin = max(settings.seam_margin_px, radius)
@@ -1049,8 +1052,8 @@ def calibrate_junocam(
         B1, start = three_star_start(rows.xy, rows.subframe, rows.v, cat_index[rows.rows],
                                      rows.labels, settings.initial, settings)
     p0 = np.array([layout.param(n).value for n in PARAM_NAMES], dtype=float)
-    pred0 = JunoCamModel(config, rows.subframe, B1).evaluate(rows.v, p0, jacobians=False,
-                                                            on_invalid="mask")
+    pred0 = CompiledJunoCamModel(config, rows.subframe, B1).evaluate(
+        rows.v, p0, jacobians=False, on_invalid="mask")
     if start.method == "replica":
         err0 = np.linalg.norm(pred0.y - rows.xy, axis=1)
         start = StartAttitude(start.method, (), float(np.nanmedian(err0)), start.description)

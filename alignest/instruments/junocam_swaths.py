@@ -23,20 +23,26 @@ whatever full parameter vector each row is given.
 
 Evaluation
 ----------
-:func:`swath_pixels` is the closed form of the Brown-Conrady chain (the formulas
-of :class:`~alignest.instruments.junocam.JunoCamModel`) written to broadcast over
-leading axes with per-point parameters, subframes, readout offsets and ``B1``:
-one vectorised pass over all rows whatever their swath, and over experiments in
-the Monte Carlo engine (:mod:`alignest.simulation.junocam`). With ``R0 = B4 B3
-B2 B1``, ``c = B5(s p4) R0 v``, ``X = -c_x / c_z``, ``Y = -c_y / c_z``,
+Every evaluation -- values, the parameter Jacobian, both Jacobians, the second
+derivatives -- is one pass of the compiled kernels over all rows whatever their
+swath (:mod:`alignest.instruments._junocam_kernels`: per row its subframe,
+swath-y offset and its swath's ``B1``), for the Brown-Conrady and the Taylor
+form. Rows behind the camera raise through each swath's general
+:func:`~alignest.instruments.junocam.junocam_chain` (the reference, which names
+the swath and the row) or, with ``on_invalid="mask"``, are NaN with ``valid``
+False.
+
+:func:`swath_pixels` is the closed form of the Brown-Conrady chain in NumPy (the
+formulas of :class:`~alignest.instruments.junocam.JunoCamModel`), broadcasting
+over leading axes with per-point parameters, subframes, readout offsets and
+``B1``; the Monte Carlo engine's NumPy reference path
+(:mod:`alignest.simulation.junocam`) uses it. With ``R0 = B4 B3 B2 B1``,
+``c = B5(s p4) R0 v``, ``X = -c_x / c_z``, ``Y = -c_y / c_z``,
 ``rho = p5^2 (X^2 + Y^2)``, ``f = 1 + K1 rho + K2 rho^2``:
 
     y = (p6 + p5 f X,  p7 + p5 f Y + o),    o = L_frame s - L_readout + (1 - w)/2
 
-and the parameter Jacobian as documented there. Rows behind the camera, the
-Taylor form and second derivatives take each swath's general
-:func:`~alignest.instruments.junocam.junocam_chain` (the reference, which raises
-or masks naming the rows).
+and the parameter Jacobian as documented there.
 """
 
 from __future__ import annotations
@@ -261,7 +267,7 @@ class MultiSwathModel(Transform):
             off[sel] = swath_offset(c, sf[sel])
         off.setflags(write=False)
         self._offset = off
-        self._closed_form = configs[0].distortion == "brown"
+        self._kernel = None  # the kernels' per-row arrays, built when first evaluated
 
     @property
     def n_swaths(self) -> int:
@@ -289,27 +295,38 @@ class MultiSwathModel(Transform):
             raise InputError(f"parameters must have shape ({self.n_params},) or "
                              f"({self.n_rows}, {self.n_params}), got {p.shape}")
 
-    def _closed(self, x, p, jacobian: bool) -> Evaluation | None:
-        if not self._closed_form:
-            return None
-        pp = p if p.ndim == 2 else p[None, :]
-        y, jac, z = swath_pixels(x, pp, self.subframe, self._offset, self.B1[self.swath],
-                                 jacobian=jacobian)
-        if not np.all(z < 0.0):
-            return None  # the general path raises or masks, naming the rows
-        return Evaluation(y=y, dy_dx=None, dy_dp=jac)
+    def _compiled(self, x, p, jacobians, input_jacobian, second, on_invalid) -> Evaluation:
+        """Every row in one pass of the compiled kernels (values, Jacobians, second
+        derivatives); rows behind the camera raise through :meth:`_general` (which names
+        the swath and row) or are masked."""
+        from . import _junocam_kernels as _k
+
+        if self._kernel is None:
+            sf = np.ascontiguousarray(self.subframe, dtype=float)
+            self._kernel = (sf, np.ascontiguousarray(self._offset), np.ascontiguousarray(self.B1),
+                            np.ascontiguousarray(self.swath),
+                            np.array(self.configs[0].radial().powers, dtype=np.int64))
+        sf, off, b1, sw, powers = self._kernel
+        pp = p[None] if p.ndim == 1 else p
+        pp = pp if pp.flags.c_contiguous and pp.dtype == np.float64 else \
+            np.ascontiguousarray(pp, dtype=float)
+        xx = x if x.flags.c_contiguous and x.dtype == np.float64 else \
+            np.ascontiguousarray(x, dtype=float)
+        out = _k.evaluate_rows(xx, pp, sf, off, b1, sw, powers, jacobians=jacobians,
+                               input_jacobian=input_jacobian, second=second, checked=True)
+        if out["bad"] and on_invalid == "raise":
+            return self._general(x, p, jacobians or second, second, on_invalid)
+        return Evaluation(y=out["y"], dy_dx=out.get("dy_dx"), dy_dp=out.get("dy_dp"),
+                          d2y_dx2=out.get("d2y_dx2"), d2y_dxdp=out.get("d2y_dxdp"),
+                          d2y_dp2=out.get("d2y_dp2"), valid=out["valid"] if out["bad"] else None)
 
     def _evaluate_parameter_jacobian(self, x, p, on_invalid) -> Evaluation | None:
         self._check_rows(x, p)
-        return self._closed(x, p, jacobian=True)
+        return self._compiled(x, p, True, False, False, on_invalid)
 
     def _evaluate(self, x, p, jacobians, second, on_invalid) -> Evaluation:
         self._check_rows(x, p)
-        if not jacobians and not second:
-            ev = self._closed(x, p, jacobian=False)
-            if ev is not None:
-                return ev
-        return self._general(x, p, jacobians, second, on_invalid)
+        return self._compiled(x, p, jacobians, True, second, on_invalid)
 
     def _general(self, x, p, jacobians, second, on_invalid) -> Evaluation:
         """Each swath's general chain on its rows, scattered back into row order."""

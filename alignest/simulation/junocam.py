@@ -66,7 +66,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError, InsufficientDataError, UnobservableError
+from ..errors import BehindSensorError, InputError, InsufficientDataError, UnobservableError
 from ..instruments.junocam import READOUT_LINE_LIMIT, SIZE_LIMITS, JunoCamConfig
 from ..instruments.junocam_swaths import (
     FRAME_PARAMS,
@@ -94,6 +94,8 @@ __all__ = ["JunoCamSensor", "JunoCamTruth", "JunoCamPlan", "JunoCamKind", "JunoC
 
 #: chain order of the full single-swath parameter vector
 _NAMES = ("p1", "p2", "p3", "p4", "p5", "p6", "p7", "K1", "K2")
+#: powers of r of K1, K2 (Brown-Conrady, eq 87), for the kernels
+_POWERS = np.array([2, 4], dtype=np.int64)
 _GIDX = np.array([_NAMES.index(n) for n in GLOBAL_PARAMS])
 #: named parameter sets: parameters held fixed (value None: at the truth)
 PARAMETER_SETS: dict[str, dict[str, float | None]] = {"default": {"K2": None}, "with-K2": {}}
@@ -183,6 +185,11 @@ class JunoCamPlan:
     @property
     def ng(self) -> int:
         return len(self.free_g)
+
+    @property
+    def fixed_items(self) -> list[tuple[int, float]]:
+        """``(index into p1 .. K2, value)`` of the fixed parameters."""
+        return [(_NAMES.index(name), float(value)) for name, value in self.fixed.items()]
 
     @property
     def nf(self) -> int:
@@ -403,6 +410,20 @@ class _Swath:
     z: np.ndarray  # (E, n, 2) measured
 
 
+@dataclass
+class _Packed:
+    """Every swath's rows of a chunk concatenated (swath ``k``: rows ``starts[k] ..
+    starts[k + 1]``), for the compiled update."""
+
+    v: np.ndarray  # (E|1, n_rows, 3)
+    s: np.ndarray  # (E|1, n_rows) float
+    off: np.ndarray  # (E|1, n_rows)
+    b1: np.ndarray  # (E|1, K, 3, 3)
+    w: np.ndarray  # (E|1, n_rows)
+    z: np.ndarray  # (E, n_rows, 2)
+    starts: np.ndarray  # (K + 1,)
+
+
 class JunoCamEngine:
     """Vectorised simulation, estimation and prediction for a junocam scenario.
 
@@ -410,11 +431,25 @@ class JunoCamEngine:
     ----------
     scenario : Scenario
     plans : tuple of JunoCamPlan
+    compiled : bool
+        Form every swath's normal equations with the compiled kernels
+        (:func:`~alignest.instruments._junocam_kernels.normal_stack`: one pass over
+        each experiment's rows, only ``J^T J`` and ``J^T r`` kept; default), or with
+        the NumPy closed form :func:`~alignest.instruments.junocam_swaths.swath_pixels`
+        and products of the stacked Jacobians (the reference the benchmark and the
+        tests compare with; the same results to rounding).
     """
 
-    def __init__(self, scenario, plans: Sequence[JunoCamPlan]):
+    def __init__(self, scenario, plans: Sequence[JunoCamPlan], *, compiled: bool = True):
         from ..stars.readers import load_catalog
 
+        self.compiled = bool(compiled)
+        if self.compiled:
+            from ..instruments import _junocam_kernels
+
+            # before any process pool forks (workers inherit the compiled kernels)
+            _junocam_kernels.warm_up("monte-carlo")
+            self._kernels = _junocam_kernels
         self.scenario = scenario
         self.plans = tuple(plans)
         s = scenario.sensor
@@ -513,6 +548,16 @@ class JunoCamEngine:
         r = ((sw.z - y) * w).reshape(E, -1) if z else None
         return r, np.broadcast_to(jw, (E,) + jw.shape[1:]).reshape(E, -1, jw.shape[-1])
 
+    def _normal(self, sw: _Swath, p: np.ndarray, z: bool = True):
+        """Whitened ``J^T J`` (E|1, 9, 9) and ``J^T r`` (E, 9) of a swath at params
+        (E|1, 9), in the full parameters (compiled: :meth:`_linearize`'s products
+        without the rows)."""
+        try:
+            return self._kernels.normal_stack(sw.v, sw.s, sw.off, sw.B1[:, 0], sw.w, p,
+                                              _POWERS, z=sw.z if z else None)
+        except BehindSensorError:
+            raise InputError("a star moved behind the camera during the fit") from None
+
     def _params(self, plan: JunoCamPlan, g: np.ndarray, f: np.ndarray, k: int) -> np.ndarray:
         """Full 9-vectors of swath ``k`` for the experiments (E, 9)."""
         E = g.shape[0]
@@ -524,13 +569,54 @@ class JunoCamEngine:
         return p
 
     # -- one update ---------------------------------------------------------------------------
-    def _solve(self, plan: JunoCamPlan, g, f, swaths, data, prior=None, label=""):
+    def _pack(self, data: list[_Swath]) -> _Packed:
+        """The swaths' rows concatenated for the compiled update."""
+        starts = np.cumsum([0] + [sw.v.shape[1] for sw in data])
+        return _Packed(v=np.concatenate([sw.v for sw in data], axis=1),
+                       s=np.concatenate([sw.s for sw in data], axis=1).astype(float),
+                       off=np.concatenate([sw.off for sw in data], axis=1),
+                       b1=np.concatenate([sw.B1 for sw in data], axis=1),
+                       w=np.concatenate([sw.w for sw in data], axis=1),
+                       z=np.concatenate([sw.z for sw in data], axis=1), starts=starts)
+
+    def _solve_compiled(self, plan: JunoCamPlan, g, f, swaths, packed: _Packed, prior, label):
+        """:meth:`_solve` in one compiled call
+        (:func:`~alignest.instruments._junocam_kernels.gauss_newton_fit`)."""
+        k = self._kernels
+        its, not_conv, N, code = k.gauss_newton_fit(
+            packed.v, packed.s, packed.off, packed.b1, packed.w, packed.z, packed.starts,
+            np.asarray(swaths), self.truth, list(plan.fixed_items), plan.free_g, plan.free_f,
+            _POWERS, g, f, prior=prior, max_iterations=self.max_iter, tolerance=self.tol)
+        if code == k.GN_BEHIND:
+            raise InputError("a star moved behind the camera during the fit")
+        if code == k.GN_NO_INFORMATION:
+            raise UnobservableError(f"method {plan.name!r}{label}: a free parameter has no "
+                                    "information")
+        if code == k.GN_SINGULAR:
+            raise UnobservableError(f"method {plan.name!r}{label}: singular normal equations")
+        return its, not_conv, self._eliminated(plan, N, prior)
+
+    @staticmethod
+    def _eliminated(plan: JunoCamPlan, N, prior):
+        """Information of ``g`` with the update's frames eliminated (prior included), or
+        None without a prior."""
+        ng, nf = plan.ng, plan.nf
+        if prior is None or not ng:
+            return None
+        a, c = N[:, :ng, :ng], N[:, :ng, ng:]
+        dd = N[:, ng:, ng:]
+        return a - c @ np.linalg.solve(dd, np.swapaxes(c, 1, 2)) if nf else a
+
+    def _solve(self, plan: JunoCamPlan, g, f, swaths, data, prior=None, label="", packed=None):
         """Gauss-Newton on the intrinsics ``g`` (E, ng) and the frames ``f[:, swaths]``,
         in place; ``prior = (Lambda, g0)`` adds ``(g - g0)^T Lambda (g - g0)``.
 
         Returns (iterations summed over experiments, not converged, information of the
-        intrinsics with the frames eliminated at the solution (E, ng, ng)).
+        intrinsics with the frames eliminated at the solution (E, ng, ng)). With
+        ``packed`` (:meth:`_pack`) the compiled update runs instead (the same steps).
         """
+        if packed is not None:
+            return self._solve_compiled(plan, g, f, swaths, packed, prior, label)
         E, ng, nf = g.shape[0], plan.ng, plan.nf
         n = ng + nf * len(swaths)
         active = np.ones(E, dtype=bool)
@@ -578,18 +664,14 @@ class JunoCamEngine:
             if not np.any(active):
                 break
         not_conv = int(active.sum())
-        info = None
-        if prior is not None and ng:
-            # information of g with this update's frames eliminated, at the solution
-            # (the prior included: the filter's posterior information)
-            a, c = N[:, :ng, :ng], N[:, :ng, ng:]
-            dd = N[:, ng:, ng:]
-            info = a - c @ np.linalg.solve(dd, np.swapaxes(c, 1, 2)) if nf else a
-        return its, not_conv, info
+        # information of g with this update's frames eliminated, at the solution
+        # (the prior included: the filter's posterior information)
+        return its, not_conv, self._eliminated(plan, N, prior)
 
     def run(self, streams: Sequence[np.random.SeedSequence]) -> ChunkEstimates:
         """Simulate the experiments, run every method and propagate the covariances."""
         data = self.simulate(streams)
+        packed = self._pack(data) if self.compiled else None
         E, K = len(streams), self.K
         n_full = len(self.names)
         est = np.empty((len(self.plans), E, K, n_full))
@@ -603,13 +685,14 @@ class JunoCamEngine:
             for k in range(K):
                 label = f" after swath {k + 1}"
                 if plan.estimator == "batch":
-                    it, nc, _ = self._solve(plan, g, f, list(range(k + 1)), data, label=label)
+                    it, nc, _ = self._solve(plan, g, f, list(range(k + 1)), data, label=label,
+                                            packed=packed)
                 elif plan.estimator == "simultaneous":
                     g[:] = g0
-                    it, nc, _ = self._solve(plan, g, f, [k], data, label=label)
+                    it, nc, _ = self._solve(plan, g, f, [k], data, label=label, packed=packed)
                 elif plan.estimator == "kalman":
                     it, nc, info = self._solve(plan, g, f, [k], data, prior=(lam, g.copy()),
-                                               label=label)
+                                               label=label, packed=packed)
                     if info is not None:
                         lam = info
                 else:  # pragma: no cover - refused by plans()
@@ -633,10 +716,15 @@ class JunoCamEngine:
 
     # -- prediction -----------------------------------------------------------------------------
     def _truth_jacobians(self, data: list[_Swath], E: int) -> list[np.ndarray]:
+        """Per swath at the truth: the whitened Jacobian (E|1, 2n, 9), or compiled its
+        ``J^T J`` (E|1, 9, 9)."""
         out = []
         for k, sw in enumerate(data):
-            p = np.broadcast_to(self.truth[k], (sw.v.shape[0], 9))
-            _, J = self._linearize(sw, np.ascontiguousarray(p), z=False)
+            p = np.ascontiguousarray(np.broadcast_to(self.truth[k], (sw.v.shape[0], 9)))
+            if self.compiled:
+                out.append(self._normal(sw, p, z=False)[0])
+                continue
+            _, J = self._linearize(sw, p, z=False)
             out.append(J)  # (E|1, 2n, 9)
         return out
 
@@ -647,8 +735,11 @@ class JunoCamEngine:
         N = np.zeros((lead, n, n))
         cols = np.concatenate([plan.free_g, plan.free_f])
         for j, k in enumerate(swaths):
-            Jk = J[k][..., cols]
             idx = np.concatenate([np.arange(ng), ng + j * nf + np.arange(nf)])
+            if self.compiled:
+                N[:, idx[:, None], idx[None, :]] += J[k][:, cols[:, None], cols[None, :]]
+                continue
+            Jk = J[k][..., cols]
             N[:, idx[:, None], idx[None, :]] += np.einsum("eri,erj->eij", Jk, Jk)
         return N
 

@@ -1,0 +1,213 @@
+"""The single-swath JunoCam fit, compiled whole: the calibration's default solver.
+
+:func:`solve_junocam` is :func:`alignest.estimation.batch.solve_batch` with
+``method="levenberg-marquardt"`` for the problem a single-swath calibration
+solves -- a :class:`~alignest.instruments.junocam_compiled.CompiledJunoCamModel`,
+global parameters only (fixed or tied ones through the layout map ``full = T g +
+c``), diagonal measurement noise, no priors, the linear loss -- with the whole
+iteration in one compiled call
+(:func:`~alignest.instruments._junocam_kernels.levenberg_marquardt`): every
+linearisation is one pass over the rows that forms the normal equations ``N =
+T^T J^T J T`` and ``b = T^T J^T r`` directly (eq 1's sum of squared pixel
+errors; analytic Jacobian of T1-T9), and the steps, the damping and the
+convergence tests are those of :func:`alignest.estimation._iterate.iterate`
+(Marquardt scaling, Nielsen's rule, the step / predicted-decrease / cost-change
+tests in that order). The data and observability checks, the covariance
+``N^-1`` and the :class:`~alignest.estimation.result.EstimationResult` (messages,
+``extra`` keys, residuals) are solve_batch's, so the two agree to rounding
+(tested on the Appendix A list and on simulated swaths).
+
+Any other problem (frame parameters, priors, a full covariance, a robust loss,
+another method or model) is passed to :func:`~alignest.estimation.batch.solve_batch`
+unchanged, as is a start where the model is undefined (solve_batch names the
+rows).
+
+Why: with the chain evaluated in NumPy a linearisation of the 76 Appendix A rows
+cost about 0.2-0.8 ms and the Python of the solver loop as much again, for about
+10^4 flops of arithmetic (issue 14); compiled, the whole fit takes tens of
+microseconds and the result object dominates (``benchmarks/bench_junocam.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+
+from ..errors import ConvergenceError
+from ..estimation._common import linearize_checked, priors_of, start_values
+from ..estimation._iterate import METHODS, NonFinite, check_options
+from ..estimation.batch import (
+    DEFAULT_COST_TOLERANCE,
+    DEFAULT_MAX_ITERATIONS,
+    DEFAULT_STEP_TOLERANCE,
+    solve_batch,
+)
+from ..estimation.checks import check_data, check_observability, information_full_rank
+from ..estimation.problem import MeasurementProblem
+from ..estimation.result import EstimationResult, build_result
+from ..instruments import _junocam_kernels as _k
+from ..instruments.junocam_compiled import CompiledJunoCamModel
+
+__all__ = ["solve_junocam", "compiled_fit_applies"]
+
+_potrf, _potrs = scipy.linalg.lapack.dpotrf, scipy.linalg.lapack.dpotrs
+_METHOD = "levenberg-marquardt"
+_KIND = "Gauss-Newton"  # the undamped step of Levenberg-Marquardt, as iterate names it
+_TINY = np.finfo(float).tiny
+
+
+def compiled_fit_applies(problem: MeasurementProblem, method: str = _METHOD,
+                         loss: str = "linear") -> bool:
+    """Whether :func:`solve_junocam` runs ``problem`` compiled (else solve_batch runs it)."""
+    model = problem.model
+    lay = problem.layout
+    if method != _METHOD or loss != "linear" or type(model) is not CompiledJunoCamModel:
+        return False
+    n = problem.n_rows
+    if model.subframe.ndim > 1 or (model.subframe.ndim == 1 and model.subframe.shape[0] != n):
+        return False
+    if n == 0 or lay.n_free_frame or np.ndim(lay.offset) != 1 or lay.n_free_global == 0:
+        return False
+    if problem.covariance is not None or problem.frame_prior_cov is not None:
+        return False
+    return problem._whiten_scalar is not None or np.ndim(problem._whiten) == 2
+
+
+_IDENTITY: dict[int, np.ndarray] = {}
+
+
+def _identity(n: int) -> np.ndarray:
+    if n not in _IDENTITY:
+        _IDENTITY[n] = np.eye(n)
+        _IDENTITY[n].setflags(write=False)
+    return _IDENTITY[n]
+
+
+def _whitening(problem: MeasurementProblem) -> np.ndarray:
+    """``1 / sigma`` of every row and axis, (n_rows, n_out)."""
+    if problem._whiten_scalar is not None:
+        return np.full((problem.n_rows, problem.model.n_out), problem._whiten_scalar)
+    return np.ascontiguousarray(problem._whiten, dtype=float)
+
+
+def _message(out: dict, max_iterations: int, step_tolerance: float,
+             cost_tolerance: float, why: str) -> tuple[bool, str, str]:
+    """``(converged, status, message)`` as :func:`alignest.estimation._iterate.iterate`
+    words them."""
+    code, it = out["code"], out["iterations"]
+    if code == _k.LM_STEP:
+        return True, "converged", (
+            f"converged: the {_KIND} step (largest component {out['step_sigma']:.3g} sigma) "
+            f"is below step_tolerance = {step_tolerance:g} after {it} iteration(s)")
+    if code == _k.LM_PREDICTED:
+        return True, "converged", (
+            f"converged: the {_KIND} step predicts a relative cost decrease of "
+            f"{out['pred0'] / max(out['cost'], _TINY):.3g} <= cost_tolerance = "
+            f"{cost_tolerance:g} after {it} iteration(s)")
+    if code == _k.LM_MAX_ITERATIONS:
+        return False, "max-iterations", (
+            f"stopped after max_iterations = {max_iterations} iteration(s) without meeting "
+            f"the convergence tests: the next step would move a parameter by "
+            f"{out['step_sigma']:.3g} sigma (step_tolerance {step_tolerance:g}); last relative "
+            f"cost change {out['last_rel']:.3g} (cost_tolerance {cost_tolerance:g})")
+    if code == _k.LM_NO_DECREASE:
+        return True, "converged", (
+            f"converged: the quadratic model predicts no further decrease (predicted "
+            f"{out['pred']:.3g}) after {it} iteration(s)")
+    if code == _k.LM_STALLED:
+        return False, "stalled", (f"stalled: no step decreases the cost even with damping "
+                                  f"mu = {out['mu']:.3g}" + (f" ({why})" if why else ""))
+    if code == _k.LM_COST:
+        return True, "converged", (
+            f"converged: relative cost change {out['last_rel']:.3g} <= cost_tolerance = "
+            f"{cost_tolerance:g} after {it} iteration(s)")
+    raise AssertionError(f"unexpected outcome code {code}")  # pragma: no cover
+
+
+def solve_junocam(
+    problem: MeasurementProblem,
+    *,
+    method: str = _METHOD,
+    max_iterations: int = DEFAULT_MAX_ITERATIONS,
+    step_tolerance: float = DEFAULT_STEP_TOLERANCE,
+    cost_tolerance: float = DEFAULT_COST_TOLERANCE,
+    initial_global=None,
+    initial_frame=None,
+    raise_on_failure: bool = False,
+    loss: str = "linear",
+    loss_scale: float = 1.0,
+    check: bool = True,
+) -> EstimationResult:
+    """Levenberg-Marquardt estimate of a single-swath JunoCam problem, compiled.
+
+    Same arguments, checks, result and errors as
+    :func:`alignest.estimation.batch.solve_batch` (see the module docstring for
+    the problems it runs compiled; the others go to solve_batch).
+
+    Returns
+    -------
+    EstimationResult
+        ``method`` ``"levenberg-marquardt"``; ``extra`` holds ``cost``,
+        ``cost_history``, ``evaluations``, ``final_step_sigma``, ``damping`` and
+        ``loss``, as solve_batch's.
+    """
+    kwargs = dict(method=method, max_iterations=max_iterations, step_tolerance=step_tolerance,
+                  cost_tolerance=cost_tolerance, initial_global=initial_global,
+                  initial_frame=initial_frame, raise_on_failure=raise_on_failure, loss=loss,
+                  loss_scale=loss_scale, check=check)
+    check_options(method, max_iterations, step_tolerance, cost_tolerance, loss, loss_scale,
+                  METHODS)
+    if not compiled_fit_applies(problem, method, loss):
+        return solve_batch(problem, **kwargs)
+    priors = priors_of(problem)
+    if priors.n_global or priors.has_frame:
+        return solve_batch(problem, **kwargs)
+    g0, f0 = start_values(problem, initial_global, initial_frame)
+    check_data(problem, priors)
+    lay = problem.layout
+    s, off, b1, _, powers = problem.model.kernel_rows(problem.n_rows)
+    wt = _whitening(problem)
+    c = np.ascontiguousarray
+    out = _k.levenberg_marquardt(c(problem.inputs, dtype=float), c(problem.measurements,
+                                                                   dtype=float),
+                                 wt, s, off, b1[0], powers, c(lay.T_global, dtype=float),
+                                 c(lay.offset, dtype=float), c(g0, dtype=float),
+                                 max_iterations=max_iterations, step_tolerance=step_tolerance,
+                                 cost_tolerance=cost_tolerance, checked=True)
+    if out["code"] == _k.LM_BAD_START:
+        return solve_batch(problem, **kwargs)  # it names the rows where the model fails
+    if check and not information_full_rank(out["N0"]):
+        check_observability(problem, g0, f0)  # the dense report decides and names
+    if out["code"] == _k.LM_NOT_PD:
+        raise np.linalg.LinAlgError(f"{int(out['minor'])}-th leading minor of the array is "
+                                    "not positive definite")
+    why = ""
+    if out["code"] == _k.LM_STALLED and out["trial_bad"]:
+        try:
+            linearize_checked(problem, out["g_trial"], f0, None)
+        except NonFinite as exc:
+            why = exc.message
+    converged, status, message = _message(out, max_iterations, step_tolerance,
+                                          cost_tolerance, why)
+    n = len(g0)
+    chol, info = _potrf(out["N"], lower=1, clean=0)
+    if info > 0:
+        raise np.linalg.LinAlgError(f"{info}-th leading minor of the array is not positive "
+                                    "definite")
+    cov, _ = _potrs(chol, _identity(n), lower=1)
+    cov = 0.5 * (cov + cov.T)
+    extra = {"cost": out["cost"], "cost_history": out["history"],
+             "evaluations": out["evaluations"], "final_step_sigma": out["step_sigma"],
+             "damping": out["mu"], "loss": loss}
+    if problem._whiten_scalar is not None:
+        residuals = out["r"] / problem._whiten_scalar
+    else:
+        residuals = out["r"] / problem._whiten
+    res = build_result(problem, method=method, g=out["g"], cov_g=cov, iterations=out["iterations"],
+                       converged=converged, status=status, message=message, n_prior=0,
+                       extra=extra, residuals=residuals)
+    if raise_on_failure and not converged:
+        err = ConvergenceError(f"{method}: {message}")
+        err.result = res
+        raise err
+    return res
