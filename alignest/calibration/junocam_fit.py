@@ -15,7 +15,12 @@ convergence tests are those of :func:`alignest.estimation._iterate.iterate`
 tests in that order). The data and observability checks, the covariance
 ``N^-1`` and the :class:`~alignest.estimation.result.EstimationResult` (messages,
 ``extra`` keys, residuals) are solve_batch's, so the two agree to rounding
-(tested on the Appendix A list and on simulated swaths).
+(tested on the Appendix A list). The observability pre-check
+(:func:`~alignest.estimation.checks.information_full_rank` of the start's
+information matrix, then :func:`~alignest.estimation.checks.check_observability`
+where it is not certain) is skipped where the kernel's own eigenvalue ratio of the
+column-scaled matrix (Jacobi rotations) exceeds twice its threshold, where it
+certainly passes.
 
 Any other problem (frame parameters, priors, a full covariance, a robust loss,
 another method or model) is passed to :func:`~alignest.estimation.batch.solve_batch`
@@ -42,7 +47,13 @@ from ..estimation.batch import (
     DEFAULT_STEP_TOLERANCE,
     solve_batch,
 )
-from ..estimation.checks import check_data, check_observability, information_full_rank
+from ..estimation.checks import (
+    FULL_RANK_MARGIN,
+    check_data,
+    check_observability,
+    information_full_rank,
+)
+from ..estimation.observability import DEFAULT_TOLERANCE
 from ..estimation.problem import MeasurementProblem
 from ..estimation.result import EstimationResult, build_result
 from ..instruments import _junocam_kernels as _k
@@ -54,6 +65,10 @@ _potrf, _potrs = scipy.linalg.lapack.dpotrf, scipy.linalg.lapack.dpotrs
 _METHOD = "levenberg-marquardt"
 _KIND = "Gauss-Newton"  # the undamped step of Levenberg-Marquardt, as iterate names it
 _TINY = np.finfo(float).tiny
+#: the kernel's scaled eigenvalue ratio of the start's information matrix above which
+#: :func:`~alignest.estimation.checks.information_full_rank` certainly passes too (twice
+#: its threshold; the two eigen-solvers agree to a few eps): the check is then skipped
+_SURE_FULL_RANK = 2.0 * FULL_RANK_MARGIN * DEFAULT_TOLERANCE
 
 
 def compiled_fit_applies(problem: MeasurementProblem, method: str = _METHOD,
@@ -176,7 +191,8 @@ def solve_junocam(
                                  cost_tolerance=cost_tolerance, checked=True)
     if out["code"] == _k.LM_BAD_START:
         return solve_batch(problem, **kwargs)  # it names the rows where the model fails
-    if check and not information_full_rank(out["N0"]):
+    if check and not (out["scaled_ratio"] > _SURE_FULL_RANK
+                      or information_full_rank(out["N0"])):
         check_observability(problem, g0, f0)  # the dense report decides and names
     if out["code"] == _k.LM_NOT_PD:
         raise np.linalg.LinAlgError(f"{int(out['minor'])}-th leading minor of the array is "

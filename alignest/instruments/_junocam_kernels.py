@@ -82,7 +82,7 @@ LM_NOT_PD = 6
 #: ... the model is undefined or not finite at the start (the caller reports it)
 LM_BAD_START = 7
 #: entries of the ``info`` array
-_INFO_SIZE = 12
+_INFO_SIZE = 13
 #: Levenberg-Marquardt constants of alignest.estimation._iterate (same values)
 LM_INITIAL_DAMPING = 1e-3
 MAX_DAMPING = 1e16
@@ -590,6 +590,54 @@ def _cholesky_solve(a, mu, diag, b, low, out):  # pragma: no cover - compiled
 
 
 @numba.njit(**_JIT)
+def _scaled_min_ratio(a, s):  # pragma: no cover - compiled
+    """Smallest over largest eigenvalue of the column-scaled ``a`` (``D^-1/2 a D^-1/2``,
+    ``D = diag(a)``), by cyclic Jacobi rotations (accurate to a few eps for the unit
+    diagonal; ``s`` (n, n) scratch); -1 if a diagonal entry is not positive."""
+    n = a.shape[0]
+    for i in range(n):
+        if not a[i, i] > 0.0:
+            return -1.0
+    for i in range(n):
+        for j in range(n):
+            s[i, j] = a[i, j] / (np.sqrt(a[i, i]) * np.sqrt(a[j, j]))
+    for _ in range(50):
+        off = 0.0
+        tot = 0.0
+        for i in range(n):
+            tot += s[i, i] * s[i, i]
+            for j in range(i + 1, n):
+                off += s[i, j] * s[i, j]
+        if off <= 1e-36 * tot:
+            break
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                apq = s[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (s[q, q] - s[p, p]) / (2.0 * apq)
+                t = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                sn = t * c
+                for k in range(n):
+                    skp = s[k, p]
+                    skq = s[k, q]
+                    s[k, p] = c * skp - sn * skq
+                    s[k, q] = sn * skp + c * skq
+                for k in range(n):
+                    spk = s[p, k]
+                    sqk = s[q, k]
+                    s[p, k] = c * spk - sn * sqk
+                    s[q, k] = sn * spk + c * sqk
+    lo = np.inf
+    hi = -np.inf
+    for i in range(n):
+        lo = min(lo, s[i, i])
+        hi = max(hi, s[i, i])
+    return lo / max(hi, TINY)
+
+
+@numba.njit(**_JIT)
 def _lm(x, z, wt, s, off, b1, powers, tmap, offset, g0, max_iter, step_tol, cost_tol,
         g_out, n_out, n_init, r_out, g_trial, history, info):  # pragma: no cover - compiled
     """Levenberg-Marquardt of alignest.estimation._iterate.iterate (Marquardt scaling,
@@ -633,6 +681,7 @@ def _lm(x, z, wt, s, off, b1, powers, tmap, offset, g0, max_iter, step_tol, cost
         diag[j] = nmat[j, j]
         for m in range(ng):
             n_init[j, m] = nmat[j, m]
+    info[12] = _scaled_min_ratio(n_init, low)
     evaluations = 1
     n_hist = 1
     history[0] = cost
@@ -1282,8 +1331,10 @@ def levenberg_marquardt(x, z, wt, s, off, b1, powers, tmap, offset, g0, *,
         residuals there, ``history`` the accepted costs, ``g_trial`` the last
         rejected trial point, and the scalars ``code`` (the ``LM_*`` outcome),
         ``iterations``, ``evaluations``, ``step_sigma``, ``pred0``, ``pred``,
-        ``last_rel``, ``mu``, ``cost``, ``minor`` (with ``LM_NOT_PD``) and
-        ``trial_bad`` (the last trial was undefined).
+        ``last_rel``, ``mu``, ``cost``, ``minor`` (with ``LM_NOT_PD``),
+        ``trial_bad`` (the last trial was undefined) and ``scaled_ratio``: the smallest
+        over the largest eigenvalue of the column-scaled ``N0`` (-1 if a diagonal
+        entry is not positive; Jacobi rotations, accurate to a few eps).
     """
     npar = 7 + np.shape(powers)[0]
     n = np.shape(x)[0]
@@ -1321,7 +1372,7 @@ def levenberg_marquardt(x, z, wt, s, off, b1, powers, tmap, offset, g0, *,
         g_trial, history, info)
     nh = 0 if not np.isfinite(info[9]) else int(info[9])
     keys = ("code", "iterations", "evaluations", "step_sigma", "pred0", "pred", "last_rel",
-            "mu", "cost", None, "minor", "trial_bad")
+            "mu", "cost", None, "minor", "trial_bad", "scaled_ratio")
     out = {k: float(v) for k, v in zip(keys, info, strict=True) if k is not None}
     for k in ("code", "iterations", "evaluations"):
         out[k] = int(out[k]) if np.isfinite(out[k]) else -1

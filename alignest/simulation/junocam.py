@@ -14,10 +14,15 @@ frame 3 the first three. The reported parameter vector is the intrinsics
 swath not yet used reports its start value (the truth), a fixed parameter its
 fixed value.
 
-Estimators (every update a Gauss-Newton fit of the exact closed-form model,
-:func:`~alignest.instruments.junocam_swaths.swath_pixels`, with analytic
-Jacobians, each experiment iterating until its largest step is below
-``[solver] tolerance`` times the parameter's sigma):
+Estimators (every update a Gauss-Newton fit of the exact model T1-T9 with
+analytic Jacobians, each experiment iterating until its largest step is below
+``[solver] tolerance`` times the parameter's sigma; the update of a chunk of
+experiments is one compiled call,
+:func:`~alignest.instruments._junocam_kernels.gauss_newton_fit`, which forms each
+swath's normal equations in one pass over its rows; ``JunoCamEngine(...,
+compiled=False)`` runs the same steps in NumPy with the closed form
+:func:`~alignest.instruments.junocam_swaths.swath_pixels`, the reference the tests
+and ``benchmarks/bench_junocam.py`` compare with):
 
 ``batch``
     the joint multi-swath calibration of swaths ``1..k`` (per-swath attitude and

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from alignest.calibration.junocam_multiswath import SwathData, multiswath_problem
-from alignest.errors import InputError, InsufficientDataError
+from alignest.errors import InputError, InsufficientDataError, UnobservableError
 from alignest.estimation.schur import solve_schur
 from alignest.instruments.junocam_swaths import multiswath_layout
-from alignest.simulation.junocam import JunoCamKind
+from alignest.simulation.junocam import JunoCamEngine, JunoCamKind
 from alignest.simulation.montecarlo import run_scenario
 from alignest.simulation.scenario import load_scenario, parse_scenario
 
@@ -190,3 +190,56 @@ def test_serial_and_two_workers_give_identical_results(tmp_path):
             np.load(tmp_path / "b" / "estimates.npz") as eb:
         for key in ea.files:
             np.testing.assert_array_equal(ea[key], eb[key])
+
+
+def _same_chunk(a, b, E):
+    """Two engines' ChunkEstimates agree: estimates to 1e-9 of each parameter's predicted
+    sigma, covariance sums to 1e-9 relative, the same iteration counts."""
+    sd = np.sqrt(np.einsum("mkii->mki", b.covariance_sum) / E)[:, None]
+    ok = sd > 0
+    assert np.all(np.abs(a.estimates - b.estimates)[np.broadcast_to(ok, a.estimates.shape)]
+                  <= 1e-9 * np.broadcast_to(sd, a.estimates.shape)[np.broadcast_to(
+                      ok, a.estimates.shape)])
+    assert np.all(np.abs(a.estimates - b.estimates)[~np.broadcast_to(ok, a.estimates.shape)]
+                  <= 1e-12 * np.abs(b.estimates)[~np.broadcast_to(ok, a.estimates.shape)])
+    d = np.sqrt(np.einsum("mkii->mki", b.covariance_sum))
+    d = np.where(d > 0, d, 1.0)
+    np.testing.assert_array_less(np.abs(a.covariance_sum - b.covariance_sum)
+                                 / (d[..., :, None] * d[..., None, :]), 1e-9)
+    np.testing.assert_array_equal(a.iterations, b.iterations)
+    np.testing.assert_array_equal(a.not_converged, b.not_converged)
+
+
+@pytest.mark.parametrize("attitude", ["paper", "random"])
+def test_compiled_engine_equals_the_numpy_engine(attitude):
+    """The compiled update (gauss_newton_fit, normal_stack) against the NumPy reference
+    path (swath_pixels and Jacobian products), every method, fixed and random geometry."""
+    text = BASE if attitude == "paper" else BASE.replace(
+        'filters = ["red", "blue"]', 'filters = ["red", "blue"]\nattitude = "random"').replace(
+        "mag_limit = 3.5", "mag_limit = 4.0")
+    sc = parse_scenario(text, "jc.toml")
+    kind = JunoCamKind()
+    fast = JunoCamEngine(sc, kind.plans(sc))
+    ref = JunoCamEngine(sc, kind.plans(sc), compiled=False)
+    assert fast.compiled and not ref.compiled and kind.engine(sc).compiled
+    streams = [np.random.SeedSequence(11, spawn_key=(i,)) for i in range(6)]
+    _same_chunk(fast.run(streams), ref.run(streams), 6)
+
+
+def test_compiled_update_errors_name_the_method():
+    sc = parse_scenario(BASE, "jc.toml")
+    eng = JunoCamKind().engine(sc)
+    streams = [np.random.SeedSequence(1, spawn_key=(i,)) for i in range(2)]
+    data = eng.simulate(streams)
+    for d in data:
+        d.w[:] = 0.0  # no information at all
+    plan = eng.plans[0]
+    g = np.broadcast_to(eng.truth[0, plan.free_g], (2, plan.ng)).copy()
+    f = np.broadcast_to(eng.truth[:, plan.free_f], (2, eng.K, plan.nf)).copy()
+    with pytest.raises(UnobservableError, match="method 'joint' after swath 1: a free "
+                                                "parameter has no information"):
+        eng._solve(plan, g, f, [0], data, label=" after swath 1", packed=eng._pack(data))
+    data = eng.simulate(streams)
+    data[0].v[...] *= -1.0  # every star behind the camera
+    with pytest.raises(InputError, match="moved behind the camera"):
+        eng._solve(plan, g, f, [0], data, packed=eng._pack(data))
