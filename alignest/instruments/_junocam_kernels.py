@@ -71,7 +71,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from ..jit_cache import watch_compiles
+
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+watch_compiles()  # "compiling kernels (first run ...)" before the first compile
 
 #: :func:`levenberg_marquardt` outcome codes (``info[0]``), in the order of the tests of
 #: :func:`alignest.estimation._iterate.iterate`
@@ -197,99 +200,52 @@ def _rpow(r, rho, e):  # pragma: no cover - compiled
 
 
 @numba.njit(**_JIT)
-def _radial(rho, k, powers, odd):  # pragma: no cover - compiled
-    """``(r, f, g, h)`` at ``rho = r^2`` for coefficients ``k`` of ``powers`` (eq 87)."""
+def _radial(rho, k, powers, odd, want_h):  # pragma: no cover - compiled
+    """``(r, f, g, h)`` at ``rho = r^2`` for coefficients ``k`` of ``powers`` (eq 87;
+    ``h`` only with ``want_h``, else 0; ``r`` only for odd powers, else 0). The
+    Brown-Conrady powers (2) and (2, 4) are polynomials in ``rho``, evaluated with the
+    operations the general loop performs (the same values)."""
+    nk = powers.shape[0]
+    if not odd and nk <= 2 and (nk < 1 or powers[0] == 2) and (nk < 2 or powers[1] == 4):
+        f = 1.0
+        g = 0.0
+        h = 0.0
+        if nk >= 1:
+            f += k[0] * rho
+            g += k[0] * 2
+        if nk >= 2:
+            f += k[1] * (rho * rho)
+            g += k[1] * 4 * rho
+            if want_h:
+                h += k[1] * 4 * 2
+        return 0.0, f, g, h
     r = np.sqrt(rho) if odd else 0.0
     f = 1.0
     g = 0.0
     h = 0.0
-    for j in range(powers.shape[0]):
+    for j in range(nk):
         e = powers[j]
         kj = k[j]
         f += kj * _rpow(r, rho, e)
         g += kj * e * _rpow(r, rho, e - 2)
-        h += kj * e * (e - 2) * _rpow(r, rho, e - 4)
+        if want_h:
+            h += kj * e * (e - 2) * _rpow(r, rho, e - 4)
     return r, f, g, h
 
 
-# ------------------------------------------------------------------------ one row
-@numba.njit(**_JIT)
-def _row_first(v0, v1, v2, s, off, p, pr, rot, drot, powers, odd, want_jp, jp,
-               want_jx, jx, i):  # pragma: no cover - compiled
-    """Value (and first derivatives into ``jp[i]`` (2, n_p), ``jx[i]`` (2, 3)) of one row.
-
-    Returns ``(ok, y_x, y_y)``; ``ok`` False for ``c_z >= 0`` (or not finite).
-    """
-    p4 = p[pr, 3]
-    p5 = p[pr, 4]
-    u0, u1, u2 = _apply(rot, v0, v1, v2)
-    a = s * p4
-    ca = np.cos(a)
-    sa = np.sin(a)
-    cx = u0
-    cy = ca * u1 - sa * u2
-    cz = sa * u1 + ca * u2
-    if not cz < 0.0:
-        return False, np.nan, np.nan
-    w = -1.0 / cz
-    X = cx * w
-    Y = cy * w
-    d0 = p5 * X
-    d1 = p5 * Y
-    rho = d0 * d0 + d1 * d1
-    r, f, g, _ = _radial(rho, p[pr, 7:], powers, odd)
-    y0 = p[pr, 5] + d0 * f
-    y1 = p[pr, 6] + d1 * f + off
-    if not (want_jp or want_jx):
-        return True, y0, y1
-    a00 = f + g * d0 * d0
-    a01 = g * d0 * d1
-    a11 = f + g * d1 * d1
-    if want_jp:
-        for k in range(3):
-            e0, e1, e2 = _apply(drot[k], v0, v1, v2)
-            dcx = e0
-            dcy = ca * e1 - sa * e2
-            dcz = sa * e1 + ca * e2
-            dx = p5 * (w * (dcx + X * dcz))
-            dy = p5 * (w * (dcy + Y * dcz))
-            jp[i, 0, k] = a00 * dx + a01 * dy
-            jp[i, 1, k] = a01 * dx + a11 * dy
-        # dc/dp4 = s (0, -c_z, c_y)
-        dx = p5 * (w * (X * (s * cy)))
-        dy = p5 * (w * (-(s * cz) + Y * (s * cy)))
-        jp[i, 0, 3] = a00 * dx + a01 * dy
-        jp[i, 1, 3] = a01 * dx + a11 * dy
-        jp[i, 0, 4] = a00 * X + a01 * Y
-        jp[i, 1, 4] = a01 * X + a11 * Y
-        jp[i, 0, 5] = 1.0
-        jp[i, 1, 5] = 0.0
-        jp[i, 0, 6] = 0.0
-        jp[i, 1, 6] = 1.0
-        for j in range(powers.shape[0]):
-            ri = _rpow(r, rho, powers[j])
-            jp[i, 0, 7 + j] = d0 * ri
-            jp[i, 1, 7 + j] = d1 * ri
-    if want_jx:
-        for j in range(3):
-            mx = rot[0, j]
-            my = ca * rot[1, j] - sa * rot[2, j]
-            mz = sa * rot[1, j] + ca * rot[2, j]
-            dx = p5 * (w * (mx + X * mz))
-            dy = p5 * (w * (my + Y * mz))
-            jx[i, 0, j] = a00 * dx + a01 * dy
-            jx[i, 1, j] = a01 * dx + a11 * dy
-    return True, y0, y1
-
-
+# ------------------------------------------------------------------------ rows
 @numba.njit(**_JIT)
 def _first(x, p, s, off, b1, bidx, powers, want_jp, want_jx, y, jp, jx,
            valid):  # pragma: no cover - compiled
-    """Values and first derivatives of every row; returns the number of invalid rows."""
+    """Values and first derivatives of every row (module docstring: ``dy/dq = p5 A (dX/dq,
+    dY/dq)``, ...) into ``y`` (n, 2), ``jp`` (n, 2, n_p), ``jx`` (n, 2, 3); returns the
+    number of invalid rows (``c_z >= 0``, NaN in every output)."""
     n = x.shape[0]
     per_row = p.shape[0] > 1
+    nk = powers.shape[0]
+    npar = p.shape[1]
     odd = False
-    for j in range(powers.shape[0]):
+    for j in range(nk):
         odd |= powers[j] % 2 == 1
     rot = np.empty((3, 3))
     drot = np.empty((3, 3, 3))
@@ -299,7 +255,14 @@ def _first(x, p, s, off, b1, bidx, powers, want_jp, want_jx, y, jp, jx,
     l1 = l2 = l3 = np.nan
     lb = -1
     bad = 0
-    npar = p.shape[1]
+    # one parameter vector: cos, sin (s p4) once per subframe
+    nt = 0 if per_row else _table_size(s.reshape(1, -1))
+    nt = nt if nt <= n else 0  # a table longer than the rows would not pay
+    ct = np.empty(nt)
+    st = np.empty(nt)
+    for q in range(nt):
+        ct[q] = np.cos(q * p[0, 3])
+        st[q] = np.sin(q * p[0, 3])
     for i in range(n):
         pr = i if per_row else 0
         b = bidx[i]
@@ -307,13 +270,27 @@ def _first(x, p, s, off, b1, bidx, powers, want_jp, want_jx, y, jp, jx,
         if not (q1 == l1 and q2 == l2 and q3 == l3 and b == lb):
             _reference(q1, q2, q3, b1[b], order, rot, drot, d2rot, work)
             l1, l2, l3, lb = q1, q2, q3, b
-        ok, y0, y1 = _row_first(x[i, 0], x[i, 1], x[i, 2], s[i], off[i], p, pr, rot, drot,
-                                powers, odd, want_jp, jp, want_jx, jx, i)
-        valid[i] = ok
-        y[i, 0] = y0
-        y[i, 1] = y1
-        if not ok:
+        si = s[i]
+        qi = int(si)
+        if si >= 0.0 and si == qi and qi < nt:
+            ca = ct[qi]
+            sa = st[qi]
+        else:
+            ca = np.cos(si * p[pr, 3])
+            sa = np.sin(si * p[pr, 3])
+        v0, v1, v2 = x[i, 0], x[i, 1], x[i, 2]
+        p5 = p[pr, 4]
+        u0 = rot[0, 0] * v0 + rot[0, 1] * v1 + rot[0, 2] * v2
+        u1 = rot[1, 0] * v0 + rot[1, 1] * v1 + rot[1, 2] * v2
+        u2 = rot[2, 0] * v0 + rot[2, 1] * v1 + rot[2, 2] * v2
+        cx = u0
+        cy = ca * u1 - sa * u2
+        cz = sa * u1 + ca * u2
+        if not cz < 0.0:
+            valid[i] = False
             bad += 1
+            y[i, 0] = np.nan
+            y[i, 1] = np.nan
             if want_jp:
                 for o in range(2):
                     for a in range(npar):
@@ -322,6 +299,57 @@ def _first(x, p, s, off, b1, bidx, powers, want_jp, want_jx, y, jp, jx,
                 for o in range(2):
                     for a in range(3):
                         jx[i, o, a] = np.nan
+            continue
+        valid[i] = True
+        w = -1.0 / cz
+        X = cx * w
+        Y = cy * w
+        d0 = p5 * X
+        d1 = p5 * Y
+        rho = d0 * d0 + d1 * d1
+        r, f, g, _ = _radial(rho, p[pr, 7:], powers, odd, False)
+        y[i, 0] = p[pr, 5] + d0 * f
+        y[i, 1] = p[pr, 6] + d1 * f + off[i]
+        if not (want_jp or want_jx):
+            continue
+        a00 = f + g * d0 * d0
+        a01 = g * d0 * d1
+        a11 = f + g * d1 * d1
+        if want_jp:
+            for k in range(3):
+                e0 = drot[k, 0, 0] * v0 + drot[k, 0, 1] * v1 + drot[k, 0, 2] * v2
+                e1 = drot[k, 1, 0] * v0 + drot[k, 1, 1] * v1 + drot[k, 1, 2] * v2
+                e2 = drot[k, 2, 0] * v0 + drot[k, 2, 1] * v1 + drot[k, 2, 2] * v2
+                dcy = ca * e1 - sa * e2
+                dcz = sa * e1 + ca * e2
+                dx = p5 * (w * (e0 + X * dcz))
+                dy = p5 * (w * (dcy + Y * dcz))
+                jp[i, 0, k] = a00 * dx + a01 * dy
+                jp[i, 1, k] = a01 * dx + a11 * dy
+            # dc/dp4 = s (0, -c_z, c_y)
+            dx = p5 * (w * (X * (si * cy)))
+            dy = p5 * (w * (-(si * cz) + Y * (si * cy)))
+            jp[i, 0, 3] = a00 * dx + a01 * dy
+            jp[i, 1, 3] = a01 * dx + a11 * dy
+            jp[i, 0, 4] = a00 * X + a01 * Y
+            jp[i, 1, 4] = a01 * X + a11 * Y
+            jp[i, 0, 5] = 1.0
+            jp[i, 1, 5] = 0.0
+            jp[i, 0, 6] = 0.0
+            jp[i, 1, 6] = 1.0
+            for j in range(nk):
+                ri = _rpow(r, rho, powers[j])
+                jp[i, 0, 7 + j] = d0 * ri
+                jp[i, 1, 7 + j] = d1 * ri
+        if want_jx:
+            for j in range(3):
+                mx = rot[0, j]
+                my = ca * rot[1, j] - sa * rot[2, j]
+                mz = sa * rot[1, j] + ca * rot[2, j]
+                dx = p5 * (w * (mx + X * mz))
+                dy = p5 * (w * (my + Y * mz))
+                jx[i, 0, j] = a00 * dx + a01 * dy
+                jx[i, 1, j] = a01 * dx + a11 * dy
     return bad
 
 
@@ -455,7 +483,7 @@ def _second(x, p, s, off, b1, bidx, powers, y, jx, jp, hxx, hxp, hpp,
         d0 = p5 * X
         d1 = p5 * Y
         rho = d0 * d0 + d1 * d1
-        r, f, g, h = _radial(rho, p[pr, 7:], powers, odd)
+        r, f, g, h = _radial(rho, p[pr, 7:], powers, odd, True)
         y[i, 0] = p[pr, 5] + d0 * f
         y[i, 1] = p[pr, 6] + d1 * f + off[i]
         # -- U7: A = f I + g d d^T; second-order terms (module docstring) --------------
@@ -818,7 +846,7 @@ def _swath_normal(v, s, off, b1, wt, z, ev, ez, lo, hi, pe, powers, want_r, rows
     ``lo .. hi - 1`` of problem geometry ``ev`` (``v[ev]``, ``s[ev]``, ``off[ev]``,
     whitening ``wt[ev]`` (rows, 2) per axis; measurements ``z[ez]``) at the parameters
     ``pe`` (n_p,) with the map
-    ``b1`` (3, 3): :func:`_row_first`'s formulas, ``cos, sin (s p4)`` once per subframe
+    ``b1`` (3, 3): :func:`_first`'s formulas, ``cos, sin (s p4)`` once per subframe
     (tables ``ct``, ``st``), the whitened Jacobian columns and residual written to
     ``rows`` (n_p + 1, >= 2 (hi - lo)) and summed by :func:`_gram`. Returns False if a
     row is behind the camera."""
@@ -833,7 +861,7 @@ def _swath_normal(v, s, off, b1, wt, z, ev, ez, lo, hi, pe, powers, want_r, rows
     p6 = pe[5]
     p7 = pe[6]
     _reference(pe[0], pe[1], pe[2], b1, 1, rot, drot, d2rot, work)
-    nt = ct.shape[0]
+    nt = ct.shape[0] if ct.shape[0] <= n else 0  # a table longer than the rows would not pay
     for q in range(nt):
         a = q * p4
         ct[q] = np.cos(a)
