@@ -338,11 +338,18 @@ def main(argv=None) -> dict:
 
     s_, off_, b1_, _, pw_ = fast.model.kernel_rows(fast.n_rows)
     lay = fast.layout
-    t_loop = per_call(lambda: _k.levenberg_marquardt(
-        fast.inputs, fast.measurements, _whitening(fast), s_, off_, b1_[0], pw_,
-        np.ascontiguousarray(lay.T_global), np.ascontiguousarray(lay.offset),
-        np.ascontiguousarray(g0), max_iterations=50, step_tolerance=1e-6,
-        cost_tolerance=1e-10, checked=True), number)
+    args_ = (fast.inputs, fast.measurements, _whitening(fast), s_, off_, b1_[0], pw_,
+             np.ascontiguousarray(lay.T_global), np.ascontiguousarray(lay.offset),
+             np.ascontiguousarray(g0))
+
+    def loop():
+        return _k.levenberg_marquardt(*args_, max_iterations=50, step_tolerance=1e-6,
+                                      cost_tolerance=1e-10, checked=True)
+
+    # the compiled loop alone, timed as our solve is (alternating with scipy's solve, so
+    # with the same cold caches) and back to back (warm)
+    (cpu_l, _), _, _, _ = compare(loop, lambda: run_scipy(problem), args.repeat)
+    t_loop, t_loop_warm = med(cpu_l), per_call(loop, number)
 
     scatter = np.sqrt(2.0 * cost_o / (2 * problem.n_rows - n))  # px per axis
     dx = np.max(np.abs(res_o.x - res_s.x) / (res_o.x_sigma * scatter))
@@ -370,10 +377,11 @@ def main(argv=None) -> dict:
           f"(compiled model, problem.linearize); a forward-difference Jacobian {n} "
           f"evaluations = {n * t_res * 1e6:.0f} us")
     print(f"  our solve: the compiled loop ({ev_o} linearisations, steps, tests) "
-          f"{t_loop * 1e6:.0f} us ({t_loop / t_o:.0%}), the rest {(t_o - t_loop) * 1e6:.0f} us "
-          f"(checks, covariance, result object); scipy {t_s / max(njev, 1) * 1e6:.0f} us per "
-          f"Jacobian, {share:.0%} of it in {n_calls / njev:.0f} residual evaluations, the rest "
-          "in least_squares itself")
+          f"{t_loop * 1e6:.0f} us ({t_loop / t_o:.0%}; {t_loop_warm * 1e6:.0f} us back to back), "
+          f"the rest {(t_o - t_loop) * 1e6:.0f} us (the checks, the covariance and the result "
+          f"object in Python); scipy {t_s / max(njev, 1) * 1e6:.0f} us per Jacobian, "
+          f"{share:.0%} of it in {n_calls / njev:.0f} residual evaluations, the rest in "
+          "least_squares itself")
     print(f"  ratio scipy / ours: {ratio:.2f}x (target >= 10x)")
 
     if not args.quick:
