@@ -71,14 +71,17 @@ solve spent in the compiled loop.
     python benchmarks/bench_junocam.py --json     # last line: one JSON object
     python benchmarks/bench_junocam.py --quick    # one timed run each (smoke test)
 
-Measured (2-core development machine shared with up to 7 other jobs, load
-average 8-13; medians of the run's alternating repeats):
+Measured (2-core development machine shared with up to 7 other jobs, process
+CPU time, medians of the alternating repeats; three runs each):
 
-* before issue 14 (solve_batch with the NumPy model): ratio 2.03-2.12x; one
-  residual evaluation 83 us, one linearisation 226 us; the Monte Carlo about
-  51 experiments/s (wall) / 110-160 (CPU);
-* compiled (see docs/scenarios.md "Performance" for the runs): ratio, model_ratio
-  and mc_ratio as printed there.
+* before issue 14 (solve_batch with the NumPy model as "ours"): ratio 2.03-2.12x;
+  one residual evaluation 53-83 us, one linearisation 122-226 us; the Monte Carlo
+  about 51 experiments/s wall (issue 14), 110-190/s CPU;
+* compiled, load average 6-9: ratio 14.1x, 16.2x, 16.8x (our solve 0.40-0.71
+  ms, scipy 5.6-11.6 ms); model_ratio 28.3x, 37.9x, 34.5x (chain 0.70-1.35
+  ms, compiled 25-39 us); mc_ratio 8.28x, 8.95x, 6.89x (610-1084 against
+  78-131 experiments/s). The tables are in docs/junocam_calibration.md and
+  docs/scenarios.md ("Performance").
 """
 
 from __future__ import annotations
