@@ -12,10 +12,12 @@ T^T J^T J T`` and ``b = T^T J^T r`` directly (eq 1's sum of squared pixel
 errors; analytic Jacobian of T1-T9), and the steps, the damping and the
 convergence tests are those of :func:`alignest.estimation._iterate.iterate`
 (Marquardt scaling, Nielsen's rule, the step / predicted-decrease / cost-change
-tests in that order). The data and observability checks, the covariance
-``N^-1`` and the :class:`~alignest.estimation.result.EstimationResult` (messages,
-``extra`` keys, residuals) are solve_batch's, so the two agree to rounding
-(tested on the Appendix A list). The observability pre-check
+tests in that order). The data and observability checks are solve_batch's, and
+the covariance ``N^-1`` and the
+:class:`~alignest.estimation.result.EstimationResult` come from its ``finish``
+(``extra`` keys, residuals, ``raise_on_failure``), with the messages worded as
+its iteration words them, so the two agree to rounding (tested on the Appendix
+A list). The observability pre-check
 (:func:`~alignest.estimation.checks.information_full_rank` of the start's
 information matrix, then :func:`~alignest.estimation.checks.check_observability`
 where it is not certain) is skipped where the kernel's own eigenvalue ratio of the
@@ -38,13 +40,13 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from ..errors import ConvergenceError
 from ..estimation._common import linearize_checked, priors_of, start_values
-from ..estimation._iterate import METHODS, NonFinite, check_options
+from ..estimation._iterate import METHODS, NonFinite, Outcome, State, check_options
 from ..estimation.batch import (
     DEFAULT_COST_TOLERANCE,
     DEFAULT_MAX_ITERATIONS,
     DEFAULT_STEP_TOLERANCE,
+    finish,
     solve_batch,
 )
 from ..estimation.checks import (
@@ -55,7 +57,7 @@ from ..estimation.checks import (
 )
 from ..estimation.observability import DEFAULT_TOLERANCE
 from ..estimation.problem import MeasurementProblem
-from ..estimation.result import EstimationResult, build_result
+from ..estimation.result import EstimationResult
 from ..instruments import _junocam_kernels as _k
 from ..instruments.junocam_compiled import CompiledJunoCamModel
 
@@ -108,17 +110,18 @@ def _whitening(problem: MeasurementProblem) -> np.ndarray:
 def _message(out: dict, max_iterations: int, step_tolerance: float,
              cost_tolerance: float, why: str) -> tuple[bool, str, str]:
     """``(converged, status, message)`` as :func:`alignest.estimation._iterate.iterate`
-    words them."""
+    words them (tests/calibration/test_junocam_fit.py compares the words)."""
     code, it = out["code"], out["iterations"]
+    head = f"after {it} iteration(s)"
     if code == _k.LM_STEP:
         return True, "converged", (
-            f"converged: the {_KIND} step (largest component {out['step_sigma']:.3g} sigma) "
-            f"is below step_tolerance = {step_tolerance:g} after {it} iteration(s)")
+            f"converged {head}: the {_KIND} step (largest component "
+            f"{out['step_sigma']:.3g} sigma) is below step_tolerance = {step_tolerance:g}")
     if code == _k.LM_PREDICTED:
         return True, "converged", (
-            f"converged: the {_KIND} step predicts a relative cost decrease of "
+            f"converged {head}: the {_KIND} step predicts a relative cost decrease of "
             f"{out['pred0'] / max(out['cost'], _TINY):.3g} <= cost_tolerance = "
-            f"{cost_tolerance:g} after {it} iteration(s)")
+            f"{cost_tolerance:g}")
     if code == _k.LM_MAX_ITERATIONS:
         return False, "max-iterations", (
             f"stopped after max_iterations = {max_iterations} iteration(s) without meeting "
@@ -127,16 +130,36 @@ def _message(out: dict, max_iterations: int, step_tolerance: float,
             f"cost change {out['last_rel']:.3g} (cost_tolerance {cost_tolerance:g})")
     if code == _k.LM_NO_DECREASE:
         return True, "converged", (
-            f"converged: the quadratic model predicts no further decrease (predicted "
-            f"{out['pred']:.3g}) after {it} iteration(s)")
+            f"converged {head}: the quadratic model predicts no further decrease (predicted "
+            f"{out['pred']:.3g})")
     if code == _k.LM_STALLED:
-        return False, "stalled", (f"stalled: no step decreases the cost even with damping "
-                                  f"mu = {out['mu']:.3g}" + (f" ({why})" if why else ""))
+        return False, "stalled", (f"stalled {head}: no step decreases the cost even with "
+                                  f"damping mu = {out['mu']:.3g}" + (f" ({why})" if why else ""))
     if code == _k.LM_COST:
         return True, "converged", (
-            f"converged: relative cost change {out['last_rel']:.3g} <= cost_tolerance = "
-            f"{cost_tolerance:g} after {it} iteration(s)")
+            f"converged {head}: relative cost change {out['last_rel']:.3g} <= cost_tolerance "
+            f"= {cost_tolerance:g}")
     raise AssertionError(f"unexpected outcome code {code}")  # pragma: no cover
+
+
+class _Solved:
+    """What :func:`alignest.estimation.batch.finish` asks of a backend: the sizes and the
+    covariance ``N^-1`` of the final information matrix (LAPACK Cholesky, symmetrised,
+    as the dense backend)."""
+
+    nf = 0
+
+    def __init__(self, n: int, k: int):
+        self.ng = self.n = n
+        self.k = k
+
+    def covariance(self, state: State):
+        chol, info = _potrf(state.data["N"], lower=1, clean=0)
+        if info > 0:
+            raise np.linalg.LinAlgError(f"{info}-th leading minor of the array is not "
+                                        "positive definite")
+        cov, _ = _potrs(chol, _identity(self.n), lower=1)
+        return 0.5 * (cov + cov.T), np.zeros((self.k, 0, 0))
 
 
 def solve_junocam(
@@ -205,25 +228,12 @@ def solve_junocam(
             why = exc.message
     converged, status, message = _message(out, max_iterations, step_tolerance,
                                           cost_tolerance, why)
-    n = len(g0)
-    chol, info = _potrf(out["N"], lower=1, clean=0)
-    if info > 0:
-        raise np.linalg.LinAlgError(f"{info}-th leading minor of the array is not positive "
-                                    "definite")
-    cov, _ = _potrs(chol, _identity(n), lower=1)
-    cov = 0.5 * (cov + cov.T)
-    extra = {"cost": out["cost"], "cost_history": out["history"],
-             "evaluations": out["evaluations"], "final_step_sigma": out["step_sigma"],
-             "damping": out["mu"], "loss": loss}
-    if problem._whiten_scalar is not None:
-        residuals = out["r"] / problem._whiten_scalar
-    else:
-        residuals = out["r"] / problem._whiten
-    res = build_result(problem, method=method, g=out["g"], cov_g=cov, iterations=out["iterations"],
-                       converged=converged, status=status, message=message, n_prior=0,
-                       extra=extra, residuals=residuals)
-    if raise_on_failure and not converged:
-        err = ConvergenceError(f"{method}: {message}")
-        err.result = res
-        raise err
-    return res
+    state = State(x=out["g"], cost=out["cost"], b=np.zeros(0), diag=np.zeros(0),
+                  data={"N": out["N"], "r_white": out["r"], "weights": None})
+    outcome = Outcome(state=state, iterations=out["iterations"], converged=converged,
+                      status=status, message=message, evaluations=out["evaluations"],
+                      cost_history=out["history"], final_step_sigma=out["step_sigma"],
+                      damping=out["mu"])
+    return finish(problem, _Solved(len(g0), problem.n_frames), outcome, method=method,
+                  priors=priors, loss=loss, loss_scale=loss_scale,
+                  raise_on_failure=raise_on_failure)
