@@ -34,7 +34,6 @@ import numpy as np
 
 from ..transforms._perpoint import lead_shape
 from ..transforms.base import Evaluation
-from . import _junocam_kernels as _k
 from .junocam import JunoCamConfig, JunoCamModel
 
 __all__ = ["CompiledJunoCamModel", "compiled_evaluation"]
@@ -100,6 +99,8 @@ def compiled_evaluation(x, p, subframe_f, offset, b1, bidx, powers, *, jacobians
         xf, dtype=float)
     pf = pf if pf.flags.c_contiguous and pf.dtype == np.float64 else np.ascontiguousarray(
         pf, dtype=float)
+    from . import _junocam_kernels as _k  # numba: imported when first evaluated
+
     out = _k.evaluate_rows(xf, pf, _per_point(subframe_f, lead, n), _per_point(offset, lead, n),
                            b1, _per_point(bidx, lead, n), powers, jacobians=jacobians,
                            input_jacobian=input_jacobian, second=second, checked=True)
