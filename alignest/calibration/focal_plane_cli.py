@@ -170,12 +170,15 @@ def _earlier(request: CalibrationRequest, o: dict):
 def write_outputs(cal, out_dir: str | os.PathLike) -> list[Path]:
     """Write :data:`OUTPUT_FILES` into ``out_dir`` (created if needed)."""
     from .focal_plane_report import plot_residuals, write_residuals_csv
+    from .reporting import ResidualColumns
 
     d = output_directory(out_dir)
     paths = [d / name for name in OUTPUT_FILES]
-    paths[0].write_text(dumps_indented(cal.to_json()) + "\n", encoding="utf-8")
-    write_residuals_csv(cal, paths[1])
-    plot_residuals(cal, paths[2])
+    columns = ResidualColumns(cal.residuals)  # gathered and formatted once for all three
+    write_residuals_csv(cal, paths[1], columns)
+    paths[0].write_text(dumps_indented(cal.to_json(), columns.known()) + "\n",
+                        encoding="utf-8")
+    plot_residuals(cal, paths[2], columns=columns)
     paths[3].write_text(format_report(cal) + "\n", encoding="utf-8")
     return paths
 

@@ -11,14 +11,13 @@ from ..stars.catalog import ARCSEC_PER_RAD
 from .focal_plane import FocalPlaneCalibration
 from .focal_plane.quality import ATTITUDE_CHECK_SIGMAS
 from .reporting import (
-    column,
+    ResidualColumns,
     draw_residual_vectors,
     estimator_line,
     float_texts,
     observability_section,
     pyplot,
     quality_section,
-    residual_vectors,
     save_figure,
     write_csv_columns,
 )
@@ -194,28 +193,27 @@ def format_identifications(cal: FocalPlaneCalibration, limit: int = 200) -> list
     return out
 
 
-def write_residuals_csv(cal: FocalPlaneCalibration, path: str | os.PathLike) -> Path:
-    """Write ``residuals.csv`` (:data:`RESIDUAL_COLUMNS`), a column at a time."""
-    rows = cal.residuals
-    x, y = column(rows, "x"), column(rows, "y")
-    xm, ym = column(rows, "x_model"), column(rows, "y_model")
-    dx = np.subtract(x, xm, dtype=float)  # measured - model, as the rows' own floats
-    dy = np.subtract(y, ym, dtype=float)
-    lines = column(rows, "line")
+def write_residuals_csv(cal: FocalPlaneCalibration, path: str | os.PathLike,
+                        columns: ResidualColumns | None = None) -> Path:
+    """Write ``residuals.csv`` (:data:`RESIDUAL_COLUMNS`), a column at a time
+    (``columns``: the residual rows' columns when already gathered)."""
+    c = columns if columns is not None else ResidualColumns(cal.residuals)
+    x, y, d, _ = c.vectors()
+    lines = c["line"]
     line_text = {v: "" if v is None else str(v) for v in set(lines)}  # int or None
     return write_csv_columns(path, RESIDUAL_COLUMNS, [
-        list(map(str, column(rows, "frame"))), column(rows, "star"),
-        list(map(line_text.__getitem__, lines)), float_texts(x), float_texts(y),
-        float_texts(xm), float_texts(ym), float_texts(dx), float_texts(dy),
-        float_texts(column(rows, "error")),
-        list(map(_BIT.__getitem__, column(rows, "discarded"))), column(rows, "reason")])
+        list(map(str, c["frame"])), c["star"], list(map(line_text.__getitem__, lines)),
+        c.texts("x"), c.texts("y"), c.texts("x_model"), c.texts("y_model"),
+        float_texts(d[:, 0]), float_texts(d[:, 1]), c.texts("error"),
+        list(map(_BIT.__getitem__, c["discarded"])), c["reason"]])
 
 
 _BIT = {True: "1", False: "0"}
 
 
 def plot_residuals(cal: FocalPlaneCalibration, path: str | os.PathLike,
-                   scale: float | None = None) -> Path:
+                   scale: float | None = None, columns: ResidualColumns | None = None
+                   ) -> Path:
     """Residual vectors (measured - model) of every frame over the focal plane, as a PNG.
 
     Parameters
@@ -225,15 +223,18 @@ def plot_residuals(cal: FocalPlaneCalibration, path: str | os.PathLike,
     scale : float, optional
         Arrow magnification; default so that the RMS error draws as 4 % of the
         field's width.
+    columns : ResidualColumns, optional
+        The residual rows' columns when already gathered.
     """
     plt = pyplot()
-    x, y, _, _ = residual_vectors(cal.residuals)
+    columns = columns if columns is not None else ResidualColumns(cal.residuals)
+    x, y, _, _ = columns.vectors()
     width = max(float(np.ptp(x)) if x.size else 1.0, float(np.ptp(y)) if y.size else 1.0,
                 1e-12)
     if scale is None:
         scale = 0.04 * width / max(cal.rms, 1e-300)
     fig, ax = plt.subplots(figsize=(7.0, 7.0))
-    draw_residual_vectors(ax, cal.residuals, scale, width=0.002)
+    draw_residual_vectors(ax, cal.residuals, scale, width=0.002, columns=columns)
     if x.size:
         ref = 2.0 * cal.rms
         x0, y0 = float(np.min(x)), float(np.max(y)) + 0.03 * width

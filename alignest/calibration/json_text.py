@@ -9,7 +9,8 @@ the same length) one *field* at a time: every field's values are formatted by on
 ``int.__repr__``, the C string escaper), and the records are then assembled by
 string concatenation over the columns. Anything else (mixed or unusual values) goes
 value by value through the same rules, and a value :mod:`json` refuses is handed to
-:func:`json.dumps`, which raises its own ``TypeError``.
+:func:`json.dumps`, which raises its own ``TypeError``. Texts already made for the
+same float objects (a CSV file of the same rows) can be handed over (``known``).
 
 Equality with :func:`json.dumps` is tested on the calibration outputs and on random
 nested objects (``tests/calibration/test_json_text.py``).
@@ -19,6 +20,8 @@ from __future__ import annotations
 
 import json
 import json.encoder as _enc
+from collections.abc import Sequence
+from contextvars import ContextVar
 from itertools import repeat
 from operator import itemgetter
 from typing import Any
@@ -31,9 +34,31 @@ _SPECIAL = {"nan": "NaN", "inf": "Infinity", "-inf": "-Infinity"}
 _BOOL = {True: "true", False: "false"}
 
 
-def dumps_indented(obj: Any) -> str:
-    """``json.dumps(obj, indent=2)``, faster on long lists of like records."""
-    return _value(obj, 0)
+_KNOWN: ContextVar[dict | None] = ContextVar("known_float_texts", default=None)
+
+
+def dumps_indented(obj: Any, known: Sequence[tuple[Sequence[float], Sequence[str]]] = ()
+                   ) -> str:
+    """``json.dumps(obj, indent=2)``, faster on long lists of like records.
+
+    Parameters
+    ----------
+    obj : JSON-serialisable object
+    known : sequence of (floats, texts), optional
+        Texts already made for some floats (``float.__repr__`` of each, e.g. for a CSV
+        file written beside): a field of like records whose values are *the same
+        objects*, in the same order (checked by identity), takes them instead of
+        formatting every value again.
+    """
+    index: dict = {}
+    for objs, texts in known:
+        if len(objs) and len(objs) == len(texts):
+            index.setdefault((len(objs), id(objs[0])), []).append((objs, texts))
+    token = _KNOWN.set(index)
+    try:
+        return _value(obj, 0)
+    finally:
+        _KNOWN.reset(token)
 
 
 def _float(v: float) -> str:
@@ -92,7 +117,14 @@ def _value(o: Any, level: int) -> str:
 
 
 def _floats(vals: list) -> list[str]:
-    out = list(map(float.__repr__, vals))
+    out = None
+    index = _KNOWN.get() or {}
+    for objs, texts in index.get((len(vals), id(vals[0])) if vals else None, ()):
+        if list(map(id, objs)) == list(map(id, vals)):  # the very same float objects
+            out = list(texts)
+            break
+    if out is None:
+        out = list(map(float.__repr__, vals))
     if _SPECIAL.keys().isdisjoint(out):
         return out
     return [_SPECIAL.get(s, s) for s in out]
@@ -115,12 +147,12 @@ def _column(vals: list, level: int) -> list[str]:
             return fast(vals)
         if t is dict:
             keys = tuple(vals[0])
-            if keys and all(len(v) == len(keys) for v in vals) and \
-                    all(tuple(v) == keys for v in vals):
+            if keys and set(map(len, vals)) == {len(keys)} and \
+                    all(map(keys.__eq__, map(tuple, vals))):
                 return _records(vals, keys, level)
         elif t is list or t is tuple:
             m = len(vals[0])
-            if m and all(len(v) == m for v in vals):
+            if m and set(map(len, vals)) == {m}:
                 return _arrays(vals, m, level)
     return [_value(v, level) for v in vals]
 

@@ -27,7 +27,8 @@ __all__ = ["format_value", "estimator_line", "quality_section", "observability_s
            "junocam_residual_fields",
            "junocam_sample_header", "junocam_sample_line", "residual_vectors",
            "draw_residual_vectors", "write_csv", "pyplot", "save_figure", "output_directory",
-           "column", "float_texts", "csv_texts", "write_csv_columns", "MAX_DRAWN_VECTORS"]
+           "column", "float_texts", "csv_texts", "write_csv_columns", "MAX_DRAWN_VECTORS",
+           "ResidualColumns"]
 
 
 def format_value(value: float | None, digits: int = 12) -> str:
@@ -109,23 +110,59 @@ def column(rows: Sequence[Any], name: str) -> list:
 def float_texts(values) -> list[str]:
     """``repr`` of every value as a Python float (the shortest text that reads back
     exactly), for a whole column at once."""
+    if isinstance(values, list) and set(map(type, values)) <= {float}:
+        return list(map(float.__repr__, values))  # the values themselves (no copies)
     return list(map(float.__repr__, np.asarray(values, dtype=float).tolist()))
+
+
+class ResidualColumns:
+    """The columns of residual rows (``x, y, x_model, y_model, error, discarded``, and
+    any other attribute asked for), each gathered once, and their float texts made
+    once, for the several outputs written from the same rows."""
+
+    def __init__(self, rows: Sequence[Any]):
+        self.rows = rows
+        self._columns: dict[str, list] = {}
+        self._texts: dict[str, list[str]] = {}
+        self._vectors = None
+
+    def __getitem__(self, name: str) -> list:
+        if name not in self._columns:
+            self._columns[name] = column(self.rows, name)
+        return self._columns[name]
+
+    def texts(self, name: str) -> list[str]:
+        """``repr`` of column ``name`` (floats)."""
+        if name not in self._texts:
+            self._texts[name] = float_texts(self[name])
+        return self._texts[name]
+
+    def known(self) -> list[tuple[list, list[str]]]:
+        """The (values, texts) pairs made so far, for
+        :func:`~alignest.calibration.json_text.dumps_indented`."""
+        return [(self._columns[k], t) for k, t in self._texts.items() if k in self._columns]
+
+    def vectors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`residual_vectors` of the rows."""
+        if self._vectors is None:
+            x = np.array(self["x"], dtype=float)
+            y = np.array(self["y"], dtype=float)
+            d = np.stack([x - np.array(self["x_model"], dtype=float),
+                          y - np.array(self["y_model"], dtype=float)], axis=-1).reshape(-1, 2)
+            self._vectors = x, y, d, np.array(self["discarded"], dtype=bool)
+        return self._vectors
 
 
 def residual_vectors(rows: Sequence[Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                    np.ndarray]:
     """Measured ``x``, ``y``, residual vectors ``d`` (measured - model, shape (n, 2)) and
     the discarded mask of residual rows."""
-    x = np.array(column(rows, "x"), dtype=float)
-    y = np.array(column(rows, "y"), dtype=float)
-    d = np.stack([x - np.array(column(rows, "x_model"), dtype=float),
-                  y - np.array(column(rows, "y_model"), dtype=float)], axis=-1).reshape(-1, 2)
-    disc = np.array(column(rows, "discarded"), dtype=bool)
-    return x, y, d, disc
+    return ResidualColumns(rows).vectors()
 
 
 def draw_residual_vectors(ax: Any, rows: Sequence[Any], scale: float, width: float,
-                          labels: bool = True) -> None:
+                          labels: bool = True, columns: ResidualColumns | None = None
+                          ) -> None:
     """Draw residual arrows on a matplotlib axis: used rows in blue at ``scale``,
     discarded rows in red at a tenth of it, every measured point as a dot.
 
@@ -143,8 +180,10 @@ def draw_residual_vectors(ax: Any, rows: Sequence[Any], scale: float, width: flo
         Arrow shaft width, a fraction of the plot width (matplotlib ``quiver``).
     labels : bool
         Attach legend labels with the counts.
+    columns : ResidualColumns, optional
+        The rows' columns, when already gathered.
     """
-    x, y, d, disc = residual_vectors(rows)
+    x, y, d, disc = (columns if columns is not None else ResidualColumns(rows)).vectors()
     used = np.flatnonzero(~disc)
     step = -(-used.size // MAX_DRAWN_VECTORS) if used.size else 1
     shown = used[::step]

@@ -58,3 +58,18 @@ def test_special_values_subclasses_and_refusals():
             dumps_indented(bad)
     with pytest.raises(TypeError, match="keys must be"):
         dumps_indented({(1, 2): 3})
+
+
+def test_known_texts_are_used_for_the_same_objects_only():
+    xs = [0.1 * i for i in range(5)]
+    rows = [{"x": x, "n": i} for i, x in enumerate(xs)]
+    marked = [f"X{i}" for i in range(5)]  # not what repr gives: shows they were used
+    out = dumps_indented({"rows": rows}, known=[(xs, marked)])
+    assert '"x": X3' in out and out.replace("X3", repr(xs[3])) != out
+    copies = [float(repr(x)) for x in xs]  # equal values, other objects: not used
+    rows2 = [{"x": x, "n": i} for i, x in enumerate(copies)]
+    assert dumps_indented({"rows": rows2}, known=[(xs, marked)]) == \
+        json.dumps({"rows": rows2}, indent=2)
+    nan = [math.nan, 1.0]  # texts made by repr for a CSV ('nan') become JSON's NaN
+    assert dumps_indented([{"v": v} for v in nan], known=[(nan, ["nan", "1.0"])]) == \
+        json.dumps([{"v": v} for v in nan], indent=2)
