@@ -3,37 +3,130 @@
 Errors the user can fix (bad arguments, malformed files, unobservable parameter
 sets) are printed as one ``alignest: error: ...`` line naming the offending
 argument, file, line or parameter, with exit status 2; never only a traceback.
+A misspelt option or choice is reported with the usage of the sub-command it
+was given to and the nearest known name ("did you mean --order?",
+:mod:`difflib`).
+
+Building the parsers imports no model, no plotting and no compiled kernels
+(issue 14): each command module imports what it needs inside its ``run``, so
+``alignest --help`` and ``alignest COMMAND --help`` answer at once
+(``tests/test_cli_imports.py`` lists what they may import).
 """
 
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
+import re
 import sys
 from collections.abc import Sequence
 
 from . import __version__
 from .commands import COMMANDS
 from .errors import AlignestError
+from .help_text import plain_text
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "closest"]
+
+EPILOG = r"""examples (from the repository's root directory):
+  alignest run scenarios/shuster_lopes_1994.toml --workers auto
+  alignest reproduce shuster-lopes-1994 --workers auto
+  alignest observability --order 2 --constraints full
+
+'alignest COMMAND --help' describes a command, with examples."""
+
+
+def closest(word: str, candidates: Sequence[str]) -> str | None:
+    """The candidate nearest to a misspelt ``word`` (:func:`difflib.get_close_matches`,
+    similarity >= 0.6), or None."""
+    found = difflib.get_close_matches(word, list(candidates), n=1, cutoff=0.6)
+    return found[0] if found else None
+
+
+_INVALID_CHOICE = re.compile(r"^argument (?P<arg>.+?): invalid choice: (?:'(?P<q>[^']*)'|"
+                             r"(?P<v>\S+))")
+
+
+class AlignestArgumentParser(argparse.ArgumentParser):
+    """:class:`argparse.ArgumentParser` that names the nearest option or choice.
+
+    * An unknown option is reported by the sub-command's parser (its usage, not
+      the top-level one) with the nearest option of that sub-command.
+    * An invalid choice (``--model junocm``, ``alignest calibrat``) gets the
+      nearest valid one.
+    """
+
+    def error(self, message: str):  # argparse's hook: prints usage, exits 2
+        m = _INVALID_CHOICE.match(message)
+        if m:
+            value = m.group("q") if m.group("q") is not None else m.group("v")
+            for action in self._actions:
+                if argparse._get_action_name(action) == m.group("arg") and action.choices:
+                    near = closest(value, [str(c) for c in action.choices])
+                    if near is not None:
+                        message += f"; did you mean {near!r}?"
+                    break
+        super().error(message)
+
+    def parse_args(self, args=None, namespace=None):
+        ns, extras = self.parse_known_args(args, namespace)
+        if extras:
+            commands = getattr(self, "commands", {})
+            parser = commands.get(getattr(ns, "command", None), self)
+            parser.error(unrecognized_message(parser, extras))
+        return ns
+
+
+def unrecognized_message(parser: argparse.ArgumentParser, extras: Sequence[str]) -> str:
+    """argparse's "unrecognized arguments" message, with the nearest known option of
+    ``parser`` for each unknown one (``--ordr`` -> ``--order``)."""
+    known = [s for a in parser._actions for s in a.option_strings]
+    hints: dict[str, str] = {}
+    for token in extras:
+        if token.startswith("-") and len(token) > 1 and not _is_number(token):
+            name = token.split("=", 1)[0]
+            near = closest(name, known)
+            if near is not None:
+                hints[name] = near
+    msg = "unrecognized arguments: " + " ".join(extras)
+    if len(hints) == 1:
+        msg += f" (did you mean {next(iter(hints.values()))}?)"
+    elif hints:
+        msg += " (did you mean " + ", ".join(f"{v} for {k}" for k, v in hints.items()) + "?)"
+    return msg
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    """The ``alignest`` parser with every sub-command of :data:`alignest.commands.COMMANDS`.
+
+    Imports the command modules, which import nothing heavy at module level.
+    """
+    parser = AlignestArgumentParser(
         prog="alignest",
-        description="In-flight calibration of focal-plane sensors: alignment and distortion "
+        description="In-flight calibration of focal-plane sensors: alignment and distortion\n"
                     "estimated together, without the two fighting each other.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"alignest {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND",
+                                parser_class=AlignestArgumentParser)
     sub.required = True
     for name in COMMANDS:
         mod = importlib.import_module(f".commands.{name.replace('-', '_')}", __package__)
-        p = sub.add_parser(mod.NAME, help=mod.HELP, description=mod.__doc__,
+        p = sub.add_parser(mod.NAME, help=mod.HELP, description=plain_text(mod.__doc__),
                            formatter_class=argparse.RawDescriptionHelpFormatter)
         mod.add_arguments(p)
         p.set_defaults(_run=mod.run)
+    parser.commands = dict(sub.choices)
     return parser
 
 

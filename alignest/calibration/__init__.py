@@ -3,11 +3,15 @@
 ``MODELS`` maps a ``--model`` name to the module implementing it. A model module
 provides ``calibrate_request(request: CalibrationRequest)`` returning an object
 with ``to_json()``, ``residual_rows()``, ``format_report()`` and
-``plot(path)`` (see :mod:`alignest.commands.calibrate`). A model module may also
-provide ``add_arguments(group)``, adding options of its own to ``alignest
-calibrate`` with ``default=argparse.SUPPRESS``; :func:`model_options` hands the ones
-given to that model as ``CalibrationRequest.options`` and refuses them for the
-other models. A model module may list, in ``SHARED_OPTIONS``, the destinations of
+``plot(path)`` (see :mod:`alignest.commands.calibrate`). A model with options of
+its own names, in ``MODEL_ARGUMENTS``, a module whose ``add_arguments(group)`` adds
+them to ``alignest calibrate`` with ``default=argparse.SUPPRESS``;
+:func:`model_options` hands the ones given to that model as
+``CalibrationRequest.options`` and refuses them for the other models. The
+parser is built from ``MODEL_ARGUMENTS`` alone, so those modules must import
+nothing heavy at module level, and the model modules of ``MODELS`` are imported
+only when a calibration runs (``alignest calibrate --help`` stays quick and
+loads no model, issue 14). A model module may list, in ``SHARED_OPTIONS``, the destinations of
 another model's options it accepts too (``--model junocam`` takes
 ``--kalman``, an option of ``--model focal-plane``, for several star lists).
 """
@@ -20,7 +24,7 @@ from types import ModuleType
 from ..errors import InputError
 from .request import CalibrationRequest, parse_fix
 
-__all__ = ["MODELS", "model_module", "CalibrationRequest", "parse_fix",
+__all__ = ["MODELS", "MODEL_ARGUMENTS", "model_module", "CalibrationRequest", "parse_fix",
            "add_model_arguments", "model_options"]
 
 MODELS: dict[str, str] = {
@@ -28,6 +32,12 @@ MODELS: dict[str, str] = {
     "focal-plane": "alignest.calibration.focal_plane_cli",
 }
 """``--model`` name -> module with ``calibrate_request``."""
+
+MODEL_ARGUMENTS: dict[str, str] = {
+    "focal-plane": "alignest.calibration.focal_plane_cli",
+}
+"""``--model`` name -> module with ``add_arguments(group)``: the model's own options
+(light at import: the parsers are built from it). Models not listed have none."""
 
 
 def model_module(name: str) -> ModuleType:
@@ -44,11 +54,9 @@ _MODEL_OPTIONS: dict[str, tuple[str, str]] = {}
 
 
 def add_model_arguments(parser) -> None:
-    """Add every model's own options (its ``add_arguments(group)``) to ``parser``."""
-    for name in sorted(MODELS):
-        hook = getattr(model_module(name), "add_arguments", None)
-        if hook is None:
-            continue
+    """Add every model's own options (``MODEL_ARGUMENTS``) to ``parser``."""
+    for name in sorted(MODEL_ARGUMENTS):
+        hook = importlib.import_module(MODEL_ARGUMENTS[name]).add_arguments
         group = parser.add_argument_group(f"--model {name} options")
         before = set(a.dest for a in parser._actions)
         hook(group)

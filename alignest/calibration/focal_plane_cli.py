@@ -8,7 +8,6 @@ from pathlib import Path
 
 from ..errors import InputError
 from .json_text import dumps_indented
-from .reporting import output_directory
 from .request import CalibrationRequest
 
 __all__ = ["add_arguments", "calibrate_request", "write_outputs", "format_report", "warnings",
@@ -170,7 +169,7 @@ def _earlier(request: CalibrationRequest, o: dict):
 def write_outputs(cal, out_dir: str | os.PathLike) -> list[Path]:
     """Write :data:`OUTPUT_FILES` into ``out_dir`` (created if needed)."""
     from .focal_plane_report import plot_residuals, write_residuals_csv
-    from .reporting import ResidualColumns
+    from .reporting import ResidualColumns, output_directory
 
     d = output_directory(out_dir)
     paths = [d / name for name in OUTPUT_FILES]

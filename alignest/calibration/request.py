@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import numpy as np
 
 from ..errors import InputError
 
@@ -80,7 +79,7 @@ def parse_fix(items: Iterable[str] | None) -> dict[str, float]:
             value = float(text)
         except ValueError:
             raise InputError(f"--fix {item!r}: {text!r} is not a number") from None
-        if not np.isfinite(value):
+        if not math.isfinite(value):
             raise InputError(f"--fix {item!r}: the value must be finite")
         if name in out:
             raise InputError(f"--fix {name} is given twice")

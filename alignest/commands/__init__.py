@@ -5,4 +5,4 @@ Each module defines ``NAME``, ``HELP``, ``add_arguments(parser)`` and
 """
 
 COMMANDS = ("observability", "randomwalk", "run", "reproduce", "calibrate", "extract",
-            "simulate-starlist", "simulate-swath", "identify")
+            "simulate-starlist", "simulate-swath", "identify", "compare")

@@ -1,4 +1,4 @@
-"""Calibrate an instrument model from a star list.
+r"""Calibrate an instrument model from a star list.
 
 Fits the model's parameters to the measured blips of a star list (one schema for
 every model: ``star, x, y[, sigma, frame, note]``, see docs/catalogs.md) and
@@ -6,36 +6,56 @@ writes ``DIR/calibration.json``, ``DIR/residuals.csv``, ``DIR/residuals.png``
 (residual vectors over the swath) and ``DIR/report.txt``; without ``--out``,
 ``DIR`` is ``runs/STARLIST-NAME/``.
 
-Example (Eichstaedt 2016, Appendix A, with true catalogue positions)::
+Examples (Eichstaedt 2016, Appendix A, with true catalogue positions; the
+paper's run A.1 holds p7 at 600, its A.4 frees K2 as well; ``--replica-paper``
+is the paper's own setup, its two defects included)::
 
     alignest calibrate scenarios/junocam/JNCE_2014038_00R117_V01.csv --model junocam
+    alignest calibrate scenarios/junocam/JNCE_2014038_00R117_V01.csv --model junocam \
+        --fix p7=600 --out runs/appendix-a1
+    alignest calibrate scenarios/junocam/JNCE_2014038_00R117_V01.csv --model junocam \
+        --free K2 --out runs/appendix-a4
+    alignest calibrate scenarios/junocam/JNCE_2014038_00R117_V01.csv --model junocam \
+        --replica-paper --fix p7=600 --out runs/appendix-a1-replica
 
-    # the paper's run A.1 (p7 fixed at 600), and A.4 (p7 and K2 free):
-    alignest calibrate STARLIST.csv --model junocam --fix p7=600
-    alignest calibrate STARLIST.csv --model junocam --free K2
+JunoCam: p1-p7 and K1 are estimated; K2 is held at its start value unless
+``--free K2``: the settings' ``[initial] K2``, 0 unless the settings give one
+(the settings ``simulate-swath`` writes give the true K2). The settings are
+``--config FILE.toml`` or the TOML file beside the star list, with the star
+list's name (docs/junocam_calibration.md).
 
-    # the paper's own setup, its two defects included:
-    alignest calibrate STARLIST.csv --model junocam --replica-paper --fix p7=600
+Several swaths at once (JunoCam: per-swath attitude and spin, shared
+intrinsics; docs/junocam_calibration.md, "Several swaths"), here the three
+simulated by the examples of ``alignest simulate-swath --help``::
 
-JunoCam defaults: free p1, p2, p3, p4, p5, p6, p7, K1; K2 fixed at 0 unless
-``--free K2``; settings from ``--config`` or the TOML file beside the star list
-(docs/junocam_calibration.md).
-
-Several swaths at once (JunoCam: per-swath attitude and spin, shared intrinsics;
-docs/junocam_calibration.md, "Several swaths")::
-
-    alignest calibrate red.csv green.csv blue.csv --model junocam
-    alignest calibrate A.csv B.csv --model junocam --config A.toml --config B.toml
-    alignest calibrate red.csv green.csv blue.csv --model junocam --kalman   # sequentially
-    alignest calibrate red.csv green.csv blue.csv --model junocam --export spice,sip
+    alignest calibrate runs/sim/red.csv runs/sim/green.csv runs/sim/blue.csv \
+        --model junocam
+    alignest calibrate runs/sim/red.csv runs/sim/green.csv runs/sim/blue.csv \
+        --model junocam --kalman --out runs/sim/rgb-kalman
+    alignest calibrate runs/sim/red.csv runs/sim/green.csv runs/sim/blue.csv \
+        --model junocam --export spice,sip --out runs/sim/rgb-exports
+    alignest calibrate runs/sim/red.csv runs/sim/green.csv --model junocam \
+        --config runs/sim/red.toml --config runs/sim/green.toml --out runs/sim/rg
 
 A framing sensor (star tracker) of the Shuster & Lopes kind, many frames in one
-star list (docs/star_tracker_calibration.md)::
+star list (docs/star_tracker_calibration.md): x, y in pixels with the focal
+length and the boresight pixel given; the attitude of each frame known from a
+file, or estimated from its stars::
 
-    alignest calibrate STARLIST.csv --model focal-plane --order 3 --epoch 2025-01-01 \
-        --attitude known --attitude-file ATTITUDE.csv [--constraints shuster-lopes]
-    alignest calibrate STARLIST.csv --model focal-plane --order 3 --epoch 2025-01-01 \
-        --attitude estimated [--kalman] --focal-px 2000 --centre 1023.5,1023.5
+    alignest simulate-starlist scenarios/star_tracker/example.toml --out st.csv \
+        --attitude-out st_attitude.csv
+    alignest calibrate st.csv --model focal-plane --order 3 --epoch 2025-01-01 \
+        --attitude known --attitude-file st_attitude.csv \
+        --focal-px 5807.6 --centre 1023.5,1023.5 --out runs/st-known
+    alignest calibrate st.csv --model focal-plane --order 3 --epoch 2025-01-01 \
+        --attitude estimated --focal-px 5807.6 --centre 1023.5,1023.5 \
+        --out runs/st-estimated
+    alignest calibrate st.csv --model focal-plane --order 3 --epoch 2025-01-01 \
+        --attitude estimated --kalman --focal-px 5807.6 --centre 1023.5,1023.5 \
+        --out runs/st-kalman
+    alignest calibrate st.csv --model focal-plane --order 3 --epoch 2025-01-01 \
+        --attitude-file st_attitude.csv --focal-px 5807.6 --centre 1023.5,1023.5 \
+        --export sip --detector-size 2048,2048 --out runs/st-sip
 
 Exports (docs/exports.md): ``--export spice`` (junocam: DIR/junocam.ti; several
 star lists: one file, one block per filter), ``--export sip`` (DIR/sip.hdr and
@@ -54,8 +74,6 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-
-import numpy as np
 
 from ..calibration import (
     MODELS,
@@ -188,6 +206,8 @@ def _finish(model, result, written: list, args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     if not np.isfinite(args.reject_k) or args.reject_k <= 0:
         raise InputError(f"--reject-k must be a positive number, got {args.reject_k}")
     starlists, configs = list(args.starlist), list(args.config or [])

@@ -22,8 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 
-import numpy as np
-
 from ..errors import InputError
 from ..resources import check_memory
 
@@ -70,6 +68,8 @@ def _memory_estimate(calibrations: int, trials: int) -> float:
 
 def compute(calibrations: int, sigma_arcsec: float, trials: int = 2000, seed: int = 0) -> dict:
     """Prediction, Monte Carlo and the paper's example, as the JSON object printed."""
+    import numpy as np
+
     from ..estimation.alternating import random_walk_covariance, simulate_random_walk
 
     if calibrations < 1:

@@ -3,22 +3,27 @@
 Targets:
 
 ``shuster-lopes-1994``
-    Runs the paper's Monte Carlo scenario (re-using a finished run in the output
-    directory) and prints, claim by claim, the paper's statement, what we
-    measured (Monte Carlo sample std, ddof = 1) and the analytic prediction
-    (linear covariance propagation)::
+    Runs the paper's Monte Carlo scenario, ``scenarios/shuster_lopes_1994.toml``
+    (2000 experiments; the paper's own 10 with ``--experiments 10``), and prints,
+    statement by statement, what the paper says, what we measured (Monte Carlo
+    sample std, ddof = 1) and the analytic prediction (linear covariance
+    propagation). A finished run is re-used: the one in ``--out``, or the one the
+    main job (``alignest run scenarios/shuster_lopes_1994.toml``) left in
+    ``runs/shuster-lopes-1994`` when it ran the same scenario at the same size::
 
-        alignest reproduce shuster-lopes-1994 --experiments 2000
+        alignest reproduce shuster-lopes-1994 --workers auto
+        alignest reproduce shuster-lopes-1994 --experiments 10 --json
 
 ``eichstaedt-2016``
     Appendix A of Eichstädt (2016), runs A.1-A.4: the printed results, our
     replica of the paper's setup (its two defects modelled) and the corrected
     calibration, paper beside ours::
 
-        alignest reproduce eichstaedt-2016 [--json]
+        alignest reproduce eichstaedt-2016
+        alignest reproduce eichstaedt-2016 --json
 
-Targets are registered in :data:`TARGETS` (Monte Carlo targets) and
-:data:`DIRECT_TARGETS` (targets with their own runner), one line each.
+Adding a target is one line in :data:`TARGETS` (Monte Carlo targets) or
+:data:`DIRECT_TARGETS` (targets with their own runner).
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import InputError
+from .options import workers_type
 
 NAME = "reproduce"
 HELP = "reproduce a paper's numerical results (e.g. shuster-lopes-1994) beside its statements"
@@ -161,13 +167,16 @@ DIRECT_TARGETS: dict[str, Callable[[argparse.Namespace], int]] = {
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("target", help=f"what to reproduce: {', '.join([*TARGETS, *DIRECT_TARGETS])}")
     p.add_argument("--experiments", type=int, default=None,
-                   help="number of experiments (default: the scenario's, the paper's number)")
-    p.add_argument("--workers", type=int, default=None, help="worker processes")
+                   help="number of experiments (default: the scenario's; shuster-lopes-1994: "
+                        "2000, the paper used 10)")
+    p.add_argument("--workers", type=workers_type, default=None, metavar="N|auto",
+                   help="worker processes; auto: one per core (default: run in this process)")
     p.add_argument("--scenario", default=None,
                    help="scenario file (default: the target's file in scenarios/)")
     p.add_argument("--out", default=None, metavar="DIR",
-                   help="output directory (default: runs/reproduce/TARGET-N); a finished run "
-                        "there is re-used")
+                   help="output directory (default: the finished run of 'alignest run' in "
+                        "runs/NAME if it ran the same scenario and size, else "
+                        "runs/reproduce/TARGET-N); a finished run there is re-used")
     p.add_argument("--model", choices=("exact", "linearised"), default=None,
                    help="the estimators' measurement model ([solver] model; default: the "
                         "scenario's, exact): 'linearised' is the paper's eq 53")
@@ -207,6 +216,29 @@ def prediction_check(summary: dict) -> dict:
             "agrees": worst[0] <= 0.06}
 
 
+def finished_run(scen) -> Path | None:
+    """The directory of a finished ``alignest run`` of exactly this scenario (text, size
+    and seed) in its default place, ``runs/NAME``, or None.
+
+    Re-using it gives the numbers a new run would (the runs are deterministic).
+    """
+    import hashlib
+
+    from ..simulation.montecarlo import CHUNK_SIZE, FORMAT_VERSION, MANIFEST, default_output_dir
+
+    d = default_output_dir(scen)
+    try:
+        manifest = json.loads((d / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return None
+    same = {"format": FORMAT_VERSION, "kind": scen.kind, "experiments": scen.experiments,
+            "seed": scen.seed, "chunk_size": CHUNK_SIZE, "complete": True,
+            "scenario_sha256": hashlib.sha256(scen.text.encode()).hexdigest()}
+    if any(manifest.get(k) != v for k, v in same.items()):
+        return None
+    return d if (d / "summary.json").is_file() else None
+
+
 def reproduce(target: str, *, experiments: int | None = None, workers: int | None = None,
               scenario: str | None = None, out: str | None = None, quiet: bool = False,
               model: str | None = None):
@@ -228,7 +260,7 @@ def reproduce(target: str, *, experiments: int | None = None, workers: int | Non
         scen = parse_scenario(_with_model(scen.text, model), scen.source)
     scen = scen.with_overrides(experiments=experiments)
     tag = "" if scen.solver.model == "exact" else f"-{scen.solver.model}"
-    outdir = Path(out) if out else (Path("runs") / "reproduce"
+    outdir = Path(out) if out else (finished_run(scen) or Path("runs") / "reproduce"
                                     / f"{target}-{scen.experiments}{tag}")
     res = run_scenario(scen, outdir, workers=workers, quiet=quiet,
                        resume=(outdir / MANIFEST).exists())

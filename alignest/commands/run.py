@@ -1,4 +1,4 @@
-"""Run a Monte Carlo scenario: every method on the same simulated data, with predictions.
+r"""Run a Monte Carlo scenario: every method on the same simulated data, with predictions.
 
 Reads a scenario file (TOML, schema in ``docs/scenarios.md``), simulates its
 experiments from per-experiment random streams, runs every ``[[method]]`` on
@@ -18,17 +18,30 @@ dask (``--scheduler local`` or a scheduler address; needs
 completed with ``--resume``. Ctrl-C and SIGTERM stop the run keeping every finished
 chunk; the worker processes end with the main process, however it ends. A run too
 large for the machine's memory or disk is refused before it starts, naming the
-estimate and the limit; a long one says how long it will take. Example (the Shuster
-& Lopes 1994 figures)::
+estimate and the limit; a long one says how long it will take.
 
-    alignest run scenarios/shuster_lopes_1994.toml --experiments 2000 --workers 2
+The run prints the sample std against the prediction at the last frame, where
+the figures are and a one-line verdict for each figure: for a paper's scenario
+(``alignest reproduce``'s targets) whether the paper's statements about that
+figure hold, and for every scenario how far the Monte Carlo is from the analytic
+prediction.
+
+Examples (the Shuster & Lopes 1994 figures: 2000 experiments, the scenario's
+size, one worker per core; then the paper's own 10 experiments)::
+
+    alignest run scenarios/shuster_lopes_1994.toml --workers auto
+    alignest run scenarios/shuster_lopes_1994.toml --experiments 10 \
+        --out runs/shuster-lopes-1994-paper-size
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+
+from .options import workers_type
 
 NAME = "run"
 HELP = "run a Monte Carlo scenario (TOML) and write summary.json, estimates.npz, figures"
@@ -40,8 +53,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="number of experiments (default: the scenario's)")
     p.add_argument("--seed", type=int, default=None, help="root seed (default: the scenario's)")
     ex = p.add_mutually_exclusive_group()
-    ex.add_argument("--workers", type=int, default=None,
-                    help="worker processes (default: run in this process)")
+    ex.add_argument("--workers", type=workers_type, default=None, metavar="N|auto",
+                    help="worker processes; auto: one per core (default: run in this "
+                         "process)")
     ex.add_argument("--scheduler", default=None, metavar="ADDRESS",
                     help="'local' (start a dask LocalCluster) or a dask scheduler address")
     p.add_argument("--out", default=None, metavar="DIR",
@@ -84,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     rate = info.get("experiments_per_second")
     print(f"{scen.name}: {scen.experiments} experiments x {scen.frames} frames, "
           f"{len(scen.methods)} methods, seed {scen.seed} ({info.get('executor')}"
-          + (f", {rate:.0f} experiments/s" if rate else "") + ")")
+          + (f", {rate:.3g} experiments/s" if rate else "") + ")")
     last = scen.frames - 1
     names = [q for q in scen.output.quantities] or list(
         next(iter(res.summary["methods"].values()))["std"])[:3]
@@ -97,6 +111,8 @@ def run(args: argparse.Namespace) -> int:
     print("  units: " + "; ".join(f"{q} {units[q]}" for q in names))
     print(f"wrote {res.out}/summary.json, estimates.npz and "
           f"{len(info.get('figures', [])) // 2} figures (PNG and PDF)")
+    for line in figure_verdicts(res.summary, scen, res.out):
+        print(line)
     return _warn(res.summary, args)
 
 
@@ -124,3 +140,77 @@ def _warn(summary: dict, args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 3
     return 0
+
+
+def _sampling_error(n: int) -> float:
+    """Relative standard error of a sample std from ``n`` Gaussian draws, 1/sqrt(2(n-1))."""
+    return 1.0 / math.sqrt(2.0 * max(n - 1, 1))
+
+
+def _prediction_deviation(summary: dict, methods, quantities) -> float:
+    """Largest |Monte Carlo std / predicted std - 1| over the methods, quantities and
+    frames given (where the prediction is non-zero)."""
+    worst = 0.0
+    for m in methods:
+        res = summary["methods"][m]
+        for q in quantities:
+            for s, p in zip(res["std"][q], res["predicted_std"][q], strict=True):
+                if p > 0:
+                    worst = max(worst, abs(s / p - 1.0))
+    return worst
+
+
+def figure_verdicts(summary: dict, scenario, out) -> list[str]:
+    """Where each figure is and a one-line verdict on it.
+
+    For a scenario that is a paper's (its name is a target of ``alignest reproduce``,
+    :data:`alignest.commands.reproduce.TARGETS`), the verdict counts the paper's
+    statements about that figure that the run supports (the figure's title starts
+    with the statement's figure, "Figure 1"); for every figure it gives the largest
+    relative deviation of the Monte Carlo std from the analytic prediction, beside
+    the sampling error of a std at the run's size, 1/sqrt(2(N-1)).
+
+    Returns
+    -------
+    list of str
+        A heading and one line per figure.
+    """
+    from ..plots import figure_specs
+    from .reproduce import TARGETS
+
+    n = int(summary["experiments"])
+    err = _sampling_error(n)
+    target = TARGETS.get(scenario.name)
+    claims = []
+    if target is not None:
+        try:
+            claims = target.claims(summary)
+        except (KeyError, IndexError, ZeroDivisionError):  # a changed copy of the scenario
+            claims = []
+    lines = [f"figures in {out}/ (PNG and PDF), each with its verdict:"]
+    for spec in figure_specs(scenario):
+        methods = list(spec.methods) or list(summary["methods"])
+        dev = _prediction_deviation(summary, methods, spec.quantities)
+        pred = (f"Monte Carlo within {100 * dev:.1f} % of the prediction (sampling error "
+                f"{100 * err:.1f} %)")
+        if dev > 4 * err:
+            pred = (f"Monte Carlo DIFFERS from the prediction by up to {100 * dev:.1f} % "
+                    f"(sampling error {100 * err:.1f} %)")
+        mine = [c for c in claims if spec.title.startswith(c.figure + ".")
+                or spec.title == c.figure]
+        verdict = pred
+        if mine:
+            ok = sum(c.agrees for c in mine)
+            name = mine[0].figure
+            if ok == len(mine):
+                verdict = f"{name} as the paper says ({ok} of {len(mine)} statements); {pred}"
+            else:
+                bad = "; ".join(f"{c.quantity} = {c.measured:.3g}, criterion {c.test}"
+                                for c in mine if not c.agrees)
+                verdict = (f"{name} DIFFERS, {ok} of {len(mine)} statements supported "
+                           f"({bad}); {pred}")
+        lines.append(f"  {spec.file}.png: {verdict}")
+    if target is not None:
+        lines.append(f"the paper's statements one by one: alignest reproduce {target.name} "
+                     f"--experiments {n} --out {out}")
+    return lines

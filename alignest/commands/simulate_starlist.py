@@ -1,4 +1,4 @@
-"""Simulate the star list of a framing sensor (star tracker) from known parameters.
+r"""Simulate the star list of a framing sensor (star tracker) from known parameters.
 
 Reads a scenario file (schema in docs/star_tracker_calibration.md): the sensor
 (field, magnitude limit, noise, distortion order, optional pixel scale), the
@@ -14,12 +14,18 @@ The files are written all or nothing; none may be the scenario (or the catalog
 file) or another of the outputs, and an existing one is replaced only with
 ``--force``. A write error (permission, disk full) is one line naming the file.
 
-Example::
+Example (the worked example of docs/star_tracker_calibration.md: a 2048 x 2048 px
+detector, focal length 5807.6 px, boresight at pixel 1023.5, 1023.5)::
 
-    alignest simulate-starlist scenarios/star_tracker.toml --out st.csv \\
+    alignest simulate-starlist scenarios/star_tracker/example.toml --out st.csv \
         --attitude-out st_attitude.csv
-    alignest calibrate st.csv --model focal-plane --order 3 --epoch 2025-01-01 \\
-        --attitude known --attitude-file st_attitude.csv --focal-px 2000 --centre 1023.5,1023.5
+    alignest calibrate st.csv --model focal-plane --order 3 --epoch 2025-01-01 \
+        --attitude known --attitude-file st_attitude.csv \
+        --focal-px 5807.6 --centre 1023.5,1023.5 --out runs/st-known
+    alignest compare runs/st-known/calibration.json st.truth.json
+
+It prints the ``alignest compare`` command that puts a calibration of the star list
+beside the truth.
 """
 
 from __future__ import annotations
@@ -27,6 +33,8 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+
+from .simulate_swath import compare_hint
 
 NAME = "simulate-starlist"
 HELP = "simulate a framing sensor's star list (and its attitude file) from a scenario"
@@ -105,4 +113,19 @@ def run(args: argparse.Namespace) -> int:
               f"frame), noise {sim.sigma:.4g} {sim.units} per axis"
               + (f", {sim.redraws} pointing(s) redrawn" if sim.redraws else ""))
         print("wrote " + ", ".join(str(p) for p in written))
+        print(compare_hint(out, Path(truth_path), _calibrate_flags(scen, sim, args)))
     return 0
+
+
+def _calibrate_flags(scen, sim, args: argparse.Namespace) -> str:
+    """The ``alignest calibrate`` flags of the simulated sensor: model, order, epoch
+    (Julian year), attitude, pixel geometry."""
+    flags = f"--model focal-plane --order {scen.order} --epoch {float(sim.epoch):.6f}"
+    if args.attitude_out is not None:
+        flags += f" --attitude known --attitude-file {args.attitude_out}"
+    else:
+        flags += " --attitude estimated"
+    if scen.focal_px is not None and scen.centre_px is not None:
+        flags += (f" --focal-px {scen.focal_px:g} --centre {scen.centre_px[0]:g},"
+                  f"{scen.centre_px[1]:g}")
+    return flags

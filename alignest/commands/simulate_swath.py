@@ -11,13 +11,17 @@ blip noise, seed, duplicate blips in framelet overlaps. Writes
 The three are written all or nothing. None may be the configuration itself
 (``simulate-swath red.toml --out red.csv`` would write its settings over
 ``red.toml``: refused), and an existing one is replaced only with ``--force``.
+It also prints the ``alignest compare`` command that puts a calibration of the
+star list beside that truth.
 
-Example (three filters of one image, then their joint calibration)::
+Example (three filters of one image, the calibration of one, compared with its
+truth, then the joint calibration of the three)::
 
     alignest simulate-swath scenarios/junocam/swaths/red.toml --out runs/sim/red.csv
     alignest simulate-swath scenarios/junocam/swaths/green.toml --out runs/sim/green.csv
     alignest simulate-swath scenarios/junocam/swaths/blue.toml --out runs/sim/blue.csv
-    alignest calibrate runs/sim/red.csv --model junocam
+    alignest calibrate runs/sim/red.csv --model junocam --out runs/sim/red-fit
+    alignest compare runs/sim/red-fit/calibration.json runs/sim/red.truth.json
     alignest calibrate runs/sim/red.csv runs/sim/green.csv runs/sim/blue.csv --model junocam
 """
 
@@ -59,4 +63,13 @@ def run(args: argparse.Namespace) -> int:
           f"(readout start line {sim.config.readout_start_line:g}, noise "
           f"{sim.noise_px:g} px, seed {sim.seed})")
     print(f"wrote {csv_path}, {toml_path}, {truth_path}")
+    print(compare_hint(csv_path, truth_path, "--model junocam"))
     return 0
+
+
+def compare_hint(starlist: Path, truth: Path, flags: str) -> str:
+    """The commands that calibrate a simulated star list and compare the result with its
+    truth (``alignest calibrate`` writes to ``runs/STARLIST-NAME/`` by default)."""
+    out = Path("runs") / Path(starlist).stem
+    return (f"calibrate it and compare with the truth: alignest calibrate {starlist} {flags} "
+            f"&& alignest compare {out / 'calibration.json'} {truth}")

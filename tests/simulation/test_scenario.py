@@ -34,7 +34,7 @@ constraints = "shuster-lopes"
 def test_paper_scenario_matches_the_paper():
     sc = load_scenario(PAPER)
     assert sc.name == "shuster-lopes-1994" and sc.kind == "focal-plane"
-    assert sc.experiments == 10 and sc.frames == 16 and sc.attitude == "known"
+    assert sc.experiments == 2000 and sc.frames == 16 and sc.attitude == "known"  # paper: 10
     s = sc.sensor
     assert (s.fov_deg, s.stars_per_frame, s.noise_deg, s.distortion_order) == (20.0, 50, 1.0, 2)
     assert s.star_distribution == "uniform-angle"

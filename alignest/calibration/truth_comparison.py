@@ -1,0 +1,510 @@
+"""A calibration beside the truth it was simulated from (``alignest compare``).
+
+``alignest simulate-starlist`` and ``alignest simulate-swath`` write the truth of
+a simulated star list (``STARLIST.truth.json``); ``alignest calibrate`` writes a
+calibration (``DIR/calibration.json``). :func:`compare_with_truth` puts every
+parameter both have side by side -- value, truth, difference, 1-sigma and
+``z = difference / sigma`` -- and tests them together:
+
+* ``chi2 = z^T C^-1 z`` over the estimated parameters (fixed and tied ones are
+  shown but not counted), with ``C`` the fit's correlation matrix
+  (``calibration.json["correlation"]``; without it, ``chi2 = sum z^2``);
+  ``dof`` is their number and ``p_value`` the probability of a larger chi2 if
+  the calibration's covariance is right and the estimate unbiased.
+
+Frame-independent terms for JunoCam: a calibration's p1, p2, p3 are a rotation on
+top of its own three-star start B1 (Eichstädt 2016, eq 52: ``R0 = B4 B3 B2
+B1``), the truth's on top of the true ``R0``. The truth is therefore mapped to
+the calibration's B1: ``p1', p2', p3'`` with ``B4(p3') B3(p2') B2(p1') B1 =
+B4(p3) B3(p2) B2(p1) R0_true`` (solved by Gauss-Newton on the nine matrix
+entries, with the analytic derivatives of eqs 55, 62, 68), so the calibration's
+values and sigmas are compared unchanged. The angle between the calibrated and
+the true ``R0`` is reported as well. Several swaths (a joint calibration) are
+compared with one truth file each, matched by star list: per swath ``p1_sK
+.. p4_sK``, shared intrinsics once.
+
+Focal-plane sensors: the parameters (theta with ``--attitude known``, the
+distortion coefficients) are compared by name, and each frame's calibrated
+attitude with the true one (the angle between them, and the error about each
+sensor axis over the frame's 1-sigma, ``theta_sigma``); frame attitudes are
+reported beside, not counted in chi2 (with a known attitude they follow from
+theta).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["ParameterComparison", "TruthComparison", "compare_with_truth", "compare_files",
+           "read_json_file", "CONSISTENT_P"]
+
+#: p-value below which the comparison says the calibration differs from the truth
+CONSISTENT_P = 0.01
+
+ARCSEC = math.degrees(1.0) * 3600.0
+
+#: units of the JunoCam parameters (as in alignest.calibration.junocam, not imported: the
+#: model is not needed to compare numbers)
+PARAM_UNITS = {"p1": "rad", "p2": "rad", "p3": "rad", "p4": "rad/subframe", "p5": "px",
+               "p6": "px", "p7": "px", "K1": "px^-2", "K2": "px^-4"}
+
+
+@dataclass(frozen=True)
+class ParameterComparison:
+    """One parameter: the calibration's value and sigma beside the truth.
+
+    Attributes
+    ----------
+    name : str
+        The parameter's name (``p1_s2``: p1 of swath 2 of a joint calibration).
+    value, truth : float
+        Calibrated and true value, in ``unit``.
+    sigma : float or None
+        The calibration's 1-sigma (None: fixed or tied, not estimated on its own).
+    unit : str
+    status : {"free", "fixed", "tied"}
+    note : str
+        How the truth was obtained when it is not the truth file's number (JunoCam
+        p1-p3: "mapped to the calibration's B1").
+    """
+
+    name: str
+    value: float
+    truth: float
+    sigma: float | None
+    unit: str = ""
+    status: str = "free"
+    note: str = ""
+
+    @property
+    def difference(self) -> float:
+        """``value - truth``."""
+        return self.value - self.truth
+
+    @property
+    def z(self) -> float | None:
+        """``difference / sigma`` (None without a sigma)."""
+        if self.sigma is None or not self.sigma > 0:
+            return None
+        return self.difference / self.sigma
+
+    def to_json(self) -> dict:
+        return {"value": self.value, "truth": self.truth, "difference": self.difference,
+                "sigma": self.sigma, "z": self.z, "unit": self.unit, "status": self.status,
+                "note": self.note}
+
+
+@dataclass(frozen=True)
+class TruthComparison:
+    """Result of :func:`compare_with_truth`.
+
+    Attributes
+    ----------
+    model : str
+        ``"focal-plane"``, ``"junocam"`` or ``"junocam, N swaths"``.
+    parameters : tuple of ParameterComparison
+        Every parameter both files have, in the calibration's order.
+    chi2 : float
+    dof : int
+        Number of parameters in ``chi2`` (the estimated ones).
+    p_value : float
+        ``P(chi2_dof > chi2)``.
+    correlated : bool
+        Whether ``chi2`` used the fit's correlation matrix (else ``sum z^2``).
+    rotations : tuple of dict
+        JunoCam: per swath ``{"swath", "starlist", "angle_arcsec"}``, the angle
+        between the calibrated and the true R0. Focal-plane: one
+        ``{"frames", "median_arcsec", "max_arcsec", "max_frame", "max_abs_z"}``
+        summary of the frame attitudes (when both files have them).
+    notes : tuple of str
+    """
+
+    model: str
+    parameters: tuple[ParameterComparison, ...]
+    chi2: float
+    dof: int
+    p_value: float
+    correlated: bool
+    rotations: tuple[dict, ...] = ()
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def consistent(self) -> bool:
+        """Whether ``p_value >= CONSISTENT_P`` (the calibration agrees with the truth within
+        its sigmas)."""
+        return self.p_value >= CONSISTENT_P
+
+    def to_json(self) -> dict:
+        """``{"parameters": {NAME: {"value", "truth", "difference", "sigma", "z", "unit",
+        "status", "note"}}, "chi2", "dof", "p_value", "model", "correlated",
+        "consistent", "rotations", "notes"}``."""
+        return {
+            "parameters": {p.name: p.to_json() for p in self.parameters},
+            "chi2": self.chi2, "dof": self.dof, "p_value": self.p_value,
+            "model": self.model, "correlated": self.correlated,
+            "consistent": self.consistent, "rotations": list(self.rotations),
+            "notes": list(self.notes),
+        }
+
+    def format(self, calibration: str = "", truth: str = "") -> str:
+        """The comparison as a table and a verdict, for the terminal."""
+        model, _, swaths = self.model.partition(", ")
+        head = f"{model} calibration" + (f" ({swaths})" if swaths else "")
+        if calibration:
+            head += f" {calibration}"
+        head += " against the truth" + (f" {truth}" if truth else "")
+        lines = [head, "", f"{'param':<10} {'value':>17} {'truth':>17} {'difference':>12} "
+                           f"{'1-sigma':>10} {'z':>7}  unit"]
+        for p in self.parameters:
+            z = "-" if p.z is None else f"{p.z:+.2f}"
+            sig = "-" if p.sigma is None else f"{p.sigma:.4g}"
+            tag = "" if p.status == "free" else f" ({p.status})"
+            lines.append(f"{p.name:<10} {p.value:>17.10g} {p.truth:>17.10g} "
+                         f"{p.difference:>12.4g} {sig:>10} {z:>7}  {p.unit}{tag}")
+        for r in self.rotations:
+            if "angle_arcsec" in r:
+                lines.append(f"R0 of {r['swath']}: calibrated and true differ by "
+                             f"{r['angle_arcsec']:.3g} arcsec")
+            else:
+                lines.append(f"frame attitudes ({r['frames']} frames): error median "
+                             f"{r['median_arcsec']:.3g} arcsec, largest {r['max_arcsec']:.3g} "
+                             f"arcsec (frame {r['max_frame']}); largest |error / sigma| about "
+                             f"a sensor axis {r['max_abs_z']:.2f}")
+        lines += [f"note: {n}" for n in self.notes]
+        how = "with the fit's correlations" if self.correlated else "sum of z^2"
+        verdict = ("is consistent with the truth within its sigmas" if self.consistent else
+                   f"DIFFERS from the truth beyond its sigmas (p < {CONSISTENT_P:g})")
+        lines.append(f"chi2 = {self.chi2:.4g} for {self.dof} degrees of freedom (the estimated "
+                     f"parameters, {how}), p-value {self.p_value:.3g}: the calibration "
+                     f"{verdict}")
+        return "\n".join(lines)
+
+
+# ---- reading ----------------------------------------------------------------------------
+
+def read_json_file(path: str | os.PathLike, what: str) -> dict:
+    """A JSON object from ``path``; a missing, unreadable or malformed file is an
+    :class:`InputError` naming it (and the line of a syntax error)."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{what} {str(p)!r} does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{what} {str(p)!r} cannot be read: {exc}") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{p}, line {exc.lineno}: not valid JSON ({exc.msg})") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{p}: expected a JSON object, got {type(data).__name__}")
+    return data
+
+
+def _number(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise InputError(f"{where}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _calibrated(entry: Any, where: str) -> tuple[float, float | None, str, str]:
+    """(value, sigma, unit, status) of a calibration.json parameter entry."""
+    if not isinstance(entry, dict) or "value" not in entry:
+        raise InputError(f"{where}: expected an object with 'value' (and 'sigma')")
+    value = _number(entry["value"], f"{where} value")
+    sigma = entry.get("sigma")
+    sigma = None if sigma is None else _number(sigma, f"{where} sigma")
+    status = "fixed" if entry.get("fixed") else "tied" if entry.get("tied") else "free"
+    if status != "free":
+        sigma = None if status == "fixed" else sigma
+    return value, sigma, str(entry.get("unit", "")), status
+
+
+def _truth_values(truth: dict, where: str) -> dict[str, float]:
+    params = truth.get("parameters")
+    if not isinstance(params, dict) or not params:
+        raise InputError(f"{where}: no 'parameters' object (is it a truth file written by "
+                         "alignest simulate-starlist or simulate-swath?)")
+    return {str(k): _number(v, f"{where}: parameters.{k}") for k, v in params.items()}
+
+
+def _matrix(value: Any, where: str) -> np.ndarray:
+    try:
+        m = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        m = np.zeros(0)
+    if m.shape != (3, 3) or not np.all(np.isfinite(m)):
+        raise InputError(f"{where}: expected a finite 3 x 3 rotation matrix")
+    return m
+
+
+# ---- statistics -------------------------------------------------------------------------
+
+def _chi2(params: list[ParameterComparison], correlation: dict | None
+          ) -> tuple[float, int, float, bool]:
+    """(chi2, dof, p_value, correlated) of the estimated parameters."""
+    from scipy.stats import chi2 as chi2_dist
+
+    est = [p for p in params if p.status == "free" and p.z is not None]
+    if not est:
+        raise InputError("no estimated parameter with a sigma to compare with the truth")
+    z = np.array([p.z for p in est])
+    stat, correlated = float(z @ z), False
+    names = list(correlation.get("names", [])) if isinstance(correlation, dict) else []
+    if names and all(p.name in names for p in est):
+        idx = [names.index(p.name) for p in est]
+        c = np.asarray(correlation.get("matrix"), dtype=float)
+        if c.shape == (len(names), len(names)) and np.all(np.isfinite(c)):
+            sub = c[np.ix_(idx, idx)]
+            try:
+                stat = float(z @ np.linalg.solve(sub, z))
+                correlated = True
+            except np.linalg.LinAlgError:
+                pass
+    return stat, len(est), float(chi2_dist.sf(stat, len(est))), correlated
+
+
+# ---- JunoCam ----------------------------------------------------------------------------
+
+def _b234(q: np.ndarray, derivative: tuple[int, int, int] = (0, 0, 0)) -> np.ndarray:
+    from ..transforms.elementary import elementary_matrix
+
+    return (elementary_matrix("x", q[2], derivative[2]) @ elementary_matrix("y", q[1],
+                                                                            derivative[1])
+            @ elementary_matrix("z", q[0], derivative[0]))
+
+
+def angles_for_rotation(target: np.ndarray, start) -> np.ndarray:
+    """``(p1, p2, p3)`` with ``B4(p3) B3(p2) B2(p1) = target`` (Eichstädt 2016, eqs 53,
+    60, 66), by Gauss-Newton on the nine entries from ``start`` (rad).
+
+    Raises
+    ------
+    InputError
+        If no such angles reproduce ``target`` to 1e-9 (it is not a rotation, or the
+        iteration found none near ``start``).
+    """
+    q = np.asarray(start, dtype=float).copy()
+    for _ in range(100):
+        r = (_b234(q) - target).ravel()
+        jac = np.stack([_b234(q, d).ravel() for d in ((1, 0, 0), (0, 1, 0), (0, 0, 1))], axis=1)
+        step = np.linalg.lstsq(jac, -r, rcond=None)[0]
+        q += step
+        if np.max(np.abs(step)) < 1e-15:
+            break
+    if np.max(np.abs(_b234(q) - target)) > 1e-9:
+        raise InputError("the true R0 cannot be written as B4 B3 B2 times the calibration's B1 "
+                         "(is B1 or R0 not a rotation?)")
+    return q
+
+
+def _rotation_angle(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle of ``a b^T``, rad."""
+    e = a @ b.T
+    v = np.array([e[2, 1] - e[1, 2], e[0, 2] - e[2, 0], e[1, 0] - e[0, 1]])
+    return float(math.atan2(np.linalg.norm(v), np.trace(e) - 1.0))
+
+
+def _junocam(cal: dict, truths: list[tuple[str, dict]], cal_name: str) -> TruthComparison:
+    swaths = cal.get("swaths")
+    several = isinstance(swaths, list) and len(swaths) > 0
+    if several:
+        parts = []
+        for tname, truth in truths:
+            sl = str(truth.get("starlist", ""))
+            match = [k for k, s in enumerate(swaths)
+                     if sl and Path(str(s.get("starlist", ""))) == Path(sl)]
+            if not match:
+                match = [k for k, s in enumerate(swaths) if s.get("readout_start_line")
+                         == (truth.get("camera") or {}).get("readout_start_line")]
+            if len(match) != 1:
+                raise InputError(f"{tname}: its star list {sl!r} is not one of the swaths of "
+                                 f"{cal_name} ({[s.get('starlist') for s in swaths]})")
+            parts.append((match[0], tname, truth))
+        entries = [(swaths[k], f"_s{k + 1}", tname, truth) for k, tname, truth in parts]
+        shared_params = cal.get("parameters", {})
+    else:
+        if len(truths) != 1:
+            raise InputError(f"{cal_name} is a single-swath calibration: give one truth file, "
+                             f"got {len(truths)}")
+        entries = [(cal, "", truths[0][0], truths[0][1])]
+        shared_params = cal.get("parameters", {})
+    if not isinstance(shared_params, dict):
+        raise InputError(f"{cal_name}: 'parameters' must be an object")
+    out: list[ParameterComparison] = []
+    rotations = []
+    for swath, suffix, tname, truth in entries:
+        tv = _truth_values(truth, tname)
+        params = swath.get("parameters")
+        if not isinstance(params, dict):
+            raise InputError(f"{cal_name}: no 'parameters' object")
+        b1 = _matrix(swath.get("B1"), f"{cal_name}: B1{suffix and ' of swath ' + suffix[2:]}")
+        r0_true = _matrix(truth.get("R0"), f"{tname}: R0")
+        r0_cal = _matrix(swath.get("R0"), f"{cal_name}: R0{suffix and ' of swath ' + suffix[2:]}")
+        p_true = np.array([tv.get(n, 0.0) for n in ("p1", "p2", "p3")])
+        target = _b234(p_true) @ r0_true @ b1.T
+        start = [params.get(n, {}).get("value", 0.0) for n in ("p1", "p2", "p3")]
+        mapped = angles_for_rotation(target, start)
+        label = f"swath {suffix[2:]} ({swath.get('starlist')})" if suffix else "the swath"
+        rotations.append({"swath": label if suffix else "the swath",
+                          "starlist": str(truth.get("starlist", "")),
+                          "angle_arcsec": _rotation_angle(r0_cal, _b234(p_true) @ r0_true)
+                          * ARCSEC})
+        own = ("p1", "p2", "p3", "p4") if suffix else tuple(params)
+        for name in own:
+            if name not in params or name not in tv:
+                continue
+            value, sigma, unit, status = _calibrated(params[name], f"{cal_name}: {name}")
+            truth_value, note = tv[name], ""
+            if name in ("p1", "p2", "p3"):
+                truth_value = float(mapped[int(name[1]) - 1])
+                note = "truth mapped to the calibration's B1"
+            out.append(ParameterComparison(name + suffix, value, truth_value, sigma,
+                                           unit or PARAM_UNITS.get(name, ""), status, note))
+    if several:
+        tv = _truth_values(truths[0][1], truths[0][0])
+        for name in ("p5", "p6", "p7", "K1", "K2"):
+            if name in shared_params and name in tv:
+                others = {round(_truth_values(t, n).get(name, tv[name]), 15)
+                          for n, t in truths}
+                if len(others) > 1:
+                    raise InputError(f"the truth files disagree on the shared {name} "
+                                     f"({sorted(others)}): a joint calibration has one")
+                value, sigma, unit, status = _calibrated(shared_params[name],
+                                                         f"{cal_name}: {name}")
+                out.append(ParameterComparison(name, value, tv[name], sigma,
+                                               unit or PARAM_UNITS.get(name, ""), status))
+    if not out:
+        raise InputError(f"{cal_name} and the truth have no parameter in common")
+    stat, dof, p, correlated = _chi2(out, cal.get("correlation"))
+    model = f"junocam, {len(entries)} swaths" if several else "junocam"
+    notes = ("p1-p3 are relative to each file's own reference rotation (B1 of the "
+             "calibration, R0 of the truth); the truth's are given here relative to the "
+             "calibration's B1, so value, sigma and z compare like for like",)
+    return TruthComparison(model, tuple(out), stat, dof, p, correlated, tuple(rotations), notes)
+
+
+# ---- focal plane ------------------------------------------------------------------------
+
+def _frame_attitudes(cal: dict, truth: dict) -> dict | None:
+    cf, tf = cal.get("frames"), truth.get("frames")
+    if not isinstance(cf, list) or not isinstance(tf, list):
+        return None
+    true_by_label = {str(f.get("frame")): f for f in tf if isinstance(f, dict)}
+    angles, zmax, labels = [], 0.0, []
+    for f in cf:
+        if not isinstance(f, dict) or str(f.get("frame")) not in true_by_label:
+            continue
+        t = true_by_label[str(f.get("frame"))]
+        if "matrix" not in f or "matrix" not in t:
+            continue
+        a = _matrix(f["matrix"], f"calibration frame {f.get('frame')}")
+        b = _matrix(t["matrix"], f"truth frame {t.get('frame')}")
+        e = a @ b.T
+        vec = 0.5 * np.array([e[2, 1] - e[1, 2], e[0, 2] - e[2, 0], e[1, 0] - e[0, 1]])
+        angles.append(_rotation_angle(a, b) * ARCSEC)
+        labels.append(f.get("frame"))
+        sig = f.get("theta_sigma")
+        if isinstance(sig, list) and len(sig) == 3 and all(
+                isinstance(s, int | float) and s > 0 for s in sig):
+            zmax = max(zmax, float(np.max(np.abs(vec) / np.asarray(sig, dtype=float))))
+    if not angles:
+        return None
+    k = int(np.argmax(angles))
+    return {"frames": len(angles), "median_arcsec": float(np.median(angles)),
+            "max_arcsec": float(angles[k]), "max_frame": labels[k], "max_abs_z": zmax}
+
+
+def _focal_plane(cal: dict, truth: dict, cal_name: str, truth_name: str) -> TruthComparison:
+    tv = _truth_values(truth, truth_name)
+    params = cal.get("parameters")
+    if not isinstance(params, dict):
+        raise InputError(f"{cal_name}: no 'parameters' object")
+    out = []
+    for name, entry in params.items():
+        if name not in tv:
+            continue
+        value, sigma, unit, status = _calibrated(entry, f"{cal_name}: {name}")
+        out.append(ParameterComparison(name, value, tv[name], sigma, unit, status))
+    if not out:
+        raise InputError(f"{cal_name} and {truth_name} have no parameter in common")
+    notes = []
+    cu, tu = cal.get("units"), truth.get("units")
+    if cu and tu and cu != tu:
+        notes.append(f"the calibration's star list is in {cu}, the truth's in {tu}: the "
+                     "coefficients are in focal-plane units in both")
+    if cal.get("attitude") == "estimated" and "theta1" in tv:
+        notes.append("with an estimated attitude the alignment theta is part of each "
+                     "frame's attitude (compared below), not a parameter of its own")
+    stat, dof, p, correlated = _chi2(out, cal.get("correlation"))
+    frames = _frame_attitudes(cal, truth)
+    return TruthComparison("focal-plane", tuple(out), stat, dof, p, correlated,
+                           (frames,) if frames else (), tuple(notes))
+
+
+# ---- entry points -----------------------------------------------------------------------
+
+def _is_junocam(cal: dict) -> bool:
+    return cal.get("model") in (None, "junocam") and "B1" in cal and "R0" in cal
+
+
+def compare_with_truth(calibration: dict, truths: list[tuple[str, dict]],
+                       calibration_name: str = "the calibration") -> TruthComparison:
+    """Compare a calibration (the object of ``calibration.json``) with its truth.
+
+    Parameters
+    ----------
+    calibration : dict
+        ``calibration.json`` of ``alignest calibrate`` (``--model focal-plane`` or
+        ``junocam``, one swath or several).
+    truths : list of (name, dict)
+        The truth file(s) (``STARLIST.truth.json``) with a name for messages: one,
+        or for a joint JunoCam calibration one per swath compared.
+    calibration_name : str
+        For messages.
+
+    Returns
+    -------
+    TruthComparison
+
+    Raises
+    ------
+    InputError
+        Files of different models, no parameter in common, malformed entries.
+    """
+    if not truths:
+        raise InputError("no truth file given")
+    if _is_junocam(calibration):
+        for name, t in truths:
+            if "R0" not in t:
+                raise InputError(f"{name} is not the truth of a JunoCam swath (no R0; "
+                                 f"{calibration_name} is a JunoCam calibration)")
+        return _junocam(calibration, truths, calibration_name)
+    if calibration.get("model") == "focal-plane":
+        if len(truths) != 1:
+            raise InputError(f"{calibration_name} is one star list: give one truth file, got "
+                             f"{len(truths)}")
+        name, t = truths[0]
+        if "R0" in t:
+            raise InputError(f"{name} is the truth of a JunoCam swath, {calibration_name} a "
+                             "focal-plane calibration")
+        return _focal_plane(calibration, t, calibration_name, name)
+    raise InputError(f"{calibration_name}: not a calibration.json of alignest calibrate "
+                     "(expected 'model': 'focal-plane', or JunoCam's 'R0' and 'B1')")
+
+
+def compare_files(calibration: str | os.PathLike, truths) -> TruthComparison:
+    """:func:`compare_with_truth` of files (``alignest compare CALIBRATION.json
+    TRUTH.json``)."""
+    cal = read_json_file(calibration, "calibration file")
+    loaded = [(str(t), read_json_file(t, "truth file")) for t in truths]
+    return compare_with_truth(cal, loaded, str(calibration))

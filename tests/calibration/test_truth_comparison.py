@@ -1,0 +1,193 @@
+"""A calibration beside its truth (alignest.calibration.truth_comparison)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.stats import chi2 as chi2_dist
+
+from alignest.calibration.truth_comparison import (
+    _b234,
+    angles_for_rotation,
+    compare_files,
+    compare_with_truth,
+)
+from alignest.errors import InputError
+from alignest.stars.attitude_file import quaternion_to_matrix
+from alignest.transforms.elementary import elementary_matrix
+
+
+def _rotation(rng) -> np.ndarray:
+    q = rng.normal(size=4)
+    return quaternion_to_matrix(q / np.linalg.norm(q))
+
+
+def _focal_plane(values: dict, sigmas: dict, correlation=None, **extra) -> dict:
+    params = {n: {"value": v, "sigma": sigmas.get(n), "fixed": sigmas.get(n) is None,
+                  "tied": False, "unit": "rad"} for n, v in values.items()}
+    cal = {"model": "focal-plane", "attitude": "known", "parameters": params}
+    if correlation is not None:
+        cal["correlation"] = correlation
+    cal.update(extra)
+    return cal
+
+
+def test_every_common_parameter_with_value_truth_difference_sigma_z():
+    cal = _focal_plane({"theta1": 1.0e-3, "a10": 2.0e-4, "a00": 0.0, "a99": 5.0},
+                       {"theta1": 1.0e-4, "a10": 5.0e-5})
+    truth = {"parameters": {"theta1": 0.8e-3, "a10": 3.0e-4, "a00": 0.0, "b11": 1.0}}
+    res = compare_with_truth(cal, [("t.json", truth)])
+    out = res.to_json()
+    assert list(out["parameters"]) == ["theta1", "a10", "a00"]  # in both files only
+    t1 = out["parameters"]["theta1"]
+    assert {"value", "truth", "difference", "sigma", "z"} <= set(t1)
+    assert t1["difference"] == pytest.approx(0.2e-3)
+    assert t1["z"] == pytest.approx(2.0)
+    assert out["parameters"]["a10"]["z"] == pytest.approx(-2.0)
+    assert out["parameters"]["a00"]["sigma"] is None and out["parameters"]["a00"]["z"] is None
+    # no correlation matrix: chi2 is the sum of z^2 of the estimated parameters
+    assert (out["chi2"], out["dof"]) == (pytest.approx(8.0), 2)
+    assert out["p_value"] == pytest.approx(chi2_dist.sf(8.0, 2)) == pytest.approx(np.exp(-4.0))
+    assert out["correlated"] is False and out["consistent"] is True  # p = 0.018 >= 0.01
+    cal["parameters"]["theta1"]["value"] = 1.2e-3  # z = 4: chi2 = 20, p = 4.5e-5
+    assert compare_with_truth(cal, [("t.json", truth)]).consistent is False
+    assert {"parameters", "chi2", "dof", "p_value"} <= set(out)
+
+
+def test_chi2_uses_the_fits_correlations():
+    corr = {"names": ["a10", "theta1"], "matrix": [[1.0, 0.9], [0.9, 1.0]]}
+    cal = _focal_plane({"theta1": 1.0, "a10": 1.0}, {"theta1": 1.0, "a10": 1.0}, corr)
+    res = compare_with_truth(cal, [("t", {"parameters": {"theta1": 0.0, "a10": 0.0}})])
+    # z = (1, 1); z^T C^-1 z = 2 / (1 + 0.9)
+    assert res.correlated and res.chi2 == pytest.approx(2.0 / 1.9)
+    cal["parameters"]["a10"]["value"] = -1.0  # anti-correlated errors are unlikely
+    res = compare_with_truth(cal, [("t", {"parameters": {"theta1": 0.0, "a10": 0.0}})])
+    assert res.chi2 == pytest.approx(2.0 / 0.1)
+
+
+def test_tied_parameters_are_shown_but_not_counted():
+    cal = _focal_plane({"a01": 1.0, "b10": 1.0}, {"a01": 1.0, "b10": 1.0})
+    cal["parameters"]["b10"]["tied"] = True
+    res = compare_with_truth(cal, [("t", {"parameters": {"a01": 0.0, "b10": 0.0}})])
+    assert res.dof == 1 and res.chi2 == pytest.approx(1.0)
+    assert [p.status for p in res.parameters] == ["free", "tied"]
+
+
+def test_frame_attitudes_are_compared():
+    rng = np.random.default_rng(3)
+    a = _rotation(rng)
+    small = elementary_matrix("x", 1e-5)  # 2.06 arcsec about the sensor x axis
+    cal = _focal_plane({"theta1": 0.0}, {"theta1": 1.0},
+                       frames=[{"frame": 7, "matrix": (small @ a).tolist(),
+                                "theta_sigma": [1e-5, 1e-5, 1e-4]}])
+    truth = {"parameters": {"theta1": 0.0}, "frames": [{"frame": 7, "matrix": a.tolist()}]}
+    res = compare_with_truth(cal, [("t", truth)])
+    (frames,) = res.rotations
+    assert frames["frames"] == 1 and frames["max_frame"] == 7
+    assert frames["max_arcsec"] == pytest.approx(np.degrees(1e-5) * 3600, rel=1e-6)
+    assert frames["max_abs_z"] == pytest.approx(1.0, rel=1e-6)
+
+
+def test_angles_for_rotation_inverts_b4_b3_b2():
+    q = np.array([0.3, -0.2, 0.1])
+    got = angles_for_rotation(_b234(q), [0.0, 0.0, 0.0])
+    np.testing.assert_allclose(got, q, atol=1e-12)
+    with pytest.raises(InputError, match="cannot be written as B4 B3 B2"):
+        angles_for_rotation(2.0 * np.eye(3), [0.0, 0.0, 0.0])
+
+
+def _junocam(b1, p, sigma=1e-4) -> dict:
+    names = ["p1", "p2", "p3", "p4", "p5"]
+    vals = list(p) + [-0.0778, 1480.0]
+    return {"parameters": {n: {"value": v, "sigma": sigma, "fixed": False}
+                           for n, v in zip(names, vals, strict=True)},
+            "B1": b1.tolist(), "R0": (_b234(np.asarray(p)) @ b1).tolist()}
+
+
+def test_junocam_p1_p3_are_compared_in_the_calibrations_frame():
+    """The same R0 from another start B1: the truth's p1-p3 (on top of the true R0)
+    mapped to the calibration's B1 equal the calibration's, whatever B1 is."""
+    rng = np.random.default_rng(1)
+    r0_true = _rotation(rng)
+    b1 = _b234(np.array([0.02, -0.01, 0.03])).T @ r0_true  # a start 2 degrees off
+    p_cal = angles_for_rotation(r0_true @ b1.T, [0.0, 0.0, 0.0])
+    cal = _junocam(b1, p_cal)
+    truth = {"parameters": {"p1": 0.0, "p2": 0.0, "p3": 0.0, "p4": -0.0778, "p5": 1480.0},
+             "R0": r0_true.tolist()}
+    res = compare_with_truth(cal, [("t", truth)])
+    got = {p.name: p for p in res.parameters}
+    for n in ("p1", "p2", "p3"):
+        assert got[n].truth == pytest.approx(got[n].value, abs=1e-12)
+        assert got[n].note == "truth mapped to the calibration's B1"
+    assert abs(got["p1"].value) > 0.005  # not trivially zero
+    assert res.rotations[0]["angle_arcsec"] == pytest.approx(0.0, abs=1e-6)
+    # a calibration 1e-4 rad off about the optical axis (p1) shows it, and only there
+    cal = _junocam(b1, p_cal + np.array([1e-4, 0.0, 0.0]))
+    res = compare_with_truth(cal, [("t", truth)])
+    z = {p.name: p.z for p in res.parameters}
+    assert z["p1"] == pytest.approx(1.0, rel=1e-6)
+    assert abs(z["p2"]) < 1e-6 and abs(z["p3"]) < 1e-6
+    assert res.rotations[0]["angle_arcsec"] == pytest.approx(np.degrees(1e-4) * 3600, rel=1e-6)
+
+
+def test_joint_junocam_calibration_matches_swaths_by_star_list():
+    rng = np.random.default_rng(2)
+    r0 = [_rotation(rng), _rotation(rng)]
+    swaths = []
+    for k in range(2):
+        b1 = _b234(np.array([0.01, 0.0, -0.01])).T @ r0[k]
+        p = angles_for_rotation(r0[k] @ b1.T, [0.0, 0.0, 0.0])
+        sw = _junocam(b1, p)
+        sw["parameters"] = {n: v for n, v in sw["parameters"].items() if n != "p5"}
+        sw["starlist"] = f"runs/s{k}.csv"
+        swaths.append(sw)
+    cal = {"parameters": {**swaths[0]["parameters"],
+                          "p5": {"value": 1481.0, "sigma": 0.5, "fixed": False}},
+           "B1": swaths[0]["B1"], "R0": swaths[0]["R0"], "swaths": swaths}
+    truths = [(f"t{k}", {"parameters": {"p1": 0.0, "p2": 0.0, "p3": 0.0, "p4": -0.0778,
+                                        "p5": 1480.0}, "R0": r0[k].tolist(),
+                         "starlist": f"runs/s{k}.csv"}) for k in (1, 0)]
+    res = compare_with_truth(cal, truths)
+    names = [p.name for p in res.parameters]
+    assert names == ["p1_s2", "p2_s2", "p3_s2", "p4_s2", "p1_s1", "p2_s1", "p3_s1", "p4_s1",
+                     "p5"]
+    got = {p.name: p for p in res.parameters}
+    assert got["p5"].z == pytest.approx(2.0)
+    assert got["p2_s2"].difference == pytest.approx(0.0, abs=1e-12)
+    assert res.model == "junocam, 2 swaths"
+    truths[1][1]["parameters"]["p5"] = 1470.0
+    with pytest.raises(InputError, match="disagree on the shared p5"):
+        compare_with_truth(cal, truths)
+    truths[0][1]["starlist"] = "elsewhere.csv"
+    with pytest.raises(InputError, match="t1: its star list 'elsewhere.csv' is not one of"):
+        compare_with_truth(cal, truths)
+
+
+def test_mismatched_and_malformed_files(tmp_path):
+    cal = tmp_path / "calibration.json"
+    cal.write_text(json.dumps(_focal_plane({"theta1": 1.0}, {"theta1": 1.0})))
+    truth = tmp_path / "t.json"
+    truth.write_text('{"parameters": {"theta1": 0.5}}')
+    assert compare_files(cal, [truth]).parameters[0].z == pytest.approx(0.5)
+    with pytest.raises(InputError, match="truth file '.*nope.json' does not exist"):
+        compare_files(cal, [tmp_path / "nope.json"])
+    bad = tmp_path / "bad.json"
+    bad.write_text('{\n"parameters": {\n"theta1": ,\n}}')
+    with pytest.raises(InputError, match=r"bad.json, line 3: not valid JSON"):
+        compare_files(cal, [bad])
+    other = tmp_path / "other.json"
+    other.write_text('{"parameters": {"p5": 1480.0}, "R0": [[1,0,0],[0,1,0],[0,0,1]]}')
+    with pytest.raises(InputError, match="is the truth of a JunoCam swath"):
+        compare_files(cal, [other])
+    disjoint = tmp_path / "disjoint.json"
+    disjoint.write_text('{"parameters": {"b99": 1.0}}')
+    with pytest.raises(InputError, match="have no parameter in common"):
+        compare_files(cal, [disjoint])
+    empty = tmp_path / "empty.json"
+    empty.write_text("{}")
+    with pytest.raises(InputError, match="empty.json: no 'parameters' object"):
+        compare_files(cal, [empty])
+    with pytest.raises(InputError, match="not a calibration.json of alignest calibrate"):
+        compare_files(truth, [truth])

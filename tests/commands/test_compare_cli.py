@@ -1,0 +1,87 @@
+"""'alignest compare CALIBRATION.json TRUTH.json [--json]', and the compare command that
+'simulate-starlist' and 'simulate-swath' print."""
+
+from __future__ import annotations
+
+import json
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+from alignest.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLE = ROOT / "scenarios" / "star_tracker" / "example.toml"
+
+
+def _hint(text: str) -> list[list[str]]:
+    """The commands of the 'calibrate it and compare with the truth: ...' line."""
+    m = re.search(r"^calibrate it and compare with the truth: (.*)$", text, flags=re.M)
+    assert m, text
+    return [shlex.split(part)[1:] for part in m.group(1).split("&&")]
+
+
+def test_simulate_starlist_prints_a_compare_command_that_runs(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    small = tmp_path / "small.toml"
+    small.write_text(EXAMPLE.read_text().replace("count = 30", "count = 8"))
+    assert main(["simulate-starlist", str(small), "--out", "st.csv",
+                 "--attitude-out", "att.csv"]) == 0
+    calibrate, compare = _hint(capsys.readouterr().out)
+    assert calibrate[:4] == ["calibrate", "st.csv", "--model", "focal-plane"]
+    assert "--attitude-file" in calibrate and "--focal-px" in calibrate
+    assert compare == ["compare", "runs/st/calibration.json", "st.truth.json"]
+    assert main(calibrate) == 0
+    capsys.readouterr()
+    assert main(compare) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("focal-plane calibration runs/st/calibration.json against the truth "
+                           "st.truth.json")
+    assert re.search(r"^theta1 .* rad$", text, flags=re.M)
+    assert "frame attitudes (8 frames)" in text
+    assert "the calibration is consistent with the truth within its sigmas" in text
+    assert main(compare + ["--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {"parameters", "chi2", "dof", "p_value"} <= set(out)
+    for entry in out["parameters"].values():
+        assert {"value", "truth", "difference", "sigma", "z"} <= set(entry)
+    free = [e for e in out["parameters"].values() if e["status"] == "free"]
+    assert out["dof"] == len(free) > 10
+    assert max(abs(e["z"]) for e in free) < 5.0  # the fit is unbiased within its sigmas
+    assert out["p_value"] > 0.001
+
+
+@pytest.mark.slow
+def test_simulate_swath_prints_a_compare_command_that_runs(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate-swath", str(ROOT / "scenarios/junocam/swaths/red.toml"),
+                 "--out", "red.csv"]) == 0
+    calibrate, compare = _hint(capsys.readouterr().out)
+    assert calibrate == ["calibrate", "red.csv", "--model", "junocam"]
+    assert main(calibrate) == 0
+    capsys.readouterr()
+    assert main(compare + ["--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["model"] == "junocam"
+    p = out["parameters"]
+    assert set(p) == {"p1", "p2", "p3", "p4", "p5", "p6", "p7", "K1", "K2"}
+    # the truth's p1-p3 are 0 on top of the true R0; on top of the calibration's B1 not
+    assert max(abs(p[n]["truth"]) for n in ("p1", "p2", "p3")) > 1e-4
+    assert all(abs(p[n]["z"]) < 5.0 for n in p if p[n]["z"] is not None)
+    assert p["K2"]["status"] == "fixed" and p["K2"]["difference"] == 0.0
+    assert out["consistent"] and out["dof"] == 8
+
+
+def test_compare_errors_name_the_file(tmp_path, capsys):
+    assert main(["compare", str(tmp_path / "none.json"), str(tmp_path / "t.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == f"alignest: error: calibration file '{tmp_path / 'none.json'}' " \
+                          "does not exist"
+    cal = tmp_path / "c.json"
+    cal.write_text('{"model": "focal-plane", "parameters": {"a10": {"value": 1, "sigma": 1}}}')
+    bad = tmp_path / "t.json"
+    bad.write_text('{"parameters": [1, 2]}')
+    assert main(["compare", str(cal), str(bad)]) == 2
+    assert "t.json: no 'parameters' object" in capsys.readouterr().err

@@ -1,0 +1,197 @@
+"""Every example a user can copy runs: the README's main job (issue 13's acceptance) and
+every example command of ``alignest --help`` and ``alignest COMMAND --help``.
+
+The examples are found in the help texts themselves (indented lines starting with
+``alignest``, :func:`alignest.help_text.example_commands`), so a new command's
+examples are covered as soon as it is in :data:`alignest.commands.COMMANDS`.
+
+* Fast: every example parses (its flags exist, its values have the right types),
+  and every input file it names exists in the repository or is written by another
+  example (an ``--out``, ``--attitude-out``, ... value, or a file beside one).
+* Slow: the README's main-job command runs at its default size, in a scratch
+  directory holding a link to ``scenarios/``, and its ``summary.json`` shows the
+  paper's figures; then every help example runs there too, each after the
+  examples that write its inputs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from alignest.cli import build_parser
+from alignest.help_text import example_commands
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+
+#: suffixes of the files examples read or write
+FILE_SUFFIXES = (".csv", ".toml", ".json", ".txt", ".hdr", ".ti", ".npz", ".png")
+
+
+def all_examples() -> list[str]:
+    """Every example command of every help text, each once, in help order."""
+    parser = build_parser()
+    texts = [parser.format_help()] + [p.format_help() for p in parser.commands.values()]
+    out: list[str] = []
+    for text in texts:
+        for ex in example_commands(text):
+            if ex not in out:
+                out.append(ex)
+    return out
+
+
+def readme_main_job() -> str:
+    """The ``alignest run`` part of the README's first set-up command."""
+    text = README.read_text(encoding="utf-8")
+    block = re.search(r"Install and run the main job.*?```\s*\n(.*?)```", text, flags=re.S)
+    assert block, "README: no 'Install and run the main job' code block"
+    for part in block.group(1).split("&&"):
+        part = part.strip()
+        if part.startswith("alignest run "):
+            return part
+    raise AssertionError(f"README's main-job block has no 'alignest run': {block.group(1)!r}")
+
+
+def _argv(example: str) -> list[str]:
+    argv = shlex.split(example, comments=True)
+    assert argv[0] == "alignest", example
+    return argv[1:]
+
+
+def _values(ns) -> dict[str, list[str]]:
+    """The string values of a parsed namespace, by destination."""
+    out = {}
+    for dest, value in vars(ns).items():
+        if dest.startswith("_"):
+            continue
+        items = value if isinstance(value, list) else [value]
+        vals = [str(v) for v in items if isinstance(v, str | os.PathLike)]
+        if vals:
+            out[dest] = vals
+    return out
+
+
+def _is_output(dest: str) -> bool:
+    return dest == "out" or dest.endswith("_out")
+
+
+def _looks_like_file(value: str) -> bool:
+    return value.endswith(FILE_SUFFIXES) or ("/" in value and ":" not in value)
+
+
+def test_the_examples_are_found():
+    examples = all_examples()
+    starts = {_argv(ex)[0] for ex in examples}
+    assert {"run", "reproduce", "calibrate", "simulate-starlist", "simulate-swath",
+            "observability", "randomwalk"} <= starts
+    assert readme_main_job() in examples  # the README's command is also `alignest --help`'s
+
+
+def test_every_example_parses_and_names_files_that_exist_or_are_written():
+    parser = build_parser()
+    parsed = []
+    for ex in all_examples() + [readme_main_job()]:
+        try:
+            parsed.append((ex, parser.parse_args(_argv(ex))))
+        except SystemExit:
+            pytest.fail(f"example does not parse: {ex}")
+    written = []  # prefixes of what the examples write
+    for _, ns in parsed:
+        for dest, vals in _values(ns).items():
+            if _is_output(dest):
+                for v in vals:
+                    p = Path(v)
+                    written.append(str(p.parent / p.stem) + "." if p.suffix else v + "/")
+    missing = []
+    for ex, ns in parsed:
+        for dest, vals in _values(ns).items():
+            if _is_output(dest):
+                continue
+            for v in vals:
+                if not _looks_like_file(v):
+                    continue
+                if (ROOT / v).exists() or any(v.startswith(w) for w in written):
+                    continue
+                missing.append(f"{v} (in: {ex})")
+    assert missing == []
+
+
+def _run(example: str, cwd: Path, timeout: float = 1800) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "alignest", *_argv(example)], cwd=cwd,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def main_job(tmp_path_factory):
+    """The README's main job, run as the README says, in a scratch directory."""
+    cwd = tmp_path_factory.mktemp("first-hour")
+    (cwd / "scenarios").symlink_to(ROOT / "scenarios", target_is_directory=True)
+    proc = _run(readme_main_job(), cwd)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return cwd, proc
+
+
+@pytest.mark.slow
+def test_readme_main_job_shows_the_paper(main_job):
+    """Issue 13's acceptance: at its default size the README's main job shows the
+    paper's Figures 1-5, and ``alignest reproduce`` supports at least 7 of 8 of its
+    statements (re-using the run)."""
+    cwd, proc = main_job
+    out = cwd / "runs" / "shuster-lopes-1994"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["experiments"] == 2000  # the scenario's default size
+    m = summary["methods"]
+
+    def std(method, q):
+        return m[method]["std"][q]
+
+    theta1 = {k: std(f"Method {k}", "theta1") for k in (1, 2, 3)}
+    assert theta1[1][15] >= 3.0 * theta1[1][0]  # Method 1 random-walks from frame 1 to 16
+    assert theta1[1][15] / theta1[3][15] >= 1.9
+    assert 1.0 <= theta1[2][15] / theta1[3][15] <= 1.1
+    for name in ("figure1_theta1", "figure4_a10", "figure5_method1_b00_theta1"):
+        assert (out / f"{name}.png").is_file() and (out / f"{name}.pdf").is_file()
+    text = proc.stdout
+    assert "figures in runs/shuster-lopes-1994/ (PNG and PDF)" in text
+    assert re.search(r"^  figure1_theta1\.png: Figure 1 as the paper says \(3 of 3 "
+                     r"statements\)", text, flags=re.M), text
+    assert len(re.findall(r"^  figure\d_\S+\.png: ", text, flags=re.M)) == 5
+
+    rep = _run("alignest reproduce shuster-lopes-1994 --json", cwd)
+    assert rep.returncode == 0, rep.stderr[-3000:]
+    result = json.loads(rep.stdout)
+    assert result["experiments"] == 2000 and result["total"] == 8
+    assert result["agree"] >= 7, [c for c in result["claims"] if not c["agrees"]]
+    assert Path(result["out"]) == Path("runs/shuster-lopes-1994")  # the run re-used
+    assert not (cwd / "runs" / "reproduce").exists()
+
+
+@pytest.mark.slow
+def test_every_help_example_runs(main_job):
+    """Each example, run in the main job's directory (the README's command itself has
+    run there already), exits 0; an example whose input another example writes waits
+    for it."""
+    cwd, _ = main_job
+    pending = [ex for ex in all_examples() if ex != readme_main_job()]
+    failures: dict[str, str] = {}
+    while pending:
+        progressed = False
+        for ex in list(pending):
+            proc = _run(ex, cwd)
+            if proc.returncode == 0:
+                pending.remove(ex)
+                failures.pop(ex, None)
+                progressed = True
+            else:
+                failures[ex] = (proc.stderr or proc.stdout)[-1500:]
+        if not progressed:
+            break
+    assert not pending, "\n\n".join(f"{ex}\n{failures[ex]}" for ex in pending)
