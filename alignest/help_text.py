@@ -61,10 +61,9 @@ def plain_text(doc: str | None) -> str:
             continue
         if ln.rstrip().endswith("::"):
             ln = ln.rstrip()[:-1]
-        ln = _ROLE.sub(_role_text, ln)
-        ln = _LITERAL.sub(r"\1", ln)
         out.append(ln.rstrip())
-    return "\n".join(out).strip("\n")
+    text = _ROLE.sub(_role_text, "\n".join(out))  # markup may span a line break
+    return _LITERAL.sub(r"\1", text).strip("\n")
 
 
 def example_commands(text: str, program: str = "alignest") -> list[str]:

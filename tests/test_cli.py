@@ -60,7 +60,8 @@ def test_closest():
 def test_plain_text_removes_markup():
     doc = """Title.
 
-    See :data:`TARGETS`, :func:`~alignest.cli.main` and ``--json``.
+    See :data:`TARGETS`, :func:`~alignest.cli.main` and ``--json``, ``a
+    b``.
     Example::
 
         alignest run a.toml
@@ -70,7 +71,7 @@ def test_plain_text_removes_markup():
         more
     """
     text = plain_text(doc)
-    assert "`TARGETS`" in text and "`main`" in text and "--json" in text
+    assert "`TARGETS`" in text and "`main`" in text and "--json" in text and "a\nb" in text
     assert "``" not in text and ":data:" not in text and ":func:" not in text
     assert "Example:\n" in text and "::" not in text
     assert "\n    alignest run a.toml" in text  # literal blocks keep their indentation

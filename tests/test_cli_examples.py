@@ -1,5 +1,6 @@
-"""Every example a user can copy runs: the README's main job (issue 13's acceptance) and
-every example command of ``alignest --help`` and ``alignest COMMAND --help``.
+"""Every example a user can copy runs: the README's main job (issue 13's acceptance),
+the README's other commands and every example command of ``alignest --help`` and
+``alignest COMMAND --help``.
 
 The examples are found in the help texts themselves (indented lines starting with
 ``alignest``, :func:`alignest.help_text.example_commands`), so a new command's
@@ -7,7 +8,8 @@ examples are covered as soon as it is in :data:`alignest.commands.COMMANDS`.
 
 * Fast: every example parses (its flags exist, its values have the right types),
   and every input file it names exists in the repository or is written by another
-  example (an ``--out``, ``--attitude-out``, ... value, or a file beside one).
+  example (an ``--out``, ``--attitude-out``, ... value, or a file beside one); the
+  README's commands too, except those on the user's own files (:data:`USER_FILES`).
 * Slow: the README's main-job command runs at its default size, in a scratch
   directory holding a link to ``scenarios/``, and its ``summary.json`` shows the
   paper's figures; then every help example runs there too, each after the
@@ -31,6 +33,9 @@ from alignest.help_text import example_commands
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+
+#: the user's own files in the README's quick start (shown, not shipped)
+USER_FILES = ("mystars.csv",)
 
 #: suffixes of the files examples read or write
 FILE_SUFFIXES = (".csv", ".toml", ".json", ".txt", ".hdr", ".ti", ".npz", ".png")
@@ -58,6 +63,19 @@ def readme_main_job() -> str:
         if part.startswith("alignest run "):
             return part
     raise AssertionError(f"README's main-job block has no 'alignest run': {block.group(1)!r}")
+
+
+def readme_commands() -> list[str]:
+    """Every ``alignest`` command of the README's code blocks (continuations joined; the
+    ``pip install ... &&`` before a command dropped)."""
+    text = README.read_text(encoding="utf-8")
+    out = []
+    for block in re.findall(r"```[^\n]*\n(.*?)```", text, flags=re.S):
+        for line in example_commands("\n".join("    " + ln for ln in block.splitlines())
+                                     .replace("&& alignest", "\n    alignest")):
+            if line not in out:
+                out.append(line)
+    return out
 
 
 def _argv(example: str) -> list[str]:
@@ -93,12 +111,16 @@ def test_the_examples_are_found():
     assert {"run", "reproduce", "calibrate", "simulate-starlist", "simulate-swath",
             "observability", "randomwalk"} <= starts
     assert readme_main_job() in examples  # the README's command is also `alignest --help`'s
+    readme = readme_commands()
+    assert readme[0] == readme_main_job()
+    assert any(c.startswith("alignest compare ") for c in readme)
+    assert any("mystars.csv" in c for c in readme)
 
 
 def test_every_example_parses_and_names_files_that_exist_or_are_written():
     parser = build_parser()
     parsed = []
-    for ex in all_examples() + [readme_main_job()]:
+    for ex in all_examples() + readme_commands():
         try:
             parsed.append((ex, parser.parse_args(_argv(ex))))
         except SystemExit:
@@ -118,7 +140,8 @@ def test_every_example_parses_and_names_files_that_exist_or_are_written():
             for v in vals:
                 if not _looks_like_file(v):
                     continue
-                if (ROOT / v).exists() or any(v.startswith(w) for w in written):
+                if (ROOT / v).exists() or any(v.startswith(w) for w in written) or (
+                        v in USER_FILES):
                     continue
                 missing.append(f"{v} (in: {ex})")
     assert missing == []
@@ -180,7 +203,24 @@ def test_every_help_example_runs(main_job):
     run there already), exits 0; an example whose input another example writes waits
     for it."""
     cwd, _ = main_job
-    pending = [ex for ex in all_examples() if ex != readme_main_job()]
+    _run_all([ex for ex in all_examples() if ex != readme_main_job()], cwd)
+
+
+@pytest.mark.slow
+def test_readme_commands_run(tmp_path):
+    """The README's commands (but the main job, run above, and those on the user's own
+    files) run as written, in a fresh directory."""
+    (tmp_path / "scenarios").symlink_to(ROOT / "scenarios", target_is_directory=True)
+    todo = [c for c in readme_commands()
+            if c != readme_main_job() and not any(f in c for f in USER_FILES)]
+    assert len(todo) >= 3
+    _run_all(todo, tmp_path)
+
+
+def _run_all(pending: list[str], cwd: Path) -> None:
+    """Run every command in ``cwd``; a command that fails is retried after the others
+    (its input may be another's output) until none succeeds any more."""
+    pending = list(pending)
     failures: dict[str, str] = {}
     while pending:
         progressed = False

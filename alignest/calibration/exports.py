@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -74,8 +75,10 @@ def add_arguments(group) -> None:
                        help="--export sip: the frame (focal-plane; default the first) or the "
                             "subframe (junocam; default 0) the header describes")
     group.add_argument("--sip-order", type=int, metavar="N",
-                       help="--export sip: A_ORDER = B_ORDER (default: focal-plane max(order, 2), "
-                            "junocam 9)")
+                       help="--export sip: A_ORDER = B_ORDER, 2-9 (default: focal-plane the "
+                            "lowest order from max(order, 2) whose pixel -> world error is <= "
+                            "0.01 px over the detector; junocam 9); sip.txt reports the error "
+                            "and a warning says when it exceeds 0.01 px")
     group.add_argument("--detector-size", metavar="W,H",
                        help="--export sip or opencv with --model focal-plane: detector width "
                             "and height, px (pixels 0 .. W-1, 0 .. H-1 of the star list; "
@@ -227,10 +230,16 @@ def _notes_text(export, head: list[str]) -> str:
     lines += [
         f"A_ORDER = B_ORDER = {export.sip_order}, AP_ORDER = BP_ORDER = {export.inverse_order}, "
         f"fitting grid {export.grid_shape[0]} x {export.grid_shape[1]}",
+        f"orders: {export.order_choice()}",
         f"pixel -> world (A/B) error: rms {export.fit_rms_px:.3g} px, max "
         f"{export.fit_max_px:.3g} px",
         f"world -> pixel (AP/BP) error: rms {export.inverse_fit_rms_px:.3g} px, max "
         f"{export.inverse_fit_max_px:.3g} px",
+        # the largest pixel -> world error over the detector, for programs (issue 13)
+        f"fit_max_px: {export.fit_max_px:.6g}",
+    ]
+    lines += [f"warning: {w}" for w in export.warnings]
+    lines += [
         "",
         "Not held as SIP coefficients (item, status, where: detail):",
     ]
@@ -241,7 +250,15 @@ def _notes_text(export, head: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _warn(export, what: str) -> None:
+    """The export's warnings (an error above 0.01 px) on stderr."""
+    for w in export.warnings:
+        print(f"alignest: warning: --export sip ({what}): {w.replace('sip_order', '--sip-order')}",
+              file=sys.stderr)
+
+
 def _write_sip(export, d: Path, head: list[str]) -> list[Path]:
+    _warn(export, "sip.hdr")
     hdr, txt = d / "sip.hdr", d / "sip.txt"
     hdr.write_text(export.header_text + "\n", encoding="ascii")
     txt.write_text(_notes_text(export, head), encoding="utf-8")
@@ -518,6 +535,7 @@ def _junocam_swaths_sip(cal, d: Path, args) -> list[Path]:
                 "intrinsics p5, p6, p7, K1, K2: the joint fit's, shared by every swath; "
                 f"attitude p1, p2, p3 on top of B1, and spin p4: swath {k}'s own"]
         hdr, txt = d / f"sip_s{k}.hdr", d / f"sip_s{k}.txt"
+        _warn(export, hdr.name)
         hdr.write_text(export.header_text + "\n", encoding="ascii")
         txt.write_text(_notes_text(export, head), encoding="utf-8")
         written += [hdr, txt]

@@ -6,7 +6,7 @@ import argparse
 import os
 from pathlib import Path
 
-from ..errors import InputError
+from ..errors import InputError, UnobservableError
 from .json_text import dumps_indented
 from .request import CalibrationRequest
 
@@ -119,18 +119,22 @@ def calibrate_request(request: CalibrationRequest):
                  fov_deg=o.get("fov_deg"),
                  distribution=o.get("star_distribution", "uniform-angle"))
     starlist = read_starlist(request.starlist)
-    return calibrate_focal_plane(
-        starlist, order=o.get("order"), constraints=o.get("constraints"),
-        distortion=o.get("distortion", "polynomial"), noise_floor=o.get("noise_floor"),
-        calibration=earlier,
-        attitude=mode, attitude_file=attitudes, catalog=request.catalog, epoch=request.epoch,
-        pixels=pixels, fix=request.fix, reject_k=request.reject_k, fov_deg=o.get("fov_deg"),
-        distribution=o.get("star_distribution", "uniform-angle"),
-        kalman=bool(o.get("kalman", False)),
-        drop_sparse_frames=bool(o.get("drop_sparse_frames", False)),
-        attitude_tolerance_deg=o.get("attitude_tolerance_deg", 1.0),
-        match_radius=request.match_radius_px, mag_limit=o.get("mag_limit"),
-        detector_px=detector)
+    try:
+        return calibrate_focal_plane(
+            starlist, order=o.get("order"), constraints=o.get("constraints"),
+            distortion=o.get("distortion", "polynomial"), noise_floor=o.get("noise_floor"),
+            calibration=earlier,
+            attitude=mode, attitude_file=attitudes, catalog=request.catalog,
+            epoch=request.epoch, pixels=pixels, fix=request.fix, reject_k=request.reject_k,
+            fov_deg=o.get("fov_deg"),
+            distribution=o.get("star_distribution", "uniform-angle"),
+            kalman=bool(o.get("kalman", False)),
+            drop_sparse_frames=bool(o.get("drop_sparse_frames", False)),
+            attitude_tolerance_deg=o.get("attitude_tolerance_deg", 1.0),
+            match_radius=request.match_radius_px, mag_limit=o.get("mag_limit"),
+            detector_px=detector)
+    except UnobservableError as exc:
+        raise UnobservableError(in_flags(str(exc)), exc.combinations) from None
 
 
 def _earlier(request: CalibrationRequest, o: dict):
@@ -164,6 +168,26 @@ def _earlier(request: CalibrationRequest, o: dict):
         o["focal_px"] = float(d["focal_px"])
         o["centre"] = ",".join(repr(float(c)) for c in d["centre"])
     return earlier
+
+
+#: the library's advice on an unobservable set (alignest.estimation.checks), in Python terms
+_PYTHON_ADVICE = ("Fix or tie parameters (e.g. constraints='shuster-lopes' instead of 'full'), "
+                  "add priors, or add data.")
+
+
+def in_flags(message: str) -> str:
+    """An unobservable-parameters message with its advice in command-line terms.
+
+    The estimators advise ``constraints='shuster-lopes'`` (the Python argument); on
+    the command line that is ``--constraints shuster-lopes`` (the default) and
+    ``--fix NAME=VALUE``.
+    """
+    if _PYTHON_ADVICE not in message:
+        return message
+    return message.replace(
+        _PYTHON_ADVICE, "Remove them with a constraint set (--constraints shuster-lopes, the "
+                        "default, instead of --constraints full), hold parameters with --fix "
+                        "NAME=VALUE, or add data.")
 
 
 def write_outputs(cal, out_dir: str | os.PathLike) -> list[Path]:

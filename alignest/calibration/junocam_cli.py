@@ -61,10 +61,11 @@ def calibrate_request(request: CalibrationRequest) -> JunoCamCalibration:
     """
     if request.options.get("kalman"):
         raise InputError(f"{request.starlist}: {KALMAN_ONE_LIST}")
-    starlist = read_starlist(request.starlist)
-    config = request.config if request.config is not None else settings_beside(request.starlist)
     if request.config is not None and not Path(request.config).is_file():
         raise InputError(f"settings file {str(request.config)!r} does not exist")
+    config = request.config if request.config is not None else settings_beside(request.starlist)
+    starlist = read_starlist(request.starlist)
+    _require_epoch(request, config)
     settings = load_settings(config)
     fix, held = held_intrinsics(request)
     cal = calibrate_junocam(
@@ -102,10 +103,25 @@ def held_intrinsics(request: CalibrationRequest) -> tuple[dict, str]:
     return {**loaded, **request.fix}, text
 
 
+def _require_epoch(request: CalibrationRequest, config) -> None:
+    """Without a settings file (no ``--config``, no ``X.toml`` beside ``X.csv``) the
+    built-in defaults hold no epoch: say that no settings file was found, before the
+    fit, unless ``--epoch`` (or ``--replica-paper``, which needs settings anyway) is
+    given."""
+    if config is None and request.epoch is None and not request.replica_paper:
+        beside = Path(request.starlist).with_suffix(".toml")
+        raise InputError(
+            f"{request.starlist}: no settings file found (no {beside.name} beside it, no "
+            "--config FILE.toml), and the built-in defaults (red filter) have no observation "
+            f"epoch: give --epoch DATE, or the settings as --config FILE.toml or {beside.name} "
+            "beside the star list")
+
+
 def _settings_of(request: CalibrationRequest):
     if request.config is not None and not Path(request.config).is_file():
         raise InputError(f"settings file {str(request.config)!r} does not exist")
     config = request.config if request.config is not None else settings_beside(request.starlist)
+    _require_epoch(request, config)
     return load_settings(config)
 
 

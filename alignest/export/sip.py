@@ -52,7 +52,8 @@ from ..instruments.junocam import (
 from ..instruments.shuster_lopes import THETA_NAMES, Composition, sensor_chain
 from ..transforms.elementary import elementary_matrix
 
-__all__ = ["SipNote", "SipExport", "sip_header", "junocam_sip_header", "DEFAULT_ATTITUDE"]
+__all__ = ["SipNote", "SipExport", "sip_header", "junocam_sip_header", "DEFAULT_ATTITUDE",
+           "TARGET_PX"]
 
 Status = Literal["absorbed", "approximated", "truncated", "not representable"]
 
@@ -61,6 +62,10 @@ Status = Literal["absorbed", "approximated", "truncated", "not representable"]
 DEFAULT_ATTITUDE = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 
 _DEG = 180.0 / math.pi
+
+#: largest export error (px over the detector) the default orders aim at, and above which
+#: the export warns (issue 13: 0.01 px)
+TARGET_PX = 0.01
 _NEWTON_TOL_PX = 1e-10
 _NEWTON_MAX_ITER = 50
 
@@ -115,6 +120,10 @@ class SipExport:
         ``A_ORDER = B_ORDER`` and ``AP_ORDER = BP_ORDER``.
     grid_shape : tuple of int
         Points of the fitting grid along x and y.
+    order_search, inverse_order_search : tuple of (int, float)
+        The orders tried and the largest error of each (px), when the order was
+        chosen (not given): the lowest order whose largest error over the detector
+        is at most :data:`TARGET_PX`, else the one with the smallest error.
     """
 
     header_text: str
@@ -127,6 +136,41 @@ class SipExport:
     sip_order: int = 0
     inverse_order: int = 0
     grid_shape: tuple[int, int] = (0, 0)
+    order_search: tuple[tuple[int, float], ...] = ()
+    inverse_order_search: tuple[tuple[int, float], ...] = ()
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """What to tell the user: each direction whose largest error over the detector
+        exceeds :data:`TARGET_PX` (with the order that would help, if any)."""
+        out = []
+        for what, err, order, key in (
+                ("pixel -> world (A/B)", self.fit_max_px, self.sip_order, "sip_order"),
+                ("world -> pixel (AP/BP)", self.inverse_fit_max_px, self.inverse_order,
+                 "inverse_order")):
+            if err > TARGET_PX:
+                hint = (f"raise the order ({key}, at most {MAX_ORDER})" if order < MAX_ORDER
+                        else f"order {MAX_ORDER} is the highest")
+                out.append(f"the SIP header's {what} error reaches {err:.3g} px over the "
+                           f"detector, more than {TARGET_PX:g} px at order {order}: {hint}")
+        return tuple(out)
+
+    def order_choice(self) -> str:
+        """How ``A_ORDER`` and ``AP_ORDER`` were chosen, in words."""
+        parts = []
+        for what, order, search in (("A_ORDER = B_ORDER", self.sip_order, self.order_search),
+                                    ("AP_ORDER = BP_ORDER", self.inverse_order,
+                                     self.inverse_order_search)):
+            if not search:
+                parts.append(f"{what} = {order} as given")
+                continue
+            tried = ", ".join(f"{k}: {e:.2g} px" for k, e in search)
+            parts.append(f"{what} = {order}, the lowest order from {search[0][0]} whose "
+                         f"largest error over the detector is <= {TARGET_PX:g} px (tried "
+                         f"{tried})" if search[-1][1] <= TARGET_PX else
+                         f"{what} = {order}, the order with the smallest error (none from "
+                         f"{search[0][0]} reaches {TARGET_PX:g} px; tried {tried})")
+        return "; ".join(parts)
 
     def items(self, status: Status | None = None) -> tuple[str, ...]:
         """Items of :attr:`unrepresented`, optionally only those with ``status``."""
@@ -258,8 +302,30 @@ def _standard(d: np.ndarray, b, e, n, what: str) -> np.ndarray:
     return np.stack([d @ e, d @ n], axis=-1) / db[:, None]
 
 
-def _build(model: _Model, sip_order: int, inverse_order: int, step: float, radesys: str,
-           notes: list[SipNote], title: str, nonlinear: bool) -> SipExport:
+def _choose(orders: Sequence[int], errors: Callable[[int], tuple]):
+    """Fit each order in turn until one's largest error is at most :data:`TARGET_PX`.
+
+    Returns the chosen ``(order, fit, errors)`` and the search ``((order, max), ...)``
+    (empty when a single order was given): the lowest order meeting the target, else
+    the one with the smallest largest error.
+    """
+    tried = []
+    for order in orders:
+        fit, err = errors(order)
+        tried.append((order, fit, err))
+        if float(np.max(err)) <= TARGET_PX:
+            break
+    best = tried[-1] if float(np.max(tried[-1][2])) <= TARGET_PX else min(
+        tried, key=lambda t: float(np.max(t[2])))
+    search = tuple((o, float(np.max(e))) for o, _, e in tried) if len(orders) > 1 else ()
+    return best, search
+
+
+def _build(model: _Model, sip_orders: Sequence[int], inverse_orders: Sequence[int],
+           step: float, radesys: str, notes_for: Callable[[int], list[SipNote]], title: str,
+           nonlinear: bool) -> SipExport:
+    """The header, with ``A_ORDER`` chosen from ``sip_orders`` and ``AP_ORDER`` from
+    ``inverse_orders`` (:func:`_choose`; one order each: that order)."""
     ra, dec, b, e, n = _tangent_basis(model.b / np.linalg.norm(model.b))
     crpix, jac = model.forward(b[None])
     crpix, jac = crpix[0], jac[0]
@@ -274,22 +340,29 @@ def _build(model: _Model, sip_order: int, inverse_order: int, step: float, rades
     dirs = model.inverse(pix)
     u = pix - crpix
     q = _standard(dirs, b, e, n, "detector grid") @ lin.T
-    ex_a, coef_a = _fit(u, q - u, sip_order, 2)
-    ex_ap, coef_ap = _fit(q, u - q, inverse_order, 1)
-
-    # errors through the model on a grid twice as dense
+    # errors are measured through the model on a grid twice as dense
     pix2, _ = _grid(model.size, step / 2.0)
     u2 = pix2 - crpix
-    q_sip = u2 + _evaluate(u2, ex_a, coef_a)
-    xi_eta = q_sip @ lin_inv.T
-    d_sip = b + xi_eta[:, :1] * e + xi_eta[:, 1:] * n
-    back, _ = model.forward(d_sip)
-    err_fwd = np.linalg.norm(back - pix2, axis=-1)
     q_true = _standard(model.inverse(pix2), b, e, n, "check grid") @ lin.T
-    pix_sip = crpix + q_true + _evaluate(q_true, ex_ap, coef_ap)
-    err_inv = np.linalg.norm(pix_sip - pix2, axis=-1)
+
+    def forward_errors(order):
+        ex_a, coef_a = _fit(u, q - u, order, 2)
+        xi_eta = (u2 + _evaluate(u2, ex_a, coef_a)) @ lin_inv.T
+        d_sip = b + xi_eta[:, :1] * e + xi_eta[:, 1:] * n
+        back, _ = model.forward(d_sip)
+        return (ex_a, coef_a), np.linalg.norm(back - pix2, axis=-1)
+
+    def inverse_errors(order):
+        ex_ap, coef_ap = _fit(q, u - q, order, 1)
+        pix_sip = crpix + q_true + _evaluate(q_true, ex_ap, coef_ap)
+        return (ex_ap, coef_ap), np.linalg.norm(pix_sip - pix2, axis=-1)
+
+    (sip_order, (ex_a, coef_a), err_fwd), search = _choose(sip_orders, forward_errors)
+    (inverse_order, (ex_ap, coef_ap), err_inv), inv_search = _choose(inverse_orders,
+                                                                     inverse_errors)
     stats = (float(np.sqrt(np.mean(err_fwd ** 2))), float(np.max(err_fwd)),
              float(np.sqrt(np.mean(err_inv ** 2))), float(np.max(err_inv)))
+    notes = notes_for(inverse_order)
 
     notes = list(notes)
     if nonlinear:
@@ -306,6 +379,9 @@ def _build(model: _Model, sip_order: int, inverse_order: int, step: float, rades
         kw[key] = value
         cards.append(_card(key, value, comment))
 
+    put("NAXIS", 2, "number of image axes")
+    put("NAXIS1", int(model.size[0]), "image width, px (the detector the fit covers)")
+    put("NAXIS2", int(model.size[1]), "image height, px")
     put("WCSAXES", 2, "two image axes")
     put("CTYPE1", "RA---TAN-SIP", "gnomonic projection with SIP distortion")
     put("CTYPE2", "DEC--TAN-SIP", "gnomonic projection with SIP distortion")
@@ -342,7 +418,8 @@ def _build(model: _Model, sip_order: int, inverse_order: int, step: float, rades
     return SipExport(
         header_text="\n".join(cards), unrepresented=tuple(notes), fit_rms_px=stats[0],
         fit_max_px=stats[1], inverse_fit_rms_px=stats[2], inverse_fit_max_px=stats[3],
-        keywords=kw, sip_order=sip_order, inverse_order=inverse_order, grid_shape=shape)
+        keywords=kw, sip_order=sip_order, inverse_order=inverse_order, grid_shape=shape,
+        order_search=search, inverse_order_search=inv_search)
 
 
 def _order_arg(value, name: str, default: int) -> int:
@@ -452,9 +529,17 @@ def sip_header(
     order : int, optional
         Distortion order (default: the highest degree among ``coefficients``).
     sip_order : int, optional
-        ``A_ORDER = B_ORDER``, 2 to 9 (default ``max(order, 2)``).
+        ``A_ORDER = B_ORDER``, 2 to 9. Default: the lowest order from
+        ``max(order, 2)`` whose pixel -> world error is at most :data:`TARGET_PX`
+        (0.01 px) everywhere on the check grid, else the order with the smallest
+        error (``SipExport.order_search`` lists the orders tried, and
+        ``SipExport.warnings`` says when the error exceeds the target). The inverse
+        of the distortion is not a polynomial: a few px of cubic distortion need
+        order 5 for 1e-3 px (``docs/exports.md``).
     inverse_order : int, optional
-        ``AP_ORDER = BP_ORDER``, 2 to 9 (default ``sip_order``).
+        ``AP_ORDER = BP_ORDER``, 2 to 9; default chosen like ``sip_order`` (the
+        distortion itself is a polynomial of degree ``order``, represented exactly
+        from that order on).
     attitude : array_like, shape (3, 3), optional
         A priori attitude ``A`` (inertial -> sensor axes, a rotation matrix);
         default :data:`DEFAULT_ATTITUDE` (boresight at RA = Dec = 0, x east, y north).
@@ -491,8 +576,9 @@ def sip_header(
     a = DEFAULT_ATTITUDE if attitude is None else as_finite_array(attitude, "attitude")
     if a.shape != (3, 3) or not is_rotation_matrix(a, atol=1e-9):
         raise InputError("attitude must be a 3x3 rotation matrix (inertial -> sensor)")
-    sip_order = _order_arg(sip_order, "sip_order", max(order, 2))
-    inverse_order = _order_arg(inverse_order, "inverse_order", sip_order)
+    lowest = max(order, 2)
+    sip_orders = _orders(sip_order, "sip_order", lowest)
+    inverse_orders = _orders(inverse_order, "inverse_order", lowest)
     step = _step(grid_step_px, size)
     radesys = _check_radesys(radesys)
     if composition not in ("misalign-then-distort", "distort-then-misalign"):
@@ -525,13 +611,23 @@ def sip_header(
     else:
         b = a[2]
     model = _Model(b=b, forward=forward, inverse=inverse, size=size)
-    notes = _polynomial_notes(names, lam, th, order, inverse_order, composition, f)
+
+    def notes_for(inverse_order):
+        return _polynomial_notes(names, lam, th, order, inverse_order, composition, f)
+
     title = (f"Shuster & Lopes focal-plane model, distortion order {order}, "
              f"{'eq 29' if composition == 'misalign-then-distort' else 'eq 30'}")
     degrees = np.array([sum(parse_coefficient_name(n)[1:]) for n in names])
     nonlinear = bool(np.any(lam[degrees >= 2] != 0.0)) or (
         composition == "distort-then-misalign" and bool(np.any(th != 0.0)))
-    return _build(model, sip_order, inverse_order, step, radesys, notes, title, nonlinear)
+    return _build(model, sip_orders, inverse_orders, step, radesys, notes_for, title, nonlinear)
+
+
+def _orders(value, name: str, lowest: int) -> tuple[int, ...]:
+    """The orders to try: the one given, else ``lowest`` .. :data:`MAX_ORDER`."""
+    if value is None:
+        return tuple(range(lowest, MAX_ORDER + 1))
+    return (_order_arg(value, name, lowest),)
 
 
 def _size(detector_size) -> tuple[int, int]:
@@ -603,7 +699,7 @@ def junocam_sip_header(
     *,
     subframe: int = 0,
     B1=None,
-    sip_order: int = 9,
+    sip_order: int | None = 9,
     inverse_order: int | None = None,
     grid_step_px: float = 8.0,
     radesys: str = "ICRS",
@@ -625,10 +721,12 @@ def junocam_sip_header(
         Subframe ``s`` whose framelet the header describes.
     B1 : array_like, shape (3, 3), optional
         Initial J2000 -> camera transformation (default identity).
-    sip_order : int
+    sip_order : int or None
         ``A_ORDER = B_ORDER`` (default 9: the inverse of the radial distortion
         over a framelet that lies off the optical centre needs many more terms
-        than the distortion's own degree 5; see ``docs/exports.md``).
+        than the distortion's own degree 5; see ``docs/exports.md``). None: the
+        lowest order from 2 whose largest error over the framelet is at most
+        :data:`TARGET_PX`.
     inverse_order : int, optional
         ``AP_ORDER = BP_ORDER``; default the degree of the radial distortion (5
         with K2, 3 with K1 only), which represents it exactly.
@@ -652,8 +750,8 @@ def junocam_sip_header(
         raise InputError(f"subframe must be an integer from 0 to {config.subframes - 1}, "
                          f"got {subframe!r}")
     s = int(subframe)
-    sip_order = _order_arg(sip_order, "sip_order", 9)
-    degree = max([pw + 1 if pw % 2 == 0 else sip_order
+    sip_orders = _orders(sip_order, "sip_order", 2)
+    degree = max([pw + 1 if pw % 2 == 0 else sip_orders[-1]
                   for pw, k in zip(config.radial().powers, p[7:], strict=True) if k != 0.0]
                  + [2])
     inverse_order = _order_arg(inverse_order, "inverse_order", degree)
@@ -675,12 +773,16 @@ def junocam_sip_header(
     r = elementary_matrix("x", s * p[3]) @ reference_rotation(p, b1)
     b = np.linalg.solve(r, np.array([0.0, 0.0, -1.0]))
     model = _Model(b=b, forward=forward, inverse=inverse, size=(config.width_px, h))
-    notes = _junocam_notes(p, config, s, b1, inverse_order)
+
+    def notes_for(inverse_order):
+        return _junocam_notes(p, config, s, b1, inverse_order)
+
     title = (f"JunoCam (Eichstaedt 2016) framelet of subframe {s}, readout from CCD line "
              f"{config.readout_start_line:g}")
     nonlinear = bool(np.any(p[7:] != 0.0)) or any(n.item == "B1" and n.status == "approximated"
-                                                  for n in notes)
-    return _build(model, sip_order, inverse_order, step, radesys, notes, title, nonlinear)
+                                                  for n in notes_for(inverse_order))
+    return _build(model, sip_orders, (inverse_order,), step, radesys, notes_for, title,
+                  nonlinear)
 
 
 def _junocam_notes(p, config: JunoCamConfig, s: int, b1, inverse_order: int) -> list[SipNote]:

@@ -60,6 +60,12 @@ def test_missing_epoch_and_missing_replica_settings(capsys, tmp_path):
     out = ["--out", str(tmp_path / "o")]
     err = _err(capsys, ["calibrate", str(sl), "--model", "junocam"] + out)
     assert "no observation epoch: give --epoch DATE" in err
+    assert f"{sl}: no settings file found (no s.toml beside it, no --config FILE.toml)" in err
+    (tmp_path / "s.toml").write_text("[camera]\nreadout_start_line = 306\n")  # no epoch
+    err = _err(capsys, ["calibrate", str(sl), "--model", "junocam"] + out)
+    assert "no settings file" not in err and f"no observation epoch: give --epoch DATE or " \
+        f"[observation] epoch in the settings ({tmp_path / 's.toml'})" in err
+    (tmp_path / "s.toml").unlink()
     err = _err(capsys, ["calibrate", str(sl), "--model", "junocam", "--replica-paper"] + out)
     assert "--replica-paper needs a [replica] section" in err
 

@@ -237,3 +237,54 @@ def test_match_radius_identifies_blips(simulated, capsys, tmp_path):
         "--mag-limit", "5"])
     assert "--mag-limit is an option of --model focal-plane" in _err(
         capsys, ["calibrate", str(JUNOCAM), "--model", "junocam", "--mag-limit", "5"])
+
+
+def test_unobservable_constraint_set_is_answered_in_flags(simulated, capsys, tmp_path):
+    """``--constraints full`` leaves the rotation-distortion combinations free: the advice
+    names the flags (``--constraints shuster-lopes``, ``--fix``), not the Python argument."""
+    d, sl, att = simulated
+    err = _err(capsys, ["calibrate", str(sl), "--model", "focal-plane", "--order", "2",
+                        "--epoch", "2025-01-01", "--attitude-file", str(att), "--constraints",
+                        "full", "--out", str(tmp_path / "o"), *PIX])
+    assert "the data cannot determine 3 combination(s)" in err
+    assert "(theta3 - a01 + b10)" in err
+    assert "--constraints shuster-lopes, the default, instead of --constraints full" in err
+    assert "--fix NAME=VALUE" in err
+    assert "constraints='" not in err and "add priors" not in err
+
+
+def test_sip_export_of_the_example_chooses_its_order_and_warns(simulated, capsys, tmp_path):
+    """The example's 5.9 px of cubic distortion need A_ORDER 5 for 0.01 px: that is the
+    default; the distortion's own order 3 is refused with a warning, not silently."""
+    import re
+
+    from astropy.io import fits
+    from astropy.wcs import WCS
+
+    d, sl, att = simulated
+    base = ["calibrate", str(sl), "--model", "focal-plane", "--order", "3", "--epoch",
+            "2025-01-01", "--attitude-file", str(att), "--export", "sip", "--detector-size",
+            "2048,2048", *PIX]
+
+    def fit_max(out):
+        found = re.findall(r"^fit_max_px: (\S+)$", (out / "sip.txt").read_text(), flags=re.M)
+        assert len(found) == 1
+        return float(found[0])
+
+    out = tmp_path / "auto"
+    assert main(base + ["--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "warning: --export sip" not in err
+    head = fits.Header.fromstring((out / "sip.hdr").read_text(), sep="\n")
+    assert head["A_ORDER"] == 5 and (head["NAXIS1"], head["NAXIS2"]) == (2048, 2048)
+    assert WCS(head).calc_footprint() is not None
+    assert fit_max(out) <= 0.01
+    assert "orders: A_ORDER = B_ORDER = 5, the lowest order from 3" in (out / "sip.txt"
+                                                                          ).read_text()
+    out3 = tmp_path / "order3"
+    assert main(base + ["--out", str(out3), "--sip-order", "3"]) == 0
+    err = capsys.readouterr().err
+    assert "alignest: warning: --export sip (sip.hdr): the SIP header's pixel -> world (A/B) " \
+           "error reaches" in err and "raise the order (--sip-order, at most 9)" in err
+    assert fit_max(out3) > 0.01
+    assert "warning: the SIP header's pixel -> world" in (out3 / "sip.txt").read_text()

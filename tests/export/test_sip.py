@@ -130,7 +130,7 @@ def test_unrepresented_list(poly):
     assert notes["a00"].where == "CRPIX1" and notes["b00"].where == "CRPIX2"
     # terms beyond the orders
     low = sip_header(COEF, focal_length_px=F_PX, crpix=CRPIX, detector_size=SIZE,
-                     sip_order=2, grid_step_px=64)
+                     sip_order=2, inverse_order=2, grid_step_px=64)
     assert low.items("truncated") == ("a30", "a12", "b21", "b03")
     assert "theta1" not in low.items()  # zero parameters are not listed
     assert low.sip_order == low.inverse_order == 2
@@ -245,3 +245,52 @@ def test_junocam_subframes_differ_only_by_spin():
     assert b.keywords["CD1_1"] == pytest.approx(c.keywords["CD1_1"], rel=1e-12)
     assert abs(a.keywords["CRVAL2"] - junocam_sip_header(
         P_JC, subframe=5, sip_order=2, grid_step_px=64).keywords["CRVAL2"]) > 1.0
+
+
+# ------------------------------------------------------------------ default orders, NAXIS
+def test_default_order_is_chosen_from_the_fit_error():
+    """Order 3, the distortion's own, leaves > 0.01 px of pixel -> world error for a few
+    px of cubic distortion (the inverse is not a polynomial); the default is the lowest
+    order that meets 0.01 px, and the search is reported."""
+    big = {n: v * 2.0 for n, v in COEF.items()}  # ~16 px of cubic distortion at the corners
+    kw = dict(focal_length_px=F_PX, crpix=CRPIX, detector_size=SIZE, theta=THETA,
+              attitude=ATT, grid_step_px=32)
+    low = sip_header(big, sip_order=3, **kw)
+    assert low.fit_max_px > 0.01 and low.order_search == ()
+    assert len(low.warnings) == 1 and "pixel -> world (A/B) error reaches" in low.warnings[0]
+    auto = sip_header(big, **kw)
+    assert auto.fit_max_px <= 0.01 and auto.sip_order > 3 and auto.warnings == ()
+    orders = [k for k, _ in auto.order_search]
+    assert orders == list(range(3, auto.sip_order + 1))
+    assert all(err > 0.01 for _, err in auto.order_search[:-1])
+    assert auto.order_search[-1][1] == pytest.approx(auto.fit_max_px)
+    assert auto.inverse_order == 3 and auto.inverse_fit_max_px < 1e-9  # exact from order 3
+    assert "the lowest order from 3 whose largest error" in auto.order_choice()
+    # the header says what the check says: astropy through the header against the model
+    w = wcs_of(auto)
+    rng = np.random.default_rng(5)
+    pix = rng.uniform([0.5, 0.5], [SIZE[0] + 0.5, SIZE[1] + 0.5], size=(300, 2))
+    ra, dec = w.all_pix2world(pix[:, 0], pix[:, 1], 1)
+    back = poly_forward(radec_to_unit(ra, dec), coef=big)
+    assert np.max(np.linalg.norm(back - pix, axis=-1)) <= 0.01
+
+
+def test_order_that_cannot_reach_the_target_warns():
+    huge = {n: v * 30.0 for n, v in COEF.items() if n[1:] in ("30", "12", "21", "03")}
+    export = sip_header(huge, focal_length_px=F_PX, crpix=CRPIX, detector_size=SIZE,
+                        sip_order=2, inverse_order=2, grid_step_px=64)
+    assert export.fit_max_px > 0.01 and export.inverse_fit_max_px > 0.01
+    assert [w.split(" error")[0] for w in export.warnings] == [
+        "the SIP header's pixel -> world (A/B)", "the SIP header's world -> pixel (AP/BP)"]
+
+
+def test_header_has_the_image_size():
+    export = sip_header(COEF, focal_length_px=F_PX, crpix=CRPIX, detector_size=SIZE,
+                        sip_order=3, grid_step_px=64)
+    head = fits.Header.fromstring(export.header_text, sep="\n")
+    assert (head["NAXIS"], head["NAXIS1"], head["NAXIS2"]) == (2, 1024, 960)
+    foot = wcs_of(export).calc_footprint()
+    assert foot is not None and foot.shape == (4, 2)
+    juno = junocam_sip_header(P_JC, subframe=0, sip_order=2, grid_step_px=64)
+    head = fits.Header.fromstring(juno.header_text, sep="\n")
+    assert (head["NAXIS1"], head["NAXIS2"]) == (1648, 128)
