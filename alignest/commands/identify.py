@@ -22,13 +22,21 @@ A frame is identified only when tetra3rs's false-positive probability is at most
 unidentified, each named on stderr); 2 an error, or no frame identified
 (nothing written).
 
-Example::
+Example (the blips of a simulated star tracker, without their identifications;
+the blips of real images come from a star extractor, docs/images.md)::
 
-    alignest extract images/*.tiff --out stars.csv
-    alignest identify stars.csv --fov-deg 11.4 --epoch 2019-07-29 --out ids.csv \\
-        --attitude-out att.csv
-    alignest calibrate ids.csv --model focal-plane --order 3 --epoch 2019-07-29 \\
-        --attitude known --attitude-file att.csv --focal-px 5118 --centre 511.5,383.5
+    alignest simulate-starlist scenarios/star_tracker/example.toml --out blips.csv \\
+        --unidentified
+    alignest identify blips.csv --fov-deg 20 --mag-limit 7 --image-size 2048,2048 \\
+        --epoch 2025-01-01 --out ids.csv --attitude-out ids_attitude.csv
+    alignest calibrate ids.csv --model focal-plane --order 3 --epoch 2025-01-01 \\
+        --attitude estimated --attitude-file ids_attitude.csv \\
+        --focal-px 5807.6 --centre 1023.5,1023.5 --out runs/ids
+    alignest compare runs/ids/calibration.json blips.truth.json
+
+(The solved attitudes absorb part of the distortion -- here the focal length
+comes out 0.2 % short -- so they serve as a priori attitudes, ``--attitude
+estimated``, with which the fit reaches the noise.)
 """
 
 from __future__ import annotations

@@ -56,6 +56,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, metavar="S", help="override [scenario] seed")
     p.add_argument("--catalog", metavar="SPEC",
                    help="override [observation] catalog (hipparcos | bsc5:PATH | csv:PATH)")
+    p.add_argument("--unidentified", action="store_true",
+                   help="leave the star column empty: blips as a star extractor writes them "
+                        "(input for alignest identify); the truth file keeps each row's star "
+                        "as 'stars'")
     p.add_argument("--json", action="store_true", help="print the truth to stdout")
 
 
@@ -90,12 +94,17 @@ def run(args: argparse.Namespace) -> int:
             f"{sim.epoch:.4f}; units {sim.units}; truth in {truth_path.name}")
     truth = sim.truth_json()
     truth["starlist"] = str(out)
+    starlist = sim.starlist
+    if args.unidentified:  # the identities stay in the truth, row by row
+        truth["stars"] = [str(s) for s in starlist.star]
+        starlist = starlist.with_stars([""] * len(starlist))
+        head += "; star column left empty (--unidentified)"
     written = [out] + ([Path(args.attitude_out)] if args.attitude_out is not None else []) \
         + [truth_path]
     if args.attitude_out is not None:
         truth["attitude_file"] = str(args.attitude_out)
     with staged_paths(written) as temps:
-        write_starlist(temps[0], sim.starlist, comments=[head])
+        write_starlist(temps[0], starlist, comments=[head])
         if args.attitude_out is not None:
             write_attitude_file(
                 temps[1], sim.labels, sim.apriori, form=args.attitude_format,
@@ -113,7 +122,14 @@ def run(args: argparse.Namespace) -> int:
               f"frame), noise {sim.sigma:.4g} {sim.units} per axis"
               + (f", {sim.redraws} pointing(s) redrawn" if sim.redraws else ""))
         print("wrote " + ", ".join(str(p) for p in written))
-        print(compare_hint(out, Path(truth_path), _calibrate_flags(scen, sim, args)))
+        if args.unidentified:
+            size = (f" --image-size {scen.detector_px[0]},{scen.detector_px[1]}"
+                    if scen.detector_px is not None else "")
+            print(f"identify its stars: alignest identify {out} --fov-deg {scen.fov_deg:g}"
+                  f"{size} --epoch {float(sim.epoch):.6f} --out "
+                  f"{out.with_name(out.stem + '_identified.csv')}")
+        else:
+            print(compare_hint(out, Path(truth_path), _calibrate_flags(scen, sim, args)))
     return 0
 
 
