@@ -13,7 +13,7 @@ parameter both have side by side -- value, truth, difference, 1-sigma and
   the calibration's covariance is right and the estimate unbiased.
 
 Frame-independent terms for JunoCam: a calibration's p1, p2, p3 are a rotation on
-top of its own three-star start B1 (Eichstädt 2016, eq 52: ``R0 = B4 B3 B2
+top of its own three-star start B1 (Eichstädt 2016, eqs 50-71: ``R0 = B4 B3 B2
 B1``), the truth's on top of the true ``R0``. The truth is therefore mapped to
 the calibration's B1: ``p1', p2', p3'`` with ``B4(p3') B3(p2') B2(p1') B1 =
 B4(p3) B3(p2) B2(p1) R0_true`` (solved by Gauss-Newton on the nine matrix

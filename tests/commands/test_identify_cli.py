@@ -22,6 +22,16 @@ ESA = (REPO / ".." / "shared" / "data" / "esa_tetra3").resolve()
 SIM = ["--fov-deg", "20", "--mag-limit", "7", "--epoch", "2025-01-01"]
 
 
+def small_distortion_example(d: Path) -> Path:
+    """The example star tracker with its cubic distortion cut from 5.9 px to 0.18 px at
+    the corners: tetra3rs solves a pinhole camera, and the example's barrel distortion
+    would shrink its field (focal length 0.2 % short); these tests check identification
+    and conventions, not distortion."""
+    p = d / "example_small_distortion.toml"
+    p.write_text(EXAMPLE.read_text().replace("= -6.6e-2", "= -2.0e-3"))
+    return p
+
+
 @pytest.fixture(scope="module", autouse=True)
 def cache(tmp_path_factory):
     """The session's cache directory (shared with tests/stars/test_lost_in_space.py)."""
@@ -36,7 +46,8 @@ def sim(tmp_path_factory):
     """The example star tracker's star list with the star column blanked, and its truth."""
     d = tmp_path_factory.mktemp("identify")
     truth = d / "truth.csv"
-    assert main(["simulate-starlist", str(EXAMPLE), "--out", str(truth)]) == 0
+    assert main(["simulate-starlist", str(small_distortion_example(d)), "--out",
+                 str(truth)]) == 0
     full = read_starlist(truth)
     blank = d / "blank.csv"
     write_starlist(blank, full.with_stars([""] * len(full)))

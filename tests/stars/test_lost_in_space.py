@@ -42,13 +42,23 @@ def cache(tmp_path_factory):
         yield path
 
 
+def small_distortion_example(d: Path) -> Path:
+    """The example star tracker with its cubic distortion cut from 5.9 px to 0.18 px at
+    the corners: tetra3rs solves a pinhole camera, and the example's barrel distortion
+    would shrink its field (focal length 0.2 % short); these tests check identification
+    and conventions, not distortion."""
+    p = d / "example_small_distortion.toml"
+    p.write_text(EXAMPLE.read_text().replace("= -6.6e-2", "= -2.0e-3"))
+    return p
+
+
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory):
     """The example star tracker: star list (truth), attitudes and truth file."""
     d = tmp_path_factory.mktemp("lis-sim")
     sl, att = d / "st.csv", d / "st_att.csv"
-    assert main(["simulate-starlist", str(EXAMPLE), "--out", str(sl), "--attitude-out",
-                 str(att)]) == 0
+    assert main(["simulate-starlist", str(small_distortion_example(d)), "--out", str(sl),
+                 "--attitude-out", str(att)]) == 0
     truth = json.loads((d / "st.truth.json").read_text())
     return read_starlist(sl), truth, d
 
