@@ -188,6 +188,7 @@ def test_figure_verdicts_flag_a_monte_carlo_far_from_its_prediction():
     assert "DIFFERS from the prediction" not in lines[1]
 
 
+@pytest.mark.slow  # a Monte Carlo run (and the kernels' first load in this process)
 def test_run_prints_a_verdict_per_figure(tmp_path, capsys):
     toml = tmp_path / "tiny.toml"
     toml.write_text(PAPER.read_text().replace('name = "shuster-lopes-1994"', 'name = "tiny"')

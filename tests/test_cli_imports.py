@@ -62,6 +62,7 @@ def test_help_imports_nothing_heavy(argv):
     assert _forbidden(modules) == []
 
 
+@pytest.mark.slow  # one interpreter per command
 def test_every_subcommand_help_imports_nothing_heavy():
     bad = {}
     for name in _commands():

@@ -23,6 +23,7 @@ def _hint(text: str) -> list[list[str]]:
     return [shlex.split(part)[1:] for part in m.group(1).split("&&")]
 
 
+@pytest.mark.slow  # a simulation and a calibration
 def test_simulate_starlist_prints_a_compare_command_that_runs(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     small = tmp_path / "small.toml"
