@@ -18,6 +18,7 @@ examples are covered as soon as it is in :data:`alignest.commands.COMMANDS`.
 
 from __future__ import annotations
 
+import glob
 import json
 import os
 import re
@@ -33,6 +34,7 @@ from alignest.help_text import example_commands
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+SHARED = ROOT / ".." / "shared"  # data the tests may read when it exists (../shared)
 
 #: the user's own files in the README's quick start (shown, not shipped)
 USER_FILES = ("mystars.csv",)
@@ -78,10 +80,21 @@ def readme_commands() -> list[str]:
     return out
 
 
-def _argv(example: str) -> list[str]:
+def _argv(example: str, cwd: Path = ROOT) -> list[str]:
+    """The example's arguments as a shell passes them: split, comments dropped, and
+    wildcards expanded relative to ``cwd`` (a pattern matching nothing stays, as in
+    a shell)."""
     argv = shlex.split(example, comments=True)
     assert argv[0] == "alignest", example
-    return argv[1:]
+    out = []
+    for a in argv[1:]:
+        found = sorted(glob.glob(a, root_dir=cwd)) if glob.has_magic(a) else []
+        out += found or [a]
+    return out
+
+
+def _needs_shared(example: str) -> bool:
+    return "../shared/" in example
 
 
 def _values(ns) -> dict[str, list[str]]:
@@ -120,7 +133,10 @@ def test_the_examples_are_found():
 def test_every_example_parses_and_names_files_that_exist_or_are_written():
     parser = build_parser()
     parsed = []
-    for ex in all_examples() + readme_commands():
+    examples = all_examples() + readme_commands()
+    if not SHARED.is_dir():  # an example on ../shared's data cannot be checked
+        examples = [ex for ex in examples if not _needs_shared(ex)]
+    for ex in examples:
         try:
             parsed.append((ex, parser.parse_args(_argv(ex))))
         except SystemExit:
@@ -132,6 +148,20 @@ def test_every_example_parses_and_names_files_that_exist_or_are_written():
                 for v in vals:
                     p = Path(v)
                     written.append(str(p.parent / p.stem) + "." if p.suffix else v + "/")
+    # two examples run in one directory (the helps' or the README's) writing one file:
+    # the second would be refused (or replace the first)
+    clashes = []
+    for group in (set(all_examples()), set(readme_commands())):
+        by_output: dict[str, str] = {}
+        for ex, ns in parsed:
+            if ex not in group:
+                continue
+            for dest, vals in _values(ns).items():
+                if _is_output(dest):
+                    for v in vals:
+                        if by_output.setdefault(v, ex) != ex:
+                            clashes.append(f"{v}: {by_output[v]!r} and {ex!r}")
+    assert clashes == []
     missing = []
     for ex, ns in parsed:
         for dest, vals in _values(ns).items():
@@ -148,15 +178,23 @@ def test_every_example_parses_and_names_files_that_exist_or_are_written():
 
 
 def _run(example: str, cwd: Path, timeout: float = 1800) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "alignest", *_argv(example)], cwd=cwd,
+    return subprocess.run([sys.executable, "-m", "alignest", *_argv(example, cwd)], cwd=cwd,
                           capture_output=True, text=True, timeout=timeout)
+
+
+def _scratch(path: Path) -> Path:
+    """A working directory like the repository's root: ``scenarios/`` linked into it,
+    and ``../shared`` beside it when the repository has one."""
+    (path / "scenarios").symlink_to(ROOT / "scenarios", target_is_directory=True)
+    if SHARED.is_dir() and not (path.parent / "shared").exists():
+        (path.parent / "shared").symlink_to(SHARED.resolve(), target_is_directory=True)
+    return path
 
 
 @pytest.fixture(scope="module")
 def main_job(tmp_path_factory):
     """The README's main job, run as the README says, in a scratch directory."""
-    cwd = tmp_path_factory.mktemp("first-hour")
-    (cwd / "scenarios").symlink_to(ROOT / "scenarios", target_is_directory=True)
+    cwd = _scratch(tmp_path_factory.mktemp("first-hour"))
     proc = _run(readme_main_job(), cwd)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return cwd, proc
@@ -203,14 +241,20 @@ def test_every_help_example_runs(main_job):
     run there already), exits 0; an example whose input another example writes waits
     for it."""
     cwd, _ = main_job
-    _run_all([ex for ex in all_examples() if ex != readme_main_job()], cwd)
+    examples = [ex for ex in all_examples() if ex != readme_main_job()]
+    if not (cwd.parent / "shared").is_dir():
+        skipped = [ex for ex in examples if _needs_shared(ex)]
+        examples = [ex for ex in examples if not _needs_shared(ex)]
+        if skipped:
+            print(f"not run ({len(skipped)}, ../shared absent): {skipped}")
+    _run_all(examples, cwd)
 
 
 @pytest.mark.slow
 def test_readme_commands_run(tmp_path):
     """The README's commands (but the main job, run above, and those on the user's own
     files) run as written, in a fresh directory."""
-    (tmp_path / "scenarios").symlink_to(ROOT / "scenarios", target_is_directory=True)
+    _scratch(tmp_path)
     todo = [c for c in readme_commands()
             if c != readme_main_job() and not any(f in c for f in USER_FILES)]
     assert len(todo) >= 3

@@ -23,16 +23,16 @@ unidentified, each named on stderr); 2 an error, or no frame identified
 (nothing written).
 
 Example (the blips of a simulated star tracker, without their identifications;
-the blips of real images come from a star extractor, docs/images.md)::
+those of real images come from ``alignest extract``, see its help)::
 
     alignest simulate-starlist scenarios/star_tracker/example.toml --out blips.csv \\
         --unidentified
     alignest identify blips.csv --fov-deg 20 --mag-limit 7 --image-size 2048,2048 \\
-        --epoch 2025-01-01 --out ids.csv --attitude-out ids_attitude.csv
-    alignest calibrate ids.csv --model focal-plane --order 3 --epoch 2025-01-01 \\
-        --attitude estimated --attitude-file ids_attitude.csv \\
-        --focal-px 5807.6 --centre 1023.5,1023.5 --out runs/ids
-    alignest compare runs/ids/calibration.json blips.truth.json
+        --epoch 2025-01-01 --out blips_ids.csv --attitude-out blips_attitude.csv
+    alignest calibrate blips_ids.csv --model focal-plane --order 3 --epoch 2025-01-01 \\
+        --attitude estimated --attitude-file blips_attitude.csv \\
+        --focal-px 5807.6 --centre 1023.5,1023.5 --out runs/blips
+    alignest compare runs/blips/calibration.json blips.truth.json
 
 (The solved attitudes absorb part of the distortion -- here the focal length
 comes out 0.2 % short -- so they serve as a priori attitudes, ``--attitude
