@@ -201,6 +201,7 @@ def main_job(tmp_path_factory):
 
 
 @pytest.mark.slow
+@pytest.mark.pool  # the main job's own worker processes (--workers auto)
 def test_readme_main_job_shows_the_paper(main_job):
     """Issue 13's acceptance: at its default size the README's main job shows the
     paper's Figures 1-5, and ``alignest reproduce`` supports at least 7 of 8 of its
@@ -236,6 +237,7 @@ def test_readme_main_job_shows_the_paper(main_job):
 
 
 @pytest.mark.slow
+@pytest.mark.pool  # the main job, and examples with --workers auto
 def test_every_help_example_runs(main_job):
     """Each example, run in the main job's directory (the README's command itself has
     run there already), exits 0; an example whose input another example writes waits
