@@ -30,9 +30,13 @@ Noise model and covariance
     being the gain in electrons per ADU. The fit runs twice. The first,
     weighted by the background noise alone, gives the image's PSF width (the
     median fitted widths of the unsaturated stars with S/N >= 20) and, when
-    ``gain`` is not given, an estimate of ``1/g`` from the residuals of all
-    stars (:func:`_inverse_gain`: leverage-corrected squared residuals summed
-    per star, regressed on the star's signal). The
+    ``gain`` is not given, an estimate of ``1/g`` (:func:`_gain_terms`,
+    :func:`_inverse_gain`): from the unsaturated stars that pass the fit cuts
+    and have no other above-threshold component in their window, each star's
+    squared residuals against their expected variance under that fit (what the
+    fit absorbs counted exactly), combined by a 3-sigma clipped weighted mean
+    started at the median, so that a blend or a neighbour does not set the
+    noise model of the whole image. The
     second fit, from the first's solution, is weighted by ``1 / v_i`` and
     holds each width to the PSF width with a prior of 0.25 in ``ln s`` (which
     only faint stars feel). Each star's 2 x 2 covariance of ``(x, y)`` is the
@@ -40,7 +44,9 @@ Noise model and covariance
 
     On rendered images (Gaussian PSF) these covariances are right: the mean of
     ``chi^2 / 2`` of the true errors is 1.00 +- 0.03 with the gain given and
-    about 1.1 with it estimated (tests/images/test_extraction.py). They are
+    1.05 with it estimated (the estimated gain within 7 % of the truth on
+    average), also with blended pairs of bright stars in the image
+    (tests/images/test_extraction.py). They are
     the *formal* covariances: on real images the scatter about a camera model
     is larger (the PSF is not exactly Gaussian, the atmosphere moves stars),
     an error floor for calibration to estimate, not for the extractor to
@@ -279,7 +285,9 @@ class Extraction:
 
 def _stamps(residual: np.ndarray, labels: np.ndarray, rows: np.ndarray, cols: np.ndarray,
             own: np.ndarray, half: int, bad: np.ndarray | None):
-    """Windows about ``(rows, cols)``: values, usable-pixel mask, and their origins."""
+    """Windows about ``(rows, cols)``: values, usable-pixel mask, their origins, and
+    whether each window holds no pixel of another above-threshold component
+    (``isolated``)."""
     h, w = residual.shape
     offs = np.arange(-half, half + 1)
     rr = rows[:, None] + offs[None, :]
@@ -289,11 +297,13 @@ def _stamps(residual: np.ndarray, labels: np.ndarray, rows: np.ndarray, cols: np
     cci = np.clip(cc, 0, w - 1)[:, None, :]
     values = residual[rci, cci].astype(float)
     lab = labels[rci, cci]
-    usable = inside & ((lab == 0) | (lab == own[:, None, None]))
+    alone = (lab == 0) | (lab == own[:, None, None])
+    usable = inside & alone
+    isolated = np.all(alone | ~inside, axis=(1, 2))
     if bad is not None:
         usable &= ~bad[rci, cci]
     values = np.where(usable, values, 0.0)
-    return values, usable, rows - half, cols - half
+    return values, usable, rows - half, cols - half, isolated
 
 
 def _initial(values: np.ndarray, usable: np.ndarray, half: int) -> np.ndarray:
@@ -348,65 +358,136 @@ def _psf_width(fit, snr: np.ndarray, saturated: np.ndarray) -> np.ndarray:
     return np.median(par[use, 4:], axis=0)
 
 
-def _gain_terms(fit, usable: np.ndarray, noise2: np.ndarray) -> np.ndarray:
-    """Per-star sums for :func:`_inverse_gain` from a first fit: rows ``(S, Q, sum n^4,
-    sum n^2 s, sum s^2)`` over each star's pixels with ``s > n`` (stars with at least 2).
+def _fit_cuts(par: np.ndarray, pos_cov: np.ndarray, converged: np.ndarray, centre: np.ndarray,
+              window: int, max_elongation: float) -> tuple:
+    """The cuts on a fit (:data:`FIT_CUTS` but ``duplicate``): ``(name, rejected mask)``
+    pairs, in the order they are applied."""
+    sx, sy = np.exp(par[:, 4]), np.exp(par[:, 5])
+    finite = np.all(np.isfinite(par), axis=1) & np.all(np.isfinite(pos_cov), axis=(1, 2))
+    det_cov = pos_cov[:, 0, 0] * pos_cov[:, 1, 1] - pos_cov[:, 0, 1] ** 2
+    ok_cov = finite & (pos_cov[:, 0, 0] > 0) & (pos_cov[:, 1, 1] > 0) & (det_cov > 0)
+    with np.errstate(invalid="ignore"):
+        ratio = np.maximum(sx, sy) / np.minimum(sx, sy)
+        return (
+            ("fit_failed", ~converged | ~ok_cov | ~(par[:, 2] > 0)),
+            ("off_centre", ~((np.abs(par[:, 0] - centre) <= _MAX_OFFSET_PX)
+                             & (np.abs(par[:, 1] - centre) <= _MAX_OFFSET_PX))),
+            ("hot_pixel", ~(np.minimum(sx, sy) >= _MIN_WIDTH_PX)),
+            ("too_wide", ~(np.maximum(sx, sy) <= window / 4.0)),
+            ("elongated", ~(ratio <= max_elongation)),
+        )
 
-    The residual of pixel ``i`` of a least-squares fit has variance
-    ``v_i (1 - h_i)``, ``h_i = w_i J_i C J_i^T`` its leverage (``C`` the fit's
-    covariance): the fit absorbs part of the noise of the pixels that
-    determine it, the star's core most. So ``q_i = r_i^2 / (1 - h_i) - n_i^2``
-    estimates the star's share of the variance of pixel ``i``; ``Q = sum q_i``
-    and ``S = sum s_i`` over the star's pixels.
+
+def _passes_cuts(fit, centre: float, window: int, max_elongation: float) -> np.ndarray:
+    """Stars of a fit that pass every cut of :func:`_fit_cuts`."""
+    keep = np.ones(fit.params.shape[0], dtype=bool)
+    for _, bad in _fit_cuts(fit.params, fit.covariance[:, :2, :2], fit.converged,
+                            np.full(keep.shape, float(centre)), window, max_elongation):
+        keep &= ~bad
+    return keep
+
+
+def _gain_terms(fit, usable: np.ndarray, noise2: np.ndarray, select: np.ndarray) -> np.ndarray:
+    """Per-star sums for :func:`_inverse_gain` from the first fit: rows ``(S, Q, sum n^4,
+    sum n^2 s, sum s^2)`` over each star's pixels with ``s > n``, for the stars
+    ``select`` (bool, one per star) that have at least 2 such pixels.
+
+    The first fit is weighted by ``w_j = 1 / n_j^2``; the pixels' variances are
+    ``v_j = n_j^2 + a s_j`` (``a = 1/g``). Its residuals are, to first order,
+    ``r = (I - H) e`` with the hat matrix ``H_ij = J_i C J_j^T w_j`` (``J_i`` the
+    Jacobian row of pixel ``i``, ``C = (J^T W J)^-1`` the fit's covariance) and
+    ``e`` the pixel noise, so
+
+        E[r_i^2] = v_i (1 - 2 h_i) + sum_j H_ij^2 v_j,   h_i = H_ii,
+
+    and, since ``sum_j H_ij^2 x_j = J_i C M_x C J_i^T`` with ``M_x = sum_j w_j^2 x_j
+    J_j^T J_j`` (6 x 6), and ``M_x = C^-1`` for ``x = n^2``:
+
+        E[r_i^2] = n_i^2 (1 - h_i) + a (s_i (1 - 2 h_i) + J_i C M_s C J_i^T).
+
+    ``Q = sum (r_i^2 - n_i^2 (1 - h_i))`` and ``S = sum (s_i (1 - 2 h_i) + J_i C M_s
+    C J_i^T)`` over the star's pixels then have ``E[Q] = a S`` exactly (for the
+    linearised fit): the fit absorbs part of the noise of the pixels that determine
+    it, the bright core's more than the wings', and ``r_i^2 / (1 - h_i)`` (right
+    only for variances proportional to the weights) understated the photon noise
+    by 10-30 % on rendered images.
     """
     from .psf import gaussian_model
 
     par = fit.params
-    good = np.all(np.isfinite(par), axis=1) & np.all(np.isfinite(fit.covariance), axis=(1, 2))
+    good = select & np.all(np.isfinite(par), axis=1) & \
+        np.all(np.isfinite(fit.covariance), axis=(1, 2))
     if not np.any(good):
         return np.zeros((0, 5))
     _, jac = gaussian_model(par[good], fit.model.shape[1:])
-    use, n2 = usable[good], noise2[good]
-    w0 = np.where(use, 1.0 / n2, 0.0)
-    lev = w0 * np.einsum("nijp,npq,nijq->nij", jac, fit.covariance[good], jac)
-    signal = np.maximum(fit.model[good] - par[good, 3][:, None, None], 0.0)
-    star = use & (signal > np.sqrt(n2)) & (lev < 0.9)
-    q = np.where(star, fit.residuals[good] ** 2 / np.where(star, 1.0 - lev, 1.0) - n2, 0.0)
+    k = int(good.sum())
+    jac = jac.reshape(k, -1, jac.shape[-1])
+    cov = fit.covariance[good]
+    use = usable[good].reshape(k, -1)
+    n2 = noise2[good].reshape(k, -1)
+    w = np.where(use, 1.0 / n2, 0.0)
+    signal = np.maximum(fit.model[good] - par[good, 3][:, None, None], 0.0).reshape(k, -1)
+    resid2 = (fit.residuals[good] ** 2).reshape(k, -1)
+    lev = w * np.einsum("nmp,npq,nmq->nm", jac, cov, jac)
+    m_s = np.einsum("nmp,nm,nmq->npq", jac, w * w * signal, jac)
+    g_s = cov @ m_s @ cov
+    spread = np.einsum("nmp,npq,nmq->nm", jac, g_s, jac)
+    star = use & (signal > np.sqrt(n2))
+    s_eff = np.where(star, signal * (1.0 - 2.0 * lev) + spread, 0.0)
+    q = np.where(star, resid2 - n2 * (1.0 - lev), 0.0)
     s_ = np.where(star, signal, 0.0)
     n2s = np.where(star, n2, 0.0)
-    terms = np.column_stack([s_.sum(axis=(1, 2)), q.sum(axis=(1, 2)),
-                             (n2s * n2s).sum(axis=(1, 2)), (n2s * s_).sum(axis=(1, 2)),
-                             (s_ * s_).sum(axis=(1, 2))])
-    return terms[star.sum(axis=(1, 2)) >= 2]
+    terms = np.column_stack([s_eff.sum(axis=1), q.sum(axis=1), (n2s * n2s).sum(axis=1),
+                             (n2s * s_).sum(axis=1), (s_ * s_).sum(axis=1)])
+    return terms[star.sum(axis=1) >= 2]
+
+
+_GAIN_CLIP = 3.0     # stars further than this from the fit (in their own sigma) are left out
+_GAIN_MIN_STARS = 3  # fewer: no photon noise estimated
 
 
 def _inverse_gain(terms: np.ndarray) -> float:
-    """Estimate of ``1/g`` (ADU per electron) from the per-star sums of
-    :func:`_gain_terms` of all stars of an image.
+    """Robust estimate of ``1/g`` (ADU per electron) from the per-star sums of
+    :func:`_gain_terms` of an image's isolated stars that passed the fit cuts.
 
-    ``Q_k`` is modelled as ``a S_k`` (``a = 1/g``: photon noise): ``a`` by least
-    squares over the stars weighted by the inverse variance of ``Q``,
-    ``2 sum v_i^2`` with ``v_i = n_i^2 + a s_i``, three times from ``a = 0``;
-    clipped at 0. A PSF unlike the model adds a misfit that grows as
-    ``S^2`` and is counted here as photon noise: the weights then spread a
-    bright star's fit over more of its pixels and its covariance is larger
-    (on a rendered PSF elongated 1.5 : 1 and turned by 0.5 rad against the
-    model's axes, the reported sigmas are twice the scatter). A model
-    ``a S + c S^2`` separates the two on rendered images but is not stable on
-    real ones (``a`` and ``c`` trade off from iteration to iteration). The
-    saturated stars take part with their unsaturated wings.
+    Each star gives ``a_k = Q_k / S_k`` (``a = 1/g``: photon noise makes
+    ``E[Q_k] = a S_k``), of variance ``var a_k = 2 sum v_i^2 / S_k^2`` with
+    ``v_i = n_i^2 + a s_i``. The estimate starts at the median of the ``a_k``
+    and is then the weighted mean (weights ``1 / var a_k``, the least-squares fit
+    of ``Q_k = a S_k``) of the stars within ``3 sqrt(var a_k)`` of it, until the
+    stars kept stop changing (at most 10 rounds); clipped at 0. So one star
+    whose residuals are not photon noise -- a blend, a neighbour's light below
+    the detection threshold, a cosmic ray -- is left out instead of setting the
+    noise model of the whole image (it did: a least-squares fit over all stars
+    took the gain of a rendered image with one close pair from 1 to 0.06
+    e-/ADU). A PSF unlike the model adds a misfit that grows as ``S^2``; the
+    clipping leaves out the brightest stars where that misfit dominates, so the
+    estimate is the photon noise of the stars that the model fits (on a
+    rendered PSF elongated 1.5 : 1 and turned by 0.5 rad the reported sigmas
+    then err on the large side, by less than before). A model ``a S + c S^2``
+    separates the two on rendered images but is not stable on real ones.
+    Saturated stars take no part (their misfit in the wings is the largest).
     """
-    if terms.shape[0] < 3:
+    if terms.shape[0] < _GAIN_MIN_STARS:
         return 0.0
     big_s, big_q, a0, a1, a2 = terms.T
-    a = 0.0
-    for _ in range(3):
-        var_q = 2.0 * (a0 + 2.0 * a * a1 + a * a * a2)
-        wt = 1.0 / np.maximum(var_q, 1e-300)
-        den = float(np.sum(wt * big_s * big_s))
-        if not den > 0:
-            return 0.0
-        a = max(float(np.sum(wt * big_s * big_q)) / den, 0.0)
+    ok = big_s > 0
+    if ok.sum() < _GAIN_MIN_STARS:
+        return 0.0
+    big_s, big_q, a0, a1, a2 = big_s[ok], big_q[ok], a0[ok], a1[ok], a2[ok]
+    ratio = big_q / big_s
+    a = max(float(np.median(ratio)), 0.0)
+    kept = None
+    for _ in range(10):
+        var = 2.0 * (a0 + 2.0 * a * a1 + a * a * a2) / (big_s * big_s)
+        keep = np.abs(ratio - a) <= _GAIN_CLIP * np.sqrt(var)
+        if keep.sum() < _GAIN_MIN_STARS:
+            break
+        if kept is not None and np.array_equal(keep, kept):
+            break
+        kept = keep
+        wt = 1.0 / var[keep]
+        a = max(float(np.sum(wt * ratio[keep]) / np.sum(wt)), 0.0)
     return a
 
 
@@ -483,21 +564,25 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None,
         for sel, hw in groups:
             if sel.size == 0:
                 continue
-            values, usable, row0, col0 = _stamps(residual, det.labels, det.row[sel],
-                                                 det.col[sel], det.label[sel], hw, sat_mask)
+            values, usable, row0, col0, isolated = _stamps(
+                residual, det.labels, det.row[sel], det.col[sel], det.label[sel], hw, sat_mask)
             n2 = noise[det.row[sel], det.col[sel]].astype(float) ** 2
             noise2 = np.broadcast_to(n2[:, None, None], values.shape)
             p0 = _initial(values, usable, hw)
             # first fit weighted by the background noise alone
             first = fit_gaussians(values, np.where(usable, 1.0 / noise2, 0.0), p0,
                                   max_iterations=12, tol=1e-2)
-            stages.append((sel, hw, values, usable, row0, col0, noise2, p0, first))
+            stages.append((sel, hw, values, usable, row0, col0, noise2, p0, first, isolated))
         # from the first fit: the image's PSF width (median of the bright unsaturated
-        # stars) and, unless the gain is given, the photon noise (all stars)
-        sel0, _, _, _, _, _, _, _, first0 = stages[0]
+        # stars) and, unless the gain is given, the photon noise (robustly, from the
+        # unsaturated stars that pass the fit cuts alone in their windows)
+        sel0, hw0, _, usable0, _, _, noise20, _, first0, isolated0 = stages[0]
         if settings.gain is None:
-            inv_gain = _inverse_gain(np.concatenate([_gain_terms(st[8], st[3], st[6])
-                                                     for st in stages]))
+            passes = _passes_cuts(first0, hw0, settings.window, settings.max_elongation)
+            select = passes & isolated0 & ~det.saturated[sel0]
+            if select.sum() < _GAIN_MIN_STARS:  # a crowded field: every star that passes
+                select = passes & ~det.saturated[sel0]
+            inv_gain = _inverse_gain(_gain_terms(first0, usable0, noise20, select))
             gain = 1.0 / inv_gain if inv_gain > 0 else np.inf
         else:
             inv_gain = 1.0 / float(settings.gain)
@@ -510,7 +595,7 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None,
         centre = np.empty(n)
         x = np.empty(n)
         y = np.empty(n)
-        for sel, hw, values, usable, row0, col0, noise2, p0, first in stages:
+        for sel, hw, values, usable, row0, col0, noise2, p0, first, _ in stages:
             p1 = np.where(np.isfinite(first.params), first.params, p0)
             faint = det.snr[sel] < _BRIGHT_SNR
             p1[faint, 4:] = ln_psf
@@ -524,18 +609,8 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None,
             y[sel] = row0 + fit.params[:, 1]
         sx, sy = np.exp(par[:, 4]), np.exp(par[:, 5])
         pos_cov = cov[:, :2, :2]
-        finite = np.all(np.isfinite(par), axis=1) & np.all(np.isfinite(pos_cov), axis=(1, 2))
-        det_cov = pos_cov[:, 0, 0] * pos_cov[:, 1, 1] - pos_cov[:, 0, 1] ** 2
-        ok_cov = finite & (pos_cov[:, 0, 0] > 0) & (pos_cov[:, 1, 1] > 0) & (det_cov > 0)
-        ratio = np.maximum(sx, sy) / np.minimum(sx, sy)
-        cuts = (
-            ("fit_failed", ~converged | ~ok_cov | ~(par[:, 2] > 0)),
-            ("off_centre", (np.abs(par[:, 0] - centre) > _MAX_OFFSET_PX)
-             | (np.abs(par[:, 1] - centre) > _MAX_OFFSET_PX)),
-            ("hot_pixel", np.minimum(sx, sy) < _MIN_WIDTH_PX),
-            ("too_wide", np.maximum(sx, sy) > settings.window / 4.0),
-            ("elongated", ratio > settings.max_elongation),
-        )
+        cuts = _fit_cuts(par, pos_cov, converged, centre, settings.window,
+                         settings.max_elongation)
         keep = np.ones(n, dtype=bool)
         for cut, bad in cuts:
             bad = bad & keep

@@ -69,11 +69,51 @@ def test_centroids_within_4_sigma_and_pulls(known_gain):
     assert np.mean(chi2) / 2 == pytest.approx(1.0, abs=0.09 if known_gain else 0.15)
 
 
+@pytest.mark.slow
 def test_estimated_gain_is_the_photon_noise():
+    """The estimated gain is unbiased: the residuals' expected variance counts what the
+    fit absorbs exactly (``_gain_terms``; ``r^2 / (1 - h)`` put the gain 9-20 % high)."""
     for gain in (0.25, 4.0):
-        r = _field(7, gain=gain)
-        ex = extract_stars(_image(r.data))
-        assert ex.gain == pytest.approx(gain, rel=0.5)
+        est = [extract_stars(_image(_field(seed, gain=gain).data)).gain for seed in range(6)]
+        assert np.mean(est) == pytest.approx(gain, rel=0.12)
+        assert np.all(np.abs(np.asarray(est) / gain - 1.0) < 0.35)
+
+
+def _paired_field(seed, n_pairs=2, separation=4.2):
+    """400 x 300 px, bright stars (2e4-2e5 ADU, Gaussian width 1.2 px, sky 1000 e-, gain 1
+    e-/ADU) 12 px apart or more, and ``n_pairs`` of them with a companion ``separation``
+    px to the right (the two blend into one component above threshold)."""
+    shape = (300, 400)
+    rng = np.random.default_rng(seed)
+    xy = star_field_positions(shape, 60 - n_pairs, rng=rng, min_separation=12)
+    xy = np.vstack([xy, xy[:n_pairs] + [separation, 0.0]])
+    flux = np.exp(rng.uniform(np.log(2e4), np.log(2e5), len(xy)))
+    r = render_stars(shape, xy[:, 0], xy[:, 1], flux, sigma=1.2, background=1000.0,
+                     read_noise=5.0, gain=1.0, rng=rng)
+    d, _ = cKDTree(xy).query(xy, k=2)
+    return r, d[:, 1] > 8.0  # the stars with no neighbour within 8 px
+
+
+def test_estimated_gain_is_robust_to_close_pairs():
+    """A blended pair of bright stars does not set the noise model of the image: the gain
+    is estimated from the stars that pass the fit cuts alone in their windows, robustly
+    (a least-squares fit over every first-fit star took it from 1 to 0.06-0.2 e-/ADU,
+    and the reported sigmas of every star with it: mean chi2/2 0.2)."""
+    chi2_est, chi2_given = [], []
+    for seed in range(4):
+        r, single = _paired_field(seed)
+        est = extract_stars(_image(r.data))
+        given = extract_stars(_image(r.data), gain=1.0)
+        assert est.gain == pytest.approx(1.0, rel=0.25)
+        for ex, out in ((est, chi2_est), (given, chi2_given)):
+            ok, i, res = _match(ex, r)
+            keep = ok & single[i]  # the isolated stars (a blend's centroid is biased)
+            out.append(np.einsum("ni,nij,nj->n", res[keep], np.linalg.inv(ex.covariance[keep]),
+                                 res[keep]))
+    est, given = np.concatenate(chi2_est), np.concatenate(chi2_given)
+    assert est.size >= 200
+    assert np.mean(est) / 2 == pytest.approx(1.0, abs=0.15)
+    assert np.mean(est) / np.mean(given) == pytest.approx(1.0, abs=0.1)
 
 
 def test_flux_and_width_are_recovered():
