@@ -149,9 +149,11 @@ def _inputs(args: argparse.Namespace, starlists: list, configs: list) -> list:
     items += [("--config", Path(c)) for c in configs]
     items += [("settings file", Path(s).with_suffix(".toml")) for s in starlists
               if Path(s).with_suffix(".toml").is_file()]
-    spec = str(args.catalog or "")
-    if ":" in spec and Path(spec.split(":", 1)[1]).is_file():
-        items.append(("--catalog", Path(spec.split(":", 1)[1])))
+    from ..stars.readers import catalog_spec_path
+
+    catalog = catalog_spec_path(args.catalog)
+    if catalog is not None:
+        items.append(("--catalog", catalog))
     for dest, value in sorted(vars(args).items()):
         if dest in ("out", "starlist", "config") or dest.startswith("_"):
             continue

@@ -70,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
     from ..files import check_outputs, staged_paths
     from ..simulation.star_tracker import load_starlist_scenario, simulate_starlist
     from ..stars.attitude_file import write_attitude_file
+    from ..stars.readers import catalog_spec_path
     from ..stars.starlist import write_starlist
 
     scen = load_starlist_scenario(args.scenario)
@@ -84,9 +85,8 @@ def run(args: argparse.Namespace) -> int:
                ("--truth-out" if args.truth_out is not None else "truth file (beside --out)",
                 truth_path)]
     inputs = [("scenario", Path(args.scenario))]
-    spec = str(args.catalog if args.catalog is not None else scen.catalog)
-    if ":" in spec and Path(spec.split(":", 1)[1]).is_file():
-        inputs.append(("catalog", Path(spec.split(":", 1)[1])))
+    inputs.append(("catalog", catalog_spec_path(
+        args.catalog if args.catalog is not None else scen.catalog)))
     check_outputs(outputs, inputs, force=args.force)
     sim = simulate_starlist(scen, catalog=args.catalog)
     head = (f"simulated by alignest simulate-starlist from {scen.source} (scenario "

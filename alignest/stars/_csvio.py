@@ -1,4 +1,5 @@
-"""CSV helpers shared by the CSV catalog and star-list readers (private module).
+"""CSV helpers shared by the CSV readers of alignest.stars (private module): catalogs,
+star lists, attitude files and frames tables.
 
 Records are one per physical line (no quoted newlines), so every record keeps
 its 1-based line number for error messages. Blank lines and lines whose first
@@ -13,6 +14,16 @@ from collections.abc import Iterator, Mapping, Sequence
 import numpy as np
 
 from ..errors import InputError
+
+
+def frame_label(text: str) -> int | str:
+    """A frame label as written in a CSV field: an int when the text is one
+    (``int(text)``), else the text (star lists, attitude files and frames tables
+    alike, so their labels compare equal)."""
+    try:
+        return int(text)
+    except ValueError:
+        return text
 
 
 def csv_records(path: str, text: str) -> Iterator[tuple[int, list[str]]]:

@@ -45,6 +45,7 @@ import numpy as np
 
 from ..errors import InputError
 from ._csvio import csv_records, number, read_header
+from ._csvio import frame_label as _frame_label
 
 __all__ = ["AttitudeFile", "read_attitude_file", "write_attitude_file",
            "quaternion_to_matrix", "matrix_to_quaternion", "UNIT_TOLERANCE",
@@ -57,13 +58,6 @@ ORTHONORMAL_TOLERANCE = 1e-5
 
 QUATERNION_COLUMNS = ("q1", "q2", "q3", "q4")
 MATRIX_COLUMNS = tuple(f"m{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3))
-
-
-def _frame_label(text: str) -> int | str:
-    try:
-        return int(text)
-    except ValueError:
-        return text
 
 
 def quaternion_to_matrix(q) -> np.ndarray:

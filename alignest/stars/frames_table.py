@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import InputError
-from ._csvio import csv_records, read_header
+from ._csvio import csv_records, frame_label, read_header
 
 __all__ = ["FrameInfo", "frames_table_path", "read_frames_table"]
 
@@ -63,13 +63,6 @@ def frames_table_path(starlist_path: str | os.PathLike) -> Path:
     """``STARLIST.frames.csv`` beside ``STARLIST.csv`` (the star list's suffix replaced)."""
     p = Path(starlist_path)
     return p.with_name(p.stem + ".frames.csv")
-
-
-def _label(text: str) -> int | str:
-    try:
-        return int(text)
-    except ValueError:
-        return text
 
 
 def _size(text: str, what: str, where: str) -> int:
@@ -118,7 +111,7 @@ def read_frames_table(path: str | os.PathLike) -> dict[int | str, FrameInfo]:
         raw = fields[col["frame"]]
         if not raw:
             raise InputError(f"{where}: frame is empty")
-        label = _label(raw)
+        label = frame_label(raw)
         if label in out:
             raise InputError(f"{where}: frame {label!r} is given twice (first on line "
                              f"{out[label].line})")

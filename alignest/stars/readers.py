@@ -106,6 +106,9 @@ __all__ = [
     "read_bsc5",
     "read_csv_catalog",
     "load_catalog",
+    "catalog_spec_path",
+    "split_catalog_spec",
+    "CATALOG_KINDS",
     "hipparcos_path",
     "HIPPARCOS_EPOCH",
     "BSC5_EPOCH",
@@ -425,6 +428,39 @@ def _read_csv_cached(path: str, mtime_ns: int, size: int) -> Catalog:
 
 
 # ------------------------------------------------------------------------------ spec
+#: the kinds of catalog spec :func:`load_catalog` reads
+CATALOG_KINDS = ("hipparcos", "bsc5", "csv")
+
+
+def split_catalog_spec(spec: str) -> tuple[str, str]:
+    """``(kind, path)`` of a catalog spec ``KIND[:PATH]``: the kind lower-cased, both
+    stripped, ``path`` empty when there is none (``"csv:"`` included)."""
+    kind, _, rest = str(spec).strip().partition(":")
+    return kind.strip().lower(), rest.strip()
+
+
+def catalog_spec_path(spec: str | Catalog | None) -> Path | None:
+    """The file a catalog spec reads, for the commands' list of inputs (no output may
+    replace it).
+
+    Parameters
+    ----------
+    spec : str, Catalog or None
+        ``"hipparcos:PATH"``, ``"bsc5:PATH"``, ``"csv:PATH"`` (see :func:`load_catalog`).
+
+    Returns
+    -------
+    pathlib.Path or None
+        ``PATH``; None for the packaged Hipparcos (``"hipparcos"``), a
+        :class:`Catalog`, None or an empty spec, a kind without a path and an
+        unknown kind (:func:`load_catalog` reports those two).
+    """
+    if spec is None or isinstance(spec, Catalog):
+        return None
+    kind, rest = split_catalog_spec(spec)
+    return Path(rest) if kind in CATALOG_KINDS and rest else None
+
+
 def load_catalog(spec: str | Catalog = "hipparcos") -> Catalog:
     """Load a catalog from a spec string.
 
@@ -448,13 +484,11 @@ def load_catalog(spec: str | Catalog = "hipparcos") -> Catalog:
         return spec
     if not isinstance(spec, str):
         raise InputError(f"catalog spec must be a string, got {spec!r}")
-    kind, sep, rest = spec.strip().partition(":")
-    kind = kind.strip().lower()
-    rest = rest.strip()
+    kind, rest = split_catalog_spec(spec)
     if kind == "hipparcos":
         return read_hipparcos(rest or None)
     if kind in ("bsc5", "csv"):
-        if not sep or not rest:
+        if not rest:
             raise InputError(f"catalog spec {spec!r} needs a path: '{kind}:PATH'")
         return read_bsc5(rest) if kind == "bsc5" else read_csv_catalog(rest)
     raise InputError(

@@ -45,6 +45,7 @@ from numpy.typing import ArrayLike
 
 from ..errors import InputError
 from ._csvio import csv_records, csv_table, number, read_header
+from ._csvio import frame_label as _frame_label
 from .catalog import normalize_identifier
 
 __all__ = ["StarList", "read_starlist", "write_starlist", "STARLIST_COLUMNS",
@@ -57,13 +58,6 @@ _REQUIRED = ("star", "x", "y")
 COVARIANCE_COLUMNS = ("sigma_x", "sigma_y", "rho_xy")
 """The optional full-covariance columns; present all together or not at all."""
 _ALIASES = {"swath": "frame"}
-
-
-def _frame_label(text: str) -> int | str:
-    try:
-        return int(text)
-    except ValueError:
-        return text
 
 
 def _ro(arr: np.ndarray) -> np.ndarray:

@@ -76,6 +76,18 @@ def test_simulate_starlist_never_overwrites_its_scenario(tmp_path, capsys):
     assert scen.read_bytes() == TRACKER.read_bytes()
 
 
+def test_simulate_starlist_never_overwrites_its_catalog(tmp_path, capsys):
+    """The catalog of --catalog csv:PATH (spaces around the path too) is an input."""
+    cat = tmp_path / "cat.csv"
+    cat.write_text("id,ra,dec,mag\n")
+    assert main(["simulate-starlist", str(TRACKER), "--catalog", f"csv: {cat} ", "--out",
+                 str(cat), "--force"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"alignest: error: --out {cat}: is the input catalog {cat}; an output never "
+        "overwrites an input, choose another path")
+    assert cat.read_text() == "id,ra,dec,mag\n"
+
+
 def test_simulate_starlist_disk_full_is_one_line_without_temporaries(tmp_path, capsys,
                                                                       monkeypatch):
     from alignest.stars import attitude_file

@@ -15,11 +15,13 @@ from alignest.stars.identify import cross_match
 from alignest.stars.readers import (
     _file_key,
     _read_hipparcos_cached,
+    catalog_spec_path,
     hipparcos_path,
     load_catalog,
     read_bsc5,
     read_csv_catalog,
     read_hipparcos,
+    split_catalog_spec,
 )
 
 ARCSEC = 1.0 / ARCSEC_PER_RAD
@@ -260,3 +262,20 @@ def test_load_catalog_specs(tmp_path, hipparcos):
     with pytest.raises(InputError, match="cannot read catalog file .*missing.csv"):
         load_catalog(f"csv:{tmp_path / 'missing.csv'}")
     assert isinstance(load_catalog(f"hipparcos:{hipparcos_path()}"), Catalog)
+
+
+def test_catalog_spec_path(tmp_path, hipparcos):
+    """The one parser of a spec's path: the commands' inputs and load_catalog agree."""
+    assert split_catalog_spec(" CSV : a b.csv ") == ("csv", "a b.csv")
+    assert split_catalog_spec("hipparcos") == ("hipparcos", "")
+    assert catalog_spec_path(" csv: a b.csv ") == Path("a b.csv")
+    assert catalog_spec_path("BSC5:x:y.dat") == Path("x:y.dat")
+    assert catalog_spec_path(f"hipparcos:{hipparcos_path()}") == hipparcos_path()
+    for none in ("hipparcos", " hipparcos: ", "csv:", "bsc5", "tycho:t.dat", "", None,
+                 hipparcos):
+        assert catalog_spec_path(none) is None, none
+    # a path with a colon and blanks reaches the reader as the helper gives it
+    path = tmp_path / "a: b.dat"
+    path.write_text(bsc_line(3748) + "\n")
+    assert catalog_spec_path(f"bsc5: {path} ") == path
+    assert load_catalog(f"bsc5: {path} ").ids.tolist() == ["HR 3748"]
