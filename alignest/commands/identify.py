@@ -6,20 +6,26 @@ plate solver, with a pattern database built from alignest's own catalog (cached;
 built once, seconds to tens of seconds). Writes the star list with ``star``
 filled (``HIP n``) and, with ``--attitude-out``, each solved frame's attitude
 (inertial -> sensor: x right, y down, z boresight) in the format of ``alignest
-calibrate --attitude-file``, to be used with ``--focal-px F --centre CX,CY`` as
-printed. docs/images.md, "Lost-in-space identification".
+calibrate --attitude-file`` (a priori attitudes for ``--attitude estimated``),
+to be used with ``--focal-px F --centre CX,CY`` as printed. docs/images.md,
+"Lost-in-space identification".
 
 The field of view ``--fov-deg`` is the horizontal field across the image width
 W, in degrees; the search covers ``--fov-deg +- --fov-max-error-deg`` (default
 10 % of it). The image size comes from ``STARLIST.frames.csv`` beside the star
 list (written by ``alignest extract``; or ``--frames FILE``), else from
 ``--image-size W,H``. The epoch defaults to the mean frame time of that table,
-else J2000.0.
+else J2000.0. The printed ``next:`` command is the calibration of the result, with
+the pinhole focal length and centre of each image size (``alignest calibrate``
+fits one camera per star list).
 
 A frame is identified only when tetra3rs's false-positive probability is at most
-``--max-false-positive`` (default 1e-9). Exit status: 0 every frame identified;
-1 some frames not identified (outputs written, those frames' blips left
-unidentified, each named on stderr); 2 an error, or no frame identified
+``--max-false-positive`` (default 1e-9). A frame not identified is a warning
+(``alignest: warning: frame 3 not identified: REASON`` on stderr; its blips stay
+unidentified, the outputs hold the other frames), and so are the notes of the
+identification (identifiers replaced, a cache folder that cannot be written).
+Exit status: 0 (also with warnings); 3 with ``--strict`` when there is any warning
+(the outputs are written all the same); 2 an error, or no frame identified
 (nothing written).
 
 Example (the blips of a simulated star tracker, without their identifications;
@@ -81,6 +87,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="faintest catalog star in the pattern database (default: tetra3rs's "
                         "choice for the field)")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.add_argument("--strict", action="store_true",
+                   help="exit with status 3 when there is any warning, e.g. a frame not "
+                        "identified (the outputs are written all the same)")
     p.add_argument("--json", action="store_true",
                    help="print the per-frame results as JSON to stdout (messages to stderr)")
 
@@ -99,9 +108,22 @@ def _image_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _catalog_input(spec: str) -> Path | None:
-    kind, sep, rest = str(spec).partition(":")
-    return Path(rest.strip()) if sep and rest.strip() else None
+def _not_a_file(path: Path) -> str | None:
+    """Why ``path`` is not a file to read ("no such file", "is a directory", "is a
+    character device"...), None when it is one."""
+    import stat
+
+    if path.is_file():
+        return None
+    try:
+        mode = path.stat().st_mode
+    except OSError:
+        return "no such file"
+    if stat.S_ISDIR(mode):
+        return "is a directory"
+    kinds = ((stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+             (stat.S_ISFIFO, "a named pipe"), (stat.S_ISSOCK, "a socket"))
+    return "is " + next((k for test, k in kinds if test(mode)), "not a regular file")
 
 
 def _frames_and_sizes(args, starlist_path: Path):
@@ -113,8 +135,9 @@ def _frames_and_sizes(args, starlist_path: Path):
     if table_path is None:
         beside = frames_table_path(starlist_path)
         table_path = beside if beside.is_file() else None
-    elif not Path(table_path).is_file():
-        raise InputError(f"--frames {table_path}: no such file")
+    elif (why := _not_a_file(Path(table_path))) is not None:
+        raise InputError(f"--frames {table_path}: {why}, not a frames table (a CSV file with "
+                         "columns frame, width, height; written by alignest extract)")
     given = _image_size(args.image_size) if args.image_size is not None else None
     if table_path is None:
         if given is None:
@@ -170,29 +193,94 @@ def _table(result) -> list[str]:
     return lines
 
 
+def _frame_list(labels: list, shown: int = 6) -> str:
+    text = ", ".join(str(v) for v in labels[:shown])
+    return text + (f", ... ({len(labels)} frames)" if len(labels) > shown else "")
+
+
+def _next_commands(args, epoch: float, cameras: list[dict]) -> list[str]:
+    """The ``next:`` lines: the calibration of the identified star list, with the pinhole
+    camera of each image size and the attitudes as a priori ones (``--attitude
+    estimated``: they come from a pinhole model without distortion, which they have
+    partly absorbed, so calibrate's check refuses them as known attitudes)."""
+    from shlex import quote
+
+    words = ["alignest", "calibrate", quote(str(args.out)), "--model", "focal-plane",
+             "--order", "3", "--epoch",
+             quote(args.epoch) if args.epoch is not None else f"{epoch:.4f}"]
+    if str(args.catalog).strip().lower() != "hipparcos":
+        words += ["--catalog", quote(str(args.catalog))]
+    words += ["--attitude", "estimated"]
+    if args.attitude_out:
+        words += ["--attitude-file", quote(str(args.attitude_out))]
+
+    def camera(c):
+        return (f"--focal-px {c['focal_px']:.6g} --centre {c['centre_px'][0]:g},"
+                f"{c['centre_px'][1]:g}")
+
+    if len(cameras) == 1:
+        return ["next: " + " ".join(words) + " " + camera(cameras[0])]
+    words[2] = "STARLIST.csv"
+    return ([f"next: the identified frames have {len(cameras)} image sizes; alignest "
+             "calibrate fits one camera (one --focal-px and --centre) to a star list, so "
+             f"calibrate the frames of each size from a star list of their own (the rows of "
+             f"{args.out} with those frames):"]
+            + [f"next:   {c['image_size'][0]} x {c['image_size'][1]} px (frames "
+               f"{_frame_list(c['frames'])}): {camera(c)}" for c in cameras]
+            + ["next: each with: " + " ".join(words) + " --focal-px F --centre CX,CY"])
+
+
+def _camera_comments(cameras: list[dict]) -> list[str]:
+    law = "(x = cx + f W1/W3, y = cy + f W2/W3)"
+    if len(cameras) == 1:
+        c = cameras[0]
+        return [f"pinhole camera: --focal-px {c['focal_px']:.6g} --centre "
+                f"{c['centre_px'][0]:g},{c['centre_px'][1]:g} {law}"]
+    return [f"pinhole camera of the {c['image_size'][0]} x {c['image_size'][1]} px frames "
+            f"{_frame_list(c['frames'])}: --focal-px {c['focal_px']:.6g} --centre "
+            f"{c['centre_px'][0]:g},{c['centre_px'][1]:g} {law}" for c in cameras]
+
+
 def run(args: argparse.Namespace) -> int:
     from ..errors import InputError
     from ..files import check_outputs, staged_paths
     from ..stars.attitude_file import write_attitude_file
-    from ..stars.lost_in_space import DEFAULT_MAX_FALSE_POSITIVE, identify_lost_in_space
+    from ..stars.lost_in_space import (
+        DEFAULT_MAX_FALSE_POSITIVE,
+        _check_mag_limit,
+        _check_max_false_positive,
+        identify_lost_in_space,
+    )
+    from ..stars.readers import catalog_spec_path
     from ..stars.starlist import read_starlist, write_starlist
+    from .calibrate import STRICT_EXIT
 
+    pmax = (DEFAULT_MAX_FALSE_POSITIVE if args.max_false_positive is None
+            else _check_max_false_positive(args.max_false_positive, "--max-false-positive"))
+    mag_limit = _check_mag_limit(args.mag_limit, "--mag-limit")
+    if args.fov_max_error_deg is not None and args.fov_max_error_deg < 0:
+        raise InputError(f"--fov-max-error-deg must be >= 0, got {args.fov_max_error_deg:g}")
     starlist_path = Path(args.starlist)
     frames, sizes, size_source, table_path, times = _frames_and_sizes(args, starlist_path)
     outputs = [("--out", args.out), ("--attitude-out", args.attitude_out)]
     inputs = [("star list", starlist_path), ("frames table", table_path),
-              ("--catalog", _catalog_input(args.catalog))]
+              ("--catalog", catalog_spec_path(args.catalog))]
     check_outputs(outputs, inputs=inputs, force=args.force)
     epoch, epoch_source = _epoch(args, times)
     starlist = read_starlist(starlist_path)
-    pmax = (DEFAULT_MAX_FALSE_POSITIVE if args.max_false_positive is None
-            else args.max_false_positive)
-    if args.fov_max_error_deg is not None and args.fov_max_error_deg < 0:
-        raise InputError(f"--fov-max-error-deg must be >= 0, got {args.fov_max_error_deg:g}")
+    warnings: list[str] = []
+    prefix = "alignest: warning: "
+
+    def notify(message: str) -> None:
+        # the database build notice, or the warning that the cache cannot be written
+        print(message, file=sys.stderr, flush=True)
+        if message.startswith(prefix):
+            warnings.append(message[len(prefix):])
+
     result = identify_lost_in_space(
         starlist, fov_deg=args.fov_deg, fov_max_error_deg=args.fov_max_error_deg,
         image_size=sizes, catalog=args.catalog, epoch=epoch, max_false_positive=pmax,
-        mag_limit=args.mag_limit, frames=frames, image_size_source=size_source)
+        mag_limit=mag_limit, frames=frames, image_size_source=size_source, notify=notify)
     solved = result.solved
     if not solved:
         counts: dict[str, int] = {}
@@ -203,13 +291,12 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(
             f"no frame of {starlist_path} was identified ({len(result.frames)} frame(s): "
             f"{summary})" + (f"; frame {first.frame!r}: {first.reason}" if first else ""))
-    for note in result.notes:
-        print(f"alignest: warning: {note}", file=sys.stderr)
-    for f in result.unsolved:
-        print(f"alignest: warning: frame {f.frame!r} not identified: {f.reason}",
-              file=sys.stderr)
-    focal = result.focal_px()
-    centre = solved[0].centre
+    later = list(result.notes) + [f"frame {f.frame!r} not identified: {f.reason}"
+                                  for f in result.unsolved]
+    for message in later:
+        print(prefix + message, file=sys.stderr)
+    warnings += later
+    cameras = result.cameras()
     tag = (f"field {result.fov_deg:g} +- {result.fov_max_error_deg:g} deg, catalog "
            f"{result.database.catalog_name} at epoch {result.epoch:g} ({epoch_source}), "
            f"false-positive probability <= {result.max_false_positive:g}")
@@ -226,28 +313,33 @@ def run(args: argparse.Namespace) -> int:
                 staged[1], labels, mats, form=args.attitude_format, comments=[
                     f"attitudes (inertial -> sensor: x right, y down, z boresight) of the "
                     f"{len(labels)} frames of {Path(args.out).name} identified by alignest "
-                    f"identify; {tag}",
-                    f"pinhole camera: --focal-px {focal:.6g} --centre "
-                    f"{centre[0]:g},{centre[1]:g} (x = cx + f W1/W3, y = cy + f W2/W3)"])
+                    f"identify; {tag}", *_camera_comments(cameras),
+                    "a pinhole camera without distortion: a priori attitudes for alignest "
+                    "calibrate --attitude estimated"])
+    strict = bool(warnings) and args.strict
     if args.json:
         obj = result.to_json()
         obj.update({"starlist": str(starlist_path), "out": str(args.out),
                     "attitude_out": None if args.attitude_out is None else str(
                         args.attitude_out), "epoch_source": epoch_source,
-                    "centre_px": list(centre)})
+                    "centre_px": cameras[0]["centre_px"] if len(cameras) == 1 else None,
+                    "warnings": warnings})
         print(json.dumps(obj, indent=2))
     else:
         print(f"identified {len(solved)} of {len(result.frames)} frames, {n_id} of "
               f"{len(result.starlist)} blips; {tag}")
+        if warnings:
+            print(f"warnings: {len(warnings)} (on stderr; alignest identify --strict exits "
+                  f"with status {STRICT_EXIT})")
         print("\n".join(_table(result)))
         db = result.database
         print(f"database: {db.info()['num_stars']} stars, {db.info()['num_patterns']} "
               f"patterns, {'built' if db.built else 'loaded'} in {db.seconds:.2f} s"
               + (f" ({db.path})" if db.path is not None else " (not cached)"))
-        if args.attitude_out:
-            when = args.epoch if args.epoch is not None else f"{epoch:.4f}"
-            print(f"next: alignest calibrate {args.out} --model focal-plane --order 3 --epoch "
-                  f"{when} --attitude known --attitude-file {args.attitude_out} "
-                  f"--focal-px {focal:.6g} --centre {centre[0]:g},{centre[1]:g}")
+        print("\n".join(_next_commands(args, epoch, cameras)))
         print("wrote " + ", ".join(str(p) for p in written))
-    return 0 if not result.unsolved else 1
+    if strict:
+        print(f"alignest: {len(warnings)} warning(s) and --strict: exit status {STRICT_EXIT}",
+              file=sys.stderr)
+        return STRICT_EXIT
+    return 0

@@ -206,7 +206,13 @@ def _tetra3rs():
 # ------------------------------------------------------------------------ the catalog
 def _catalog_identity(catalog: str | Catalog) -> tuple[dict, Callable[[], Catalog]]:
     """What identifies a catalog in the cache key, and how to load it."""
-    from .readers import _file_key, hipparcos_path, load_catalog
+    from .readers import (
+        CATALOG_KINDS,
+        _file_key,
+        hipparcos_path,
+        load_catalog,
+        split_catalog_spec,
+    )
 
     if isinstance(catalog, Catalog):
         h = hashlib.sha256()
@@ -218,9 +224,8 @@ def _catalog_identity(catalog: str | Catalog) -> tuple[dict, Callable[[], Catalo
         return {"name": catalog.name, "sha256": h.hexdigest()}, lambda: catalog
     if not isinstance(catalog, str):
         raise InputError(f"catalog must be a spec string or a Catalog, got {catalog!r}")
-    kind, _, rest = catalog.strip().partition(":")
-    kind, rest = kind.strip().lower(), rest.strip()
-    if kind not in ("hipparcos", "bsc5", "csv") or (kind != "hipparcos" and not rest):
+    kind, rest = split_catalog_spec(catalog)
+    if kind not in CATALOG_KINDS or (kind != "hipparcos" and not rest):
         load_catalog(catalog)  # raises the reader's message
     path = hipparcos_path() if kind == "hipparcos" and not rest else Path(rest)
     resolved, mtime_ns, size = _file_key(path)
@@ -428,13 +433,33 @@ def _database_epoch(epoch: EpochLike) -> float:
     return round(round(julian_year(epoch) / EPOCH_STEP_YR) * EPOCH_STEP_YR, 6)
 
 
-def _check_mag_limit(mag_limit) -> float | None:
+def _check_mag_limit(mag_limit, name: str = "mag_limit") -> float | None:
+    """The magnitude limit as a float (None stays None); ``name`` is the keyword or the
+    flag (``--mag-limit``) that the message names."""
     if mag_limit is None:
         return None
-    m = float(mag_limit)
+    try:
+        m = float(mag_limit)
+    except (TypeError, ValueError):
+        m = float("nan")
     if not np.isfinite(m):
-        raise InputError(f"the magnitude limit must be finite, got {mag_limit!r}")
+        raise InputError(f"{name} must be a finite magnitude (the faintest catalog star in "
+                         f"the pattern database), got {mag_limit!r}")
     return m
+
+
+def _check_max_false_positive(value, name: str = "max_false_positive") -> float:
+    """The false-positive threshold as a float in (0, 1); ``name`` is the keyword or the
+    flag (``--max-false-positive``) that the message names."""
+    try:
+        p = float(value)
+    except (TypeError, ValueError):
+        p = float("nan")
+    if not (np.isfinite(p) and 0 < p < 1):
+        raise InputError(f"{name} must be a probability in (0, 1) (the largest accepted "
+                         f"false-positive probability of a frame's solve; default "
+                         f"{DEFAULT_MAX_FALSE_POSITIVE:g}), got {value!r}")
+    return p
 
 
 def _build(cat: Catalog, lo: float, hi: float, epoch: float,
@@ -972,19 +997,51 @@ class LostInSpaceIdentification:
         return [f.frame for f in sol], mats
 
     def focal_px(self) -> float | None:
-        """Median focal length (px) of the solved frames, None if none is solved."""
+        """Median focal length (px) of the solved frames, None if none is solved.
+
+        Whatever their image sizes: for frames of several sizes see :meth:`cameras`.
+        """
         vals = [f.focal_px for f in self.solved]
         return float(np.median(vals)) if vals else None
 
+    def cameras(self) -> list[dict]:
+        """The pinhole camera of the solved frames, one per image size.
+
+        ``alignest calibrate --model focal-plane`` fits one camera (one ``--focal-px``
+        and ``--centre``) to a star list; frames of different image sizes are
+        different cameras (or crops or binnings of one), calibrated apart.
+
+        Returns
+        -------
+        list of dict
+            In order of each size's first solved frame: ``image_size`` ``[W, H]``
+            (px), ``frames`` (labels), ``focal_px`` (median of the frames' refined
+            focal lengths, px) and ``centre_px`` (median of their boresight pixels,
+            ``((W-1)/2, (H-1)/2)`` unless tetra3rs moved it).
+        """
+        groups: dict[tuple[int, int], list[FrameSolution]] = {}
+        for f in self.solved:
+            groups.setdefault(tuple(f.image_size), []).append(f)
+        return [{"image_size": list(size), "frames": [f.frame for f in sol],
+                 "focal_px": float(np.median([f.focal_px for f in sol])),
+                 "centre_px": [float(v) for v in np.median([f.centre for f in sol], axis=0)]}
+                for size, sol in groups.items()]
+
     def to_json(self) -> dict:
-        """``{"frames": [...], ...}``: the keys of ``alignest identify --json``."""
+        """``{"frames": [...], ...}``: the keys of ``alignest identify --json``.
+
+        ``focal_px`` is :meth:`focal_px` when the solved frames have one image size,
+        None when they have several; ``cameras`` is :meth:`cameras`.
+        """
+        cameras = self.cameras()
         return {"frames": [f.to_json() for f in self.frames],
                 "n_frames": len(self.frames), "n_solved": len(self.solved),
                 "identified": int(self.starlist.identified.sum()),
                 "n_blips": len(self.starlist), "fov_deg": self.fov_deg,
                 "fov_max_error_deg": self.fov_max_error_deg, "epoch": self.epoch,
                 "max_false_positive": self.max_false_positive,
-                "focal_px": self.focal_px(), "database": self.database.info(),
+                "focal_px": self.focal_px() if len(cameras) <= 1 else None,
+                "cameras": cameras, "database": self.database.info(),
                 "seconds": dict(self.seconds), "notes": list(self.notes)}
 
 
@@ -1100,10 +1157,7 @@ def identify_lost_in_space(
     if not np.isfinite(err) or err < 0 or err >= fov:
         raise InputError(f"--fov-max-error-deg must be >= 0 and below --fov-deg {fov:g}, got "
                          f"{fov_max_error_deg!r}")
-    pmax = float(max_false_positive)
-    if not (np.isfinite(pmax) and 0 < pmax < 1):
-        raise InputError(f"the false-positive threshold must be in (0, 1), got "
-                         f"{max_false_positive!r}")
+    pmax = _check_max_false_positive(max_false_positive)
     lo, hi = fov - err, fov + err
     _check_field_range(lo, hi)
     ep = DEFAULT_EPOCH if epoch is None else julian_year(epoch)

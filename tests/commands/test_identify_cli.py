@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from alignest.cli import main
+from alignest.errors import InputError
 from alignest.stars import StarList, read_starlist, write_starlist
 from alignest.stars.attitude_file import read_attitude_file
-from alignest.stars.lost_in_space import CACHE_ENV
+from alignest.stars.lost_in_space import CACHE_ENV, identify_lost_in_space, open_database
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "scenarios" / "star_tracker" / "example.toml"
@@ -76,7 +77,13 @@ def test_identify_sim_and_calibrate_with_its_attitudes(sim, capsys):
     assert main(["identify", str(blank), *SIM, "--image-size", "2048,2048", "--out",
                  str(out), "--attitude-out", str(att)]) == 0
     text = capsys.readouterr().out
-    assert "identified 30 of 30 frames" in text and "next: alignest calibrate" in text
+    assert "identified 30 of 30 frames" in text
+    # the attitudes come from a pinhole camera (no distortion): the suggested calibration
+    # takes them as a priori attitudes (on the ESA images calibrate refuses them as known)
+    (nxt,) = [line for line in text.splitlines() if line.startswith("next: ")]
+    assert nxt.startswith(f"next: alignest calibrate {out} --model focal-plane")
+    assert f"--attitude estimated --attitude-file {att} --focal-px" in nxt
+    assert "--attitude known" not in text and "warning" not in text
     got = read_starlist(out)
     ok = got.identified
     assert ok.sum() >= 0.9 * len(got) and np.array_equal(got.star[ok], full.star[ok])
@@ -118,8 +125,12 @@ def test_identify_json_frames_table_and_partial_success(sim, capsys):
     rc = main(["identify", str(path), "--fov-deg", "20", "--mag-limit", "7", "--out",
                str(out), "--attitude-out", str(att), "--json"])
     cap = capsys.readouterr()
-    assert rc == 1, cap.err
+    # frames not identified are warnings (issue 12): exit 0, outputs written
+    assert rc == 0, cap.err
     obj = json.loads(cap.out)  # stdout is the JSON object alone
+    assert obj["warnings"] == [line.removeprefix("alignest: warning: ")
+                               for line in cap.err.splitlines()]
+    assert len(obj["warnings"]) == 2 and "--strict" not in cap.err
     frames = {f["frame"]: f for f in obj["frames"]}
     assert len(frames) == 32 and obj["n_solved"] == 30
     for f in obj["frames"]:
@@ -135,6 +146,22 @@ def test_identify_json_frames_table_and_partial_success(sim, capsys):
     got = read_starlist(out)
     assert not got.identified[len(sl):].any()
     assert read_attitude_file(att).labels == tuple(range(30))
+    # --strict: any warning is exit 3, the outputs written all the same
+    out.unlink()
+    att.unlink()
+    rc = main(["identify", str(path), "--fov-deg", "20", "--mag-limit", "7", "--out",
+               str(out), "--attitude-out", str(att), "--strict"])
+    cap = capsys.readouterr()
+    assert rc == 3, cap.err
+    assert cap.err.count("alignest: warning: ") == 2
+    assert cap.err.endswith("alignest: 2 warning(s) and --strict: exit status 3\n")
+    assert "warnings: 2 (on stderr; alignest identify --strict exits with status 3)" in cap.out
+    assert read_starlist(out).identified.sum() == got.identified.sum()
+    assert read_attitude_file(att).labels == tuple(range(30))
+    # without warnings --strict changes nothing
+    assert main(["identify", str(blank), *SIM, "--image-size", "2048,2048", "--out",
+                 str(d / "strict_ok.csv"), "--strict"]) == 0
+    capsys.readouterr()
 
 
 @pytest.mark.slow
@@ -205,6 +232,82 @@ def test_bad_input_and_outputs(sim, capsys):
                  str(d / "x.csv")])
 
 
+def test_frames_of_two_image_sizes_get_a_camera_each(sim, capsys):
+    """Frames 15-29 binned 2 x 2 (1024 x 1024 px, half the focal length, the same field):
+    the next: lines give each image size its own focal length and centre and say that
+    calibrate takes one camera per star list."""
+    d, full, blank = sim
+    sl = read_starlist(blank)
+    binned = np.array([f >= 15 for f in sl.frame.tolist()])
+    x = np.where(binned, (sl.x + 0.5) / 2 - 0.5, sl.x)
+    y = np.where(binned, (sl.y + 0.5) / 2 - 0.5, sl.y)
+    mixed = StarList(x=x, y=y, frame=sl.frame, sigma=np.where(binned, sl.sigma / 2, sl.sigma),
+                     extra={"mag": sl.extra["mag"]})
+    path = d / "mixed.csv"
+    write_starlist(path, mixed)
+    _frames_table(d / "mixed.frames.csv", [(f, "2025-01-01", 1024 if f >= 15 else 2048,
+                                            1024 if f >= 15 else 2048) for f in range(30)])
+    out, att = d / "mixed_ids.csv", d / "mixed_att.csv"
+    assert main(["identify", str(path), "--fov-deg", "20", "--mag-limit", "7", "--out",
+                 str(out), "--attitude-out", str(att)]) == 0
+    text = capsys.readouterr().out
+    assert "identified 30 of 30 frames" in text
+    nxt = [line for line in text.splitlines() if line.startswith("next:")]
+    assert "2 image sizes" in nxt[0] and "one camera" in nxt[0]
+    big, small = nxt[1], nxt[2]
+    assert "2048 x 2048 px (frames 0, 1, 2, 3, 4, 5, ... (15 frames))" in big
+    assert "1024 x 1024 px (frames 15, 16, 17, 18, 19, 20, ... (15 frames))" in small
+    f_big = float(big.split("--focal-px ")[1].split()[0])
+    f_small = float(small.split("--focal-px ")[1].split()[0])
+    assert f_big == pytest.approx(5807.6, rel=5e-4)
+    assert f_small == pytest.approx(5807.6 / 2, rel=5e-4)
+    assert big.endswith("--centre 1023.5,1023.5") and small.endswith("--centre 511.5,511.5")
+    assert "--attitude estimated --attitude-file" in nxt[3]
+    comments = [line for line in att.read_text().splitlines() if line.startswith("# pinhole")]
+    assert len(comments) == 2 and "--centre 511.5,511.5" in comments[1]
+    out.unlink()
+    att.unlink()
+    assert main(["identify", str(path), "--fov-deg", "20", "--mag-limit", "7", "--out",
+                 str(out), "--json"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    assert [c["image_size"] for c in obj["cameras"]] == [[2048, 2048], [1024, 1024]]
+    assert obj["cameras"][1]["frames"] == list(range(15, 30))
+    assert obj["cameras"][1]["centre_px"] == [511.5, 511.5]
+    # one camera's values would be wrong for the other: none at the top level
+    assert obj["focal_px"] is None and obj["centre_px"] is None
+
+
+def test_messages_name_the_flags(sim, capsys, tmp_path):
+    d, _, blank = sim
+    args = ["identify", str(blank), "--fov-deg", "20", "--epoch", "2025-01-01",
+            "--image-size", "2048,2048", "--out", str(tmp_path / "x.csv")]
+    for value in ("0", "1", "nan"):
+        err = _err(capsys, [*args, "--max-false-positive", value])
+        assert err.startswith("alignest: error: --max-false-positive must be a probability "
+                              "in (0, 1) ") and err.rstrip().endswith(f"got {float(value)!r}")
+    for value in ("inf", "nan"):
+        assert "alignest: error: --mag-limit must be a finite magnitude" in _err(
+            capsys, [*args, "--mag-limit", value])
+    # the Python API names its keywords
+    sl = read_starlist(blank)
+    with pytest.raises(InputError, match=r"^max_false_positive must be a probability"):
+        identify_lost_in_space(sl, fov_deg=20, image_size=(2048, 2048), max_false_positive=2)
+    with pytest.raises(InputError, match=r"^mag_limit must be a finite magnitude"):
+        open_database(min_fov_deg=18, max_fov_deg=22, epoch=2025, mag_limit=float("inf"))
+    # --frames that is not a file says what it is
+    assert ("--frames /dev/null: is a character device, not a frames table" in _err(
+        capsys, [*args[:-4], "--frames", "/dev/null", *args[-2:]]))
+    assert f"--frames {tmp_path}: is a directory, not a frames table" in _err(
+        capsys, [*args[:-4], "--frames", str(tmp_path), *args[-2:]])
+    assert f"--frames {tmp_path / 'none.csv'}: no such file" in _err(
+        capsys, [*args[:-4], "--frames", str(tmp_path / "none.csv"), *args[-2:]])
+    # the catalog file is an input no output may replace
+    cat = tmp_path / "cat.csv"
+    cat.write_text("id,ra,dec,mag\n")
+    assert "is the input --catalog" in _err(capsys, [*args[:-2], "--catalog", f"csv:{cat}",
+                                                     "--out", str(cat), "--force"])
+
+
 def test_parser_imports_nothing_heavy():
     """Building the identify parser (issue 14) imports none of the heavy modules; tetra3rs
     is imported inside run()."""
@@ -240,3 +343,45 @@ def test_identify_esa_images(tmp_path_factory, tmp_path, capsys):
     # the extractor's columns (covariance, flag, note) come through
     assert got.sigma_x is not None and "flag" in got.extra
     assert len(read_attitude_file(att)) == 8
+
+
+@pytest.mark.slow
+def test_esa_next_command_calibrates_without_an_attitude_warning(tmp_path_factory, tmp_path,
+                                                                 capsys):
+    """The printed ``next:`` command, run as printed, calibrates the eight ESA images with
+    no warning about the attitudes: they come from a pinhole model (no distortion) and
+    have absorbed part of the distortion, so as known attitudes calibrate refuses them."""
+    import shlex
+
+    files = sorted(ESA.glob("*.tiff"))
+    if len(files) != 8:
+        pytest.skip(f"the ESA images are not present in {ESA} (../shared is not shipped "
+                    "with the repository)")
+    sl = tmp_path_factory.getbasetemp() / "esa-extract" / "stars.csv"
+    if not sl.is_file():  # shared with tests/stars/test_lost_in_space.py
+        sl.parent.mkdir(exist_ok=True)
+        assert main(["extract", *map(str, files), "--out", str(sl)]) == 0
+    capsys.readouterr()
+    out, att = tmp_path / "ids.csv", tmp_path / "att.csv"
+    # tetra3rs's default magnitude limit for the field (8.4), as a user runs it (a database
+    # build of 3-15 s, once per session)
+    assert main(["identify", str(sl), "--fov-deg", "11.4", "--epoch", "2019-07-29",
+                 "--out", str(out), "--attitude-out", str(att)]) == 0
+    (nxt,) = [line for line in capsys.readouterr().out.splitlines()
+              if line.startswith("next: ")]
+    argv = shlex.split(nxt.removeprefix("next: "))
+    assert argv[:2] == ["alignest", "calibrate"] and "estimated" in argv
+    assert main([*argv[1:], "--out", str(tmp_path / "cal"), "--json"]) == 0
+    cap = capsys.readouterr()
+    cal = json.loads(cap.out)
+    assert "attitude" not in " ".join(cal["warnings"]) and "attitude" not in cap.err
+    assert cal["converged"] and cal["rms"] < 0.14  # px (0.1302 measured)
+    # the same attitudes as known ones: calibrate's check refuses them
+    known = [a if a != "estimated" else "known" for a in argv[1:]]
+    assert main([*known, "--out", str(tmp_path / "cal_known"), "--json"]) == 0
+    err = capsys.readouterr().err
+    # (frame 0: 5.33 sigma against calibrate's threshold of 5; with a database to magnitude
+    # 8 instead of 8.4, 621 stars instead of 727, the largest is 3.96 sigma, the median
+    # 2.4: the attitudes are off by more than their noise either way)
+    assert "the known attitudes disagree with the stars" in err
+    assert "use --attitude estimated" in err
