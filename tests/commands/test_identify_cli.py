@@ -385,3 +385,26 @@ def test_esa_next_command_calibrates_without_an_attitude_warning(tmp_path_factor
     # 2.4: the attitudes are off by more than their noise either way)
     assert "the known attitudes disagree with the stars" in err
     assert "use --attitude estimated" in err
+
+
+def test_next_command_names_the_catalog_and_quotes_paths():
+    """The printed calibration uses the catalog of the identification (its identifiers)."""
+    import argparse
+    import shlex
+
+    from alignest.commands.identify import _next_commands
+
+    cam = [{"image_size": [1024, 768], "frames": [0, 1], "focal_px": 5117.4851,
+            "centre_px": [511.5, 383.5]}]
+    args = argparse.Namespace(out=Path("my ids.csv"), epoch=None, catalog="csv:my cat.csv",
+                              attitude_out=Path("att.csv"))
+    (line,) = _next_commands(args, 2019.5753, cam)
+    assert shlex.split(line.removeprefix("next: ")) == [
+        "alignest", "calibrate", "my ids.csv", "--model", "focal-plane", "--order", "3",
+        "--epoch", "2019.5753", "--catalog", "csv:my cat.csv", "--attitude", "estimated",
+        "--attitude-file", "att.csv", "--focal-px", "5117.49", "--centre", "511.5,383.5"]
+    args = argparse.Namespace(out=Path("ids.csv"), epoch="2019-07-29", catalog=" Hipparcos ",
+                              attitude_out=None)
+    (line,) = _next_commands(args, 2019.5753, cam)
+    assert line.endswith("--epoch 2019-07-29 --attitude estimated --focal-px 5117.49 "
+                         "--centre 511.5,383.5")
