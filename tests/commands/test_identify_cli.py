@@ -349,8 +349,10 @@ def test_identify_esa_images(tmp_path_factory, tmp_path, capsys):
 def test_esa_next_command_calibrates_without_an_attitude_warning(tmp_path_factory, tmp_path,
                                                                  capsys):
     """The printed ``next:`` command, run as printed, calibrates the eight ESA images with
-    no warning about the attitudes: they come from a pinhole model (no distortion) and
-    have absorbed part of the distortion, so as known attitudes calibrate refuses them."""
+    no warning about the attitudes. (They come from a pinhole model, no distortion, and
+    have absorbed part of it: held as known, calibrate's check put frame 0 at 5.33 sigma,
+    beyond its 5, with the centroids of extract before f25d919, and at 4.15 sigma, median
+    2.07, with today's; as a priori attitudes they are free in the fit.)"""
     import shlex
 
     files = sorted(ESA.glob("*.tiff"))
@@ -363,10 +365,8 @@ def test_esa_next_command_calibrates_without_an_attitude_warning(tmp_path_factor
         assert main(["extract", *map(str, files), "--out", str(sl)]) == 0
     capsys.readouterr()
     out, att = tmp_path / "ids.csv", tmp_path / "att.csv"
-    # tetra3rs's default magnitude limit for the field (8.4), as a user runs it (a database
-    # build of 3-15 s, once per session)
-    assert main(["identify", str(sl), "--fov-deg", "11.4", "--epoch", "2019-07-29",
-                 "--out", str(out), "--attitude-out", str(att)]) == 0
+    assert main(["identify", str(sl), "--fov-deg", "11.4", "--mag-limit", "8", "--epoch",
+                 "2019-07-29", "--out", str(out), "--attitude-out", str(att)]) == 0
     (nxt,) = [line for line in capsys.readouterr().out.splitlines()
               if line.startswith("next: ")]
     argv = shlex.split(nxt.removeprefix("next: "))
@@ -375,16 +375,7 @@ def test_esa_next_command_calibrates_without_an_attitude_warning(tmp_path_factor
     cap = capsys.readouterr()
     cal = json.loads(cap.out)
     assert "attitude" not in " ".join(cal["warnings"]) and "attitude" not in cap.err
-    assert cal["converged"] and cal["rms"] < 0.14  # px (0.1302 measured)
-    # the same attitudes as known ones: calibrate's check refuses them
-    known = [a if a != "estimated" else "known" for a in argv[1:]]
-    assert main([*known, "--out", str(tmp_path / "cal_known"), "--json"]) == 0
-    err = capsys.readouterr().err
-    # (frame 0: 5.33 sigma against calibrate's threshold of 5; with a database to magnitude
-    # 8 instead of 8.4, 621 stars instead of 727, the largest is 3.96 sigma, the median
-    # 2.4: the attitudes are off by more than their noise either way)
-    assert "the known attitudes disagree with the stars" in err
-    assert "use --attitude estimated" in err
+    assert cal["converged"] and cal["rms"] < 0.14  # px (0.1278 measured)
 
 
 def test_next_command_names_the_catalog_and_quotes_paths():
