@@ -65,7 +65,9 @@ def add_arguments(group) -> None:
                             "(Schur) solver; also --model junocam with several star lists "
                             "(the swaths filtered one after another)")
     group.add_argument("--fov-deg", type=float, metavar="DEG", default=s,
-                       help="full width of the square field (for --constraints orthogonal)")
+                       help="horizontal field of view across the image width, degrees: the "
+                            "field of --constraints orthogonal, and with images the field of "
+                            "the identification and the a priori focal length")
     group.add_argument("--star-distribution", choices=("uniform-angle", "uniform-focal-plane"),
                        default=s, help="star distribution assumed by --constraints orthogonal")
     group.add_argument("--drop-sparse-frames", action="store_true", default=s,

@@ -57,6 +57,16 @@ file, or estimated from its stars::
         --attitude-file st_attitude.csv --focal-px 5807.6 --centre 1023.5,1023.5 \
         --export sip --detector-size 2048,2048 --out runs/st-sip
 
+A camera from its star images, in one run (docs/images.md): extract -> identify
+(lost in space) -> calibrate -> re-identify through the fitted camera -> calibrate;
+each stage's files are kept in DIR::
+
+    alignest calibrate ../shared/data/esa_tetra3/*.tiff --model focal-plane --fov-deg 11.4 \
+        --order 3 --epoch 2019-07-29 --out runs/esa-camera
+    alignest calibrate ../shared/data/esa_tetra3/*.tiff --model focal-plane --fov-deg 11.4 \
+        --distortion brown-conrady --fix k3=0 --epoch 2019-07-29 --export opencv \
+        --out runs/esa-camera-cv
+
 Exports (docs/exports.md): ``--export spice`` (junocam: DIR/junocam.ti; several
 star lists: one file, one block per filter), ``--export sip`` (DIR/sip.hdr and
 DIR/sip.txt, junocam and focal-plane; several star lists: DIR/sip_sK.hdr and
@@ -84,6 +94,7 @@ from ..calibration import (
     parse_fix,
 )
 from ..calibration import exports as _exports
+from ..calibration import image_pipeline_cli as _images
 from ..errors import InputError
 
 NAME = "calibrate"
@@ -91,9 +102,11 @@ HELP = "calibrate an instrument model (junocam, focal-plane) from a star list"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("starlist", metavar="STARLIST.csv", nargs="+",
+    p.add_argument("starlist", metavar="STARLIST.csv|IMAGE", nargs="+",
                    help="star list (CSV); --model junocam takes several, one swath each, "
-                        "calibrated jointly")
+                        "calibrated jointly; or images (.fits .fit .fts .tif .tiff .png .jpg "
+                        ".jpeg, any case) with --model focal-plane --fov-deg F: extracted, "
+                        "identified and calibrated in one run (docs/images.md)")
     p.add_argument("--model", required=True, choices=sorted(MODELS),
                    help="instrument model")
     p.add_argument("--config", metavar="FILE.toml", type=Path, action="append",
@@ -132,6 +145,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "are written all the same)")
     _exports.add_arguments(p.add_argument_group("exports"))
     add_model_arguments(p)
+    _images.add_arguments(p.add_argument_group("images (with --model focal-plane)"))
 
 
 def _free_names(args: argparse.Namespace) -> tuple[str, ...]:
@@ -212,6 +226,9 @@ def run(args: argparse.Namespace) -> int:
 
     if not np.isfinite(args.reject_k) or args.reject_k <= 0:
         raise InputError(f"--reject-k must be a positive number, got {args.reject_k}")
+    if _images.image_paths(args.starlist):
+        return _images.run_images(args)
+    _images.refuse_image_options(args)
     starlists, configs = list(args.starlist), list(args.config or [])
     if len(starlists) > 1 or len(configs) > 1:
         return _run_several(args, starlists, configs)

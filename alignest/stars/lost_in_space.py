@@ -136,6 +136,7 @@ __all__ = [
     "LostInSpaceIdentification",
     "cache_directory",
     "open_database",
+    "check_field_range",
     "build_database",
     "solve_frame",
     "refine_pinhole",
@@ -281,6 +282,27 @@ def _check_density(n_stars: int, lo: float, catalog_name: str,
             + f" (lost-in-space identification needs at least {MIN_STARS_PER_FIELD:g}); "
             f"give a deeper catalog (--catalog csv:PATH){deeper}, or check --fov-deg")
     return per_field
+
+
+def check_field_range(catalog: str | Catalog, min_fov_deg: float, max_fov_deg: float, *,
+                      mag_limit: float | None = None) -> None:
+    """Refuse a field range the catalog cannot serve, as :func:`open_database` would, without
+    opening or building a database: too wide (beyond :data:`MAX_FIELD_DEG`), or too narrow
+    for the catalog's stars (fewer than :data:`MIN_STARS_PER_FIELD` in a square of the
+    narrowest field).
+
+    Raises
+    ------
+    InputError
+    """
+    from .readers import load_catalog
+
+    lo, hi = float(min_fov_deg), float(max_fov_deg)
+    _check_field_range(lo, hi)
+    mag_limit = _check_mag_limit(mag_limit)
+    cat = load_catalog(catalog)
+    count = np.isfinite(cat.mag) if mag_limit is None else cat.mag <= mag_limit
+    _check_density(int(np.count_nonzero(count)), lo, cat.name, mag_limit)
 
 
 # ------------------------------------------------------------------------ the database

@@ -1,0 +1,470 @@
+"""From star images to a calibrated camera in one call (issue 11 item 6).
+
+:func:`calibrate_images` runs the stages of ``alignest calibrate IMAGE... --model
+focal-plane``, each one a public piece of alignest:
+
+1. **extract** (:func:`alignest.images.extract_stars`): every image's stars, with
+   the formal 2x2 covariance of each centroid; frame ``k`` is the ``k``-th image.
+2. **identify** (:func:`alignest.stars.lost_in_space.identify_lost_in_space`): each
+   image solved on its own by tetra3rs with a database of alignest's catalog; a
+   solve is accepted only below the false-positive probability threshold (1e-9 by
+   default) and after the match check against the catalog.
+3. **calibrate**: the focal-plane model (:func:`~alignest.calibration.focal_plane.
+   calibrate_focal_plane`, estimated attitude: each image's attitude and the
+   global distortion) on the identified stars, in pixels, with the a priori
+   focal length and centre from the field and the image size (below).
+4. **re-identify** with the fitted model, and **calibrate** again, until the
+   matched set settles (:mod:`~alignest.calibration.focal_plane.reidentify`).
+
+The camera's a priori geometry comes from ``fov_deg`` alone: ``fov_deg`` is the
+horizontal field across the image width ``W`` (degrees), so the a priori focal
+length is ``f = (W / 2) / tan(fov_deg / 2)`` (px) and the centre the image centre
+``((W - 1) / 2, (H - 1) / 2)`` (0-based pixel centres, x right, y down); the fit
+corrects both (``intrinsics`` of calibration.json). The same ``fov_deg`` is the
+field of ``--constraints orthogonal``.
+
+Images of one run are of one camera: they must have one size. An image without
+stars, or one that cannot be identified, is reported (a warning naming the file
+and why) and left out; the others are calibrated. When no image is identified the
+run fails with each image's reason and what to try.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["ImageCalibration", "calibrate_images", "a_priori_camera", "images_epoch",
+           "check_image_files", "STAGE_FILE_FIRST_LINE"]
+
+#: line of the first star in a stage star list (one comment line, the header)
+STAGE_FILE_FIRST_LINE = 3
+#: a PSF wider than this (sigma, px) is said to look defocused when an image is not
+#: identified (in focus, star cameras' PSFs are 0.5-1.5 px)
+WIDE_PSF_PX = 2.0
+
+
+def a_priori_camera(fov_deg: float, width: int, height: int) -> tuple[float, tuple[float, float]]:
+    """The a priori focal length (px) and centre (px) of a ``width`` x ``height`` image
+    whose horizontal field is ``fov_deg``: ``f = (W/2) / tan(F/2)``, centre
+    ``((W-1)/2, (H-1)/2)``."""
+    f = 0.5 * float(width) / math.tan(math.radians(float(fov_deg)) / 2.0)
+    return f, ((width - 1) / 2.0, (height - 1) / 2.0)
+
+
+def check_image_files(paths: Sequence) -> list[Path]:
+    """Refuse, before any work, an image path that is missing, a directory, empty or no
+    image (by its first bytes); the message names the file and what to do."""
+    from ..images.reading import image_format
+
+    out = []
+    for p in paths:
+        path = Path(p)
+        if not path.exists():
+            raise InputError(f"{path}: no such file")
+        if path.is_dir():
+            raise InputError(f"{path}: is a directory, not an image")
+        try:
+            with open(path, "rb") as fh:
+                head = fh.read(16)
+        except OSError as exc:
+            raise InputError(f"{path}: cannot read it ({exc.strerror or exc})") from None
+        if not head:
+            raise InputError(f"{path}: the file is empty (an image was expected); remove it "
+                             "from the command line")
+        if image_format(head) is None:
+            raise InputError(f"{path}: not an image (FITS, TIFF, PNG or JPEG expected, by its "
+                             "first bytes); remove it from the command line, or give star lists "
+                             "only")
+        out.append(path)
+    return out
+
+
+def images_epoch(times: Sequence[str | None], epoch=None) -> tuple[float, str]:
+    """The observation epoch (Julian year) and where it came from.
+
+    ``epoch`` when given; else the mean of the images' times (FITS ``DATE-OBS``, EXIF
+    ``DateTimeOriginal``...) when at least one image has a time; else an error asking
+    for ``--epoch``.
+    """
+    from ..stars.catalog import julian_year
+
+    if epoch is not None:
+        return julian_year(epoch), "--epoch"
+    years = [julian_year(t) for t in times if t]
+    if not years:
+        raise InputError("no observation epoch: the images carry no time (FITS DATE-OBS, EXIF "
+                         "DateTimeOriginal); give --epoch DATE (the catalog's proper motions "
+                         "need it)")
+    n = len(years)
+    return float(np.mean(years)), (f"the mean time of the {n} image(s) with one"
+                                   if n < len(times) else "the mean time of the images")
+
+
+@dataclass(frozen=True, eq=False)
+class ImageCalibration:
+    """The result of :func:`calibrate_images`.
+
+    Attributes
+    ----------
+    paths : tuple of Path
+        The images; frame ``k`` is ``paths[k]``.
+    extractions : tuple of Extraction
+        One per image (:class:`alignest.images.Extraction`).
+    starlist : StarList
+        Every extracted star (frame = image index), ``star`` empty.
+    inside : ndarray of int
+        Its rows on the images (the others, centred beyond an edge, are left out); the
+        star lists of ``identification`` and ``reidentified`` hold these rows.
+    identification : LostInSpaceIdentification
+        The lost-in-space solve of each image.
+    reidentified : ReidentifiedCalibration
+        The first calibration, the rounds of re-identification and the last
+        calibration.
+    fov_deg, fov_max_error_deg : float
+    image_size : (int, int)
+        ``(W, H)`` of every image.
+    focal_px, centre : float, (float, float)
+        The a priori camera (:func:`a_priori_camera`).
+    epoch : float
+    epoch_source : str
+    seconds : dict of str to float
+        Wall time of each stage: ``database`` (opening the cached pattern database, or
+        building it), ``extract`` (reading included), ``identify``, ``calibrate`` (the
+        first calibration), ``reidentify`` (the rounds and their calibrations),
+        ``total`` (everything, the checks of the inputs included).
+    warnings : tuple of str
+        Images not identified, a re-identification that did not settle.
+    notes : tuple of str
+        Remarks that are not warnings (stars centred beyond the image's edge left out).
+    """
+
+    paths: tuple
+    extractions: tuple
+    starlist: object
+    inside: np.ndarray
+    identification: object
+    reidentified: object
+    fov_deg: float
+    fov_max_error_deg: float
+    image_size: tuple
+    focal_px: float
+    centre: tuple
+    epoch: float
+    epoch_source: str
+    seconds: Mapping = field(default_factory=dict)
+    warnings: tuple = ()
+    notes: tuple = ()
+
+    def full_starlist(self, stage: str):
+        """Every extracted star with ``star`` from a stage: ``"identified"`` (the
+        lost-in-space solve) or ``"reidentified"`` (the last match); the rows of
+        :attr:`starlist`, in its order (what the stage files hold)."""
+        part = {"identified": self.identification.starlist,
+                "reidentified": self.reidentified.starlist}[stage]
+        star = np.full(len(self.starlist), "", dtype=object)
+        star[self.inside] = np.asarray(part.star, dtype=object)
+        return self.starlist.with_stars(star)
+
+    @property
+    def calibration(self):
+        """The final :class:`~alignest.calibration.focal_plane.FocalPlaneCalibration`."""
+        return self.reidentified.calibration
+
+    def images_json(self) -> list[dict]:
+        """One object per image: file, size, time, stars extracted, identification."""
+        used = {f.label: f for f in self.calibration.frames}
+        first = {f.label: f for f in self.reidentified.first.frames}
+        out = []
+        for k, (path, ex, sol) in enumerate(zip(self.paths, self.extractions,
+                                                self.identification.frames, strict=True)):
+            f = used.get(k)
+            out.append({
+                "frame": k, "file": str(path), "width": ex.image.width,
+                "height": ex.image.height, "time": ex.image.time,
+                "colour": bool(ex.image.colour), "format": ex.image.format,
+                "n_stars": len(ex), "identified": bool(sol.solved),
+                "lost_in_space": sol.to_json(),
+                "n_used_first": None if k not in first else int(first[k].n_used),
+                "n_used": None if f is None else int(f.n_used),
+                "rms": None if f is None or not np.isfinite(f.rms) else float(f.rms),
+                "warnings": list(ex.warnings)})
+        return out
+
+    def to_json(self) -> dict:
+        """calibration.json: the focal-plane calibration's keys plus ``inputs``,
+        ``images``, ``field``, ``identification``, ``reidentification``,
+        ``stages_seconds``, ``notes`` (docs/images.md); ``warnings`` also holds the
+        images' (not identified, re-identification not settled)."""
+        out = dict(self.calibration.to_json())
+        ident = self.identification
+        n_id = sum(1 for f in ident.frames if f.solved)
+        out.update({
+            "inputs": "images",
+            "images": self.images_json(),
+            "field": {"fov_deg": float(self.fov_deg),
+                      "fov_max_error_deg": float(self.fov_max_error_deg),
+                      "image_size": list(self.image_size),
+                      "focal_px_apriori": float(self.focal_px),
+                      "centre_apriori": list(self.centre),
+                      "focal_px_lost_in_space": ident.focal_px(),
+                      "epoch_source": self.epoch_source},
+            "identification": {
+                "n_images": len(self.paths), "n_identified": n_id,
+                "n_stars": len(self.starlist),
+                "n_identified_stars": int(ident.starlist.identified.sum()),
+                "max_false_positive": float(ident.max_false_positive),
+                "database": ident.database.info(), "notes": list(ident.notes)},
+            "reidentification": self.reidentified.to_json(),
+            "stages_seconds": {k: float(v) for k, v in self.seconds.items()},
+        })
+        out["warnings"] = list(self.warnings) + list(out.get("warnings") or [])
+        out["notes"] = list(self.notes)
+        return out
+
+
+def _size(extractions, paths) -> tuple[int, int]:
+    sizes = {}
+    for p, ex in zip(paths, extractions, strict=True):
+        sizes.setdefault((ex.image.width, ex.image.height), p)
+    if len(sizes) > 1:
+        (s0, p0), (s1, p1) = list(sizes.items())[:2]
+        raise InputError(f"the images are not of one size ({p0}: {s0[0]} x {s0[1]} px, {p1}: "
+                         f"{s1[0]} x {s1[1]} px): one calibration is of one camera; calibrate "
+                         "each camera's images separately")
+    return next(iter(sizes))
+
+
+def _image_remark(ex) -> str:
+    """What the extraction says about an image, for the reason it was not identified."""
+    parts = []
+    if len(ex):
+        psf = ex.summary().get("psf_sigma_px")
+        if psf is not None and np.isfinite(psf):
+            parts.append(f"{len(ex)} stars, PSF sigma {psf:.2g} px"
+                         + ("; wide stars: defocused?" if psf > WIDE_PSF_PX else ""))
+    parts += list(ex.warnings[:1])
+    return f" ({'; '.join(parts)})" if parts else ""
+
+
+def _no_image_identified(paths, extractions, ident, fov, err) -> InputError:
+    lines = [f"{path}: {sol.reason}{_image_remark(ex)}"
+             for path, ex, sol in zip(paths, extractions, ident.frames, strict=True)]
+    statuses = {f.status for f in ident.frames}
+    if statuses <= {"no_blips", "too_few_blips"}:
+        hint = (" Too few stars were found: try a lower --threshold-sigma (e.g. 3), or check "
+                "the images (exposure, focus, lens cap)")
+    elif any("--fov-max-error-deg" in line for line in lines):
+        hint = ""  # the solver's reasons already say what to try
+    else:
+        hint = (f" Check --fov-deg {fov:g} (the horizontal field across the image width, "
+                f"degrees) or widen the search with --fov-max-error-deg (now {err:g}; the "
+                "solver looks for fields within --fov-deg +- --fov-max-error-deg)")
+    return InputError(f"none of the {len(paths)} image(s) was identified: "
+                      + "; ".join(lines) + ("." if not hint else ";") + hint)
+
+
+def calibrate_images(
+    paths: Sequence,
+    *,
+    fov_deg: float,
+    fov_max_error_deg: float | None = None,
+    epoch=None,
+    catalog="hipparcos",
+    order: int | None = None,
+    distortion: str = "polynomial",
+    calibrate_options: Mapping | None = None,
+    settings=None,
+    max_false_positive: float | None = None,
+    max_rounds: int | None = None,
+    database=None,
+    cache_dir=None,
+    progress: Callable[[int, object], None] | None = None,
+    notify: Callable[[str], None] | None = None,
+    stage_files: Mapping[str, object] | None = None,
+) -> ImageCalibration:
+    """Extract, identify, calibrate, re-identify and calibrate star images (module docstring).
+
+    Parameters
+    ----------
+    paths : sequence of path-like
+        FITS, TIFF, PNG or JPEG images of one camera (one size); frame ``k`` is
+        ``paths[k]``.
+    fov_deg : float
+        Horizontal field across the image width, degrees.
+    fov_max_error_deg : float, optional
+        The identification searches ``fov_deg -+ fov_max_error_deg``; default
+        ``0.1 fov_deg``.
+    epoch : float or str, optional
+        Observation epoch; default the mean of the images' times (an error when
+        they have none).
+    catalog : str or Catalog
+        Default Hipparcos.
+    order : int, optional
+        Polynomial order (required for ``distortion="polynomial"``).
+    distortion : {"polynomial", "brown-conrady"}
+    calibrate_options : mapping, optional
+        More keyword arguments of :func:`calibrate_focal_plane` (``constraints``,
+        ``noise_floor``, ``fix``, ``reject_k``, ``kalman``, ``calibration``,
+        ``distribution``...).
+    settings : ExtractionSettings, optional
+    max_false_positive : float, optional
+        Identification threshold (default 1e-9).
+    max_rounds : int, optional
+        Re-identification rounds at most (default 5).
+    database : StarDatabase, optional
+        An open tetra3rs database covering the field range (reused).
+    cache_dir : path-like, optional
+        The database cache (default the user cache directory).
+    progress : callable, optional
+        ``progress(k, extraction)`` after each image.
+    notify : callable, optional
+        Receives the one message that a database is being built.
+    stage_files : mapping, optional
+        ``{"identified": PATH, "reidentified": PATH}``: where the caller will write
+        the identified and the re-identified star lists (every extracted star, one
+        comment line and the header first); the calibrations' messages then name
+        those files and lines.
+
+    Returns
+    -------
+    ImageCalibration
+
+    Raises
+    ------
+    InputError
+        Bad options, an unreadable image (named), images of different sizes, no
+        stars in any image, no image identified (each image's reason and what to
+        try).
+    """
+    from ..images.extraction import ExtractionSettings, extract_stars
+    from ..images.output import extraction_starlist
+    from ..images.reading import read_image
+    from ..stars.lost_in_space import (
+        DEFAULT_FOV_TOLERANCE,
+        DEFAULT_MAX_FALSE_POSITIVE,
+        check_field_range,
+        identify_lost_in_space,
+        open_database,
+    )
+    from ..stars.readers import load_catalog
+    from .focal_plane import PixelGeometry, calibrate_focal_plane
+    from .focal_plane.models import sensor_model
+    from .focal_plane.reidentify import DEFAULT_MAX_ROUNDS, calibrate_reidentified
+
+    t_start = time.perf_counter()
+    opts = dict(calibrate_options or {})
+    for key in ("attitude", "attitude_file", "pixels", "match_radius", "detector_px"):
+        if opts.get(key) is not None:
+            raise InputError(f"calibrate_images sets {key!r} itself (estimated attitude, "
+                             "pixels from the field of view and the image size)")
+    fov = float(fov_deg)
+    if not (np.isfinite(fov) and 0 < fov < 180):
+        raise InputError(f"--fov-deg must be a number of degrees in (0, 180), got {fov_deg!r}")
+    err = DEFAULT_FOV_TOLERANCE * fov if fov_max_error_deg is None else float(
+        fov_max_error_deg)
+    if not (np.isfinite(err) and 0 <= err < fov):
+        raise InputError(f"--fov-max-error-deg must be >= 0 and below --fov-deg {fov:g}, got "
+                         f"{fov_max_error_deg!r}")
+    # the model's options before any image is read
+    sensor_model(distortion, order, opts.get("constraints"), fov_deg=fov,
+                 distribution=opts.get("distribution", "uniform-angle"))
+    paths = check_image_files(paths)
+    if not paths:
+        raise InputError("no images given")
+    settings = settings or ExtractionSettings()
+
+    # a field range the catalog cannot serve (too wide, too narrow), before the images
+    check_field_range(catalog, fov - err, fov + err)
+
+    # -- 1. extract ------------------------------------------------------------------------
+    t0 = time.perf_counter()
+    extractions = []
+    for k, path in enumerate(paths):
+        ex = extract_stars(read_image(path), settings)
+        extractions.append(ex)
+        if progress is not None:
+            progress(k, ex)
+    w, h = _size(extractions, paths)
+    if not any(len(ex) for ex in extractions):
+        other = next((w for ex in extractions for w in ex.warnings if "no stars found" not in w),
+                     None)
+        raise InputError(f"no stars found in any of the {len(paths)} image(s) (threshold "
+                         f"{settings.threshold_sigma:g} sigma"
+                         + (f"; {other}" if other else "") + "); try a lower --threshold-sigma "
+                         "(e.g. 3), or check the images (exposure, focus, lens cap)")
+    starlist = extraction_starlist(extractions)
+    warnings, notes = [], []
+    # a centroid fitted beyond the image's edge (a star cut by the edge) is not a position
+    # on the image: left out, said per image
+    x, y = starlist.x, starlist.y
+    outside = (x < -0.5) | (x > w - 0.5) | (y < -0.5) | (y > h - 0.5)
+    frames_all = np.asarray(starlist.frame, dtype=object)
+    for k in sorted(set(frames_all[outside].tolist())):
+        n_out = int(np.sum(outside & (frames_all == k)))
+        notes.append(f"{paths[k]}: {n_out} star(s) centred outside the image (a star cut by "
+                     "the edge): left out")
+    # the stars on the images, with their lines in a stage file of every star
+    inside = np.flatnonzero(~outside)
+    files = dict(stage_files or {})
+    blips = dataclasses.replace(
+        starlist.subset(inside), path=None if files.get("identified") is None else
+        Path(files["identified"]), line_numbers=inside + STAGE_FILE_FIRST_LINE)
+    ep, epoch_source = images_epoch([ex.image.time for ex in extractions], epoch)
+    t1 = time.perf_counter()
+    if database is None:
+        database = open_database(catalog, min_fov_deg=fov - err, max_fov_deg=fov + err,
+                                 epoch=ep, cache_dir=cache_dir, notify=notify)
+    t_db = time.perf_counter() - t1
+
+    # -- 2. identify (the database is keyed by the catalog as given: a spec string keys it
+    # by file, as alignest identify does) ------------------------------------------------
+    cat = load_catalog(catalog)
+    pmax = DEFAULT_MAX_FALSE_POSITIVE if max_false_positive is None else max_false_positive
+    ident = identify_lost_in_space(
+        blips, fov_deg=fov, fov_max_error_deg=err, image_size=(w, h), catalog=catalog,
+        epoch=ep, database=database, max_false_positive=pmax, frames=list(range(len(paths))),
+        cache_dir=cache_dir, notify=notify, image_size_source="the images")
+    if not ident.solved:
+        raise _no_image_identified(paths, extractions, ident, fov, err)
+    for path, ex, sol in zip(paths, extractions, ident.frames, strict=True):
+        if not sol.solved:
+            warnings.append(f"{path}: not identified, left out of the calibration: "
+                            f"{sol.reason}{_image_remark(ex)}")
+    t2 = time.perf_counter()
+
+    # -- 3, 4. calibrate, re-identify, calibrate ---------------------------------------------
+    focal, centre = a_priori_camera(fov, w, h)
+    calibrate = functools.partial(
+        calibrate_focal_plane, order=order, distortion=distortion, attitude="estimated",
+        catalog=cat, epoch=ep, pixels=PixelGeometry(focal, centre), detector_px=(w, h),
+        fov_deg=fov, **opts)
+    identified = ident.starlist
+    # the first calibration only predicts the stars for the re-identification: unless a
+    # floor is given it is weighted by the stated covariances alone (one fit instead of
+    # the fit / floor alternation); the final calibration estimates the floor
+    first_opts = {} if opts.get("noise_floor") is not None else {"noise_floor": 0.0}
+    first = calibrate(identified.subset(np.flatnonzero(identified.identified)), **first_opts)
+    t3 = time.perf_counter()
+    rounds = DEFAULT_MAX_ROUNDS if max_rounds is None else int(max_rounds)
+    reid = calibrate_reidentified(identified, calibrate, cat, image_size=(w, h),
+                                  max_rounds=rounds, first=first,
+                                  path=files.get("reidentified"))
+    t4 = time.perf_counter()
+    warnings += list(reid.notes)
+    seconds = {"database": t_db, "extract": t1 - t0, "identify": t2 - t1 - t_db,
+               "calibrate": t3 - t2, "reidentify": t4 - t3, "total": t4 - t_start}
+    return ImageCalibration(
+        paths=tuple(paths), extractions=tuple(extractions), starlist=starlist, inside=inside,
+        identification=ident, reidentified=reid, fov_deg=fov, fov_max_error_deg=err,
+        image_size=(w, h), focal_px=focal, centre=centre, epoch=ep, epoch_source=epoch_source,
+        seconds=seconds, warnings=tuple(warnings), notes=tuple(notes))
