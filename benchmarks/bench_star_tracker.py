@@ -179,12 +179,15 @@ def main(argv=None) -> int:
           f"over {EXPONENT_RANGE[0]}-{EXPONENT_RANGE[1]} frames: {expo}; rejection on/off at "
           f"1500 frames: {out['rejection_ratio_1500']}")
 
-    # reading and writing at the largest K, against its fit
+    # reading and writing at the largest K, against its fit (as in `alignest calibrate`:
+    # only the calibration being written alive)
+    ck = None
     with tempfile.TemporaryDirectory(prefix="bench-star-tracker-") as tmp:
         d = Path(tmp)
         path = write_starlist(d / "stars.csv", sim.starlist)
-        tr, sl = _best(lambda: read_starlist(path), args.repeat)
-        assert len(sl) == len(sim.starlist)
+        tr, sim_list = _best(lambda: read_starlist(path), args.repeat)
+        assert len(sim_list) == len(sim.starlist)
+        sim_list = None
         runs = iter(range(args.repeat))  # the estimated calibration of the largest K
         tw, _ = _best(lambda: write_outputs(ce, d / f"out{next(runs)}"), args.repeat)
     out["io_frames"] = ks[-1]

@@ -99,7 +99,7 @@ def junocam_sample_line(r: Any, width: int) -> str:
 
 #: at most this many used rows' residual vectors are drawn (evenly spaced in row order);
 #: more arrows only overprint each other and cost seconds per 100,000
-MAX_DRAWN_VECTORS = 10_000
+MAX_DRAWN_VECTORS = 5_000
 
 
 def column(rows: Sequence[Any], name: str) -> list:
