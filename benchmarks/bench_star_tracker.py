@@ -8,9 +8,11 @@ whole pipeline after reading: identifiers, QUEST, attitude check, the Schur
 Levenberg-Marquardt fit with outlier rejection, the observability report, the
 per-frame results) with the attitude known (attitude file) and estimated (QUEST
 start), the latter also without the outlier rule, best of ``--repeat`` runs (default
-3), one BLAS thread. At the largest K it also times reading the star list from its
-CSV file and writing the calibration's four outputs (``calibration.json``,
-``residuals.csv``, ``residuals.png``, ``report.txt``), the import of ``alignest.cli``
+3; the three run in turn, so that the shared machine's changing load affects them
+alike), one BLAS thread. At the largest K it also times the user's pipeline -- reading the
+star list from its CSV file, the fit (estimated attitude, rejection on) and writing
+the calibration's four outputs (``calibration.json``, ``residuals.csv``,
+``residuals.png``, ``report.txt``), the three in turn -- the import of ``alignest.cli``
 in a fresh interpreter (with the machine's load beside it: the CPU is shared), and one
 parameter-Jacobian evaluation of all rows with
 :class:`~alignest.calibration.focal_plane_model.FramedSensorModel` (rotation per
@@ -48,7 +50,8 @@ With ``--json`` the last line is one JSON object: ``benchmark``, ``frames``, ``r
 ``rejected`` (lists, one per K), ``non_decreasing`` (every ``seconds`` at least 0.9 x
 the one before), ``exponent`` (None with fewer than two K in 150..5000),
 ``rejection_ratio_1500`` (None without K = 1500), ``io_frames`` (the K of the next
-three), ``read_s``, ``write_s``, ``fit_s``, ``import_s``, ``load`` (1-minute load
+three), ``read_s``, ``write_s``, ``fit_s`` (the star list read from its file),
+``import_s``, ``load`` (1-minute load
 average before the import timing), ``jacobian_framed_s``, ``jacobian_rowwise_s``.
 """
 
@@ -106,6 +109,21 @@ def _best(fun, repeat: int) -> tuple[float, object]:
     return best, out
 
 
+def _best_interleaved(funs, repeat: int) -> list[tuple[float, object]]:
+    """:func:`_best` of several calls, run in turn (``a b c a b c ...``), so that a change
+    of the shared machine's load affects them alike."""
+    best = [np.inf] * len(funs)
+    outs: list = [None] * len(funs)
+    for _ in range(repeat):
+        for j, fun in enumerate(funs):
+            outs[j] = None
+            gc.collect()
+            t = time.perf_counter()
+            outs[j] = fun()
+            best[j] = min(best[j], time.perf_counter() - t)
+    return list(zip(best, outs, strict=True))
+
+
 def exponent(frames, seconds, lo: int = EXPONENT_RANGE[0], hi: int = EXPONENT_RANGE[1]):
     """Least-squares slope of log(seconds) on log(frames) over ``lo <= frames <= hi``
     (None with fewer than two such points)."""
@@ -156,9 +174,10 @@ def main(argv=None) -> int:
                            np.zeros(k))
         run = partial(calibrate_focal_plane, sim.starlist, order=3, catalog=cat,
                       epoch="2025-01-01", pixels=pix)
-        tk, ck = _best(partial(run, attitude="known", attitude_file=att), args.repeat)
-        te, ce = _best(partial(run, attitude="estimated"), args.repeat)
-        tn, _ = _best(partial(run, attitude="estimated", reject_k=None), args.repeat)
+        (tk, ck), (te, ce), (tn, _) = _best_interleaved(
+            [partial(run, attitude="known", attitude_file=att),
+             partial(run, attitude="estimated"),
+             partial(run, attitude="estimated", reject_k=None)], args.repeat)
         n = len(sim.starlist)
         out["rows"].append(n)
         out["known_s"].append(round(tk, 4))
@@ -179,23 +198,29 @@ def main(argv=None) -> int:
           f"over {EXPONENT_RANGE[0]}-{EXPONENT_RANGE[1]} frames: {expo}; rejection on/off at "
           f"1500 frames: {out['rejection_ratio_1500']}")
 
-    # reading and writing at the largest K, against its fit (as in `alignest calibrate`:
-    # only the calibration being written alive)
-    ck = None
+    # the user's pipeline at the largest K: read the file, fit, write the outputs, the
+    # three in turn (only the calibration being written alive, as in `alignest calibrate`)
+    ck = ce = None
     with tempfile.TemporaryDirectory(prefix="bench-star-tracker-") as tmp:
         d = Path(tmp)
         path = write_starlist(d / "stars.csv", sim.starlist)
-        tr, sim_list = _best(lambda: read_starlist(path), args.repeat)
-        assert len(sim_list) == len(sim.starlist)
-        sim_list = None
-        runs = iter(range(args.repeat))  # the estimated calibration of the largest K
-        tw, _ = _best(lambda: write_outputs(ce, d / f"out{next(runs)}"), args.repeat)
+        listed = read_starlist(path)
+        assert len(listed) == len(sim.starlist)
+        fit = partial(calibrate_focal_plane, listed, order=3, catalog=cat, epoch="2025-01-01",
+                      pixels=pix, attitude="estimated")
+        cal = fit()
+        runs = iter(range(args.repeat))
+        (tr, _), (tf, _), (tw, _) = _best_interleaved(
+            [lambda: read_starlist(path), fit,
+             lambda: write_outputs(cal, d / f"out{next(runs)}")], args.repeat)
+        cal = listed = None
     out["io_frames"] = ks[-1]
     out["read_s"] = round(tr, 4)
     out["write_s"] = round(tw, 4)
-    out["fit_s"] = sec[-1]
-    print(f"{ks[-1]} frames ({out['rows'][-1]} rows): read {tr:.3f} s, fit {sec[-1]:.3f} s, "
-          f"write {tw:.3f} s (read/fit {tr / sec[-1]:.2f}, write/fit {tw / sec[-1]:.2f})")
+    out["fit_s"] = round(tf, 4)
+    print(f"{ks[-1]} frames ({out['rows'][-1]} rows), read, fit and write in turn: read "
+          f"{tr:.3f} s, fit {tf:.3f} s, write {tw:.3f} s (read/fit {tr / tf:.2f}, write/fit "
+          f"{tw / tf:.2f})")
     load = os.getloadavg()[0]
     ti = import_seconds(args.repeat)
     out["import_s"] = round(ti, 4)

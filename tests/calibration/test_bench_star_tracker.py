@@ -30,7 +30,7 @@ def test_benchmark_smoke():
     assert obj["seconds"] == obj["estimated_s"] and obj["estimated_no_reject_s"][0] > 0
     assert obj["exponent"] is None and obj["rejection_ratio_1500"] is None
     assert obj["non_decreasing"] is True and obj["io_frames"] == 20
-    assert obj["read_s"] > 0 and obj["write_s"] > 0 and obj["fit_s"] == obj["seconds"][-1]
+    assert obj["read_s"] > 0 and obj["write_s"] > 0 and obj["fit_s"] > 0
     assert obj["import_s"] > 0 and obj["load"] >= 0
     assert obj["jacobian_framed_s"] > 0
 
