@@ -21,25 +21,31 @@ frame) against the plain chain with per-row parameters (rotation per star).
 Targets (issue 14): ``seconds`` non-decreasing in K within 10 %; ``exponent`` (the
 least-squares slope of log seconds on log K over 150 <= K <= 5000) <= 1.05;
 ``rejection_ratio_1500`` (estimated with / without the outlier rule at 1500 frames)
-<= 1.3; ``read_s`` and ``write_s`` each <= ``fit_s`` at 5000 frames.
+<= 1.3; ``read_s`` and ``write_s`` each <= ``fit_s`` at 5000 frames (ratios printed
+against baselines measured in the same run).
 
-Measured on the shared 2-core development machine (load 4-9 from other work), the
-code before issue 14 -> after (``seconds``, estimated attitude with rejection):
+Measured on the shared 2-core development machine (load 4-9 from other work; the
+same command varies 0.7x-1.5x from run to run), the code before issue 14 -> after
+(seven sweeps of the final code, 2026-12-19; docs/star_tracker_calibration.md has
+the tables):
 
-=======  =======  ===========  ===========
-frames   rows     before       after
-=======  =======  ===========  ===========
-90       3158     0.75 s       see docs
-95       3339     0.18 s
-1500     52,976   5.2 s (8.6)
-5000     176,401  26-30 s
-=======  =======  ===========  ===========
+======================================  =====================  =====================
+figure                                  before                 after (range)
+======================================  =====================  =====================
+estimated, 90 / 95 frames               0.75 / 0.18 s          0.12-0.74 / 0.16-0.79
+estimated, 1500 / 5000 frames           5.2 / 26-30 s          2.0-4.3 / 4.4-17 s
+exponent, 150-5000 frames               1.30-1.41 (to 1500)    0.78-1.13
+rejection on/off, 1500 frames           1.9                    0.98-1.58
+read / write at 5000 frames (fit)       12.9 s / > fit         0.15-0.59 / 0.43-1.06
+import alignest.cli                     1.4-1.6 s              0.33-0.82 s
+======================================  =====================  =====================
 
 Before, the 90-frame list (290 free parameters, under the dense-check limit of 300)
 spent 0.5 s in the SVD of its 6316 x 290 Jacobian; rejection cost one re-solve per
 rejected row; reading 176,401 rows took 13 s and writing the outputs more than the
-fit. The full figures of a run are in docs/star_tracker_calibration.md
-("Performance").
+fit. After, the checks use the normal matrix, rejection one prediction and one
+re-solve (profiled at 1500 frames: 0.04 s + 0.16 s of a 2 s calibration), the
+reader and writers a column at a time.
 
 Usage::
 
