@@ -88,6 +88,7 @@ import json
 import os
 import secrets
 import shutil
+import stat
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
@@ -290,6 +291,15 @@ def _create_temporary(dest: Path) -> Path:
     raise OutputError(f"{dest}: cannot find a free temporary name in {dest.parent}")
 
 
+def _keep_mode(dest: Path, tmp: Path) -> None:
+    """A file that replaces another keeps the old one's permission bits (a new one has
+    0666 less the umask); best effort: a mode that cannot be copied is left."""
+    with contextlib.suppress(OSError):
+        st = os.stat(dest)
+        if stat.S_ISREG(st.st_mode):
+            os.chmod(tmp, stat.S_IMODE(st.st_mode))
+
+
 def _sync_file(path: Path) -> None:
     fd = os.open(path, os.O_RDONLY)
     try:
@@ -326,8 +336,9 @@ def staged_paths(paths: Sequence[PathLike]) -> Iterator[list[Path]]:
 
     Each temporary exists (empty) when the block starts and is in the
     destination's directory, with the destination's suffix. When the block
-    ends without an exception, every temporary is flushed to disk and then
-    renamed over its destination (:func:`os.replace`); if anything fails
+    ends without an exception, every temporary is given the permission bits of
+    the file it replaces (a new file has 0666 less the umask), flushed to disk and
+    then renamed over its destination (:func:`os.replace`); if anything fails
     before the first rename, every temporary is removed and no destination
     changes. OSErrors become :class:`OutputError` naming the destination.
 
@@ -346,6 +357,7 @@ def staged_paths(paths: Sequence[PathLike]) -> Iterator[list[Path]]:
         for dest, tmp in zip(dests, temps, strict=True):
             if not tmp.exists():
                 raise OutputError(f"{dest}: the writer did not create the file")
+            _keep_mode(dest, tmp)
             try:
                 _sync_file(tmp)
             except OSError as exc:
@@ -680,6 +692,7 @@ class OutputDirectory:
                                   "file there")
             if dest.exists() and not self.force and str(r) not in previous:
                 raise OutputError(f"{dest}: exists; use {self.force_flag} to overwrite it")
+            _keep_mode(dest, src)
             try:
                 _sync_file(src)
             except OSError as exc:

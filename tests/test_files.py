@@ -112,6 +112,21 @@ def test_new_file_gets_the_umask_mode(tmp_path):
     assert (tmp_path / "m.txt").stat().st_mode & 0o777 == 0o644
 
 
+def test_replaced_file_keeps_its_mode(tmp_path):
+    """--force over a file made private (0600) or shared (0664) keeps its permissions (the
+    temporary renamed over it had 0666 less the umask)."""
+    old = os.umask(0o022)
+    try:
+        for mode in (0o600, 0o664):
+            p = tmp_path / f"m{mode:o}.csv"
+            p.write_text("old\n")
+            p.chmod(mode)
+            atomic_write_text(p, "new\n")
+            assert p.read_text() == "new\n" and p.stat().st_mode & 0o777 == mode
+    finally:
+        os.umask(old)
+
+
 def test_error_in_block_keeps_old_file_and_removes_temporary(tmp_path):
     p = tmp_path / "report.txt"
     p.write_text("old report\n")
@@ -252,6 +267,18 @@ def test_lock_refuses_second_holder_naming_pid(tmp_path):
 def _write_set(stage, names, text):
     for n in names:
         (stage / n).write_text(text)
+
+
+def test_output_directory_replaced_files_keep_their_mode(tmp_path):
+    out = tmp_path / "cal"
+    with OutputDirectory(out, what="calibration", markers=["calibration.json"]) as st:
+        _write_set(st, ["calibration.json"], "first")
+    (out / "calibration.json").chmod(0o600)
+    with OutputDirectory(out, what="calibration", markers=["calibration.json"],
+                         force=True) as st:
+        _write_set(st, ["calibration.json"], "second")
+    assert (out / "calibration.json").read_text() == "second"
+    assert (out / "calibration.json").stat().st_mode & 0o777 == 0o600
 
 
 def test_output_directory_refuses_other_calibration_then_force_replaces(tmp_path):
