@@ -37,6 +37,19 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _threshold(text: str) -> float:
+    from ..images.detection import MIN_THRESHOLD_SIGMA, expected_noise_peaks
+
+    value = _positive_float(text)
+    if value < MIN_THRESHOLD_SIGMA:
+        per_mp = expected_noise_peaks(1e6, MIN_THRESHOLD_SIGMA)
+        raise argparse.ArgumentTypeError(
+            f"must be at least {MIN_THRESHOLD_SIGMA:g}, got {text!r}: below it noise peaks "
+            f"outnumber the stars (about {per_mp:,.0f} per megapixel at "
+            f"{MIN_THRESHOLD_SIGMA:g} sigma; the default is 5, 4 finds fainter stars)")
+    return value
+
+
 def _window(text: str) -> int:
     try:
         value = int(text)
@@ -52,9 +65,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="image files (FITS, TIFF, PNG, JPEG); frame k is the k-th (0-based)")
     p.add_argument("--out", required=True, type=Path, metavar="STARLIST.csv",
                    help="star list to write (STARLIST.frames.csv is written beside it)")
-    p.add_argument("--threshold-sigma", type=_positive_float, default=5.0, metavar="S",
+    p.add_argument("--threshold-sigma", type=_threshold, default=5.0, metavar="S",
                    help="detection threshold in sigma of the matched-filtered noise "
-                        "(default 5)")
+                        "(default 5; at least 2, and a warning when noise peaks are expected "
+                        "to make a tenth of the stars)")
     p.add_argument("--json", action="store_true",
                    help="print a JSON summary on stdout (every other message on stderr)")
     p.add_argument("--force", action="store_true",
@@ -66,8 +80,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="electrons per ADU, for the stars' photon noise (default: "
                         "estimated from each image)")
     p.add_argument("--saturation", type=_positive_float, metavar="ADU",
-                   help="saturation level (default: the largest value of the image's "
-                        "integer type, or FITS SATURATE)")
+                   help="saturation level of the stored samples, each colour channel "
+                        "(default: FITS SATURATE, else the bit depth's largest value or the "
+                        "pile-up at the top of the histogram below it)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -76,36 +91,39 @@ def run(args: argparse.Namespace) -> int:
 
     from ..errors import InputError
     from ..files import check_outputs
-    from ..images.extraction import ExtractionSettings, extract_stars
+    from ..images.extraction import LOWER_THRESHOLD_ADVICE, ExtractionSettings, extract_images
     from ..images.output import extraction_summary, frames_path, write_extraction
-    from ..images.reading import read_image
 
     out = Path(args.out)
     images = [Path(f) for f in args.images]
-    check_outputs([("--out", out), ("frames table", frames_path(out))],
-                  inputs=[("image", p) for p in images], force=args.force)
     settings = ExtractionSettings(threshold_sigma=args.threshold_sigma, window=args.window,
                                   gain=args.gain, saturation=args.saturation)
+    check_outputs([("--out", out), ("frames table", frames_path(out))],
+                  inputs=[("image", p) for p in images], force=args.force)
     info = sys.stderr if args.json else sys.stdout
     t0 = time.perf_counter()
-    extractions = []
-    for k, path in enumerate(images):
-        ex = extract_stars(read_image(path), settings)
-        extractions.append(ex)
+
+    def report(k, ex):
         for w in ex.warnings:
             print(f"alignest: warning: {w}", file=sys.stderr)
         rej = ", ".join(f"{n.replace('_', ' ')} {v}" for n, v in ex.rejected.items() if v)
-        print(f"frame {k}: {path.name}: {len(ex)} stars of {ex.n_detected} detected"
+        print(f"frame {k}: {images[k].name}: {len(ex)} stars of {ex.n_detected} detected"
               + (f" (rejected: {rej})" if rej else "")
               + (f", {int(ex.saturated.sum())} saturated" if ex.saturated.any() else "")
               + f"; background {ex.background:.6g}, noise {ex.noise:.4g} ADU"
               + (f", PSF sigma {ex.summary()['psf_sigma_px']:.3f} px" if len(ex) else ""),
-              file=info)
+              file=info, flush=True)
+
+    extractions = extract_images(images, settings, progress=report)
     total = sum(len(e) for e in extractions)
     if total == 0:
+        lower = (f" (e.g. {LOWER_THRESHOLD_ADVICE:g})"
+                 if args.threshold_sigma > LOWER_THRESHOLD_ADVICE else "")
+        advice = (f"try a lower --threshold-sigma{lower}, or check the images (exposure, "
+                  "focus, lens cap)" if lower else
+                  "check the images (exposure, focus, lens cap)")
         raise InputError(f"no stars found in any of the {len(images)} image(s) (threshold "
-                         f"{args.threshold_sigma:g} sigma); try a lower --threshold-sigma, "
-                         "or check the images (exposure, focus, lens cap)")
+                         f"{args.threshold_sigma:g} sigma); {advice}")
     seconds = time.perf_counter() - t0
     head = (f"stars extracted by alignest extract from {len(images)} image(s), threshold "
             f"{args.threshold_sigma:g} sigma, window {args.window} px; x, y in px (0-based "

@@ -38,7 +38,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Detections", "detect_stars", "filter_noise_factor"]
+__all__ = ["Detections", "detect_stars", "filter_noise_factor", "expected_noise_peaks",
+           "MIN_THRESHOLD_SIGMA"]
+
+MIN_THRESHOLD_SIGMA = 2.0
+"""The lowest detection threshold accepted (sigma): below it thousands of noise peaks
+per megapixel pass the size cut (:func:`expected_noise_peaks`: 3,900 at 2 sigma, 180 at
+3, 2 at 4)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,6 +104,55 @@ def filter_noise_factor(filter_sigma: float) -> float:
     k1 = np.exp(-0.5 * (x / filter_sigma) ** 2)
     k1 /= k1.sum()
     return float(np.sum(k1 * k1))
+
+
+def expected_noise_peaks(n_pixels: float, threshold_sigma: float, *, filter_sigma: float = 1.0,
+                         min_pixels: int = 3) -> float:
+    """Expected number of candidates that Gaussian noise alone gives: connected
+    components of at least ``min_pixels`` pixels above ``threshold_sigma`` of the
+    matched-filtered noise, in an image of ``n_pixels``.
+
+    The filtered noise is a smooth Gaussian random field of unit variance whose
+    correlation is a Gaussian of variance ``2 s^2`` (``s = filter_sigma``), so its
+    second spectral moment is ``lambda = 1 / (2 s^2)`` per px^2. Above a level
+    ``u`` its excursion sets number (the Euler characteristic density; Adler 1981,
+    *The Geometry of Random Fields*, thm 6.3.1; Worsley 1996)
+
+        rho(u) = lambda (2 pi)^(-3/2) u exp(-u^2 / 2)   per px^2,
+
+    and their areas are close to exponential with mean ``2 pi / (lambda u^2)``
+    (Adler 1981, sec 6.9), so a fraction ``exp(-(m - 1/2) lambda u^2 / (2 pi))``
+    covers ``m`` pixels or more (``m - 1/2``: a component of ``m`` pixels covers a
+    little less than ``m`` px^2). Measured on 3 Mpx of Gaussian noise (tests/images/
+    test_detection.py) for thresholds 1.5-3.5: 14-22 % high with the default 1-px
+    filter, 20-41 % high with 0.7 px, 10 % high to 7 % low with 1.5 px at 1.5-3
+    sigma; the area law is an asymptotic one and at 3.5-4 sigma with filters of 1.5-2
+    px the count is up to 2.4 times the formula's (tens per megapixel). Real
+    images whose noise has wider tails than a Gaussian (hot pixels, cosmic rays)
+    have more.
+
+    Parameters
+    ----------
+    n_pixels : float
+        Pixels of the image.
+    threshold_sigma : float
+        Detection threshold ``u`` (sigma of the filtered noise).
+    filter_sigma : float
+        Matched-filter width (px); an unfiltered image is taken as 0.5 px (the
+        correlation a pixel grid still has).
+    min_pixels : int
+        Smallest component kept.
+
+    Returns
+    -------
+    float
+    """
+    u = float(threshold_sigma)
+    s = max(float(filter_sigma), 0.5)
+    lam = 1.0 / (2.0 * s * s)
+    density = lam * (2.0 * np.pi) ** -1.5 * u * np.exp(-0.5 * u * u)
+    big = np.exp(-(max(int(min_pixels), 1) - 0.5) * lam * u * u / (2.0 * np.pi))
+    return float(n_pixels) * density * float(big)
 
 
 def detect_stars(residual: np.ndarray, noise: np.ndarray, *, threshold_sigma: float = 5.0,

@@ -65,7 +65,7 @@ import numpy as np
 
 from ..errors import InputError
 from .background import estimate_background
-from .detection import detect_stars
+from .detection import MIN_THRESHOLD_SIGMA, detect_stars, expected_noise_peaks
 from .psf import fit_gaussians
 from .reading import StarImage
 
@@ -82,6 +82,20 @@ _WIDTH_PRIOR = 0.25  # standard deviation of the prior on ln(width)
 _MAX_HALF_WINDOW = 25  # largest half-width of a saturated star's window (px)
 
 
+NOISE_WARNING_FRACTION = 0.1
+"""A warning when the noise peaks expected at the threshold
+(:func:`~alignest.images.detection.expected_noise_peaks`) are at least this fraction of
+the stars kept (and at least one)."""
+
+
+def _threshold_message(threshold: float) -> str:
+    per_mp = expected_noise_peaks(1e6, MIN_THRESHOLD_SIGMA)
+    return (f"threshold_sigma (--threshold-sigma) must be at least {MIN_THRESHOLD_SIGMA:g}, "
+            f"got {threshold:g}: below it noise peaks outnumber the stars of any image "
+            f"(about {per_mp:,.0f} per megapixel at {MIN_THRESHOLD_SIGMA:g} sigma); the "
+            "default is 5, 4 finds fainter stars with a few noise peaks")
+
+
 @dataclass(frozen=True)
 class ExtractionSettings:
     """Settings of :func:`extract_stars` (all have defaults).
@@ -89,7 +103,8 @@ class ExtractionSettings:
     Attributes
     ----------
     threshold_sigma : float
-        Detection threshold in sigma of the filtered noise (default 5).
+        Detection threshold in sigma of the filtered noise (default 5; at least
+        :data:`~alignest.images.detection.MIN_THRESHOLD_SIGMA`, 2).
     window : int
         Side of the fitting window, odd (px; default 9).
     box_size : int or None
@@ -135,6 +150,8 @@ class ExtractionSettings:
                 raise InputError(f"{name} must be {kind}, got {value!r}")
 
         positive("threshold_sigma", self.threshold_sigma)
+        if self.threshold_sigma < MIN_THRESHOLD_SIGMA:
+            raise InputError(_threshold_message(self.threshold_sigma))
         positive("window", self.window, integer=True)
         if int(self.window) % 2 == 0 or self.window < 5:
             raise InputError(f"window must be odd and at least 5, got {self.window}")
@@ -197,6 +214,15 @@ class Extraction:
     warnings : tuple of str
         Problems found (no stars, defocused, saturated...), as sentences that
         name the file.
+    saturation_source : str or None
+        Where ``saturation`` came from: ``"--saturation"`` (given), or the
+        image's :attr:`~alignest.images.reading.StarImage.saturation_source`
+        (``"SATURATE"``, ``"bit depth"``, ``"pile-up"``).
+    expected_noise : float
+        Candidates that Gaussian noise alone is expected to give at this
+        threshold in an image of this size
+        (:func:`~alignest.images.detection.expected_noise_peaks`); a warning
+        when it is a tenth of the stars or more.
     """
 
     image: StarImage
@@ -219,6 +245,8 @@ class Extraction:
     saturation: float | None = None
     seconds: float = 0.0
     warnings: tuple = ()
+    saturation_source: str | None = None
+    expected_noise: float = 0.0
 
     def __len__(self) -> int:
         return int(self.x.shape[0])
@@ -268,6 +296,7 @@ class Extraction:
             "noise": num(self.noise),
             "threshold_sigma": num(self.threshold),
             "saturation": None if self.saturation is None else num(self.saturation),
+            "saturation_source": self.saturation_source,
             "gain": num(self.gain),
             "gain_estimated": bool(self.gain_estimated),
             "n_detected": int(self.n_detected),
@@ -278,6 +307,7 @@ class Extraction:
             "psf_sigma_px": num(np.median(np.sqrt(self.width_x * self.width_y)))
             if len(self) else None,
             "median_sigma_px": num(np.median(self.sigma)) if len(self) else None,
+            "expected_noise_peaks": round(float(self.expected_noise), 3),
             "seconds": round(float(self.seconds), 4),
             "warnings": list(self.warnings),
         }
@@ -428,10 +458,10 @@ def _gain_terms(fit, usable: np.ndarray, noise2: np.ndarray, select: np.ndarray)
     w = np.where(use, 1.0 / n2, 0.0)
     signal = np.maximum(fit.model[good] - par[good, 3][:, None, None], 0.0).reshape(k, -1)
     resid2 = (fit.residuals[good] ** 2).reshape(k, -1)
-    lev = w * np.einsum("nmp,npq,nmq->nm", jac, cov, jac)
-    m_s = np.einsum("nmp,nm,nmq->npq", jac, w * w * signal, jac)
-    g_s = cov @ m_s @ cov
-    spread = np.einsum("nmp,npq,nmq->nm", jac, g_s, jac)
+    jc = jac @ cov  # rows J_i C (matrix products: several times faster than einsum)
+    lev = w * np.sum(jc * jac, axis=-1)
+    m_s = np.swapaxes(jac, 1, 2) @ ((w * w * signal)[..., None] * jac)
+    spread = np.sum((jc @ m_s) * jc, axis=-1)  # J_i C M_s C J_i^T
     star = use & (signal > np.sqrt(n2))
     s_eff = np.where(star, signal * (1.0 - 2.0 * lev) + spread, 0.0)
     q = np.where(star, resid2 - n2 * (1.0 - lev), 0.0)
@@ -524,8 +554,13 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None,
         settings = replace(settings, **overrides)
     data = image.data
     name = str(image.path)
-    saturation = settings.saturation if settings.saturation is not None else image.saturation
-    sat_mask = (data >= saturation) if saturation is not None else None
+    if settings.saturation is not None:
+        saturation, saturation_source = float(settings.saturation), "--saturation"
+        sat_mask = image.saturation_mask(saturation)
+    else:
+        saturation = image.saturation
+        saturation_source = getattr(image, "saturation_source", None)
+        sat_mask = image.saturation_mask()
     sat_fraction = float(sat_mask.mean()) if sat_mask is not None else 0.0
     if sat_fraction > 0.5:
         raise InputError(f"{name}: {100 * sat_fraction:.0f} % of the pixels are saturated "
@@ -636,13 +671,30 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None,
                       width_x=empty, width_y=empty, snr=empty,
                       saturated=np.zeros(0, dtype=bool), chi2_dof=empty)
     kept = len(result["x"])
+    n_pixels = int(data.size)
+    expected_noise = expected_noise_peaks(n_pixels, settings.threshold_sigma,
+                                          filter_sigma=settings.filter_sigma,
+                                          min_pixels=settings.min_pixels)
     if kept == 0:
         why = (f"{det.n_components} candidate(s) above threshold, all rejected "
                f"({_reasons(rejected)})" if det.n_components else "nothing above threshold")
+        lower = LOWER_THRESHOLD_ADVICE if settings.threshold_sigma > LOWER_THRESHOLD_ADVICE \
+            else None
         warnings.append(f"{name}: no stars found ({why}; threshold {settings.threshold_sigma:g} "
                         f"sigma, background {bkg.median_level:.6g}, noise "
-                        f"{bkg.median_noise:.4g}); try a lower --threshold-sigma (e.g. 3), "
-                        "or check that the image shows stars (exposure, lens cap, focus)")
+                        f"{bkg.median_noise:.4g}); "
+                        + (f"try a lower --threshold-sigma (e.g. {lower:g}; "
+                           f"{_noise_text(n_pixels, lower, settings)}), or " if lower else "")
+                        + "check that the image shows stars (exposure, lens cap, focus)")
+    elif expected_noise >= max(1.0, NOISE_WARNING_FRACTION * kept):
+        share = ("as many as the" if expected_noise >= kept else
+                 f"{100 * expected_noise / kept:.0f} % of the")
+        at_lower = _noise_count(n_pixels, LOWER_THRESHOLD_ADVICE, settings)
+        warnings.append(f"{name}: at {settings.threshold_sigma:g} sigma about "
+                        f"{expected_noise:.0f} noise peaks are expected to pass as stars "
+                        f"(Gaussian noise, {n_pixels:,} px), {share} {kept} stars found; raise "
+                        f"--threshold-sigma ({at_lower} at {LOWER_THRESHOLD_ADVICE:g}, "
+                        f"{_noise_count(n_pixels, 5.0, settings)} at 5)")
     elif kept and np.mean(result["saturated"]) > 0.5 and kept >= 4:
         warnings.append(f"{name}: {int(np.sum(result['saturated']))} of {kept} stars are "
                         "saturated (centred from their wings only); a shorter exposure gives "
@@ -651,6 +703,7 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None,
                      threshold=float(settings.threshold_sigma), gain=float(gain),
                      gain_estimated=bool(gain_estimated), n_detected=det.n_components,
                      rejected=rejected, saturation=saturation,
+                     saturation_source=saturation_source, expected_noise=expected_noise,
                      seconds=_time.perf_counter() - t0, warnings=tuple(warnings), **result)
     return out
 
@@ -694,6 +747,24 @@ def extract_images(paths, settings: ExtractionSettings | None = None, *,
         if progress is not None:
             progress(k, ex)
     return out
+
+
+LOWER_THRESHOLD_ADVICE = 4.0
+"""The threshold the messages suggest to find fainter stars (sigma)."""
+
+
+def _noise_count(n_pixels: int, threshold: float, settings: ExtractionSettings) -> str:
+    """The noise peaks expected at ``threshold`` in words."""
+    n = expected_noise_peaks(n_pixels, threshold, filter_sigma=settings.filter_sigma,
+                             min_pixels=settings.min_pixels)
+    if n >= 1:
+        return f"about {n:.0f}"
+    return "fewer than 1" if n >= 0.01 else "almost none"
+
+
+def _noise_text(n_pixels: int, threshold: float, settings: ExtractionSettings) -> str:
+    return (f"{_noise_count(n_pixels, threshold, settings)} noise peak(s) expected to pass it "
+            "in this image")
 
 
 def _reasons(rejected: dict) -> str:

@@ -9,9 +9,17 @@ format   library                 signature
 =======  ======================  ===========================================
 FITS     ``astropy.io.fits``     ``SIMPLE  =`` (first header card)
 TIFF     ``tifffile``            ``II*\\0``, ``MM\\0*`` (and BigTIFF ``II+\\0``)
-PNG      Pillow                  ``\\x89PNG\\r\\n\\x1a\\n``
-JPEG     Pillow                  ``\\xff\\xd8\\xff``
+PNG      Pillow, imagecodecs      ``\\x89PNG\\r\\n\\x1a\\n``
+JPEG     Pillow, imagecodecs      ``\\xff\\xd8\\xff``
 =======  ======================  ===========================================
+
+The depth of the samples is taken from the file, not from what a decoder
+makes of it: Pillow decodes a 16-bit colour PNG to 8 bits and cannot decode a
+12-bit JPEG, so a PNG whose header (IHDR bytes 24-25: bit depth, colour type)
+says 16 bits is decoded by imagecodecs (libpng), and so is a JPEG whose frame
+header (SOF) gives a precision other than 8 (libjpeg-turbo: 12-bit, lossless
+up to 16-bit); tifffile reads compressed TIFFs (LZW, Deflate, JPEG...) through
+imagecodecs too.
 
 Pixel values
     8-bit, 16-bit and 32-bit integers and floats are read as stored (FITS
@@ -30,9 +38,17 @@ Colour
     linear in flux).
 
 Saturation
-    For integer data the largest value of the stored type (255, 65535...) is
-    the saturation level; for FITS the ``SATURATE`` keyword when present;
-    otherwise (float data) there is none.
+    The level at and above which a sample is taken as saturated, found for
+    each colour channel **before** the channels become luminance (a star whose
+    red channel clipped is saturated even where its luminance is not): the
+    FITS ``SATURATE`` keyword when present; else the largest value of the
+    stored samples, ``2^bits - 1`` of the file's bit depth (255, 4095 for a
+    12-bit TIFF or JPEG, 65535), lowered to the **pile-up** at the top of the
+    histogram where there is one (:func:`pile_up_level`: a 12-bit camera
+    writing 0-4095 into 16-bit files, a camera that clips below its type's
+    range); for float data without ``SATURATE`` only a pile-up. A pixel is
+    saturated when any of its channels is at or above its channel's level
+    (:attr:`StarImage.saturated`).
 
 Frame time
     FITS ``DATE-OBS`` (with ``TIME-OBS`` when ``DATE-OBS`` holds only a date);
@@ -91,9 +107,25 @@ class StarImage:
     colour : bool
         Whether the file held colour samples (turned into luminance).
     saturation : float or None
-        Pixel value at and above which the sensor saturated (ADU), or None.
+        Sample value at and above which the sensor saturated (ADU), or None;
+        for a colour image whose channels saturate at different levels, the
+        lowest.
     time : str or None
         Frame time, ISO 8601, or None.
+    saturated : ndarray of bool, shape (height, width), or None
+        Pixels with a sample (any colour channel) at or above its channel's
+        saturation level; None when there is no level (then, for an image made
+        by hand, ``data >= saturation``). Read-only.
+    sample_max : ndarray, shape (height, width), or None
+        The largest colour sample of each pixel, stored values (None for a
+        grey image: ``data``); what a given saturation level is compared with.
+    saturation_source : str or None
+        Where the level came from: ``"SATURATE"`` (the FITS keyword), ``"bit
+        depth"`` (``2^bits - 1`` of the stored samples), ``"pile-up"`` (the top
+        of the histogram, below the bit depth's), or None.
+    bits : int or None
+        Bits per stored integer sample (16 for a 16-bit PNG, 12 for a 12-bit
+        JPEG or TIFF); None for float data.
     """
 
     data: np.ndarray
@@ -103,6 +135,10 @@ class StarImage:
     colour: bool = False
     saturation: float | None = None
     time: str | None = None
+    saturated: np.ndarray | None = None
+    sample_max: np.ndarray | None = None
+    saturation_source: str | None = None
+    bits: int | None = None
 
     @property
     def width(self) -> int:
@@ -118,6 +154,20 @@ class StarImage:
     def name(self) -> str:
         """The file name, without directories."""
         return self.path.name
+
+    def saturation_mask(self, level: float | None = None) -> np.ndarray | None:
+        """Pixels at or above a saturation level: with ``level`` (ADU, e.g. from
+        ``--saturation``) those with a colour sample at or above it; without, the
+        image's own (:attr:`saturated`, else ``data >= saturation``); None when
+        there is no level."""
+        if level is not None:
+            values = self.sample_max if self.sample_max is not None else self.data
+            return np.asarray(values) >= level
+        if self.saturated is not None:
+            return self.saturated
+        if self.saturation is None:
+            return None
+        return self.data >= self.saturation
 
 
 def is_image_path(path: str | os.PathLike) -> bool:
@@ -160,7 +210,7 @@ def read_image(path: str | os.PathLike) -> StarImage:
     p = Path(path)
     try:
         with p.open("rb") as fh:
-            head = fh.read(16)
+            head = fh.read(32)
     except IsADirectoryError:
         raise InputError(f"{p}: is a directory, not an image") from None
     except OSError as exc:
@@ -171,10 +221,10 @@ def read_image(path: str | os.PathLike) -> StarImage:
     if fmt is None:
         raise InputError(f"{p}: not an image (FITS, TIFF, PNG or JPEG expected; the file "
                          "starts with none of their signatures)")
-    reader = {"fits": _read_fits, "tiff": _read_tiff, "png": _read_pillow,
-              "jpeg": _read_pillow}[fmt]
+    reader = {"fits": _read_fits, "tiff": _read_tiff, "png": _read_png,
+              "jpeg": _read_jpeg}[fmt]
     try:
-        raw, colour, saturation, time = reader(p)
+        raw, colour, level, bits, time = reader(p)
     except InputError:
         raise
     except MemoryError:
@@ -196,9 +246,15 @@ def read_image(path: str | os.PathLike) -> StarImage:
         raise InputError(f"{p}: {int(bad.sum())} pixel(s) are NaN or infinite (the first at "
                          f"x={col}, y={row}); replace them (e.g. by the local background) "
                          "before extracting stars")
-    data.setflags(write=False)
+    if bits is None and np.issubdtype(raw.dtype, np.integer):
+        bits = int(np.iinfo(raw.dtype).bits)
+    saturation, source, saturated, sample_max = _saturation(raw, colour, level, bits)
+    for a in (data, saturated, sample_max):
+        if a is not None:
+            a.setflags(write=False)
     return StarImage(data=data, path=p, format=fmt, dtype=dtype, colour=colour,
-                     saturation=saturation, time=time)
+                     saturation=saturation, time=time, saturated=saturated,
+                     sample_max=sample_max, saturation_source=source, bits=bits)
 
 
 # --------------------------------------------------------------------------------------
@@ -214,10 +270,127 @@ def _luminance(path: Path, raw: np.ndarray, colour: bool) -> np.ndarray:
     return np.tensordot(raw[..., :3].astype(np.float64), w, axes=([-1], [0]))
 
 
-def _integer_saturation(dtype: np.dtype) -> float | None:
-    if np.issubdtype(dtype, np.integer):
-        return float(np.iinfo(dtype).max)
-    return None
+def _bit_depth_level(dtype: np.dtype, bits: int | None) -> float | None:
+    """``2^bits - 1`` of integer samples (of the type's bits when ``bits`` is None; one
+    bit less for a signed type); None for float data."""
+    dtype = np.dtype(dtype)
+    if not np.issubdtype(dtype, np.integer):
+        return None
+    info = np.iinfo(dtype)
+    top = int(info.max)
+    if bits is not None and 0 < bits < info.bits:
+        top = min(top, 2 ** (bits - (1 if info.min < 0 else 0)) - 1)
+    return float(top)
+
+
+PILE_UP_MIN_PIXELS = 4
+"""Fewest pixels at an image's largest value for :func:`pile_up_level` to call it
+saturation."""
+
+PILE_UP_RATIO = 4.0
+"""How many times more pixels the largest value must hold than any of the next three
+values present below it."""
+
+
+def pile_up_level(values: np.ndarray) -> float | None:
+    """The saturation level of one channel from its histogram, or None.
+
+    A sensor that clips writes one value, its largest, into every saturated pixel:
+    a pile-up at the top of the histogram, above a sparse tail (the wings of the
+    saturated stars and the peaks of the others take any value below it). The
+    largest value ``m`` is taken as the saturation level when
+
+    * at least :data:`PILE_UP_MIN_PIXELS` (4) pixels hold it,
+    * they are :data:`PILE_UP_RATIO` (4) times as many as the pixels holding
+      any of the next three values present below ``m`` (steps of any size: a
+      12-bit camera scaled by 16 writes multiples of 16), and
+    * at least half of them touch another pixel at ``m`` (4-connected): a
+      saturated core is a plateau, equal peaks of separate stars are not.
+
+    Parameters
+    ----------
+    values : ndarray, shape (height, width)
+        One channel's stored values.
+
+    Returns
+    -------
+    float or None
+    """
+    v = np.asarray(values)
+    top = v.max()
+    if not np.isfinite(top):
+        return None
+    at_top = v == top
+    count = int(np.count_nonzero(at_top))
+    if count < PILE_UP_MIN_PIXELS or count > 0.5 * v.size:
+        return None
+    # the next values present below the top: from the largest pixels (a partition, not
+    # a sort); the smallest value of that set may be cut, so it is not counted
+    k = min(v.size, 32 * count + 256)
+    largest = np.partition(v.ravel(), v.size - k)[v.size - k:]
+    below = largest[largest < top]
+    if below.size:
+        vals, counts = np.unique(below, return_counts=True)
+        if k < v.size:
+            vals, counts = vals[1:], counts[1:]
+        if counts.size and count < PILE_UP_RATIO * counts[-3:].max():
+            return None
+    rows, cols = np.nonzero(at_top)
+    h, w = v.shape
+    touching = np.zeros(count, dtype=bool)
+    for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+        r, c = rows + dr, cols + dc
+        inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+        touching[inside] |= at_top[r[inside], c[inside]]
+    if touching.sum() < 0.5 * count:
+        return None
+    return float(top)
+
+
+def _at_or_above(values: np.ndarray, level: float) -> np.ndarray:
+    """``values >= level``, compared in the integer type of ``values`` where it can hold
+    the level (four times faster than through float64)."""
+    if np.issubdtype(values.dtype, np.integer):
+        info = np.iinfo(values.dtype)
+        top = np.ceil(level)
+        if top > info.max:
+            return np.zeros(values.shape, dtype=bool)
+        if top >= info.min:
+            return values >= values.dtype.type(top)
+    return values >= level
+
+
+def _saturation(raw: np.ndarray, colour: bool, level: float | None, bits: int | None):
+    """``(saturation, source, saturated mask, sample_max)`` of an image: each channel's
+    level (``level`` given by the file, else its bit depth's, lowered to a pile-up),
+    the pixels with a channel at or above its level, and the per-pixel largest sample
+    of a colour image."""
+    channels = [raw[..., c] for c in range(3)] if colour else [raw]
+    sample_max = np.max(raw[..., :3], axis=-1) if colour else None
+    levels, sources = [], []
+    for ch in channels:
+        if level is not None:
+            lv, src = float(level), "SATURATE"
+        else:
+            lv, src = _bit_depth_level(ch.dtype, bits), "bit depth"
+            if lv is None or ch.max() < lv:
+                pile = pile_up_level(ch)
+                if pile is not None:
+                    lv, src = pile, "pile-up"
+        levels.append(lv)
+        sources.append(src if lv is not None else None)
+    if all(lv is None for lv in levels):
+        return None, None, None, sample_max
+    mask = None
+    for ch, lv in zip(channels, levels, strict=True):
+        if lv is not None:
+            at = _at_or_above(ch, lv)
+            mask = at if mask is None else np.logical_or(mask, at, out=mask)
+    known = [(lv, src) for lv, src in zip(levels, sources, strict=True) if lv is not None]
+    lv, src = min(known)
+    if any(s == "pile-up" for _, s in known):
+        src = "pile-up"
+    return lv, src, mask, sample_max
 
 
 # --------------------------------------------------------------------------------------
@@ -279,7 +452,7 @@ def _read_fits(path: Path):
             and value > 0:
         saturation = float(value)
     else:  # astropy applied BZERO/BSCALE: an integer type here is the stored range
-        saturation = _integer_saturation(data.dtype)
+        saturation = None
     time = None
     date = header.get("DATE-OBS")
     if isinstance(date, str) and date.strip():
@@ -287,7 +460,7 @@ def _read_fits(path: Path):
         if "T" not in text and isinstance(header.get("TIME-OBS"), str):
             text = f"{text}T{header['TIME-OBS'].strip()}"
         time = _iso(text)
-    return data, colour, saturation, time
+    return data, colour, saturation, None, time
 
 
 # --------------------------------------------------------------------------------------
@@ -314,11 +487,13 @@ def _read_tiff(path: Path):
             tags[_TIFF_DATETIME].value if _TIFF_DATETIME in tags else None)
         offset = exif.get("OffsetTimeOriginal")
         colormap = page.colormap
+        bits = int(page.bitspersample) if int(page.sampleformat) in (1, 2) else None
     colour = False
     if photometric == 3 and colormap is not None:  # palette
         cmap = np.asarray(colormap)
         data = np.moveaxis(cmap[:, data], 0, -1)
         colour = True
+        bits = None  # the colour map's samples (16-bit)
     elif "S" in axes and data.ndim == 3:
         s = axes.index("S")
         if data.shape[s] in (3, 4):
@@ -326,24 +501,129 @@ def _read_tiff(path: Path):
             colour = True
         elif data.shape[s] in (1, 2):  # grey (+ alpha)
             data = np.take(data, 0, axis=s)
-    saturation = _integer_saturation(data.dtype)
+    return data, colour, None, bits, _exif_time(stamp, offset)
+
+
+def _exif_time(stamp, offset) -> str | None:
+    """ISO 8601 from an EXIF date-time and its offset (either may be missing)."""
     time = _iso(stamp) if isinstance(stamp, str) else None
     if time is not None and isinstance(offset, str) and offset.strip():
         time = _iso(time + offset.strip()) or time
-    return data, colour, saturation, time
+    return time
 
 
 # --------------------------------------------------------------------------------------
 # PNG, JPEG
+_PNG_COLOUR_TYPES = {0: "grey", 2: "RGB", 3: "palette", 4: "grey and alpha", 6: "RGBA"}
+
+
+def _read_png(path: Path):
+    """A PNG: 16-bit samples by imagecodecs (Pillow keeps only the high byte of 16-bit
+    colour), the rest and the EXIF time by Pillow."""
+    with path.open("rb") as fh:
+        head = fh.read(26)
+    if len(head) < 26 or head[12:16] != b"IHDR":
+        raise InputError(f"{path}: cannot read the PNG image, the file is truncated or "
+                         "corrupt (no IHDR header)")
+    depth, colour_type = head[24], head[25]
+    if depth != 16:
+        return _read_pillow(path)
+    if colour_type not in (0, 2, 4, 6):
+        raise InputError(f"{path}: cannot read the PNG image: colour type {colour_type} "
+                         "with 16-bit samples is not valid PNG")
+    import imagecodecs
+
+    data = imagecodecs.png_decode(path.read_bytes())
+    if data.dtype != np.uint16:
+        raise InputError(f"{path}: a 16-bit {_PNG_COLOUR_TYPES[colour_type]} PNG was decoded "
+                         f"to {data.dtype} samples; convert it to a 16-bit TIFF or FITS")
+    colour = colour_type in (2, 6)
+    if colour_type == 4 or (colour_type == 0 and data.ndim == 3):
+        data = data[..., 0]  # grey (+ alpha)
+    time = None
+    try:  # the EXIF time (an eXIf chunk), through Pillow, which reads chunks well
+        from PIL import Image
+
+        with Image.open(path) as im:
+            time = _pillow_time(im)
+    except Exception:  # noqa: BLE001 - a time that cannot be read is no time
+        time = None
+    return data, colour, None, 16, time
+
+
+def _pillow_time(im) -> str | None:
+    exif = im.getexif()
+    sub = exif.get_ifd(0x8769) if exif else {}
+    stamp = sub.get(_EXIF_DATETIME_ORIGINAL) or exif.get(_TIFF_DATETIME)
+    return _exif_time(stamp, sub.get(_EXIF_OFFSET_TIME_ORIGINAL))
+
+
+_JPEG_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}  # DHT, JPG, DAC are not frames
+
+
+def _jpeg_header(data: bytes) -> tuple[int | None, bytes | None]:
+    """``(precision, EXIF payload)`` from a JPEG's markers (ITU T.81 B.1-B.2: each
+    segment ``FF xx`` and a 2-byte big-endian length that counts itself; a frame
+    header SOF0-SOF15 starts with the sample precision in bits). Stops at the first
+    scan; None where not found."""
+    i, exif = 2, None
+    n = len(data)
+    while i + 4 <= n:
+        if data[i] != 0xFF:
+            return None, exif
+        marker = data[i + 1]
+        if marker == 0xFF:  # fill byte
+            i += 1
+            continue
+        if marker in (0x01, 0xD8) or 0xD0 <= marker <= 0xD7:  # no length
+            i += 2
+            continue
+        length = int.from_bytes(data[i + 2:i + 4], "big")
+        payload = data[i + 4:i + 2 + length]
+        if marker == 0xE1 and exif is None and payload.startswith(b"Exif\x00\x00"):
+            exif = payload
+        if marker in _JPEG_SOF:
+            return (payload[0] if payload else None), exif
+        if marker in (0xDA, 0xD9):  # start of scan, end of image
+            return None, exif
+        i += 2 + length
+    return None, exif
+
+
+def _read_jpeg(path: Path):
+    """A JPEG: 8-bit by Pillow; 12-bit (and lossless, up to 16-bit) by imagecodecs
+    (libjpeg-turbo), which Pillow cannot decode, its EXIF time by Pillow's EXIF reader."""
+    raw = path.read_bytes()
+    precision, exif_payload = _jpeg_header(raw)
+    if precision in (None, 8):
+        return _read_pillow(path)
+    import imagecodecs
+
+    data = imagecodecs.jpeg_decode(raw)
+    colour = data.ndim == 3 and data.shape[-1] >= 3
+    if data.ndim == 3 and not colour:
+        data = data[..., 0]
+    time = None
+    if exif_payload is not None:
+        try:
+            from PIL import Image
+
+            exif = Image.Exif()
+            exif.load(exif_payload)
+            sub = exif.get_ifd(0x8769)
+            time = _exif_time(sub.get(_EXIF_DATETIME_ORIGINAL) or exif.get(_TIFF_DATETIME),
+                              sub.get(_EXIF_OFFSET_TIME_ORIGINAL))
+        except Exception:  # noqa: BLE001 - a time that cannot be read is no time
+            time = None
+    return data, colour, None, int(precision), time
+
+
 def _read_pillow(path: Path):
     from PIL import Image
 
     with Image.open(path) as im:
         im.load()  # decodes now: a truncated file raises here
-        exif = im.getexif()
-        sub = exif.get_ifd(0x8769) if exif else {}
-        stamp = sub.get(_EXIF_DATETIME_ORIGINAL) or exif.get(_TIFF_DATETIME)
-        offset = sub.get(_EXIF_OFFSET_TIME_ORIGINAL)
+        time = _pillow_time(im)
         mode = im.mode
         if mode in ("P", "PA"):
             im = im.convert("RGBA" if "transparency" in im.info or mode == "PA" else "RGB")
@@ -358,12 +638,5 @@ def _read_pillow(path: Path):
     colour = mode in ("RGB", "RGBA", "RGBX", "RGBa")
     if mode in ("LA", "La"):
         data = data[..., 0]
-    saturation = _integer_saturation(data.dtype)
-    if mode.startswith("I;16"):
-        saturation = 65535.0
-    elif mode == "I":  # 32-bit integer: the sample depth is not known
-        saturation = None
-    time = _iso(stamp) if isinstance(stamp, str) else None
-    if time is not None and isinstance(offset, str) and offset.strip():
-        time = _iso(time + offset.strip()) or time
-    return data, colour, saturation, time
+    bits = 16 if mode.startswith("I;16") else None
+    return data, colour, None, bits, time

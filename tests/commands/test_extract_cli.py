@@ -116,16 +116,34 @@ def test_images_without_stars(tmp_path, capsys, images):
     tifffile.imwrite(dark, _render(3, n=0, dtype="uint16").data)
     code, stdout, err = _run(capsys, ["extract", paths[0], dark, "--out", tmp_path / "s.csv"])
     assert code == 0
-    assert f"alignest: warning: {dark}: no stars found" in err and "--threshold-sigma" in err
+    assert f"alignest: warning: {dark}: no stars found" in err
+    assert "try a lower --threshold-sigma (e.g. 4; fewer than 1 noise peak(s) expected" in err
     assert read_frames_table(tmp_path / "s.frames.csv")[1].file == str(dark)
     code, _, err = _run(capsys, ["extract", dark, "--out", tmp_path / "t.csv"])
     assert code == 2 and "no stars found in any of the 1 image(s)" in err
     assert not (tmp_path / "t.csv").exists()
 
 
+def test_a_low_threshold_warns_of_noise_peaks(tmp_path, capsys, images):
+    """At 2.5 sigma a 320 x 240 image has about 77 noise peaks expected to pass as stars:
+    said, with what to do; at 4 (what the no-stars message suggests) nothing is said."""
+    paths, _ = images
+    code, _, err = _run(capsys, ["extract", paths[0], "--out", tmp_path / "s.csv",
+                                 "--threshold-sigma", "2.5"])
+    assert code == 0
+    assert (f"alignest: warning: {paths[0]}: at 2.5 sigma about 77 noise peaks are expected "
+            "to pass as stars (Gaussian noise, 76,800 px)") in err
+    assert "raise --threshold-sigma (fewer than 1 at 4, almost none at 5)" in err
+    code, _, err = _run(capsys, ["extract", paths[0], "--out", tmp_path / "t.csv",
+                                 "--threshold-sigma", "4"])
+    assert code == 0 and "warning" not in err
+
+
 def test_bad_flags(capsys, tmp_path, images):
     paths, _ = images
     for flags, msg in ((["--threshold-sigma", "0"], "must be a positive number"),
+                       (["--threshold-sigma", "1.5"], "must be at least 2, got '1.5': below "
+                        "it noise peaks outnumber the stars"),
                        (["--window", "8"], "must be odd")):
         with pytest.raises(SystemExit) as exc:
             main(["extract", str(paths[0]), "--out", str(tmp_path / "z.csv"), *flags])
@@ -136,7 +154,7 @@ def test_parser_imports_nothing_heavy():
     code = ("import argparse, sys; from alignest.commands import extract; "
             "extract.add_arguments(argparse.ArgumentParser()); "
             "print(sorted(m for m in ('astropy', 'photutils', 'tifffile', 'PIL', 'numba', "
-            "'scipy', 'matplotlib', 'tetra3rs', 'cv2') if m in sys.modules))")
+            "'scipy', 'matplotlib', 'tetra3rs', 'cv2', 'imagecodecs') if m in sys.modules))")
     got = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=REPO, check=True).stdout.strip()
     assert got == "[]"

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.ndimage import gaussian_filter
 
-from alignest.images.detection import detect_stars, filter_noise_factor
+from alignest.images.detection import detect_stars, expected_noise_peaks, filter_noise_factor
 from alignest.images.render import render_stars
 
 
@@ -46,3 +46,25 @@ def test_cuts_and_saturation_flag():
     assert det.rejected["too_large"] == 1
     assert det.labels[150, 40] > 0 and det.n_components == 6
     assert np.all(det.snr > 5)
+
+
+@pytest.mark.parametrize("filter_sigma, thresholds", [(1.0, (2.0, 3.0, 3.5)),
+                                                     (1.5, (2.0, 3.0))])
+def test_expected_noise_peaks_match_pure_noise(filter_sigma, thresholds):
+    """The noise peaks that pass the size cut, counted on 2.4 Mpx of pure Gaussian noise,
+    are what :func:`expected_noise_peaks` says, within 20 % (measured: 13-15 % high with the
+    default 1-px filter, 6 % low to 8 % high with 1.5 px)."""
+    rng = np.random.default_rng(3)
+    counts = dict.fromkeys(thresholds, 0)
+    n_pixels = 0
+    for _ in range(3):
+        noise = rng.normal(0.0, 10.0, (768, 1024))
+        sigma = np.full(noise.shape, 10.0)
+        n_pixels += noise.size
+        for u in counts:
+            det = detect_stars(noise, sigma, threshold_sigma=u, filter_sigma=filter_sigma)
+            counts[u] += det.n_components - det.rejected["too_small"] - det.rejected["too_large"]
+    for u, n in counts.items():
+        assert n == pytest.approx(expected_noise_peaks(n_pixels, u, filter_sigma=filter_sigma),
+                                  rel=0.2), u
+    assert expected_noise_peaks(1e6, 5.0) < 0.01  # the default threshold: none

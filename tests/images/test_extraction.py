@@ -163,6 +163,55 @@ def test_saturated_stars_are_centred_from_their_wings_and_flagged():
     assert ex.summary()["n_flagged"] == 10
 
 
+def test_12_bit_camera_in_16_bit_files_saturates_at_4095(tmp_path):
+    """A 12-bit camera's 16-bit TIFF: the saturation level is found from the pile-up at
+    4095 (not the type's 65535, which no pixel reaches), so the saturated stars are
+    flagged and centred from their wings."""
+    import tifffile
+
+    from alignest.images.reading import read_image
+
+    rng = np.random.default_rng(5)
+    xy = star_field_positions(SHAPE, 40, rng=rng)
+    flux = np.full(len(xy), 2e4)
+    flux[:10] = 2e6
+    r = render_stars(SHAPE, xy[:, 0], xy[:, 1], flux, sigma=1.0, background=200.0,
+                     read_noise=5.0, gain=1.0, saturation=4095.0, dtype="uint16", rng=rng)
+    path = tmp_path / "twelve_bit.tif"
+    tifffile.imwrite(path, r.data)
+    ex = extract_stars(read_image(path), gain=1.0)
+    assert ex.saturation == 4095.0 and ex.summary()["saturation_source"] == "pile-up"
+    ok, i, res = _match(ex, r)
+    assert ok.all() and ok.sum() == 40
+    assert set(i[ex.saturated]) == set(range(10))
+    assert np.abs(res[ex.saturated]).max() < 0.1
+
+
+def test_16_bit_colour_png_is_extracted_at_its_depth(tmp_path):
+    """A rendered 16-bit image saved as an RGB PNG (by OpenCV) is measured at 16 bits:
+    read by Pillow it became 8-bit (peak 80 instead of 20,000: background 3, noise 0.4
+    ADU and a third of the stars spurious)."""
+    cv2 = pytest.importorskip("cv2")
+    from alignest.images.reading import read_image
+
+    rng = np.random.default_rng(12)
+    xy = star_field_positions(SHAPE, 60, rng=rng)
+    r = render_stars(SHAPE, xy[:, 0], xy[:, 1], np.exp(rng.uniform(np.log(2e3), np.log(1e5),
+                                                                   len(xy))),
+                     sigma=1.0, background=500.0, read_noise=5.0, gain=1.0, dtype="uint16",
+                     rng=rng)
+    assert r.data.max() > 10000
+    path = tmp_path / "rgb16.png"
+    assert cv2.imwrite(str(path), np.dstack([r.data] * 3))
+    image = read_image(path)
+    assert image.colour and image.bits == 16
+    ex = extract_stars(image)
+    assert ex.background == pytest.approx(500.0, abs=3.0)
+    assert 18 < ex.noise < 28  # sqrt(500 + 25) = 22.9 ADU
+    ok, _, _ = _match(ex, r)
+    assert ok.all() and ok.sum() >= 57
+
+
 def test_hot_pixels_and_trails_are_rejected():
     rng = np.random.default_rng(6)
     xy = star_field_positions(SHAPE, 30, rng=rng, min_separation=20)
@@ -211,6 +260,24 @@ def test_settings_are_validated():
         ExtractionSettings(threshold_sigma=-1)
     with pytest.raises(InputError, match="gain must be a positive number"):
         ExtractionSettings(gain=0.0)
+    with pytest.raises(InputError, match=r"threshold_sigma \(--threshold-sigma\) must be at "
+                       "least 2, got 1.5: below it noise peaks outnumber the stars"):
+        ExtractionSettings(threshold_sigma=1.5)
+
+
+def test_low_threshold_warns_of_noise_peaks():
+    """The noise peaks expected at the threshold (Gaussian noise, this image's size) are
+    said when they reach a tenth of the stars: at 2.5 sigma about 200 in 384 x 512 px."""
+    r = _field(9, n=100, flux=(100.0, 2000.0))
+    low = extract_stars(_image(r.data, name="deep.tif"), threshold_sigma=2.5)
+    assert low.expected_noise == pytest.approx(198, abs=1)
+    assert low.summary()["expected_noise_peaks"] == pytest.approx(198, abs=1)
+    (w,) = low.warnings
+    assert w.startswith("deep.tif: at 2.5 sigma about 198 noise peaks are expected to pass "
+                        "as stars (Gaussian noise, 196,608 px)")
+    ok, _, _ = _match(low, r)
+    assert (~ok).sum() > 0.3 * low.expected_noise  # and so there are: unmatched "stars"
+    assert not extract_stars(_image(r.data), threshold_sigma=4.0).warnings
 
 
 def test_threshold_sets_the_depth():

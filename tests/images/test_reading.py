@@ -189,3 +189,155 @@ def test_data_are_read_only(tmp_path):
     Image.fromarray(U8).save(p)
     with pytest.raises(ValueError):
         read_image(p).data[0, 0] = 1.0
+
+
+# -- the depth of the samples is the file's (16-bit colour PNG, 12-bit JPEG and TIFF) -----
+RGB16 = RNG.integers(0, 60000, size=(30, 40, 3), dtype=np.uint16)
+
+
+def test_png_16_bit_colour_keeps_its_depth(tmp_path):
+    """Pillow decodes a 48-bit RGB PNG to 8 bits (and a 16-bit grey + alpha one to 8-bit
+    RGBA): the samples come from imagecodecs, as stored."""
+    cv2 = pytest.importorskip("cv2")
+    import imagecodecs
+
+    p = tmp_path / "rgb16.png"
+    assert cv2.imwrite(str(p), RGB16[..., ::-1])  # OpenCV writes BGR
+    assert p.read_bytes()[24:26] == bytes([16, 2])  # IHDR: 16-bit RGB
+    im = read_image(p)
+    assert im.format == "png" and im.colour and im.dtype == "uint16" and im.bits == 16
+    assert im.saturation == 65535.0 and im.saturation_source == "bit depth"
+    np.testing.assert_allclose(im.data, _y(RGB16))
+    q = tmp_path / "rgba16.png"
+    assert cv2.imwrite(str(q), np.dstack([RGB16[..., ::-1], np.full(RGB16.shape[:2], 65535,
+                                                                    np.uint16)]))
+    np.testing.assert_allclose(read_image(q).data, _y(RGB16))
+    la = tmp_path / "la16.png"
+    la.write_bytes(imagecodecs.png_encode(np.dstack([U16, np.full(U16.shape, 9, np.uint16)])))
+    assert la.read_bytes()[24:26] == bytes([16, 4])
+    im = read_image(la)
+    assert not im.colour and im.dtype == "uint16"
+    np.testing.assert_array_equal(im.data, U16)
+
+
+def test_png_16_bit_truncated_is_named(tmp_path):
+    cv2 = pytest.importorskip("cv2")
+    p = tmp_path / "full.png"
+    cv2.imwrite(str(p), RGB16)
+    cut = tmp_path / "cut.png"
+    cut.write_bytes(p.read_bytes()[:len(p.read_bytes()) // 2])
+    with pytest.raises(InputError, match=_loc(cut) + ": cannot read the PNG image, the file "
+                       "is truncated or corrupt"):
+        read_image(cut)
+
+
+def _with_exif(jpeg: bytes, stamp: str) -> bytes:
+    """``jpeg`` with an APP1 EXIF segment holding ``DateTimeOriginal = stamp`` after SOI."""
+    exif = Image.Exif()
+    exif.get_ifd(0x8769)[36867] = stamp
+    payload = b"Exif\x00\x00" + exif.tobytes()
+    return jpeg[:2] + b"\xff\xe1" + (len(payload) + 2).to_bytes(2, "big") + payload + jpeg[2:]
+
+
+def test_jpeg_12_bit_grey_and_colour(tmp_path):
+    """A 12-bit JPEG (Pillow cannot decode one) keeps its 12 bits; it saturates at 4095."""
+    import imagecodecs
+
+    smooth = np.clip(np.add.outer(np.arange(30) * 60, np.arange(40) * 45), 0, 4095)
+    grey = smooth.astype(np.uint16)
+    p = tmp_path / "g12.jpg"
+    p.write_bytes(_with_exif(imagecodecs.jpeg8_encode(grey, level=95, bitspersample=12),
+                             "2020:01:02 03:04:05"))
+    im = read_image(p)
+    assert im.format == "jpeg" and not im.colour and im.bits == 12 and im.dtype == "uint16"
+    assert im.saturation == 4095.0 and im.time == "2020-01-02T03:04:05"
+    np.testing.assert_allclose(im.data, grey, atol=40.0)  # lossy, on a 0-4095 scale
+    rgb = np.dstack([grey, grey // 2, 4095 - grey]).astype(np.uint16)
+    q = tmp_path / "c12.jpg"
+    q.write_bytes(imagecodecs.jpeg8_encode(rgb, level=95, bitspersample=12))
+    im = read_image(q)
+    assert im.colour and im.bits == 12 and im.saturation == 4095.0 and im.time is None
+    np.testing.assert_allclose(im.data, _y(rgb), atol=60.0)
+
+
+def test_tiff_16_bit_colour_12_bit_and_compressed(tmp_path):
+    p = tmp_path / "rgb16.tif"
+    tifffile.imwrite(p, RGB16, photometric="rgb")
+    im = read_image(p)
+    assert im.colour and im.bits == 16
+    np.testing.assert_allclose(im.data, _y(RGB16))
+    q = tmp_path / "lzw.tif"  # the TIFFs of OpenCV and many cameras are compressed
+    tifffile.imwrite(q, RGB16, photometric="rgb", compression="lzw")
+    np.testing.assert_allclose(read_image(q).data, _y(RGB16))
+    twelve = (U16 >> 4).astype(np.uint16)
+    r = tmp_path / "packed12.tif"
+    tifffile.imwrite(r, twelve, bitspersample=12)
+    im = read_image(r)
+    assert im.bits == 12 and im.saturation == 4095.0 and im.saturation_source == "bit depth"
+    np.testing.assert_array_equal(im.data, twelve)
+
+
+# -- saturation: the pile-up at the top of the histogram, per colour channel ---------------
+def _sky(dtype=np.uint16, top=4095, seed=1):
+    rng = np.random.default_rng(seed)
+    a = rng.normal(300.0, 10.0, size=(60, 80))
+    for cx, cy in ((20, 20), (60, 40)):  # two saturated star cores, 3 x 3 px each
+        a[cy - 3:cy + 4, cx - 3:cx + 4] += np.linspace(100, 900, 7)[:, None]
+        a[cy - 1:cy + 2, cx - 1:cx + 2] = top
+    a[45, 10] = 0.8 * top  # an unsaturated star's peak
+    return np.clip(np.rint(a), 0, top).astype(dtype)
+
+
+def test_saturation_below_the_type_is_found_from_the_pile_up(tmp_path):
+    """A 12-bit camera writing 0-4095 into 16-bit files: 4095 is its saturation level, not
+    65535 (which no pixel can reach)."""
+    a = _sky()
+    p = tmp_path / "12in16.tif"
+    tifffile.imwrite(p, a)
+    im = read_image(p)
+    assert im.bits == 16 and im.saturation == 4095.0 and im.saturation_source == "pile-up"
+    np.testing.assert_array_equal(im.saturated, a >= 4095)
+    assert im.saturated.sum() == 18
+    # the same camera scaled by 16 (steps of 16): 65520
+    q = tmp_path / "scaled.tif"
+    tifffile.imwrite(q, (a * 16).astype(np.uint16))
+    assert read_image(q).saturation == 65520.0
+    # no pile-up: the type's level stays (nothing reaches it)
+    b = _sky()
+    b[b >= 4095] = 4000 + np.arange(int((b >= 4095).sum()))
+    r = tmp_path / "unsaturated.tif"
+    tifffile.imwrite(r, b)
+    im = read_image(r)
+    assert im.saturation == 65535.0 and im.saturation_source == "bit depth"
+    assert not im.saturated.any()
+
+
+def test_equal_peaks_of_separate_stars_are_no_pile_up(tmp_path):
+    """8-bit data: four separate stars peaking at the same value are not a saturated plateau
+    (the pile-up must be a plateau, and stand out of the values just below it)."""
+    a = _sky(np.uint8, top=200)
+    a[a >= 200] = 150
+    for cx, cy in ((10, 10), (30, 50), (70, 10), (50, 30)):
+        a[cy, cx] = 199
+    p = tmp_path / "peaks.png"
+    Image.fromarray(a).save(p)
+    im = read_image(p)
+    assert im.saturation == 255.0 and im.saturation_source == "bit depth"
+
+
+def test_a_colour_star_is_saturated_when_one_channel_clips(tmp_path):
+    """Saturation is found per channel before the luminance: a red star clipped at 255 in
+    red only is saturated where its luminance (0.2126 R + ...) is far below 255."""
+    grey = _sky(np.uint8, top=255).astype(float) - 150.0
+    rgb = np.dstack([np.clip(grey + 150, 0, 255), np.clip(grey * 0.3 + 60, 0, 255),
+                     np.clip(grey * 0.2 + 50, 0, 255)]).astype(np.uint8)
+    p = tmp_path / "red.png"
+    Image.fromarray(rgb).save(p)
+    im = read_image(p)
+    assert im.colour and im.saturation == 255.0
+    clipped = rgb[..., 0] == 255
+    assert clipped.sum() >= 18
+    np.testing.assert_array_equal(im.saturated, clipped)
+    assert im.data[clipped].max() < 200  # the luminance alone would never say so
+    np.testing.assert_array_equal(im.sample_max, rgb.max(axis=-1))
+    np.testing.assert_array_equal(im.saturation_mask(100.0), rgb.max(axis=-1) >= 100)
