@@ -23,8 +23,10 @@ import importlib
 _API = {
     "StarImage": "reading", "read_image": "reading", "image_format": "reading",
     "LUMINANCE_WEIGHTS": "reading", "IMAGE_SUFFIXES": "reading", "is_image_path": "reading",
+    "pile_up_level": "reading",
     "Background": "background", "estimate_background": "background",
     "Detections": "detection", "detect_stars": "detection",
+    "expected_noise_peaks": "detection",
     "GaussianFit": "psf", "fit_gaussians": "psf", "gaussian_model": "psf",
     "ExtractionSettings": "extraction", "Extraction": "extraction",
     "extract_stars": "extraction", "extract_images": "extraction",

@@ -458,10 +458,10 @@ def _gain_terms(fit, usable: np.ndarray, noise2: np.ndarray, select: np.ndarray)
     w = np.where(use, 1.0 / n2, 0.0)
     signal = np.maximum(fit.model[good] - par[good, 3][:, None, None], 0.0).reshape(k, -1)
     resid2 = (fit.residuals[good] ** 2).reshape(k, -1)
-    jc = jac @ cov  # rows J_i C (matrix products: several times faster than einsum)
-    lev = w * np.sum(jc * jac, axis=-1)
+    jc = jac @ cov  # rows J_i C (a three-operand einsum is several times slower)
+    lev = w * np.einsum("nmp,nmp->nm", jc, jac)
     m_s = np.swapaxes(jac, 1, 2) @ ((w * w * signal)[..., None] * jac)
-    spread = np.sum((jc @ m_s) * jc, axis=-1)  # J_i C M_s C J_i^T
+    spread = np.einsum("nmp,nmp->nm", jc @ m_s, jc)  # J_i C M_s C J_i^T
     star = use & (signal > np.sqrt(n2))
     s_eff = np.where(star, signal * (1.0 - 2.0 * lev) + spread, 0.0)
     q = np.where(star, resid2 - n2 * (1.0 - lev), 0.0)

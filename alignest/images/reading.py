@@ -76,8 +76,8 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["StarImage", "read_image", "image_format", "is_image_path", "LUMINANCE_WEIGHTS",
-           "IMAGE_SUFFIXES"]
+__all__ = ["StarImage", "read_image", "image_format", "is_image_path", "pile_up_level",
+           "LUMINANCE_WEIGHTS", "IMAGE_SUFFIXES"]
 
 LUMINANCE_WEIGHTS = (0.2126, 0.7152, 0.0722)
 """Rec. 709 / sRGB luminance weights of R, G, B (they sum to 1)."""
