@@ -22,6 +22,11 @@
                                   star list's frames table ``STARLIST.frames.csv``)
 =============  =================  ============================================================
 
+``--detector-size W,H`` (alias ``--detector-px``) is one option of ``--model
+focal-plane`` for every use on the command: it screens the rows before the fit,
+its edge judges the fit, and it is the SIP header's ``NAXIS1``, ``NAXIS2`` and the
+OpenCV file's image size (:func:`detector_size`).
+
 A joint calibration of several JunoCam star lists (``alignest calibrate A.csv
 B.csv --model junocam``) exports too:
 
@@ -53,7 +58,7 @@ import numpy as np
 from ..errors import InputError
 
 __all__ = ["EXPORTS", "add_arguments", "check_exports", "write_exports", "JUNOCAM_FILTERS",
-           "ik_filters"]
+           "ik_filters", "detector_size"]
 
 EXPORTS = ("spice", "sip", "opencv")
 
@@ -79,10 +84,6 @@ def add_arguments(group) -> None:
                             "lowest order from max(order, 2) whose pixel -> world error is <= "
                             "0.01 px over the detector; junocam 9); sip.txt reports the error "
                             "and a warning says when it exceeds 0.01 px")
-    group.add_argument("--detector-size", metavar="W,H",
-                       help="--export sip or opencv with --model focal-plane: detector width "
-                            "and height, px (pixels 0 .. W-1, 0 .. H-1 of the star list; "
-                            "opencv: default from STARLIST.frames.csv)")
     group.add_argument("--ik-filter", metavar="NAME",
                        help="--export spice: JunoCam filter of the swath (RED, GREEN, BLUE, "
                             "METHANE; default from the readout start line); with several star "
@@ -103,7 +104,19 @@ def _kinds(args: argparse.Namespace) -> list[str]:
     return kinds
 
 
-def _detector_size(text: str) -> tuple[int, int]:
+def detector_size(text: str) -> tuple[int, int]:
+    """``--detector-size W,H`` (alias ``--detector-px``), the detector in whole pixels.
+
+    One option for every use on one command (``--model focal-plane``): rows outside
+    the detector are excluded before the fit and its edge judges the fit
+    (:mod:`.focal_plane.screening`, :mod:`.focal_plane.quality`), the SIP header's
+    ``NAXIS1``, ``NAXIS2`` and the OpenCV file's image size are it.
+
+    Raises
+    ------
+    InputError
+        Not two positive integers.
+    """
     parts = [s.strip() for s in str(text).split(",")]
     try:
         vals = [int(s) for s in parts]
@@ -179,10 +192,7 @@ def check_exports(model: str, args: argparse.Namespace, options: dict,
     if getattr(args, "ik_filter", None) is not None and "spice" not in kinds:
         raise InputError("--ik-filter applies only with --export spice")
     if getattr(args, "detector_size", None) is not None:
-        if model != "focal-plane" or not ({"sip", "opencv"} & set(kinds)):
-            raise InputError("--detector-size applies only to --export sip or opencv with "
-                             "--model focal-plane")
-        _detector_size(args.detector_size)
+        detector_size(args.detector_size)
     if "opencv" in kinds and model != "focal-plane":
         raise InputError(f"--export opencv writes OpenCV's pinhole camera with Brown-Conrady "
                          f"distortion: only --model focal-plane --distortion brown-conrady has "
@@ -296,7 +306,7 @@ def _focal_plane_sip(cal, d: Path, args) -> list[Path]:
 
     label = _frame_label(cal, getattr(args, "sip_frame", None))
     fr = cal.frame(label)
-    size = _detector_size(args.detector_size)
+    size = detector_size(args.detector_size)
     px = cal.pixels
     export = sip_header(
         coefficient_values(cal), focal_length_px=px.focal_px,
@@ -337,11 +347,21 @@ def _frames_table_size(args) -> tuple[int, int]:
     return sizes.pop()
 
 
+def _parameter_covariance(cal, names) -> np.ndarray:
+    """The covariance of the global parameters ``names`` of a focal-plane calibration (as
+    reported: scaled like its sigmas; 0 for a held parameter)."""
+    lay = cal.layout
+    t = lay.T_global
+    full = t @ (np.asarray(cal.estimate.covariance, dtype=float) * cal.scale**2) @ t.T
+    idx = [list(lay.names).index(n) for n in names]
+    return 0.5 * (full[np.ix_(idx, idx)] + full[np.ix_(idx, idx)].T)
+
+
 def _focal_plane_opencv(cal, d: Path, args) -> Path:
     """``DIR/opencv_camera.yaml`` of a Brown-Conrady calibration."""
     from ..export.opencv import OpenCVCamera, opencv_yaml, rotation_vector_opencv
 
-    size = (_detector_size(args.detector_size) if getattr(args, "detector_size", None)
+    size = (detector_size(args.detector_size) if getattr(args, "detector_size", None)
             is not None else _frames_table_size(args))
     it = cal.intrinsics
     v, s = cal.values, cal.sigma
@@ -353,14 +373,16 @@ def _focal_plane_opencv(cal, d: Path, args) -> Path:
         distortion_sigma=tuple(0.0 if s[n] is None else float(s[n]) for n in order),
         rms_px=float(cal.rms),
         rotation_vectors=rotation_vector_opencv(np.array([f.attitude for f in cal.frames])),
-        frame_labels=tuple(str(f.label) for f in cal.frames))
+        frame_labels=tuple(str(f.label) for f in cal.frames),
+        distortion_covariance=_parameter_covariance(cal, order))
     comments = [
         f"OpenCV camera model of the alignest focal-plane calibration of {cal.starlist.path}",
         f"{len(cal.frames)} frames, {cal.n_used} stars, RMS {cal.rms:.4g} px, attitude "
         f"{cal.attitude_mode}",
         "read with cv2.FileStorage(path, cv2.FILE_STORAGE_READ)",
         "pixels: 0-based, (0, 0) the centre of the first pixel, x right, y down",
-        "distortion_coefficients: k1, k2, p1, p2, k3 (OpenCV's order)",
+        "distortion_coefficients: k1, k2, p1, p2, k3 (OpenCV's order); their 1-sigmas and "
+        "covariance (same order) below",
         "principal point " + ("held at --centre (sigma 0)" if it.principal_point_fixed
                               else "fitted"),
         "frame_rotation_vectors: cv2.Rodrigues of each frame's calibrated attitude",

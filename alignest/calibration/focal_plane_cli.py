@@ -37,7 +37,7 @@ def add_arguments(group) -> None:
     group.add_argument("--distortion", choices=("polynomial", "brown-conrady"), default=s,
                        help="distortion model: polynomial (default; Shuster & Lopes, --order N) "
                             "or brown-conrady (OpenCV's k1, k2, k3, p1, p2 and the focal "
-                            "length; principal point held at --centre)")
+                            "length; principal point held at --centre unless --free ppx,ppy)")
     group.add_argument("--noise-floor", metavar="auto|PX", default=s,
                        help="error floor per axis added to each row's stated uncertainty, "
                             "sigma^2 = C + floor^2, in the star list's units; auto: estimated "
@@ -57,9 +57,12 @@ def add_arguments(group) -> None:
                        help="x, y are pixels: focal length in pixels (with --centre)")
     group.add_argument("--centre", metavar="CX,CY", default=s,
                        help="pixel of the a priori boresight (with --focal-px)")
-    group.add_argument("--detector-px", metavar="W,H", default=s,
-                       help="detector size in px (pixel centres 0 .. W-1, 0 .. H-1; with "
-                            "--focal-px): rows outside it are excluded before the fit")
+    group.add_argument("--detector-size", "--detector-px", dest="detector_size", metavar="W,H",
+                       default=s,
+                       help="detector (image) size in px, pixel centres 0 .. W-1, 0 .. H-1, "
+                            "with --focal-px: rows outside it are excluded before the fit, its "
+                            "edge is where the fit is judged, and --export sip / opencv cover "
+                            "it (--detector-px is an alias)")
     group.add_argument("--kalman", action="store_true", default=s,
                        help="estimate with the iterated Kalman filter instead of the batch "
                             "(Schur) solver; also --model junocam with several star lists "
@@ -93,21 +96,20 @@ def calibrate_request(request: CalibrationRequest):
     earlier = _earlier(request, o)
     for flag, bad in (("--config", request.config is not None),
                       ("--replica-paper", request.replica_paper),
-                      ("--seam-margin", request.seam_margin_px is not None),
-                      ("--free", bool(request.free))):
+                      ("--seam-margin", request.seam_margin_px is not None)):
         if bad:
-            hint = (" (every coefficient up to --order is estimated unless the constraint set "
-                    "or --fix holds it)" if flag == "--free" else "")
             raise InputError(f"{flag} is an option of --model junocam, not of --model "
-                             f"focal-plane{hint}")
+                             "focal-plane")
     focal = o.get("focal_px")
     centre = o.get("centre")
     if (focal is None) != (centre is None):
         raise InputError("pixel coordinates need both --focal-px F and --centre CX,CY")
     pixels = None if focal is None else PixelGeometry(focal, _pair(centre, "--centre"))
-    detector = o.get("detector_px")
+    detector = o.get("detector_size")
     if detector is not None:
-        detector = _pair(detector, "--detector-px")
+        from .exports import detector_size
+
+        detector = detector_size(detector)
     att_path = o.get("attitude_file")
     attitudes = None
     if att_path is not None:
@@ -117,9 +119,10 @@ def calibrate_request(request: CalibrationRequest):
         raise InputError("--mag-limit applies only with --match-radius R (the identification "
                          "of unidentified blips)")
     # the model's options first, before any file is read
+    # (--free: the principal point of --distortion brown-conrady, ppx and ppy)
     sensor_model(o.get("distortion", "polynomial"), o.get("order"), o.get("constraints"),
                  fov_deg=o.get("fov_deg"),
-                 distribution=o.get("star_distribution", "uniform-angle"))
+                 distribution=o.get("star_distribution", "uniform-angle"), free=request.free)
     starlist = read_starlist(request.starlist)
     try:
         return calibrate_focal_plane(
@@ -134,7 +137,7 @@ def calibrate_request(request: CalibrationRequest):
             drop_sparse_frames=bool(o.get("drop_sparse_frames", False)),
             attitude_tolerance_deg=o.get("attitude_tolerance_deg", 1.0),
             match_radius=request.match_radius_px, mag_limit=o.get("mag_limit"),
-            detector_px=detector)
+            detector_px=detector, free=request.free)
     except UnobservableError as exc:
         raise UnobservableError(in_flags(str(exc)), exc.combinations) from None
 

@@ -228,7 +228,7 @@ class ImageCalibration:
             "stages_seconds": {k: float(v) for k, v in self.seconds.items()},
         })
         out["warnings"] = list(self.warnings) + list(out.get("warnings") or [])
-        out["notes"] = list(self.notes)
+        out["notes"] = list(self.notes) + list(out.get("notes") or [])
         return out
 
 
@@ -377,7 +377,8 @@ def calibrate_images(
                          f"{fov_max_error_deg!r}")
     # the model's options before any image is read
     sensor_model(distortion, order, opts.get("constraints"), fov_deg=fov,
-                 distribution=opts.get("distribution", "uniform-angle"))
+                 distribution=opts.get("distribution", "uniform-angle"),
+                 free=opts.get("free", ()))
     paths = check_image_files(paths)
     if not paths:
         raise InputError("no images given")

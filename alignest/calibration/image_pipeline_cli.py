@@ -62,7 +62,7 @@ _REFUSED = {
     "attitude_file": "the attitude of every image is estimated from its stars",
     "focal_px": "the a priori focal length comes from --fov-deg and the image width",
     "centre": "the a priori centre is the image centre",
-    "detector_px": "the detector is the image",
+    "detector_size": "the detector is the image",
     "mag_limit": "the stars are identified by the lost-in-space solve and re-identified "
                  "with the fitted camera",
     "drop_sparse_frames": "images that cannot be identified are left out (reported)",
@@ -134,7 +134,6 @@ def _check(args: argparse.Namespace, options: dict) -> None:
                          f"not --model {args.model}")
     for flag, bad in (("--config", bool(args.config)), ("--replica-paper", args.replica_paper),
                       ("--seam-margin", args.seam_margin is not None),
-                      ("--free", bool(args.free)),
                       ("--match-radius", args.match_radius is not None),
                       ("--calibration", args.calibration is not None)):
         if bad:
@@ -272,6 +271,9 @@ def run_images(args: argparse.Namespace) -> int:
             "distribution": options.get("star_distribution", "uniform-angle"),
             "attitude_tolerance_deg": options.get("attitude_tolerance_deg", 1.0),
             "fix": parse_fix(args.fix),
+            # --free ppx,ppy: the principal point of --distortion brown-conrady
+            "free": tuple(n.strip() for item in args.free for n in str(item).split(",")
+                          if n.strip()) or None,
             "reject_k": None if args.no_reject else args.reject_k,
         }.items() if v is not None or k == "reject_k"}
     try:

@@ -102,7 +102,7 @@ from ..stars.defects import DEFECT_A, replica_unit_vectors
 from ..stars.identify import match_points
 from ..stars.readers import load_catalog
 from ..stars.starlist import StarList
-from .junocam_quality import judge_junocam_fit, undetermined_warnings
+from .junocam_quality import judge_junocam_fit, undetermined_notes, undetermined_warnings
 from .junocam_settings import JunoCamSettings
 from .screening import duplicate_exclusions, duplicate_rows
 
@@ -1142,6 +1142,9 @@ def calibrate_junocam(
     # (sigmas of an unfinished fit mean nothing: the not-converged warning says so)
     weak = (undetermined_warnings(report, jac_px, noise_px, PARAM_DESCRIPTIONS, PARAM_UNITS)
             if quality.converged else [])
+    if quality.converged:  # correlated intrinsics whose combination is determined: a note
+        quality = replace(quality, notes=(*quality.notes, *undetermined_notes(
+            report, jac_px, noise_px)))
     sigma_scale = 1.0 if stated or not (np.isfinite(scale) and scale > 0) else float(scale)
     return JunoCamCalibration(
         mode=mode, names=PARAM_NAMES, values=values, sigma=sigma,

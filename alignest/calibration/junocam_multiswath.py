@@ -47,7 +47,7 @@ one.
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -79,7 +79,7 @@ from .junocam import (
     parameters_json,
     starlist_source,
 )
-from .junocam_quality import judge_junocam_fit, undetermined_warnings
+from .junocam_quality import judge_junocam_fit, undetermined_notes, undetermined_warnings
 from .junocam_settings import JunoCamSettings
 
 __all__ = ["SwathData", "multiswath_problem", "SwathResult", "MultiSwathCalibration",
@@ -639,6 +639,10 @@ def _finish(alone, notes, data, problem, layout, result, estimator, reject_k
     weak = undetermined_warnings(report, jac_px, noise_px, PARAM_DESCRIPTIONS, PARAM_UNITS,
                                  where="the swaths", base_name=lambda nm: nm.split("_s")[0]
                                  ) if quality.converged else []
+    if quality.converged:  # correlated intrinsics whose combination is determined: a note
+        quality = replace(quality, notes=(*quality.notes, *undetermined_notes(
+            report, jac_px, noise_px, where="the swaths",
+            base_name=lambda nm: nm.split("_s")[0])))
     return MultiSwathCalibration(
         names=PARAM_NAMES, values=all_values, sigma=all_sigma, fixed=all_fixed,
         free_names=qnames, swaths=tuple(swaths), R0=s0.R0, B1=s0.B1, rms_px=rms,

@@ -118,7 +118,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE",
                    help="hold a parameter fixed (repeatable), e.g. --fix p7=600")
     p.add_argument("--free", action="append", default=[], metavar="NAME",
-                   help="also estimate a parameter (repeatable), e.g. --free K2")
+                   help="also estimate a parameter (repeatable or comma-separated), e.g. "
+                        "--free K2 (junocam), --free ppx,ppy (focal-plane brown-conrady: the "
+                        "principal point, held at --centre by default)")
     p.add_argument("--replica-paper", action="store_true",
                    help="reproduce the paper's own setup, its catalogue and B1 defects "
                         "included (needs [replica] in the settings)")

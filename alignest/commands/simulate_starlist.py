@@ -136,7 +136,13 @@ def run(args: argparse.Namespace) -> int:
 def _calibrate_flags(scen, sim, args: argparse.Namespace) -> str:
     """The ``alignest calibrate`` flags of the simulated sensor: model, order, epoch
     (Julian year), attitude, pixel geometry."""
-    flags = f"--model focal-plane --order {scen.order} --epoch {float(sim.epoch):.6f}"
+    if scen.distortion_model == "brown-conrady":  # its terms are fixed: no --order
+        model = "--distortion brown-conrady"
+        if any(float(scen.distortion.get(n, 0.0)) != 0.0 for n in ("ppx", "ppy")):
+            model += " --free ppx,ppy"  # the truth's principal point is off --centre
+    else:
+        model = f"--order {scen.order}"
+    flags = f"--model focal-plane {model} --epoch {float(sim.epoch):.6f}"
     if args.attitude_out is not None:
         flags += f" --attitude known --attitude-file {args.attitude_out}"
     else:
@@ -144,4 +150,6 @@ def _calibrate_flags(scen, sim, args: argparse.Namespace) -> str:
     if scen.focal_px is not None and scen.centre_px is not None:
         flags += (f" --focal-px {scen.focal_px:g} --centre {scen.centre_px[0]:g},"
                   f"{scen.centre_px[1]:g}")
+        if scen.detector_px is not None:
+            flags += f" --detector-size {scen.detector_px[0]},{scen.detector_px[1]}"
     return flags

@@ -37,7 +37,8 @@ from .._validation import as_finite_array
 from ..errors import InputError
 
 __all__ = ["ObservabilityReport", "observability_report", "format_combination",
-           "undetermined_in_practice", "DEFAULT_TOLERANCE"]
+           "undetermined_in_practice", "PracticalDetermination", "determined_in_practice",
+           "not_separately_determined", "DEFAULT_TOLERANCE"]
 
 DEFAULT_TOLERANCE = 1e-12
 ROTATION_NAMES = ("theta1", "theta2", "theta3")
@@ -387,18 +388,22 @@ def _empty_report(m: int, tolerance: float) -> ObservabilityReport:
 
 def undetermined_in_practice(names: Sequence[str], sigma, jacobian, noise: float
                              ) -> list[tuple[str, float]]:
-    """Free parameters that the data do not determine in practice (issue 12, item 6).
+    """Free parameters whose *marginal* 1-sigma alone moves a predicted point by more than
+    the noise (each parameter on its own; :func:`determined_in_practice` judges them
+    together, which is the calibrations' rule).
 
-    A parameter is determined in the rank sense (the report above) yet useless
-    when its 1-sigma still moves a predicted point by more than the measurement
-    noise where the instrument is used: then the calibration does not predict
-    the points there to within the noise. The rule: warn when::
+    The test, per parameter::
 
         max over the points and axes of |d h / d p_j| sigma_j  >  noise (per axis)
 
-    over ``jacobian``'s points (the edge of the field). A coefficient that is
-    merely consistent with zero (``|p_j| < sigma_j``) passes when its 1-sigma is
-    small in this sense.
+    over ``jacobian``'s points (the edge of the field). It ignores the correlations:
+    two coefficients that the data tell apart only in their combination (the radial
+    terms ``k2``, ``k3`` of one field, correlated -0.99) each have a large marginal
+    sigma, yet the prediction of the model, which depends on the combination, can
+    be good to a fraction of the noise. That is why the calibrations warn on the
+    prediction error (:func:`determined_in_practice`) and only note these. A
+    coefficient that is merely consistent with zero (``|p_j| < sigma_j``) passes
+    when its 1-sigma is small in this sense.
 
     Parameters
     ----------
@@ -440,3 +445,180 @@ def undetermined_in_practice(names: Sequence[str], sigma, jacobian, noise: float
             out.append((name, effect))
     out.sort(key=lambda t: -t[1])
     return out
+
+
+@dataclass(frozen=True)
+class PracticalDetermination:
+    """Does a calibration predict its measurements to within their noise where it is used?
+
+    :func:`determined_in_practice`'s judgement (issue 12, item 6, with the rule of
+    the full covariance).
+
+    Attributes
+    ----------
+    names : tuple of str
+        The judged free parameters.
+    noise : float
+        Per-axis 1-sigma of the measurements.
+    prediction_sigma : ndarray, shape (n_points, n_out)
+        1-sigma of every predicted coordinate, ``sqrt(J_i C J_i^T)``.
+    worst : (int, int)
+        The point and axis where it is largest.
+    contributions : list of (str, float)
+        At the worst point, the fraction of its variance that knowing each parameter
+        would remove, ``(C J^T)_j^2 / (C_jj J C J^T)`` (the squared correlation of the
+        parameter with the prediction error), largest first.
+    marginal : list of (str, float)
+        :func:`undetermined_in_practice`: the parameters whose marginal 1-sigma alone
+        moves a point by more than ``noise``, and that displacement.
+    axes : tuple of (int, float, list)
+        Per output axis: its worst point, that 1-sigma, and the contributions there
+        (as ``contributions``).
+    """
+
+    names: tuple[str, ...]
+    noise: float
+    prediction_sigma: np.ndarray
+    worst: tuple[int, int]
+    contributions: list
+    marginal: list
+    axes: tuple = ()
+
+    @property
+    def worst_sigma(self) -> float:
+        """The largest 1-sigma prediction error of one coordinate."""
+        if not self.prediction_sigma.size:
+            return 0.0
+        return float(self.prediction_sigma[self.worst])
+
+    @property
+    def determined(self) -> bool:
+        """The prediction error stays within the noise at every point and axis."""
+        return self.worst_sigma <= self.noise
+
+    @property
+    def ratio(self) -> float:
+        """``worst_sigma / noise``."""
+        return self.worst_sigma / self.noise
+
+    def leading(self, threshold: float = 0.5, at_most: int = 4) -> list[tuple[str, float]]:
+        """The parameters contributing most where the prediction error exceeds the noise:
+        on every axis whose worst point does, the contributions of at least
+        ``threshold`` (at least the largest, at most ``at_most`` per axis), each name
+        once with its largest share, largest first."""
+        best: dict[str, float] = {}
+        axes = [a for a in self.axes if a[1] > self.noise] or \
+            [(self.worst[0], self.worst_sigma, self.contributions)]
+        for _, _, contributions in axes:
+            lead = [c for c in contributions if c[1] >= threshold][:at_most] or \
+                contributions[:1]
+            for n, f in lead:
+                best[n] = max(best.get(n, 0.0), f)
+        return sorted(best.items(), key=lambda t: -t[1])
+
+
+def determined_in_practice(names: Sequence[str], covariance, jacobian, noise: float
+                           ) -> PracticalDetermination | None:
+    """Judge free parameters by the error of the prediction they make (issue 12, item 6).
+
+    Determined in the rank sense (the report above) is not enough: a calibration
+    is useless where its uncertainty still moves a predicted point by more than
+    the measurement noise. The rule (the lead's decision, docs/reliability.md):
+    warn when::
+
+        max over the points i and axes o of sqrt(J_io C J_io^T)  >  noise (per axis)
+
+    with ``J_io`` the row of the Jacobian of predicted coordinate ``o`` of point
+    ``i`` (the points where the instrument is used: the edge of the field) and
+    ``C`` the covariance of the judged parameters, correlations included, other
+    parameters (a star tracker's frame attitudes, a JunoCam image's attitude)
+    marginalised as in ``C``. This is the 1-sigma of the calibrated model's
+    prediction there. Strongly correlated parameters (``k2``, ``k3`` of a narrow
+    field, -0.99) have large marginal sigmas whose effects cancel in the
+    prediction; they do not warn when the prediction is good (their marginal
+    effects are in :attr:`PracticalDetermination.marginal`, for a note), while a
+    strip of stars that leaves the field's shape free (issue 12's ``b03 = 937 +-
+    894``) does.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Judged parameters (last axis of ``jacobian``).
+    covariance : array_like, shape (n, n)
+        Their covariance (parameter units; NaN rows, undeterminable parameters, are
+        left out: the rank report speaks of those).
+    jacobian : array_like, shape (n_points, n_out, n) or (n_points, n)
+        Unwhitened derivatives of the predicted points, measurement units per
+        parameter unit.
+    noise : float
+        Per-axis 1-sigma of the measurements, measurement units.
+
+    Returns
+    -------
+    PracticalDetermination or None
+        None without a judged parameter, point or positive noise.
+    """
+    names = list(names)
+    jac = np.asarray(jacobian, dtype=float)
+    if jac.ndim == 2:
+        jac = jac[:, None, :]
+    cov = np.asarray(covariance, dtype=float)
+    if jac.shape[-1] != len(names) or cov.shape != (len(names), len(names)):
+        raise InputError(f"jacobian has {jac.shape[-1]} columns and covariance shape "
+                         f"{cov.shape} for {len(names)} names")
+    if not names or not jac.shape[0] or not (np.isfinite(noise) and noise > 0):
+        return None
+    keep = np.isfinite(np.diag(cov))
+    keep &= np.all(np.isfinite(cov[:, keep]), axis=1) if keep.any() else keep
+    if not keep.any():
+        return None
+    idx = np.flatnonzero(keep)
+    names = [names[i] for i in idx]
+    cov = cov[np.ix_(idx, idx)]
+    cov = 0.5 * (cov + cov.T)
+    jac = jac[..., idx]
+    cj = np.einsum("ij,poj->poi", cov, jac)  # (C J^T) per point and axis
+    var = np.clip(np.einsum("poi,poi->po", jac, cj), 0.0, None)
+    sig = np.sqrt(var)
+    worst = np.unravel_index(int(np.argmax(sig)), sig.shape)
+    worst = (int(worst[0]), int(worst[1]))
+    d = np.diag(cov)
+
+    def contributions_at(where):
+        c_w, v_w = cj[where], float(var[where])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            share = np.where((d > 0) & (v_w > 0), c_w**2 / (d * v_w), 0.0)
+        return sorted(((n, float(min(max(f, 0.0), 1.0))) for n, f in
+                       zip(names, share, strict=True)), key=lambda t: -t[1])
+
+    axes = []
+    for o in range(sig.shape[1]):
+        i = int(np.argmax(sig[:, o]))
+        axes.append((i, float(sig[i, o]), contributions_at((i, o))))
+    marginal = undetermined_in_practice(names, np.sqrt(np.clip(d, 0.0, None)), jac, noise)
+    return PracticalDetermination(names=tuple(names), noise=float(noise),
+                                  prediction_sigma=sig, worst=worst,
+                                  contributions=contributions_at(worst), marginal=marginal,
+                                  axes=tuple(axes))
+
+
+def not_separately_determined(judgement: PracticalDetermination,
+                              report: ObservabilityReport) -> list[tuple[str, str, float]]:
+    """The pairs behind the marginal effects of a determined prediction: each parameter of
+    ``judgement.marginal`` with the parameter it is most correlated with in ``report``
+    (pairs once, strongest first)."""
+    pairs: dict[tuple[str, str], float] = {}
+    names = list(report.names)
+    for name, _ in judgement.marginal:
+        if name not in names:
+            continue
+        i = names.index(name)
+        row = np.array(report.correlation[i], dtype=float)
+        row[i] = 0.0
+        row = np.where(np.isfinite(row), row, 0.0)
+        if not row.size or not np.any(row):
+            continue
+        j = int(np.argmax(np.abs(row)))
+        key = tuple(sorted((name, names[j]), key=names.index))
+        pairs[key] = float(row[j])
+    return sorted(((a, b, r) for (a, b), r in pairs.items()), key=lambda t: -abs(t[2]))

@@ -28,6 +28,11 @@ so that they read back exactly. Keys (docs/exports.md):
 ``focal_length_sigma_px``, ``principal_point_sigma_px``, ``distortion_coefficients_sigma``
     1-sigma of ``f``, of ``(cx, cy)`` (0 where the calibration holds it) and of the
     five coefficients (same order).
+``distortion_coefficients_covariance``
+    5 x 5, the covariance of the five coefficients (same order; rows and columns of
+    a held coefficient 0): the radial terms of one field are strongly correlated
+    (``k2``, ``k3`` about -0.99 on the example's 20-degree field), so the sigmas
+    alone overstate how uncertain the distortion is.
 ``avg_reprojection_error``
     The calibration's RMS error, px (OpenCV's sample writes this key).
 ``frame_rotation_vectors``
@@ -73,6 +78,8 @@ class OpenCVCamera:
     rotation_vectors : ndarray, shape (n, 3)
         Frames' ``rvec``.
     frame_labels : tuple of str
+    distortion_covariance : ndarray, shape (5, 5), optional
+        Covariance of ``distortion`` (same order).
     """
 
     focal_px: float
@@ -85,6 +92,7 @@ class OpenCVCamera:
     rms_px: float | None = None
     rotation_vectors: np.ndarray | None = None
     frame_labels: tuple[str, ...] = ()
+    distortion_covariance: np.ndarray | None = None
 
     def __post_init__(self):
         vals = [self.focal_px, *self.principal_point, *self.distortion]
@@ -94,6 +102,11 @@ class OpenCVCamera:
         w, h = self.image_size
         if int(w) < 1 or int(h) < 1:
             raise InputError(f"the image size must be positive, got {self.image_size}")
+        if self.distortion_covariance is not None:
+            c = np.asarray(self.distortion_covariance, dtype=float)
+            if c.shape != (5, 5) or not np.all(np.isfinite(c)):
+                raise InputError("the distortion coefficients' covariance must be a finite "
+                                 f"5 x 5 matrix, got shape {c.shape}")
 
     @property
     def camera_matrix(self) -> np.ndarray:
@@ -157,6 +170,8 @@ def opencv_yaml(camera: OpenCVCamera, comments: Sequence[str] = ()) -> str:
     lines.append(f"focal_length_sigma_px: {_num(camera.focal_px_sigma)}")
     lines += _matrix("principal_point_sigma_px", np.array([camera.principal_point_sigma]))
     lines += _matrix("distortion_coefficients_sigma", np.array([camera.distortion_sigma]))
+    if camera.distortion_covariance is not None:
+        lines += _matrix("distortion_coefficients_covariance", camera.distortion_covariance)
     if camera.rms_px is not None:
         lines.append(f"avg_reprojection_error: {_num(camera.rms_px)}")
     if camera.rotation_vectors is not None and len(camera.rotation_vectors):

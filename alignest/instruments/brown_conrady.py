@@ -14,19 +14,37 @@ so the pixel is ``u = C + F z = c + f x'`` with ``f = F (1 + dfocal)`` and
 ``c = C + F (ppx, ppy)``: OpenCV's ``projectPoints`` with the camera matrix
 ``[[f, 0, cx], [0, f, cy], [0, 0, 1]]`` and the attitude ``R(theta) A*_k``.
 
-**The principal point is held at the a priori centre** (``ppx = ppy = 0``, the
-constraint set :data:`PRINCIPAL_POINT_HELD`). For stars at infinity a shift of
-the principal point by ``F (dx, dy)`` moves every star by the same ``(dx, dy)``
-to first order, exactly as the rotation ``theta2 = -dx``, ``theta1 = dy`` does
-(Shuster & Lopes eq 20: the ``a00``, ``b00`` signature of theta2, theta1). It
-differs from the rotation only at second order in the field angle (eq 20's
-``a20``, ``a11``, ``b02`` terms, and the centre of the radial distortion), so
-freeing it leaves the information matrix nearly singular -- the same overlap the
-Shuster-Lopes set removes by fixing ``a00 = b00 = 0`` (eq 26). The focal length is
-free: it scales the field, which no rotation does (it is the polynomial's
-``a10``, ``b01`` pair with one value, square pixels). The tests show with the
-observability report that this set is well determined and that freeing the
-principal point is near-redundant.
+**The principal point is held at the a priori centre by default** (``ppx = ppy =
+0``, the constraint set :data:`PRINCIPAL_POINT_HELD`). For stars at infinity a
+shift of the principal point by ``F (dx, dy)`` moves every star by the same
+``(dx, dy)`` to first order, exactly as the rotation ``theta2 = -dx``, ``theta1 =
+dy`` does (Shuster & Lopes eq 20: the ``a00``, ``b00`` signature of theta2,
+theta1). It differs from the rotation only at second order in the field angle
+(eq 20's ``a20``, ``a11``, ``b02`` terms) **and in the centre of the radial
+distortion**, so freeing it leaves the information matrix nearly singular (the
+principal point 0.9999 correlated with theta, sigmas inflated ~145-fold) -- the
+overlap the Shuster-Lopes set removes by fixing ``a00 = b00 = 0`` (eq 26).
+
+Held is not the same as harmless, though. For the polynomial a wrong centre is
+absorbed: a polynomial about a shifted centre is again a polynomial of the same
+order, and the attitude takes the shift. Brown-Conrady's radial distortion is
+centred on the principal point, so a lens whose principal point is off the a
+priori centre is *not* a Brown-Conrady camera about that centre: the fit bends
+``p1, p2`` and the attitude to mimic the shifted radial term and leaves residuals
+of the size ``k1 r^2 x d`` (on the example camera, 20 px off: chi2/dof 2.8, p1, p2
+70 and 140 sigma off the truth). Near-redundant is not redundant: with
+:data:`PRINCIPAL_POINT_FREE` (``--free ppx,ppy``) the same data determine it
+(+-0.34 px there) and every estimate comes back within 2 sigma. So the default
+stays held (the a priori ``--centre`` is a value, like ``--focal-px``), the
+calibration tests whether the data want it freed
+(:func:`alignest.calibration.focal_plane.principal_point.principal_point_check`, a score
+test: warned beyond the 1e-3 level) and ``--free ppx,ppy`` frees it
+(:func:`principal_point_constraints`).
+
+The focal length is free: it scales the field, which no rotation does (it is the
+polynomial's ``a10``, ``b01`` pair with one value, square pixels). The tests show
+with the observability report that the held set is well determined and that
+freeing the principal point is near-redundant but full rank.
 """
 
 from __future__ import annotations
@@ -42,8 +60,9 @@ from ..transforms.focal_length import FOCAL_NAMES, FocalLengthCorrection
 from ..transforms.rotation import FocalPlaneRotation
 from .shuster_lopes import THETA_NAMES
 
-__all__ = ["CAMERA_NAMES", "PRINCIPAL_POINT_HELD", "PRINCIPAL_POINT_FREE", "camera_chain",
-           "camera_layout", "camera_units"]
+__all__ = ["CAMERA_NAMES", "PRINCIPAL_POINT_HELD", "PRINCIPAL_POINT_FREE",
+           "PRINCIPAL_POINT_NAMES", "camera_chain", "camera_layout", "camera_units",
+           "principal_point_constraints"]
 
 #: parameters of the camera chain, in order
 CAMERA_NAMES = THETA_NAMES + BROWN_CONRADY_NAMES + FOCAL_NAMES
@@ -53,10 +72,46 @@ PRINCIPAL_POINT_HELD = ConstraintSet(
     "principal-point-held", fixed={"ppx": 0.0, "ppy": 0.0},
     description="ppx = ppy = 0: the principal point held at the a priori centre (--centre); "
                 "a shift of it is an attitude change to first order (eq 20, like a00, b00)")
-#: every parameter free: near-redundant (for the observability comparison)
+#: every parameter free (``--free ppx,ppy``): near-redundant with theta1, theta2, but
+#: full rank
 PRINCIPAL_POINT_FREE = ConstraintSet(
     "principal-point-free",
-    description="the principal point free: near-redundant with theta1, theta2 (eq 20)")
+    description="the principal point free (--free ppx,ppy): near-redundant with theta1, "
+                "theta2 (eq 20: 0.9999 correlated), but determined")
+#: the principal point's parameters (``--free`` takes them)
+PRINCIPAL_POINT_NAMES = ("ppx", "ppy")
+
+
+def principal_point_constraints(free=()) -> ConstraintSet:
+    """The constraint set with the principal-point parameters ``free`` estimated.
+
+    Parameters
+    ----------
+    free : iterable of str
+        A subset of :data:`PRINCIPAL_POINT_NAMES` (``--free ppx,ppy``); empty: the
+        default :data:`PRINCIPAL_POINT_HELD`.
+
+    Raises
+    ------
+    InputError
+        Another name: every other parameter is free already.
+    """
+    names = tuple(dict.fromkeys(str(n) for n in free))
+    for n in names:
+        if n not in PRINCIPAL_POINT_NAMES:
+            what = (f"{n} is estimated already (every Brown-Conrady term, theta and dfocal are "
+                    "free unless --fix holds them)" if n in CAMERA_NAMES else
+                    f"{n} is no parameter of the Brown-Conrady camera ({', '.join(CAMERA_NAMES)})")
+            raise InputError(f"--free {n}: {what}; --free takes ppx, ppy (the principal point, "
+                             "held at --centre by default)")
+    if not names:
+        return PRINCIPAL_POINT_HELD
+    if set(names) == set(PRINCIPAL_POINT_NAMES):
+        return PRINCIPAL_POINT_FREE
+    (name,) = names
+    other = "ppy" if name == "ppx" else "ppx"
+    return ConstraintSet(f"{name}-free", fixed={other: 0.0},
+                         description=f"{name} free (--free {name}), {other} = 0 held at --centre")
 
 
 def camera_chain(reference=None) -> Chain:

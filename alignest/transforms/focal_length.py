@@ -16,7 +16,11 @@ Derivatives: ``dz/dx' = (1 + dfocal) I``, ``dz/ddfocal = x'``, ``dz/dpp = I``;
 For stars at infinity the principal point cannot be told from the attitude to
 first order (a shift ``F (ppx, ppy)`` is a rotation by ``(-ppx, ppy)`` about the
 sensor's y and x axes, eq 20's ``a00``, ``b00`` signature): the calibration holds
-``ppx = ppy = 0`` (docs/star_tracker_calibration.md, "Brown-Conrady").
+``ppx = ppy = 0`` by default. The distortion before this transform is centred on
+``x' = 0``, i.e. on the principal point, so unlike a polynomial's centre a
+principal point off the a priori one is not absorbed by the attitude:
+``--free ppx,ppy`` estimates it (near-redundant with the attitude, but determined;
+docs/star_tracker_calibration.md, "Brown-Conrady").
 """
 
 from __future__ import annotations

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -219,3 +221,122 @@ def test_fix_k3_drops_the_term(simulated, hipparcos):
                                 attitude="known", attitude_file=att, catalog=hipparcos,
                                 epoch=EPOCH, pixels=PixelGeometry(F, C))
     assert cal.status["k3"] == "fixed" and cal.values["k3"] == 0.0 and cal.sigma["k3"] is None
+
+
+# ------------------------------------------------------------ the principal point off --centre
+@pytest.fixture(scope="module")
+def offset(tmp_path_factory, hipparcos):
+    """The round-trip camera with its principal point 15 px right and 9 px up of --centre."""
+    d = tmp_path_factory.mktemp("bc-offset")
+    text = SCENARIO.format(seed=7).replace("dfocal = 1.5e-3", "dfocal = 1.5e-3\nppx = 0.005\n"
+                                                              "ppy = -0.003")
+    sim = simulate_starlist(parse_starlist_scenario(text, "bc_off.toml"), catalog=hipparcos)
+    sl = read_starlist(write_starlist(d / "bc_off.csv", sim.starlist))
+    att = read_attitude_file(write_attitude_file(d / "bc_off_att.csv", sim.labels, sim.apriori))
+    return sim, sl, att, d
+
+
+@pytest.mark.parametrize("attitude", ["known", "estimated"])
+def test_a_principal_point_off_centre_warns_when_held_and_is_recovered_when_freed(
+        offset, hipparcos, attitude):
+    # the review: truth 19.7, -9.9 px off --centre, held: chi2/dof 2.81, p1 70 sigma and
+    # p2 140 sigma off the truth, written to OpenCV as such, with no word about --centre
+    sim, sl, att, _ = offset
+    kw = dict(distortion="brown-conrady", attitude=attitude, attitude_file=att,
+              catalog=hipparcos, epoch=EPOCH, pixels=PixelGeometry(F, C))
+    held = calibrate_focal_plane(sl, **kw)
+    z_held, _ = _z(held, sim)
+    assert max(abs(z_held["p1"]), abs(z_held["p2"])) > 10  # the held camera is wrong
+    w = [t for t in held.warnings if t.startswith("the residuals say the principal point")]
+    assert len(w) == 1 and "--free ppx,ppy" in w[0] and "--centre 1023.5,1023.5" in w[0]
+    # the one-step estimate in the warning is near the truth (15, -9 px)
+    dx, dy = (float(v) for v in re.search(r"at \(x ([-+0-9.]+), y ([-+0-9.]+)\) px", w[0])
+              .groups())
+    assert abs(dx - 15.0) < 2.0 and abs(dy + 9.0) < 2.0
+    chi = [t for t in held.warnings if t.startswith("chi2 / dof = ")]
+    assert len(chi) == 1 and "principal point held at --centre" in chi[0]  # among suspects
+    free = calibrate_focal_plane(sl, **kw, free=("ppx", "ppy"))
+    z, zf = _z(free, sim)
+    print(attitude, {k: round(v, 2) for k, v in z.items()})
+    assert {"ppx", "ppy"} <= set(z) and all(abs(v) < 4.0 for v in z.values()), z
+    if attitude == "estimated":
+        assert np.all(np.abs(zf) < 4.0)
+    assert free.quality.chi2_in_band
+    assert not any("principal point" in t for t in free.warnings)
+    # freed, the point is near-redundant with the attitude (known: theta's, estimated:
+    # every frame's), not undetermined: the prediction is good, no warning
+    assert not any("not determined in practice" in t for t in free.warnings), free.warnings
+    assert free.status["ppx"] == free.status["ppy"] == "free"
+    assert free.constraints.name == "principal-point-free"
+    it = free.intrinsics
+    assert not it.principal_point_fixed and min(it.principal_point_sigma) > 0
+    for k, truth in enumerate((C[0] + F * 0.005, C[1] - F * 0.003)):
+        assert abs(it.principal_point[k] - truth) < 4 * it.principal_point_sigma[k]
+    js = free.to_json()
+    assert js["parameters"]["ppx"]["fixed"] is False
+    assert js["intrinsics"]["principal_point_fixed"] is False
+
+
+def test_a_principal_point_at_centre_held_does_not_warn(simulated, hipparcos):
+    _, sl, att = simulated
+    cal = calibrate_focal_plane(sl, distortion="brown-conrady", attitude="known",
+                                attitude_file=att, catalog=hipparcos, epoch=EPOCH,
+                                pixels=PixelGeometry(F, C))
+    assert not any("principal point" in t for t in cal.warnings)
+
+
+def test_free_principal_point_options(offset, hipparcos, tmp_path, capsys):
+    import json
+
+    from alignest.cli import main
+
+    sim, sl, att, d = offset
+    kw = dict(attitude="known", attitude_file=att, catalog=hipparcos, epoch=EPOCH,
+              pixels=PixelGeometry(F, C))
+    with pytest.raises(InputError, match=r"--free ppx: with the polynomial distortion"):
+        calibrate_focal_plane(sl, order=3, free=("ppx",), **kw)
+    with pytest.raises(InputError, match=r"--free k1: k1 is estimated already"):
+        calibrate_focal_plane(sl, distortion="brown-conrady", free=("k1",), **kw)
+    one = calibrate_focal_plane(sl, distortion="brown-conrady", free=("ppx",), **kw)
+    assert one.status["ppx"] == "free" and one.status["ppy"] == "fixed"
+    assert one.constraints.name == "ppx-free"
+    # the command line: --free ppx,ppy, and --calibration FILE holds the freed point
+    out = tmp_path / "free"
+    base = ["calibrate", str(d / "bc_off.csv"), "--model", "focal-plane", "--distortion",
+            "brown-conrady", "--epoch", EPOCH, "--attitude-file", str(d / "bc_off_att.csv"),
+            "--focal-px", str(F), "--centre", f"{C[0]},{C[1]}"]
+    assert main(base + ["--free", "ppx,ppy", "--out", str(out)]) == 0
+    first = json.loads((out / "calibration.json").read_text())
+    assert first["parameters"]["ppx"]["fixed"] is False
+    capsys.readouterr()
+    again = calibrate_focal_plane(sl, distortion="brown-conrady", attitude="estimated",
+                                  attitude_file=att, catalog=hipparcos, epoch=EPOCH,
+                                  pixels=PixelGeometry(F, C),
+                                  calibration=out / "calibration.json")
+    assert again.values["ppx"] == first["parameters"]["ppx"]["value"]
+    assert again.status["ppx"] == "fixed" and again.layout.n_free_global == 0
+    assert again.quality.chi2_in_band
+    assert main(["calibrate", str(d / "bc_off.csv"), "--model", "focal-plane", "--order", "3",
+                 "--epoch",
+                 EPOCH, "--free", "ppx", "--focal-px", str(F), "--centre", f"{C[0]},{C[1]}",
+                 "--out", str(tmp_path / "poly")]) == 2
+    assert "--free ppx: with the polynomial distortion" in capsys.readouterr().err
+
+
+def test_a_brown_conrady_file_with_an_unknown_parameter_is_named(simulated, hipparcos,
+                                                                  tmp_path):
+    # was "a calibration of order None with zz ... give --order None"
+    import json
+
+    _, sl, att = simulated
+    kw = dict(distortion="brown-conrady", attitude="estimated", attitude_file=att,
+              catalog=hipparcos, epoch=EPOCH, pixels=PixelGeometry(F, C))
+    first = calibrate_focal_plane(sl, **kw).to_json()
+    first["parameters"]["zz"] = {"value": 1.0, "fixed": False}
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps(first))
+    with pytest.raises(InputError) as err:
+        calibrate_focal_plane(sl, calibration=path, **kw)
+    text = str(err.value)
+    assert "a Brown-Conrady calibration with zz, which the Brown-Conrady camera" in text
+    assert "None" not in text and "--order" not in text

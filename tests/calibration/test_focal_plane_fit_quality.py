@@ -3,6 +3,9 @@ issue as tests. Items 1 (chi-square), 2 (not converged), 5 (duplicate rows)."""
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -42,6 +45,7 @@ count = 12
 epoch = "2026-03-01"
 """
 EPOCH = "2026-03-01"
+ROOT = Path(__file__).resolve().parents[2]
 PIXELS = PixelGeometry(5807.6, (1023.5, 1023.5))
 
 
@@ -195,7 +199,7 @@ def test_rows_outside_the_detector_are_excluded(sim, hipparcos):
     assert cal.quality.chi2_in_band
     from alignest.errors import InputError
 
-    with pytest.raises(InputError, match="--detector-px W,H needs pixel coordinates"):
+    with pytest.raises(InputError, match="--detector-size W,H needs pixel coordinates"):
         _calibrate(sim.starlist, sim, hipparcos, pixels=None, detector_px=(2048, 2048))
 
 
@@ -238,6 +242,37 @@ def test_known_attitudes_with_frame_errors_warn(hipparcos):
     # the estimated attitude, with the same file as a priori attitudes, fits
     est = _calibrate(sim.starlist, sim, hipparcos, attitude="estimated")
     assert est.quality.chi2_in_band and not any("known attitudes" in t for t in est.warnings)
+
+
+@pytest.mark.parametrize("stars", [4, 3])
+def test_known_attitude_errors_without_a_sigma_column_warn_in_every_frame(hipparcos, stars):
+    # the review's table: issue 12 item 4's attitude errors (0.29 deg per axis, ~0.5 deg
+    # per frame), 40 frames, the sigma column removed. The check's noise came from the
+    # known-attitude fit's scatter, itself inflated by the attitude errors under test, so
+    # each frame's distance was ~sqrt(n_stars) whatever the error: 4 stars/frame RMS 41.5
+    # px, distances median/max 2.3/5.5, "in 1 of 40 frames"; 3 stars/frame no warning.
+    text = _scenario(**{"[frames]\ncount = 12": "[frames]\ncount = 40\nattitude_noise_deg = 0.29",
+                        "max_stars_per_frame = 30": f"max_stars_per_frame = {stars}",
+                        "min_stars_per_frame = 10": f"min_stars_per_frame = {stars}"})
+    sim = simulate_starlist(parse_starlist_scenario(text, "a.toml"), catalog=hipparcos)
+    cal = _calibrate(_with(sim.starlist, sigma=None), sim, hipparcos)
+    assert cal.rms > 10  # px: the attitude errors, absorbed as far as they go
+    sig = np.array([f.disagreement_sigma for f in cal.frames], dtype=float)
+    assert sig.size == 40 and np.all(sig > 5) and np.median(sig) > 50
+    w = [t for t in cal.warnings if "the known attitudes disagree with the stars" in t]
+    assert len(w) == 1 and "in 40 of 40 frames" in w[0]
+
+
+def test_good_known_attitudes_without_a_sigma_column_do_not_warn(hipparcos):
+    # the noise from the frames' own attitudes does not make right attitudes wrong
+    text = _scenario(**{"[frames]\ncount = 12": "[frames]\ncount = 40",
+                        "max_stars_per_frame = 30": "max_stars_per_frame = 4",
+                        "min_stars_per_frame = 10": "min_stars_per_frame = 4"})
+    sim = simulate_starlist(parse_starlist_scenario(text, "g.toml"), catalog=hipparcos)
+    cal = _calibrate(_with(sim.starlist, sigma=None), sim, hipparcos)
+    sig = np.array([f.disagreement_sigma for f in cal.frames], dtype=float)
+    assert not any("known attitudes" in t for t in cal.warnings)
+    assert np.all(sig < 5) and 0.8 < np.median(sig) < 2.5  # chi, 3 dof: median 1.54
 
 
 def test_good_known_attitudes_with_a_large_common_alignment_do_not_warn(hipparcos):
@@ -341,6 +376,19 @@ def test_calibration_files_that_do_not_fit_are_refused(sim, hipparcos, tmp_path)
     path.write_text("{\"parameters\": ", encoding="utf-8")
     with pytest.raises(InputError, match=r"c\.json, line 1, column \d+: not JSON"):
         _calibrate(sim.starlist, sim, hipparcos, calibration=path)
+    # another --focal-px or --centre: the held a_ij are relative to the file's F and C, so
+    # the review's reproduction (RMS 1.04 px instead of 0.07, "warnings: none", exit 0) is
+    # refused naming both; the file's own values (or none, on the command line) are fine
+    path.write_text(json.dumps(first.to_json()), encoding="utf-8")
+    for other in (PixelGeometry(5800.0, PIXELS.centre), PixelGeometry(5807.6, (1030.0, 1023.5))):
+        with pytest.raises(InputError, match=r"made with --focal-px 5807.6 --centre "
+                                             r"1023.5,1023.5; given --focal-px "):
+            _calibrate(sim.starlist, sim, hipparcos, calibration=path, pixels=other)
+    with pytest.raises(InputError, match="a calibration in pixels .* these rows are in "
+                                         "focal-plane units"):
+        _calibrate(sim.starlist, sim, hipparcos, calibration=path, pixels=None)
+    same = _calibrate(sim.starlist, sim, hipparcos, calibration=path)
+    assert same.rms == pytest.approx(first.rms, rel=1e-6)
     junocam = {"parameters": {"p5": {"value": 1480.0}}, "R0": [], "B1": []}
     path.write_text(json.dumps(junocam), encoding="utf-8")
     with pytest.raises(InputError, match="needs the calibration.json of a focal-plane"):
@@ -363,14 +411,20 @@ def test_a_strip_of_stars_does_not_determine_the_field_in_practice(hipparcos):
     assert len(strip) > 60
     cal = _calibrate(strip, sim, hipparcos, attitude="estimated", attitude_file=None)
     assert cal.observability.full_rank  # determined in the rank sense
-    weak = {w.split(" ", 1)[0]: w for w in cal.warnings if "not determined in practice" in w}
-    assert "b03" in weak and "a03" in weak
+    weak = [w for w in cal.warnings if "not determined in practice" in w]
+    assert len(weak) == 1  # one warning: the prediction, with the parameters behind it
+    named = weak[0].split(" are not determined in practice")[0].split(", ")
+    assert "b03" in named and "a03" in named
     assert cal.sigma["b03"] > 100  # the issue's 937 +- 894
-    assert "times the per-axis noise of the measurements" in weak["b03"]
+    # the rule: the 1-sigma error of the prediction (full covariance) at the field edge,
+    # here 8e4 px against 0.1 px of noise
+    err = [float(v) for v in re.findall(r"([0-9.e+]+) px in [xy] at", weak[0])]
+    assert len(err) == 2 and max(err) > 1e4
+    assert "times the per-axis noise of the measurements" in weak[0]
     assert any(t.startswith("Determined in the rank sense only") for t in
                cal.observability_words)
     # coefficients of x alone are determined along the strip
-    assert "a30" not in weak and "a10" not in weak
+    assert "a30" not in named and "a10" not in named
 
 
 def test_a_well_spread_field_has_no_undetermined_parameter(sim, hipparcos):
@@ -379,6 +433,50 @@ def test_a_well_spread_field_has_no_undetermined_parameter(sim, hipparcos):
     # a coefficient merely consistent with zero is not a warning
     assert any(abs(cal.values[n]) < cal.sigma[n] for n in cal.names
                if cal.status[n] == "free")
+
+
+def test_a_well_spread_brown_conrady_camera_notes_its_correlated_radial_terms(hipparcos):
+    # the shipped example (scenarios/star_tracker/brown_conrady.toml): k1 = -0.0500 +-
+    # 0.0017 is determined at 30 sigma, but k1, k2, k3 are 0.98-0.99 correlated over one
+    # 20-degree field, so each marginal sigma alone moves an edge star by 2-5 x the noise;
+    # the prediction with the full covariance is good to 0.4 x the noise. The old rule
+    # (marginal sigmas) warned and --strict exited 3 on this good fit; now it is a note.
+    from alignest.stars.attitude_file import AttitudeFile
+
+    text = (ROOT / "scenarios" / "star_tracker" / "brown_conrady.toml").read_text("utf-8")
+    bc = simulate_starlist(parse_starlist_scenario(text, "bc.toml"), catalog=hipparcos)
+    att = AttitudeFile(path=None, labels=tuple(bc.labels), matrices=np.asarray(bc.apriori),
+                       lines=tuple(range(2, len(bc.labels) + 2)), form="matrix",
+                       defect=np.zeros(len(bc.labels)))
+    cal = calibrate_focal_plane(bc.starlist, distortion="brown-conrady", attitude="known",
+                                attitude_file=att, catalog=hipparcos, epoch="2025-01-01",
+                                pixels=PIXELS, detector_px=(2048, 2048))
+    assert cal.quality.chi2_in_band and cal.warnings == ()  # --strict exits 0
+    assert cal.values["k1"] / cal.sigma["k1"] < -20
+    notes = [n for n in cal.quality.notes if "not separately determined" in n]
+    assert len(notes) == 1 and notes[0].startswith("k2 and k3 are not separately determined")
+    rho = float(re.search(r"correlation ([-+0-9.]+)", notes[0]).group(1))
+    assert rho < -0.95
+    pred = float(re.search(r"predicts every point there to ([0-9.]+) px", notes[0]).group(1))
+    assert pred < 0.6 * 0.0507  # the example's noise, 0.05 px per axis
+    assert "consider --fix k" in notes[0]
+    # the same rule by hand: the marginal effect of k2 exceeds the noise, the prediction not
+    from alignest.estimation.observability import determined_in_practice
+
+    names = list(cal.layout.free_global)
+    edge = _detector_edge()
+    full = cal.layout.full(np.array([cal.values[n] for n in names]))
+    jac = cal.sensor.chain().evaluate(edge, full, jacobians=True).dy_dp @ cal.layout.T_global
+    noise = float(np.median(bc.starlist.sigma)) / PIXELS.focal_px
+    judged = determined_in_practice(names, cal.estimate.covariance, jac, noise)
+    assert judged.determined and "k2" in dict(judged.marginal)
+    assert judged.worst_sigma * PIXELS.focal_px == pytest.approx(pred, rel=0.01)
+
+
+def _detector_edge():
+    from alignest.calibration.focal_plane.quality import field_of
+
+    return field_of(np.zeros((0, 2)), PIXELS, None, (2048, 2048)).edge()
 
 
 def test_a_row_at_1e200_is_named(sim, hipparcos):

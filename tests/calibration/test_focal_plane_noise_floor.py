@@ -256,10 +256,45 @@ def test_calibration_file_carries_the_floor(floored, hipparcos, tmp_path):
     plain = calibrate_focal_plane(bare, calibration=path, **kw)
     assert plain.noise.weights == "scatter"
     assert any("error floor is not applied" in n for n in plain.notes)
-    # a star list in other pixels gets the same angular floor
+    # another --focal-px / --centre than the file's is refused: the held coefficients are
+    # relative to the file's (the review: RMS 1.04 px instead of 0.07, "warnings: none")
     other = PixelGeometry(2 * F, (10.0, 20.0))
-    moved = StarList(x=other.centre[0] + 2 * (test.x - C[0]),
-                     y=other.centre[1] + 2 * (test.y - C[1]), star=test.star, frame=test.frame,
-                     sigma_x=2 * test.sigma_x, sigma_y=2 * test.sigma_y, rho_xy=test.rho_xy)
-    m = calibrate_focal_plane(moved, calibration=path, **{**kw, "pixels": other})
-    assert m.noise.floor == pytest.approx(cal.noise.floor)
+    with pytest.raises(InputError, match=r"made with --focal-px 3000.0 --centre 1023.5,1023.5; "
+                                         r"given --focal-px 6000.0 --centre 10.0,20.0"):
+        calibrate_focal_plane(test, calibration=path, **{**kw, "pixels": other})
+
+
+def test_unidentified_blips_of_an_extracted_list_are_one_note(floored, hipparcos):
+    # an extracted list (the sigma_x, sigma_y, rho_xy columns of alignest extract) always
+    # has detections that match no catalog star: one note with the count, not one warning
+    # per blip (740 lines on the ESA images); each blip keeps its line in the exclusions
+    _, sl, _, _ = floored
+    star = np.array(sl.star, dtype=object)
+    blank = np.arange(0, len(sl), 37)
+    star[blank] = ""
+    cal = calibrate_focal_plane(sl.with_stars(star), order=3, attitude="estimated",
+                                catalog=hipparcos, epoch=EPOCH, pixels=PixelGeometry(F, C))
+    assert not any("unidentified blip" in w for w in cal.warnings)
+    notes = [n for n in cal.quality.notes if "unidentified blip" in n]
+    assert len(notes) == 1
+    assert f"{blank.size} unidentified blip(s) (empty star column) not used" in notes[0]
+    assert "expected in an extracted star list" in notes[0]
+    assert f"and {blank.size - 3} more" in notes[0]
+    js = cal.to_json()
+    assert sum("unidentified blip: not used" in e for e in js["exclusions"]) == blank.size
+    assert notes[0] in js["notes"]
+
+
+def test_a_floor_iteration_at_its_limit_is_a_warning(floored, hipparcos, monkeypatch):
+    # was only "NOT converged" inside the weights line of the report
+    import alignest.calibration.focal_plane.fit as fit
+
+    _, sl, _, _ = floored
+    monkeypatch.setattr(fit, "MAX_FLOOR_ITERATIONS", 2)
+    cal = calibrate_focal_plane(sl, order=3, attitude="estimated", catalog=hipparcos,
+                                epoch=EPOCH, pixels=PixelGeometry(F, C))
+    assert cal.noise.iterations == 2 and not cal.noise.converged
+    w = [t for t in cal.warnings if t.startswith("the error floor did not converge")]
+    assert len(w) == 1 and "after 2 fit/floor iterations" in w[0] and "--noise-floor" in w[0]
+    assert "the last iteration asked for" in w[0]
+    assert cal.to_json()["noise_model"]["converged"] is False

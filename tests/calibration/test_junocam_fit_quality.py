@@ -135,21 +135,25 @@ def test_framelet_overlap_blips_are_not_duplicates(tmp_path):
 
 
 def test_single_swath_p7_is_not_determined_in_practice_and_says_why():
+    # the rule of the full covariance (docs/reliability.md): the camera's prediction of a
+    # blip, the image's attitude marginalised, is uncertain by p7's sigma in y -- one
+    # readout strip does not tell the optical centre from the turn about the spin axis
     cal = calibrate_junocam(read_starlist(EXAMPLE), load_settings(EXAMPLE.with_suffix(
         ".toml")))
-    p7 = [w for w in cal.warnings if w.startswith("p7 ")]
-    assert len(p7) == 1
-    m = re.search(r"its 1-sigma, ([0-9.]+) px, moves a blip of the swath by up to ([0-9.]+) "
-                  r"px, ([0-9.]+) times the per-axis noise of the blips \(([0-9.]+) px\)", p7[0])
-    sig, effect, ratio, noise = (float(v) for v in m.groups())
-    assert sig == pytest.approx(cal.sigma["p7"], rel=1e-2)
-    assert effect == pytest.approx(sig, rel=0.05)  # p7 moves a blip 1:1 in y
+    weak = [w for w in cal.warnings if "not determined in practice" in w]
+    assert len(weak) == 1 and weak[0].startswith("p7 (optical centre y)")
+    m = re.search(r"reaches ([0-9.]+) px in x, ([0-9.]+) px in y, up to ([0-9.]+) times the "
+                  r"per-axis noise of the blips \(([0-9.]+) px\)", weak[0])
+    ex, ey, ratio, noise = (float(v) for v in m.groups())
+    assert ey == pytest.approx(cal.sigma["p7"], rel=0.1)  # p7 moves a blip 1:1 in y
+    assert ex < noise < ey and ratio == pytest.approx(ey / noise, rel=1e-2)
     assert noise == pytest.approx(cal.sigma_scale, rel=1e-2) and ratio > 10
-    assert "correlated with p3" in p7[0] and "other filters" in p7[0]
+    assert re.search(r"share of the variance where it is largest: p7 100 %", weak[0])
+    assert "correlated with p3" in weak[0] and "other filters" in weak[0]
     # the attitude p1 .. p4 is the image's, like a frame's: not judged
-    assert not any(re.match(r"p[1-4] ", w) for w in cal.warnings)
-    # K1 is determined well below the noise
-    assert not any(w.startswith("K1 ") for w in cal.warnings)
+    assert not re.search(r"\bp[1-4] \(", weak[0].split(" are not determined")[0])
+    # K1 is determined well below the noise: not among the parameters named
+    assert "K1 (" not in weak[0].split(" not determined")[0]
 
 
 def test_joint_fit_reports_its_quality(tmp_path):

@@ -131,7 +131,10 @@ def test_focal_plane_bad_input(simulated, capsys, tmp_path):
     assert "unknown constraint set 'nope'" in _err(capsys, o3 + ["--constraints", "nope"])
     assert "--replica-paper is an option of --model junocam" in _err(
         capsys, o3 + ["--replica-paper"])
-    assert "--free is an option of --model junocam" in _err(capsys, o3 + ["--free", "a30"])
+    # --free frees the principal point of brown-conrady only (the polynomial absorbs a wrong
+    # --centre; its coefficients are free unless the constraint set or --fix holds them)
+    assert "--free a30: with the polynomial distortion every coefficient up to --order is " \
+        "estimated" in _err(capsys, o3 + ["--free", "a30"])
     assert "no SPICE export" in _err(capsys, o3 + ["--export", "spice"])
     assert "--export sip needs pixel coordinates" in _err(capsys, o3 + ["--export", "sip"])
     assert "needs --detector-size" in _err(capsys, o3 + ["--export", "sip", *PIX])
@@ -162,8 +165,32 @@ def test_focal_plane_bad_input(simulated, capsys, tmp_path):
                  "2025"])
     assert "--order is an option of --model focal-plane, not of --model junocam" in _err(
         capsys, ["calibrate", str(JUNOCAM), "--model", "junocam", "--order", "3"])
-    assert "--detector-size applies only" in _err(
-        capsys, ["calibrate", str(JUNOCAM), "--model", "junocam", "--detector-size", "1,1"])
+    for flag in ("--detector-size", "--detector-px"):  # one option, two spellings
+        assert "--detector-size is an option of --model focal-plane, not of --model junocam" \
+            in _err(capsys, ["calibrate", str(JUNOCAM), "--model", "junocam", flag, "1,1"])
+
+
+def test_one_detector_size_for_screening_and_exports(simulated, capsys, tmp_path):
+    # was two options on one command, --detector-px (screening, field) and --detector-size
+    # (SIP and OpenCV), neither implying the other; now one, --detector-px its alias
+    from alignest.stars.starlist import read_starlist
+
+    d, sl, att = simulated
+    s = read_starlist(sl)
+    outside = int(np.sum(np.asarray(s.x) > 1899.5))
+    assert outside > 0
+    for flag in ("--detector-px", "--detector-size"):
+        out = tmp_path / flag.strip("-")
+        assert main(["calibrate", str(sl), "--model", "focal-plane", "--order", "2", "--epoch",
+                     "2025-01-01", "--attitude-file", str(att), *PIX, flag, "1900,2048",
+                     "--export", "sip", "--sip-order", "2", "--out", str(out),
+                     "--json"]) == 0
+        obj = json.loads(capsys.readouterr().out)
+        left = [e for e in obj["exclusions"] if "outside the 1900 x 2048 px detector" in e]
+        assert len(left) == outside  # the screening
+        hdr = (out / "sip.hdr").read_text()
+        assert "NAXIS1  =                 1900" in hdr and "NAXIS2  =                 2048" in hdr
+        assert "the 1900 x 2048 px detector" in (out / "report.txt").read_text()
 
 
 @pytest.mark.slow
@@ -225,7 +252,15 @@ def test_match_radius_identifies_blips(simulated, capsys, tmp_path):
     off = json.loads(cap.out)
     assert "identifications" not in off
     assert off["n_used"] + off["n_discarded"] == truth["n_rows"] - rows.size
-    assert cap.err.count("unidentified blip: not used") == rows.size
+    # one line for all the blips (not one per blip: 740 on the ESA images), the per-row
+    # detail in calibration.json's exclusions (and the report)
+    assert cap.err.count("unidentified blip") == 1
+    assert f"alignest: warning: {blank}: {rows.size} unidentified blip(s) (empty star " \
+        "column) not used: " in cap.err and f"and {rows.size - 3} more" in cap.err
+    assert sum("unidentified blip: not used" in e for e in off["exclusions"]) == rows.size
+    assert sum("unidentified blip" in w for w in off["warnings"]) == 1
+    report = (tmp_path / "off" / "report.txt").read_text()
+    assert report.count("unidentified blip: not used") == rows.size
     # a magnitude limit brighter than most stars leaves them without a candidate
     assert main(base + ["--match-radius", "15", "--mag-limit", "3", "--out",
                         str(tmp_path / "m3"), "--json"]) == 0

@@ -64,8 +64,8 @@ def test_warnings_go_to_stderr_with_the_prefix_and_exit_0(capsys, tmp_path):
     warnings = [e for e in err if e.startswith("alignest: warning: ")]
     notes = [e for e in err if e.startswith("alignest: note: ")]
     assert warnings and len(warnings) + len(notes) == len(err)
-    assert any(w.startswith("alignest: warning: p7 (optical centre y) is not determined in "
-                            "practice") for w in warnings)
+    assert any(w.startswith("alignest: warning: p7 (optical centre y)") and
+               "not determined in practice" in w for w in warnings)
     assert "the noise was not checked" in notes[0]
     cal = json.loads((out / "calibration.json").read_text(encoding="utf-8"))
     assert [f"alignest: warning: {w}" for w in cal["warnings"]] == warnings
@@ -115,7 +115,7 @@ def test_strict_with_a_focal_plane_warning_exits_3(capsys, star_tracker):
     assert main(args + ["--strict"]) == 3
     err = capsys.readouterr().err
     assert f"{star_tracker / 's2.csv'}, line {head + 2}" in err
-    assert "unidentified blip: not used" in err
+    assert "1 unidentified blip(s) (empty star column) not used" in err
 
 
 def test_calibration_option_applies_an_earlier_calibration(capsys, star_tracker):
@@ -143,3 +143,13 @@ def test_calibration_option_applies_an_earlier_calibration(capsys, star_tracker)
     assert main(_fp_args(star_tracker, "x") + ["--calibration", str(star_tracker / "no.json")]) \
         == 2
     assert "no such file" in capsys.readouterr().err
+    # another --focal-px than the file's: one line naming both, no output (was RMS 1.04 px
+    # instead of 0.07, "warnings: none", exit 0)
+    capsys.readouterr()
+    args = _fp_args(star_tracker, "refocused")
+    args[args.index("--focal-px") + 1] = "5800"
+    assert main(args + ["--calibration", str(star_tracker / "first" / "calibration.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("alignest: error: ") and err.count("\n") == 1
+    assert "made with --focal-px 5807.6 --centre 1023.5,1023.5; given --focal-px 5800.0" in err
+    assert not (star_tracker / "refocused").exists()

@@ -54,6 +54,27 @@ def test_simulate_starlist_prints_a_compare_command_that_runs(tmp_path, monkeypa
     assert out["p_value"] > 0.001
 
 
+def test_a_brown_conrady_simulation_prints_its_own_calibrate_flags(tmp_path, monkeypatch,
+                                                                    capsys):
+    # was "--order None" for the Brown-Conrady camera (its terms are fixed)
+    monkeypatch.chdir(tmp_path)
+    text = (ROOT / "scenarios" / "star_tracker" / "brown_conrady.toml").read_text()
+    small = tmp_path / "bc.toml"
+    small.write_text(text.replace("count = 30", "count = 2"))
+    assert main(["simulate-starlist", str(small), "--out", "bc.csv"]) == 0
+    calibrate, _ = _hint(capsys.readouterr().out)
+    assert "--order" not in calibrate and "None" not in calibrate
+    i = calibrate.index("--distortion")
+    assert calibrate[i + 1] == "brown-conrady" and "--free" not in calibrate
+    assert calibrate[calibrate.index("--detector-size") + 1] == "2048,2048"
+    # a truth whose principal point is off --centre: the hint frees it
+    small.write_text(text.replace("count = 30", "count = 2").replace(
+        "dfocal = 1.0e-3", "dfocal = 1.0e-3\nppx = 0.0034"))
+    assert main(["simulate-starlist", str(small), "--out", "bc2.csv"]) == 0
+    calibrate, _ = _hint(capsys.readouterr().out)
+    assert calibrate[calibrate.index("--free") + 1] == "ppx,ppy"
+
+
 @pytest.mark.slow
 def test_simulate_swath_prints_a_compare_command_that_runs(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)

@@ -63,6 +63,8 @@ def test_bad_camera_refused():
         OpenCVCamera(-1.0, (0, 0), (0,) * 5, (10, 10))
     with pytest.raises(InputError, match="image size"):
         OpenCVCamera(100.0, (0, 0), (0,) * 5, (0, 10))
+    with pytest.raises(InputError, match="5 x 5"):
+        OpenCVCamera(100.0, (0, 0), (0,) * 5, (10, 10), distortion_covariance=np.eye(4))
 
 
 @pytest.fixture(scope="module")
@@ -104,6 +106,16 @@ def test_projectpoints_reproduces_alignest_predictions(simulated, capsys, attitu
     assert k[0, 0] == k[1, 1] == it["focal_px"] and [k[0, 2], k[1, 2]] == it["principal_point"]
     p = cal["parameters"]
     assert list(dist) == [p[n]["value"] for n in ("k1", "k2", "p1", "p2", "k3")]
+    # the coefficients' covariance: its diagonal the sigmas, k2 ~ k3 strongly correlated
+    cov = fs.getNode("distortion_coefficients_covariance").mat()
+    sig = fs.getNode("distortion_coefficients_sigma").mat().ravel()
+    assert cov.shape == (5, 5)
+    np.testing.assert_allclose(np.sqrt(np.diag(cov)), sig, rtol=1e-9)
+    np.testing.assert_allclose(sig, [p[n]["sigma"] for n in ("k1", "k2", "p1", "p2", "k3")],
+                               rtol=1e-9)
+    names = cal["correlation"]["names"]
+    rho = cal["correlation"]["matrix"][names.index("k2")][names.index("k3")]
+    assert cov[1, 4] / (sig[1] * sig[4]) == pytest.approx(rho, rel=1e-6) and rho < -0.9
     cat = read_hipparcos()
     worst, n = 0.0, 0
     for j, fr in enumerate(cal["frames"]):
@@ -146,8 +158,8 @@ def test_export_opencv_bad_input(simulated, capsys, tmp_path):
     assert "needs --order N" in _err(capsys, base + [*PIX])
     assert "--noise-floor must be 'auto' or a number" in _err(
         capsys, bc + [*PIX, "--noise-floor", "-2"])
-    assert "--detector-size applies only to --export sip or opencv" in _err(
-        capsys, bc + [*PIX, "--detector-size", "10,10"])
+    assert "--detector-size '10.5,10': expected two integers W,H" in _err(
+        capsys, bc + [*PIX, "--detector-size", "10.5,10"])
     jc = ["calibrate", str(REPO / "scenarios" / "junocam" / "JNCE_2014038_00R117_V01.csv"),
           "--model", "junocam", "--out", str(tmp_path / "j"), "--export", "opencv"]
     assert "only --model focal-plane --distortion brown-conrady" in _err(capsys, jc)

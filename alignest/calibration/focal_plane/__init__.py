@@ -86,14 +86,22 @@ Pipeline
    the findings in words (:func:`explain_observability`).
 
 9. **Fit quality** (:mod:`.quality`): converged and chi2 / dof against its band
-   (:func:`~alignest.estimation.fit_quality.judge_fit`), parameters not
-   determined in practice, and with known attitude each frame's own attitude
-   fitted through the calibrated model against ``R(theta) A_file`` (warned beyond
-   :data:`~.quality.ATTITUDE_CHECK_SIGMAS` of its own sigma); every warning in
-   ``FocalPlaneCalibration.warnings``.
+   (:func:`~alignest.estimation.fit_quality.judge_fit`), the model not
+   determined in practice (the 1-sigma error of its prediction at the field edge,
+   full covariance, against the noise; correlated parameters whose combination is
+   determined are a note), with Brown-Conrady and the principal point held a
+   score test of it (:mod:`.principal_point`), an error floor that did not
+   converge, and with known attitude each frame's own attitude fitted through the
+   calibrated model against ``R(theta) A_file`` (:mod:`.attitude_check`, warned
+   beyond :data:`~.attitude_check.ATTITUDE_CHECK_SIGMAS` of its own sigma); every
+   warning in ``FocalPlaneCalibration.warnings``, the unidentified blips in one
+   line (a note in an extracted star list, :func:`~.rows.unidentified_summary`),
+   remarks in ``quality.notes``.
 
 With ``calibration`` (``--calibration FILE``) every global parameter of an
-earlier calibration is held at its value (:func:`~.fit.apply_held`).
+earlier calibration is held at its value (:func:`~.fit.apply_held`); another
+``--focal-px`` or ``--centre`` than the file's is refused
+(:func:`~.fit.check_earlier_pixels`).
 
 RMS is ``sqrt(sum_i |r_i|^2 / n_used)`` in the star list's units (and in arcsec).
 
@@ -102,7 +110,8 @@ Modules
 :mod:`.records` (the result and its rows), :mod:`.rows` (steps 1-2, 5),
 :mod:`.screening` (1b, 2c), :mod:`.attitudes` (step 3), :mod:`.fit` (steps 4-6),
 :mod:`.words` (step 8 in words), :mod:`.quality` (step 9), :mod:`.pipeline`
-(:func:`calibrate_focal_plane`, steps 7-9); :mod:`.where` names rows and frames in
+(:func:`calibrate_focal_plane`, steps 7-9), :mod:`.attitude_check` and
+:mod:`.principal_point` (parts of step 9); :mod:`.where` names rows and frames in
 messages.
 """
 

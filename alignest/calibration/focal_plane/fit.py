@@ -29,7 +29,8 @@ from .rows import Rows, drop_sparse_frames
 from .where import row_where
 
 __all__ = ["FitRows", "Fit", "apriori_points", "fit", "reduced_information",
-           "report_from_information", "apply_fix", "unwhitened"]
+           "report_from_information", "apply_fix", "unwhitened", "apply_held",
+           "check_earlier_pixels", "earlier_free_principal_point"]
 
 
 @dataclass(frozen=True)
@@ -211,7 +212,7 @@ def fit(rows: Rows, fr: FitRows, layout: Layout, sensor: SensorModel, *, estimat
         sigma = None
         floor = float(floor_value) if floor_mode == "given" else 0.0
         estimator = solver = None
-        iterations, converged = 0, True
+        iterations, converged, pending = 0, True, None
         while True:
             covariance = with_floor(base_cov, floor)
             problem = make_problem(covariance=covariance)
@@ -228,7 +229,7 @@ def fit(rows: Rows, fr: FitRows, layout: Layout, sensor: SensorModel, *, estimat
             if abs(new - floor) <= FLOOR_RTOL * max(new, floor):
                 break
             if iterations >= MAX_FLOOR_ITERATIONS:
-                converged = False
+                converged, pending = False, new
                 break
             floor = new
             warm = dict(initial_global=result.x, initial_frame=result.frame_values)
@@ -239,7 +240,8 @@ def fit(rows: Rows, fr: FitRows, layout: Layout, sensor: SensorModel, *, estimat
         source = "estimated" if floor_mode == "auto" else ("given" if floor > 0 else "none")
         noise = NoiseModel(weights, floor=floor, source=source, iterations=iterations,
                            converged=converged, reduced_chi2_stated=stated,
-                           given_by=floor_given_by if source == "given" else "")
+                           given_by=floor_given_by if source == "given" else "",
+                           next_floor=pending)
     return Fit(problem=problem, result=result, sigma=sigma, estimator=estimator,
                n_free=n_free, per_frame=per_frame, covariance=covariance, noise=noise)
 
@@ -416,10 +418,21 @@ def apply_held(layout: Layout, earlier, fix: Mapping[str, float] | None, sensor:
                          "leave it out)")
     beyond = [n for n in earlier.values if n not in layout.names]
     if beyond:
-        raise InputError(f"{src}: a calibration of order {earlier.data.get('order')} with "
-                         f"{', '.join(beyond[:6])}{' ...' if len(beyond) > 6 else ''}, which "
+        listed = f"{', '.join(beyond[:6])}{' ...' if len(beyond) > 6 else ''}"
+        if not sensor.is_polynomial:
+            raise InputError(f"{src}: a Brown-Conrady calibration with {listed}, which the "
+                             f"Brown-Conrady camera ({', '.join(layout.names)}) does not "
+                             "have: is it the calibration.json of an alignest Brown-Conrady "
+                             "calibration?")
+        theirs_order = earlier.data.get("order")
+        if not isinstance(theirs_order, int):
+            raise InputError(f"{src}: a calibration with {listed}, which the polynomial of "
+                             f"order {sensor.order} does not have (the file gives no "
+                             "polynomial order): is it the calibration.json of an alignest "
+                             "polynomial calibration?")
+        raise InputError(f"{src}: a calibration of order {theirs_order} with {listed}, which "
                          f"the model of order {sensor.order} does not have: give --order "
-                         f"{earlier.data.get('order')} (or leave --order out)")
+                         f"{theirs_order} (or leave --order out)")
     held, skipped = [], []
     for name, value in earlier.values.items():
         p = layout.param(name)
@@ -448,3 +461,69 @@ def apply_held(layout: Layout, earlier, fix: Mapping[str, float] | None, sensor:
     if free_left:
         text += f"; still free: {', '.join(free_left)}"
     return layout, text
+
+
+def check_earlier_pixels(earlier, pixels) -> None:
+    """``--calibration FILE`` with another ``--focal-px`` or ``--centre`` is refused.
+
+    The file's coefficients are in its focal-plane units ``x_fp = (u - C) / F``
+    (its ``focal_px`` and ``centre``): held, they describe the camera only in
+    those units, and other values would silently give a different camera (a
+    ``dfocal`` relative to another focal length, a distortion about another
+    centre). Pixel geometry on one side only is refused for the same reason.
+
+    Raises
+    ------
+    InputError
+        Naming the file's values and the given ones.
+    """
+    src = str(earlier.path)
+    d = earlier.data
+    f_file, c_file = d.get("focal_px"), d.get("centre")
+    theirs = None
+    if f_file is not None and c_file is not None:
+        try:
+            theirs = (float(f_file), (float(c_file[0]), float(c_file[1])))
+        except (TypeError, ValueError, IndexError):
+            raise InputError(f"{src}: focal_px and centre must be numbers (a focal length "
+                             f"and two pixel coordinates), got {f_file!r}, {c_file!r}") from None
+    if theirs is None and pixels is None:
+        return
+    if theirs is None:
+        raise InputError(f"{src}: a calibration in focal-plane units (made without --focal-px "
+                         f"and --centre), but these rows are pixels (--focal-px "
+                         f"{pixels.focal_px:g} --centre {pixels.centre[0]:g},"
+                         f"{pixels.centre[1]:g}): the held coefficients are in the file's "
+                         "units; give the star list in the same units as the calibration's")
+    f0, (cx0, cy0) = theirs
+    if pixels is None:
+        raise InputError(f"{src}: a calibration in pixels (--focal-px {f0!r} --centre "
+                         f"{cx0!r},{cy0!r}), but these rows are in focal-plane units: give "
+                         f"--focal-px {f0!r} --centre {cx0!r},{cy0!r} (or leave them out on "
+                         "the command line: they default to the file's)")
+    same = (np.isclose(pixels.focal_px, f0, rtol=1e-12, atol=0.0)
+            and np.allclose(pixels.centre, (cx0, cy0), rtol=1e-12, atol=1e-9))
+    if not same:
+        raise InputError(
+            f"{src}: made with --focal-px {f0!r} --centre {cx0!r},{cy0!r}; given --focal-px "
+            f"{pixels.focal_px!r} --centre {pixels.centre[0]!r},{pixels.centre[1]!r}. The held "
+            "coefficients are relative to the file's focal length and centre (x_fp = (u - C) "
+            "/ F), so other values would give another camera: leave --focal-px and --centre "
+            "out (they default to the file's) or give the file's values")
+
+
+def earlier_free_principal_point(earlier, distortion: str) -> tuple[str, ...]:
+    """The principal-point parameters a Brown-Conrady ``calibration.json`` estimated
+    (``--free ppx,ppy``): freed here too, so that :func:`apply_held` holds them at the
+    file's values (a held set would otherwise fix them at 0)."""
+    d = earlier.data
+    theirs = str(d.get("distortion", "polynomial"))
+    if theirs != "brown-conrady" or distortion != "brown-conrady":
+        return ()
+    params = d.get("parameters", {})
+    out = []
+    for n in ("ppx", "ppy"):
+        entry = params.get(n)
+        if isinstance(entry, dict) and entry.get("fixed") is False:
+            out.append(n)
+    return tuple(out)

@@ -31,7 +31,11 @@ has a sigma.)
 ``brown-conrady``: ``z = (1 + dfocal) BC(x_m) + (ppx, ppy)`` with ``BC(0) = 0`` and
 ``dBC/dx_m(0) = I``:
 
-    c = C + F (ppx, ppy) = C   (ppx = ppy = 0 held),    f = F (1 + dfocal)
+    c = C + F (ppx, ppy),    f = F (1 + dfocal)
+
+(``c = C``, sigma 0, with the principal point held, the default; with
+``--free ppx,ppy`` its sigma from the covariance, strongly correlated with the
+attitude).
 
 Sigmas follow from the covariance of the global parameters (tied and fixed
 parameters through the layout's map, correlations included): ``focal_px_sigma``
@@ -194,10 +198,13 @@ def derive_intrinsics(model: SensorModel, layout: Layout, values: dict,
         fixed = is_fixed("ppx") and is_fixed("ppy")
         how = ("brown-conrady: focal length = F (1 + dfocal) (square pixels), principal point "
                "= --centre + F (ppx, ppy)")
+        if not fixed:
+            how += ("; ppx, ppy estimated (--free ppx,ppy): the principal point's sigma is "
+                    "inflated by its near-redundancy with the attitude (eq 20)")
         if fixed:
             how += ("; ppx = ppy = 0 are held, so the principal point is --centre by "
                     "construction (sigma 0): its shift is an attitude change to first order "
-                    "(eq 20)")
+                    "(eq 20); --free ppx,ppy estimates it")
         xy = (scale, scale)
     if pixels is None:
         how += ("; no pixel geometry: focal_scale is the focal length in units of the one the "

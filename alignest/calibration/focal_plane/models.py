@@ -7,10 +7,13 @@
 ``brown-conrady``
     :func:`~alignest.instruments.brown_conrady.camera_chain`: theta, then OpenCV's
     ``k1, k2, k3, p1, p2``, then the focal length ``dfocal``, with the principal
-    point held at ``--centre`` (``ppx = ppy = 0``). Its terms are fixed, so
+    point held at ``--centre`` (``ppx = ppy = 0``) unless ``--free ppx,ppy`` frees
+    it (its radial distortion is centred on the principal point, so a lens whose
+    principal point is off ``--centre`` needs it freed:
+    :mod:`alignest.instruments.brown_conrady`). Its terms are fixed, so
     ``--order`` is refused with it (``--fix k3=0`` drops a term), and so are
     ``--constraints`` (the polynomial's sets; this model's set is the principal
-    point held).
+    point held or freed).
 
 Both are one :class:`SensorModel`: the chain, its layout and the names and units
 the results use.
@@ -26,10 +29,10 @@ from ...constraints import ConstraintSet, constraint_set
 from ...errors import InputError
 from ...geometry.monomials import coefficient_names
 from ...instruments.brown_conrady import (
-    PRINCIPAL_POINT_HELD,
     camera_chain,
     camera_layout,
     camera_units,
+    principal_point_constraints,
 )
 from ...instruments.shuster_lopes import THETA_NAMES, sensor_chain, sensor_layout
 from ...params import Layout
@@ -64,6 +67,14 @@ class SensorModel:
     def is_polynomial(self) -> bool:
         return self.distortion == "polynomial"
 
+    @property
+    def principal_point_held(self) -> tuple[str, ...]:
+        """Brown-Conrady: the principal-point parameters held at ``--centre`` (empty for the
+        polynomial, whose centre a shifted polynomial absorbs)."""
+        if self.is_polynomial:
+            return ()
+        return tuple(n for n in ("ppx", "ppy") if n in self.constraints.fixed)
+
     def chain(self) -> Chain:
         """The chain: input a priori focal-plane points, output measured ones."""
         return sensor_chain(self.order) if self.is_polynomial else camera_chain()
@@ -90,11 +101,15 @@ class SensorModel:
         if self.is_polynomial:
             return (f"Shuster & Lopes focal-plane sensor, rotation then distortion of order "
                     f"{self.order} (eq 29); constraint set {cs.name!r}: {cs.description}")
+        held = self.principal_point_held
+        pp = ("principal point held at the a priori centre (ppx = ppy = 0: a shift is an "
+              "attitude change to first order, eq 20; --free ppx,ppy frees it)"
+              if len(held) == 2 else "principal point free (--free ppx,ppy)" if not held
+              else f"principal point: {', '.join(held)} held at the a priori centre, the other "
+                   "free")
         return ("framing camera in OpenCV's terms: rotation (eq 15), then Brown-Conrady "
                 "distortion k1, k2, k3 (radial), p1, p2 (tangential) of the normalized point, "
-                "then the focal length (1 + dfocal) x the a priori one; principal point held "
-                "at the a priori centre (ppx = ppy = 0: a shift is an attitude change to first "
-                "order, eq 20)")
+                f"then the focal length (1 + dfocal) x the a priori one; {pp}")
 
     @property
     def polynomial_order(self) -> int:
@@ -116,7 +131,7 @@ class SensorModel:
 
 def sensor_model(distortion: str = "polynomial", order: int | None = None,
                  constraints=None, *, fov_deg: float | None = None,
-                 distribution: str = "uniform-angle") -> SensorModel:
+                 distribution: str = "uniform-angle", free=()) -> SensorModel:
     """Check the options of a distortion model and build it.
 
     Parameters
@@ -128,11 +143,15 @@ def sensor_model(distortion: str = "polynomial", order: int | None = None,
         The polynomial's set (None: ``shuster-lopes``); refused for Brown-Conrady.
     fov_deg, distribution
         The field of field-dependent sets (``orthogonal``).
+    free : iterable of str
+        Brown-Conrady: the principal-point parameters to estimate (``--free ppx,ppy``;
+        default none: held at ``--centre``); refused for the polynomial.
 
     Raises
     ------
     InputError
-        An unknown model, a missing or refused ``--order`` / ``--constraints``.
+        An unknown model, a missing or refused ``--order`` / ``--constraints`` /
+        ``--free``.
     """
     if distortion not in DISTORTIONS:
         raise InputError(f"--distortion must be one of {', '.join(DISTORTIONS)}, got "
@@ -146,9 +165,18 @@ def sensor_model(distortion: str = "polynomial", order: int | None = None,
         if constraints is not None:
             raise InputError(
                 "--constraints chooses the polynomial's constraint set; with --distortion "
-                "brown-conrady the principal point is held at --centre (ppx = ppy = 0) and "
-                "every other parameter is free: drop --constraints")
-        return SensorModel("brown-conrady", None, PRINCIPAL_POINT_HELD)
+                "brown-conrady the principal point is held at --centre (ppx = ppy = 0; "
+                "--free ppx,ppy frees it) and every other parameter is free: drop "
+                "--constraints")
+        return SensorModel("brown-conrady", None, principal_point_constraints(free))
+    free = tuple(free or ())
+    if free:
+        raise InputError(
+            f"--free {','.join(free)}: with the polynomial distortion every coefficient up to "
+            "--order is estimated unless the constraint set or --fix holds it, and a wrong "
+            "--centre is absorbed (a polynomial about a shifted centre is again a polynomial "
+            "of the same order; the attitude takes the shift). --free ppx,ppy frees the "
+            "principal point of --distortion brown-conrady")
     if order is None:
         raise InputError("--model focal-plane needs --order N (the distortion order, 1-9), or "
                          "--distortion brown-conrady")

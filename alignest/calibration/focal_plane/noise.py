@@ -74,6 +74,8 @@ class NoiseModel:
         for the report: how far the stated noise under-predicts the scatter.
     given_by : str
         Where a given floor came from (``"--noise-floor"``, a calibration file).
+    next_floor : float or None
+        Not converged: the floor the last iteration asked for (focal-plane units).
     """
 
     weights: str
@@ -83,6 +85,22 @@ class NoiseModel:
     converged: bool = True
     reduced_chi2_stated: float | None = None
     given_by: str = ""
+    next_floor: float | None = None
+
+    def warning(self, unit_scale: float, units: str) -> str | None:
+        """The warning of a floor iteration that stopped at :data:`MAX_FLOOR_ITERATIONS`
+        before the floor settled (None otherwise)."""
+        if self.converged or not self.fitted:
+            return None
+        f = self.floor * unit_scale
+        nxt = "" if self.next_floor is None else (
+            f" (the last iteration asked for {self.next_floor * unit_scale:.4g} {units})")
+        return (f"the error floor did not converge: after {self.iterations} fit/floor "
+                f"iterations it still changed by more than {FLOOR_RTOL:g} (relative){nxt}; the "
+                f"fit, its chi2 and its sigmas are those of the last floor, {f:.4g} {units} per "
+                "axis, which is not the floor that makes chi2 = dof: set it with --noise-floor "
+                "PX (or check the rows: a floor that keeps moving means the residuals change "
+                "with it, e.g. rows rejected and restored as outliers)")
 
     @property
     def fitted(self) -> bool:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 
 import numpy as np
@@ -16,11 +17,14 @@ from ...stars.catalog import ARCSEC_PER_RAD, Catalog, julian_year
 from ...stars.identify import DEFAULT_AMBIGUITY_RATIO
 from ...stars.readers import load_catalog
 from ...stars.starlist import StarList
+from .attitude_check import attitude_warning, check_known_attitudes
 from .attitudes import apriori_attitudes
 from .fit import (
     apply_fix,
     apply_held,
     apriori_points,
+    check_earlier_pixels,
+    earlier_free_principal_point,
     fit,
     reduced_information,
     report_from_information,
@@ -29,12 +33,12 @@ from .fit import (
 from .intrinsics import derive_intrinsics
 from .models import Distortion, sensor_model
 from .noise import earlier_floor, parse_noise_floor
+from .principal_point import principal_point_check, principal_point_words
 from .quality import (
-    attitude_warning,
-    check_known_attitudes,
     field_of,
     judge,
     undetermined_warnings,
+    with_suspect,
 )
 from .records import (
     AttitudeMode,
@@ -43,7 +47,7 @@ from .records import (
     FrameAttitude,
     PixelGeometry,
 )
-from .rows import check_match_options, select_rows
+from .rows import check_match_options, select_rows, unidentified_summary
 from .rows import drop_sparse_frames as _drop_sparse
 from .screening import check_detector, inconsistent_rows
 from .where import line_of
@@ -77,6 +81,7 @@ def calibrate_focal_plane(
     noise_floor_given_by: str = "--noise-floor",
     detector_px: tuple[float, float] | None = None,
     calibration=None,
+    free=(),
 ) -> FocalPlaneCalibration:
     """Calibrate a framing sensor from a star list of many frames (module docstring).
 
@@ -150,7 +155,14 @@ def calibrate_focal_plane(
         estimated attitude: each frame's attitude). Its error floor comes with it
         (``noise_floor`` None): the rows are weighted by ``C + floor^2`` with the
         calibration's floor, not a new estimate, so that the chi-square of new frames
-        checks the calibration's noise model.
+        checks the calibration's noise model. Its ``--focal-px`` and ``--centre``
+        come with it too: the held coefficients are relative to them, so ``pixels``
+        that differ from the file's are refused (naming both).
+    free : iterable of str
+        Brown-Conrady: principal-point parameters to estimate (``"ppx"``, ``"ppy"``;
+        ``--free ppx,ppy``); by default the principal point is held at the a priori
+        centre. Refused for the polynomial. With ``calibration`` of a Brown-Conrady
+        camera whose principal point was free, it is held at the file's value.
 
     Returns
     -------
@@ -189,11 +201,6 @@ def calibrate_focal_plane(
         raise InputError(f"the attitude tolerance must be > 0 degrees, got {tol!r}")
     radius = check_match_options(match_radius, match_ratio, mag_limit, pixels)
     detector = check_detector(detector_px, pixels)
-    sensor = sensor_model(distortion, order, constraints, fov_deg=fov_deg,
-                          distribution=distribution)
-    cs, order = sensor.constraints, sensor.order
-    weights = ("covariance" if starlist.covariance is not None else
-               "sigma" if starlist.sigma is not None else "scatter")
     earlier = None
     if calibration is not None:
         from ..earlier import EarlierCalibration, read_calibration
@@ -203,6 +210,13 @@ def calibrate_focal_plane(
         if earlier.family != "focal-plane":
             raise InputError(f"{earlier.describe()}: --model focal-plane needs the "
                              "calibration.json of a focal-plane calibration")
+        check_earlier_pixels(earlier, pixels)
+        free = tuple(free or ()) + earlier_free_principal_point(earlier, distortion)
+    sensor = sensor_model(distortion, order, constraints, fov_deg=fov_deg,
+                          distribution=distribution, free=free)
+    cs, order = sensor.constraints, sensor.order
+    weights = ("covariance" if starlist.covariance is not None else
+               "sigma" if starlist.sigma is not None else "scatter")
     floor_note = ""
     if earlier is not None and noise_floor is None:
         # the calibration's noise model travels with it: its floor, not a new estimate
@@ -260,11 +274,10 @@ def _calibration(rows, fr, apr, solved, layout, *, sensor, cs, attitude, attitud
     """Steps 7-9: uncertainties, observability, the per-frame and per-row records, the fit's
     quality and the warnings."""
     starlist, xy_all, sig_all = rows.starlist, rows.xy, rows.sigma
-    labels_all, frame_all, cat_id = rows.labels, rows.frame, rows.cat_id
-    apriori, sources, check = apr.attitude, apr.sources, apr.check_deg
+    labels_all = rows.labels
     result, problem, sigma = solved.result, solved.problem, solved.sigma
     estimator, n_free = solved.estimator, solved.n_free
-    rows_idx, fidx, used_frames, n_frames = fr.rows, fr.fidx, fr.frames, fr.n_frames
+    rows_idx, used_frames = fr.rows, fr.frames
     used = np.asarray(result.used, dtype=bool)
     n_used = int(used.sum())
     g = np.asarray(result.x, dtype=float)
@@ -315,7 +328,92 @@ def _calibration(rows, fr, apr, solved, layout, *, sensor, cs, attitude, attitud
         s = result.sigma[n]
         sig_out[n] = None if s is None else float(s) * scale
 
-    # per-frame attitudes
+    err_rows = np.linalg.norm(res_fp, axis=1) * unit_scale
+    frames_out, sig_all_f, own = _frame_records(
+        rows, fr, apr, solved, layout, sensor=sensor, cs=cs, attitude=attitude, v_all=v_all,
+        values=values, names=names, scale=scale, err_rows=err_rows)
+
+    words = explain_observability(report, jac_units, rms, units, attitude_mode=attitude,
+                                  constraints=cs.name,
+                                  frame_sigma=sig_all_f if attitude == "estimated"
+                                  else sig_all_f[:1])
+    residuals = _residual_records(rows, fr, result, pred_fp, err_rows, pixels=pixels,
+                                  reject_k=reject_k, unit_scale=unit_scale, units=units)
+    intrinsics = derive_intrinsics(sensor, layout, values, result.covariance * scale**2,
+                                   pixels)
+
+    # -- step 9: fit quality and warnings --------------------------------------------------
+    quality = judge(result, solved.noise, scale=scale)
+    # Brown-Conrady with the principal point held: do the residuals say it is elsewhere?
+    pp_check = (principal_point_check(lin_problem, np.asarray(lin.r), np.asarray(lin.jg),
+                                      np.asarray(lin.jf), sensor.principal_point_held,
+                                      stated=solved.noise.weights != "scatter")
+                if quality.converged else None)
+    pp_warning, pp_suspect = principal_point_words(pp_check, pixels)
+    if pp_suspect is not None:
+        quality = with_suspect(quality, pp_suspect)
+    if solved.covariance is not None:  # per axis: the RMS of the two stated variances
+        axis = np.sqrt(0.5 * (solved.covariance[:, 0, 0] + solved.covariance[:, 1, 1]))
+    else:
+        axis = np.broadcast_to(np.asarray(sigma, dtype=float), (rows_idx.size,))
+    noise_fp = float(np.median(axis[sub])) * scale
+    field = field_of(xy_all[rows_idx][used], pixels, fov_deg, detector)
+    practical = (undetermined_warnings(report, layout, g, sensor, sig_out, field, noise_fp,
+                                       unit_scale, units,
+                                       covariance=result.covariance * scale**2, pixels=pixels)
+                 if quality.converged else None)
+    weak = [] if practical is None else practical.warnings
+    if practical is not None and practical.words:  # the rank words say "determined"
+        words.append(practical.words)
+    if practical is not None and practical.notes:
+        quality = dataclasses.replace(quality, notes=(*quality.notes, *practical.notes))
+    disagree = ([] if own is None else
+                attitude_warning(own, [labels_all[k] for k in used_frames],
+                                 str(attitude_file.path) if attitude_file is not None and
+                                 attitude_file.path is not None else "the attitude file"))
+    # the unidentified blips in one line (each keeps its own in exclusions): a note in an
+    # extracted list, where they are expected, a warning in any other
+    blips, blips_note = unidentified_summary(rows, radius is not None)
+    blip_lines = set(rows.unidentified_lines)
+    if blips is not None and blips_note:
+        quality = dataclasses.replace(quality, notes=(*quality.notes, blips))
+    floor_warning = None if solved.noise is None else solved.noise.warning(unit_scale, units)
+    warnings = (*quality.warnings, *([floor_warning] if floor_warning else []),
+                *([pp_warning] if pp_warning else []), *disagree, *weak,
+                *(e for e in rows.exclusions if e not in blip_lines),
+                *([blips] if blips is not None and not blips_note else []), *rows.notes)
+    return FocalPlaneCalibration(
+        order=sensor.order, distortion=sensor.distortion, intrinsics=intrinsics,
+        noise=solved.noise, constraints=cs, attitude_mode=attitude, estimator=estimator,
+        names=names, values=values, sigma=sig_out, status=status, units=units, pixels=pixels,
+        frames=tuple(frames_out), rms=rms, rms_arcsec=rms_fp * ARCSEC_PER_RAD, n_used=n_used,
+        n_discarded=int(rows_idx.size - n_used), residuals=tuple(residuals),
+        observability=report, observability_words=tuple(words),
+        exclusions=tuple(rows.exclusions), notes=tuple(rows.notes),
+        sigma_source=sigma_source, scale=scale, catalog_name=cat.name, epoch=ep,
+        fov_deg=fov_deg, distribution=distribution, estimate=result, layout=layout,
+        starlist=starlist, attitude_file=attitude_file,
+        identifications=tuple(rows.identifications), match_radius=radius,
+        match_ratio=float(match_ratio), mag_limit=rows.mag_used, mag_limit_source=rows.mag_source,
+        quality=quality, warnings=warnings, held=held_text)
+
+
+def _frame_records(rows, fr, apr, solved, layout, *, sensor, cs, attitude, v_all, values,
+                   names, scale, err_rows):
+    """Step 7's per-frame records: each frame's calibrated attitude, its sigma and RMS, and
+    with known attitude step 9a's check of the attitude file (:mod:`.attitude_check`).
+
+    Returns
+    -------
+    (list of FrameAttitude, ndarray (K, 3) of the attitude sigmas, AttitudeCheck or None)
+    """
+    xy_all, sig_all, labels_all = rows.xy, rows.sigma, rows.labels
+    apriori, sources, check = apr.attitude, apr.sources, apr.check_deg
+    result, sigma = solved.result, solved.sigma
+    rows_idx, fidx, used_frames, n_frames = fr.rows, fr.fidx, fr.frames, fr.n_frames
+    used = np.asarray(result.used, dtype=bool)
+    g = np.asarray(result.x, dtype=float)
+    f = np.asarray(result.frame_values, dtype=float)
     theta_idx = [layout.index(n) for n in THETA_NAMES]
     frames_out = []
     full_g = g @ layout.T_global.T + (layout.offset if np.ndim(layout.offset) == 1
@@ -324,7 +422,6 @@ def _calibration(rows, fr, apr, solved, layout, *, sensor, cs, attitude, attitud
     if attitude == "known":
         tg = layout.T_global[theta_idx]
         cov_theta_g = tg @ result.covariance @ tg.T * scale**2
-    err_rows = np.linalg.norm(res_fp, axis=1) * unit_scale
     kk = n_frames
     if attitude == "estimated":
         full_f = full_g + f @ layout.T_frame.T  # (K, n_full)
@@ -352,7 +449,9 @@ def _calibration(rows, fr, apr, solved, layout, *, sensor, cs, attitude, attitud
             xy_all[u_rows], fidx[used], kk, scale=scale,
             sigma=None if sigma is None else np.broadcast_to(np.asarray(
                 sigma, dtype=float), (rows_idx.size,))[used],
-            covariance=None if solved.covariance is None else solved.covariance[used])
+            covariance=None if solved.covariance is None else solved.covariance[used],
+            noise_from_scatter=sig_all is None,
+            held=[n for n in names if layout.param(n).fixed and n not in cs.fixed])
     for j, k in enumerate(used_frames):
         frames_out.append(FrameAttitude(
             label=labels_all[k], n_stars=int(n_rows_f[j]), n_used=int(n_used_f[j]),
@@ -364,11 +463,16 @@ def _calibration(rows, fr, apr, solved, layout, *, sensor, cs, attitude, attitud
             else float(own.angle_deg[j]),
             disagreement_sigma=None if own is None or not np.isfinite(own.distance[j])
             else float(own.distance[j])))
+    return frames_out, sig_all_f, own
 
-    words = explain_observability(report, jac_units, rms, units, attitude_mode=attitude,
-                                  constraints=cs.name,
-                                  frame_sigma=sig_all_f if attitude == "estimated"
-                                  else sig_all_f[:1])
+
+def _residual_records(rows, fr, result, pred_fp, err_rows, *, pixels, reject_k, unit_scale,
+                      units) -> list[FocalPlaneResidual]:
+    """The per-row records of the fit, in star-list order, with the reason a row was not
+    used."""
+    starlist, labels_all, frame_all, cat_id = rows.starlist, rows.labels, rows.frame, rows.cat_id
+    rows_idx = fr.rows
+    used = np.asarray(result.used, dtype=bool)
     rejected_reason = {}
     for rej in result.rejected:
         rejected_reason[int(rej.row)] = (
@@ -387,43 +491,4 @@ def _calibration(rows, fr, apr, solved, layout, *, sensor, cs, attitude, attitud
             note=str(starlist.note[i])))
     order_back = np.argsort([r.row for r in residuals], kind="stable")
     residuals = [residuals[i] for i in order_back]
-    intrinsics = derive_intrinsics(sensor, layout, values, result.covariance * scale**2,
-                                   pixels)
-
-    # -- step 9: fit quality and warnings --------------------------------------------------
-    quality = judge(result, solved.noise, scale=scale)
-    if solved.covariance is not None:  # per axis: the RMS of the two stated variances
-        axis = np.sqrt(0.5 * (solved.covariance[:, 0, 0] + solved.covariance[:, 1, 1]))
-    else:
-        axis = np.broadcast_to(np.asarray(sigma, dtype=float), (rows_idx.size,))
-    noise_fp = float(np.median(axis[sub])) * scale
-    field = field_of(xy_all[rows_idx][used], pixels, fov_deg, detector)
-    weak = undetermined_warnings(report, layout, g, sensor, sig_out, field, noise_fp,
-                                 unit_scale, units) if quality.converged else []
-    if weak:  # the rank words above say "determined": say in which sense
-        names_weak = [w.split(" ", 1)[0] for w in weak]
-        words.append(f"Determined in the rank sense only: the 1-sigma of {len(weak)} of them "
-                     f"({', '.join(names_weak)}) moves a star at the edge of {field.description} "
-                     "by more than the noise of the measurements (the warnings), so in "
-                     "practice the stars do not determine them.")
-    disagree = ([] if own is None else
-                attitude_warning(own, [labels_all[k] for k in used_frames],
-                                 str(attitude_file.path) if attitude_file is not None and
-                                 attitude_file.path is not None else "the attitude file"))
-    warnings = (*quality.warnings, *disagree, *weak, *rows.exclusions, *rows.notes)
-    return FocalPlaneCalibration(
-        order=sensor.order, distortion=sensor.distortion, intrinsics=intrinsics,
-        noise=solved.noise, constraints=cs, attitude_mode=attitude, estimator=estimator,
-        names=names, values=values, sigma=sig_out, status=status, units=units, pixels=pixels,
-        frames=tuple(frames_out), rms=rms, rms_arcsec=rms_fp * ARCSEC_PER_RAD, n_used=n_used,
-        n_discarded=int(rows_idx.size - n_used), residuals=tuple(residuals),
-        observability=report, observability_words=tuple(words),
-        exclusions=tuple(rows.exclusions), notes=tuple(rows.notes),
-        sigma_source=sigma_source, scale=scale, catalog_name=cat.name, epoch=ep,
-        fov_deg=fov_deg, distribution=distribution, estimate=result, layout=layout,
-        starlist=starlist, attitude_file=attitude_file,
-        identifications=tuple(rows.identifications), match_radius=radius,
-        match_ratio=float(match_ratio), mag_limit=rows.mag_used, mag_limit_source=rows.mag_source,
-        quality=quality, warnings=warnings, held=held_text)
-
-
+    return residuals

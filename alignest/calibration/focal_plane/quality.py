@@ -2,6 +2,9 @@
 
 * :func:`~alignest.estimation.fit_quality.judge_fit`: converged, and chi2 / dof
   against its 1e-3 band when the sigma column states the noise;
+* :func:`~.principal_point.principal_point_check` (its own module): with
+  Brown-Conrady and the principal point held at ``--centre``, do the residuals say
+  it is elsewhere (a score test)? :func:`with_suspect` names it in the chi2 warning;
 * :func:`undetermined_warnings`: free parameters whose 1-sigma moves a star at
   the edge of the field by more than the per-axis noise (issue 12, item 6).
   The field is the detector when its size is known, else the square field of
@@ -16,11 +19,19 @@ from __future__ import annotations
 import numpy as np
 
 from ...estimation.fit_quality import FitQuality
-from ...estimation.observability import ObservabilityReport, undetermined_in_practice
+from ...estimation.observability import ObservabilityReport
 from ...params import Layout
+from .attitude_check import (  # noqa: F401  (step 9's other part, named here as before)
+    ATTITUDE_CHECK_SIGMAS,
+    AttitudeCheck,
+    attitude_warning,
+    check_known_attitudes,
+)
 from .records import PixelGeometry
 
-__all__ = ["Field", "field_of", "undetermined_warnings", "judge"]
+__all__ = ["Field", "field_of", "undetermined_warnings", "judge", "with_suspect",
+           "Determination", "ATTITUDE_CHECK_SIGMAS", "check_known_attitudes",
+           "attitude_warning"]
 
 #: points per side of the field edge where a parameter's effect is evaluated
 EDGE_POINTS = 9
@@ -76,10 +87,38 @@ def field_of(xy_used: np.ndarray, pixels: PixelGeometry | None, fov_deg: float |
     return Field((-t, t, -t, t), "the square about the boresight reaching the farthest star")
 
 
+class Determination:
+    """:func:`undetermined_warnings`' findings: the warning, the notes, the judgement."""
+
+    def __init__(self, warnings, notes, judgement, words):
+        self.warnings = list(warnings)
+        self.notes = list(notes)
+        self.judgement = judgement
+        #: the sentence for the observability words ("in the rank sense only"), or None
+        self.words = words
+
+
+#: a parameter suggested for ``--fix NAME=0`` must be consistent with zero to this many sigma
+FIX_SUGGESTION_SIGMAS = 2.0
+
+
 def undetermined_warnings(report: ObservabilityReport, layout: Layout, g: np.ndarray,
                           sensor, sigma: dict, field: Field, noise_fp: float,
-                          unit_scale: float, units: str) -> list[str]:
-    """Warnings for the free global parameters not determined in practice.
+                          unit_scale: float, units: str, *, covariance: np.ndarray,
+                          pixels: PixelGeometry | None = None) -> Determination:
+    """Is the calibrated model determined where the sensor is used (issue 12, item 6)?
+
+    The rule (:func:`~alignest.estimation.observability.determined_in_practice`):
+    warn when the 1-sigma error of the model's prediction, ``sqrt(J C J^T)`` with
+    the full covariance ``C`` of the free globals (frames marginalised, as in the
+    reported sigmas), exceeds the per-axis noise of the measurements at some point
+    and axis of the field edge (with estimated attitude, less what a frame's own
+    attitude takes: :func:`_without_attitude`); the warning names the parameters that contribute
+    most (the fraction of that variance which knowing each would remove). Where the
+    prediction is good but single parameters' marginal 1-sigma moves a point by
+    more than the noise (strongly correlated terms: ``k2``, ``k3`` of one field), a
+    note says they are not separately determined, their combination is, and
+    suggests ``--fix NAME=0`` for a distortion term consistent with zero.
 
     Parameters
     ----------
@@ -99,28 +138,124 @@ def undetermined_warnings(report: ObservabilityReport, layout: Layout, g: np.nda
         Star-list units per focal-plane unit (the focal length in px, or 1).
     units : str
         The star list's units.
+    covariance : ndarray, shape (n_free_global, n_free_global)
+        Covariance of the free globals (scaled as the reported sigmas).
+    pixels : PixelGeometry, optional
+        To name the edge point in the star list's pixels.
     """
+    from ...estimation.observability import determined_in_practice, not_separately_determined
+
     names = list(layout.free_global)
+    empty = Determination([], [], None, None)
     if not names or not (np.isfinite(noise_fp) and noise_fp > 0):
-        return []
+        return empty
     full = g @ layout.T_global.T + (layout.offset if np.ndim(layout.offset) == 1
                                     else layout.offset[0])
-    ev = sensor.chain().evaluate(field.edge(), full, jacobians=True)
+    edge = field.edge()
+    ev = sensor.chain().evaluate(edge, full, jacobians=True)
     jac = ev.dy_dp @ layout.T_global  # (m, 2, n_free_global)
-    weak = undetermined_in_practice(names, {n: sigma.get(n) for n in names}, jac, noise_fp)
-    pairs = report.largest_correlations(len(report.names) ** 2)
-    out = []
-    for name, effect in weak:
-        text = (f"{name} is not determined in practice: its 1-sigma ({sigma[name]:.3g}) moves a "
-                f"star at the edge of {field.description} by {effect * unit_scale:.3g} "
-                f"{units}, {effect / noise_fp:.3g} times the per-axis noise of the "
-                f"measurements ({noise_fp * unit_scale:.3g} {units})")
-        top = [(a if b == name else b, r) for a, b, r in pairs if name in (a, b)]
+    if layout.n_free_frame:
+        jac = _without_attitude(jac, ev.dy_dp, layout)
+    judged = determined_in_practice(names, covariance, jac, noise_fp)
+    if judged is None:
+        return empty
+    noise_text = f"{noise_fp * unit_scale:.3g} {units}"
+    err_text = f"{judged.worst_sigma * unit_scale:.3g} {units}"
+    if not judged.determined:
+        lead = judged.leading()
+        where = []
+        for o, (i, s_o, _) in enumerate(judged.axes):
+            if s_o > judged.noise:
+                pt = pixels.to_pixels(edge[i]) if pixels is not None else edge[i]
+                where.append(f"{s_o * unit_scale:.3g} {units} in {'xy'[o]} at ({pt[0]:.4g}, "
+                             f"{pt[1]:.4g})")
+        who = ", ".join(n for n, _ in lead)
+        shares = ", ".join(f"{n} {100 * f:.0f} %" for n, f in lead)
+        verb = "is" if len(lead) == 1 else "are"
+        text = (f"{who} {verb} not determined in practice: the 1-sigma error of the calibrated "
+                "model's prediction (the full covariance of the free parameters"
+                + (", frames marginalised, less what a frame's own attitude takes"
+                   if layout.n_free_frame else "") +
+                f") at the edge of {field.description} reaches {' and '.join(where)}, up to "
+                f"{judged.ratio:.3g} times the per-axis noise of the measurements "
+                f"({noise_text}); knowing one parameter alone would remove this share of the "
+                f"variance where it is largest: {shares}")
+        top = [(a if b == lead[0][0] else b, r) for a, b, r in
+               report.largest_correlations(len(report.names) ** 2) if lead[0][0] in (a, b)]
         if top and abs(top[0][1]) >= 0.9:
-            text += (f"; it is correlated with {top[0][0]} at {top[0][1]:+.4f}, so the stars "
-                     "determine mainly their combination")
-        out.append(text + ": spread the stars over the field, or fix it (--fix)")
-    return out
+            text += (f"; {lead[0][0]} is correlated with {top[0][0]} at {top[0][1]:+.4f}, so "
+                     "the stars determine mainly their combination")
+        fix = _fix_suggestion([n for n, _ in lead], layout, g, sigma)
+        text += ": spread the stars over the field, or fix " + ("it" if len(lead) == 1
+                                                                  else "them") + " (--fix"
+        text += (f"; {fix} is consistent with zero, "
+                 f"{abs(_value(layout, g, fix)) / sigma[fix]:.2g} sigma: --fix {fix}=0)"
+                 if fix is not None else ")")
+        words = (f"Determined in the rank sense only: the 1-sigma error of the model's "
+                 f"prediction at the edge of {field.description} reaches {err_text}, more than "
+                 f"the noise of the measurements ({noise_text}; the warnings), so in practice "
+                 "the stars do not determine the model there.")
+        return Determination([text], [], judged, words)
+    notes = []
+    if judged.marginal:
+        pairs = not_separately_determined(judged, report)
+        if pairs:
+            first, *rest = pairs
+            text = (f"{first[0]} and {first[1]} are not separately determined (correlation "
+                    f"{first[2]:+.4f})")
+            if rest:
+                text += ", nor " + ", ".join(f"{a} and {b} ({r:+.4f})" for a, b, r in rest)
+        else:
+            text = (", ".join(n for n, _ in judged.marginal) + " are not separately "
+                    "determined")
+        big = judged.marginal[0]
+        text += (f": the 1-sigma of {big[0]} alone moves a star at the edge of "
+                 f"{field.description} by {big[1] * unit_scale:.3g} {units}, more than the "
+                 f"per-axis noise ({noise_text}), but the combination is determined: the "
+                 f"calibrated model predicts every point there to {err_text} (1-sigma, full "
+                 f"covariance), {judged.ratio:.2g} times the noise")
+        fix = _fix_suggestion([n for n, _ in judged.marginal], layout, g, sigma)
+        if fix is not None:
+            z = abs(_value(layout, g, fix)) / sigma[fix]
+            text += f"; consider --fix {fix}=0 (|{fix}| is {z:.2g} sigma)"
+        notes.append(text)
+    return Determination([], notes, judged, None)
+
+
+def _without_attitude(jac: np.ndarray, dy_dp: np.ndarray, layout: Layout) -> np.ndarray:
+    """The edge Jacobian of the globals with what a frame's own attitude takes removed.
+
+    With estimated attitude every frame fits its own ``theta`` to its stars, so the
+    part of a model error that an attitude change mimics -- a principal-point shift,
+    eq 20's rotation-like terms -- never reaches a prediction: the globals'
+    covariance (frames marginalised) is large along those directions while the
+    frames' attitudes absorb them. The columns are projected onto the complement of
+    the attitude's own derivatives over the edge points (least squares over all
+    points and both axes: the attitude change that best mimics each column).
+    """
+    idx = [layout.index(n) for n in ("theta1", "theta2", "theta3")]
+    rot = dy_dp[..., idx].reshape(-1, 3)  # (2 m, 3)
+    flat = jac.reshape(-1, jac.shape[-1])
+    coef, *_ = np.linalg.lstsq(rot, flat, rcond=None)
+    return (flat - rot @ coef).reshape(jac.shape)
+
+
+def _value(layout: Layout, g: np.ndarray, name: str) -> float:
+    return float(g[list(layout.free_global).index(name)])
+
+
+def _fix_suggestion(names, layout: Layout, g: np.ndarray, sigma: dict) -> str | None:
+    """The distortion term of ``names`` most consistent with zero (within
+    :data:`FIX_SUGGESTION_SIGMAS`), for ``--fix NAME=0``; not the attitude, focal length
+    or principal point."""
+    best, best_z = None, FIX_SUGGESTION_SIGMAS
+    for n in names:
+        if n.startswith("theta") or n in ("dfocal", "ppx", "ppy") or not sigma.get(n):
+            continue
+        z = abs(_value(layout, g, n)) / sigma[n]
+        if z < best_z:
+            best, best_z = n, z
+    return best
 
 
 def judge(result, noise, *, scale: float) -> FitQuality:
@@ -141,149 +276,13 @@ def judge(result, noise, *, scale: float) -> FitQuality:
     return result.quality("stated", sigma_source=source)
 
 
-#: a frame's own attitude (fitted through the calibrated model) may differ from
-#: ``R(theta) A_file`` by this many of its own 1-sigmas (Mahalanobis distance over the
-#: three angles) before the known attitude is said to disagree with the data. With
-#: correct attitudes the squared distance is chi-square with 3 degrees of freedom:
-#: P(d > 5) = 1.5e-5 per frame.
-ATTITUDE_CHECK_SIGMAS = 5.0
-#: Gauss-Newton steps of each frame's own attitude in the check
-GAUSS_NEWTON_STEPS = 2
+def with_suspect(quality: FitQuality, sentence: str) -> FitQuality:
+    """``quality`` with ``sentence`` added to its chi2-above-the-band warning (if any)."""
+    import dataclasses
 
-
-class AttitudeCheck:
-    """The known attitudes against the data (issue 12, item 4), per frame.
-
-    Attributes
-    ----------
-    theta : ndarray, shape (K, 3)
-        Each frame's own attitude correction on top of ``R(theta) A_file``, fitted
-        through the calibrated model (rad; NaN for frames of fewer than two used rows).
-    distance : ndarray, shape (K,)
-        Its Mahalanobis distance ``sqrt(theta_k^T C_k^-1 theta_k)`` in the frame's own
-        covariance ``C_k`` (sigmas).
-    angle_deg : ndarray, shape (K,)
-        Its rotation angle, degrees.
-    """
-
-    def __init__(self, theta: np.ndarray, distance: np.ndarray):
-        self.theta = theta
-        self.distance = distance
-        self.angle_deg = np.degrees(np.linalg.norm(theta, axis=1))
-
-
-def check_known_attitudes(sensor, values: dict, theta: np.ndarray,
-                          apriori: np.ndarray, v: np.ndarray, xy: np.ndarray,
-                          fidx: np.ndarray, n_frames: int, *, scale: float, sigma=None,
-                          covariance=None) -> AttitudeCheck:
-    """Fit every frame's own attitude through the calibrated model (every global held at
-    its calibrated value), on top of ``R(theta) A_file``.
-
-    Parameters
-    ----------
-    sensor : SensorModel
-        The measurement model (its estimated-attitude layout and framed chain).
-    values : dict
-        Calibrated global parameters by name (``theta1..3`` and the coefficients).
-    theta : ndarray, shape (3,)
-        The calibrated alignment correction (rad).
-    apriori : ndarray, shape (K, 3, 3)
-        ``A_file`` of the frames of the fit.
-    v, xy : ndarray
-        Catalog directions (n, 3) and measured points (n, 2, focal-plane units) of the
-        used rows.
-    fidx : ndarray of int, shape (n,)
-        Frame of every row (``0 .. K - 1``).
-    scale : float
-        Factor of the 1-sigmas (the scatter without a sigma column).
-    sigma : float or ndarray, shape (n,), optional
-        The rows' 1-sigma (focal-plane units), or
-    covariance : ndarray, shape (n, 2, 2), optional
-        their covariance, as in the fit.
-    """
-    from ...estimation.problem import MeasurementProblem
-    from ...geometry.focal_plane import unit_to_focal
-    from ...geometry.rotations import rotation_matrix
-
-    theta_out = np.full((n_frames, 3), np.nan)
-    dist = np.full(n_frames, np.nan)
-    counts = np.bincount(fidx, minlength=n_frames)
-    ok = counts >= 2
-    if not np.any(ok):
-        return AttitudeCheck(theta_out, dist)
-    keep = ok[fidx]
-    remap = np.cumsum(ok) - 1
-    f = remap[fidx[keep]]
-    k = int(ok.sum())
-    ref = rotation_matrix(np.asarray(theta, dtype=float)) @ apriori[ok]  # R(theta) A_file
-    u = np.einsum("rij,rj->ri", ref[f], v[keep])
-    x0, _, valid = unit_to_focal(u, on_invalid="mask", jacobian=False)
-    if not np.all(valid):
-        return AttitudeCheck(theta_out, dist)
-    layout = sensor.layout("estimated")
-    for name in layout.free_global:
-        layout = layout.fix(name, float(values[name]))
-    noise = (dict(covariance=np.asarray(covariance)[keep]) if covariance is not None else
-             dict(sigma=sigma if np.ndim(sigma) == 0 else np.asarray(sigma)[keep]))
-    problem = MeasurementProblem(sensor.framed(f), layout, x0, xy[keep], frame=f,
-                                 n_frames=k, **noise)
-    # every global held: each frame's three angles are a separate small problem. Gauss-
-    # Newton from theta_k = 0, frame by frame in one pass over the rows; a second step
-    # only for the frames whose first step was large (its error is of second order)
-    nf = layout.n_free_frame
-    f_k = np.zeros((k, nf))
-    g0 = np.zeros(0)
-    rows_k = np.arange(f.size)
-    info = np.zeros((k, nf, nf))
-    solvable = np.ones(k, dtype=bool)
-    for _ in range(GAUSS_NEWTON_STEPS):
-        lin = problem.linearize(g0, f_k, rows_k)
-        jf = np.asarray(lin.jf, dtype=float)
-        fr = f[rows_k]
-        frames = np.unique(fr)
-        part = np.zeros((k, nf, nf))
-        grad = np.zeros((k, nf))
-        np.add.at(part, fr, np.einsum("roi,roj->rij", jf, jf))
-        np.add.at(grad, fr, np.einsum("roi,ro->ri", jf, np.asarray(lin.r, dtype=float)))
-        info[frames] = part[frames]
-        lam = np.linalg.eigvalsh(info)
-        solvable = lam[:, 0] > 1e-12 * np.maximum(lam[:, -1], np.finfo(float).tiny)
-        info = np.where(solvable[:, None, None], info, np.eye(nf))  # collinear: not judged
-        delta = np.where(solvable[:, None], np.linalg.solve(info, grad[..., None])[..., 0],
-                         0.0)
-        f_k = f_k + delta
-        # frames whose step moved them by more than 1e-4 rad: linearised again
-        big = np.flatnonzero(np.linalg.norm(delta, axis=1) > 1e-4)
-        if not big.size:
-            break
-        rows_k = np.flatnonzero(np.isin(f, big))
-    frame_cov = np.linalg.inv(info)
-    tf = layout.T_frame[[layout.index(n) for n in ("theta1", "theta2", "theta3")]]
-    th = f_k @ tf.T
-    cov = np.einsum("ai,kij,bj->kab", tf, frame_cov, tf) * scale**2
-    d = np.sqrt(np.einsum("ka,ka->k", th, np.linalg.solve(cov, th[..., None])[..., 0]))
-    d[~solvable] = np.nan
-    th[~solvable] = np.nan
-    theta_out[ok] = th
-    dist[ok] = d
-    return AttitudeCheck(theta_out, dist)
-
-
-def attitude_warning(check: AttitudeCheck, labels: list, source: str) -> list[str]:
-    """The warning of frames whose known attitude disagrees with the data beyond
-    :data:`ATTITUDE_CHECK_SIGMAS` of their own sigma (``labels``: the fit's frames)."""
-    d = check.distance
-    bad = np.flatnonzero(np.isfinite(d) & (d > ATTITUDE_CHECK_SIGMAS))
-    if not bad.size:
-        return []
-    worst = int(bad[np.argmax(d[bad])])
-    n = int(np.sum(np.isfinite(d)))
-    return [f"{source}: the known attitudes disagree with the stars: in {bad.size} of {n} "
-            "frames the attitude fitted to the frame's own stars through the calibrated "
-            f"model differs from R(theta) A_file by more than {ATTITUDE_CHECK_SIGMAS:g} times "
-            f"its own 1-sigma (largest: frame {labels[worst]!r}, {check.angle_deg[worst]:.3g} "
-            f"deg = {d[worst]:.3g} sigma; median over those frames "
-            f"{np.median(check.angle_deg[bad]):.3g} deg). The alignment and distortion have "
-            "absorbed these errors, so they are wrong too: the file's attitudes are not "
-            "good enough for --attitude known; use --attitude estimated (the file then "
-            "gives the a priori attitudes)"]
+    if not quality.noise_checked or quality.chi2_in_band or \
+            quality.reduced_chi2 < quality.band[1]:
+        return quality
+    out = [(w.rstrip(".") + f". {sentence}.") if w.startswith("chi2 / dof = ") and
+           " is above " in w else w for w in quality.warnings]
+    return dataclasses.replace(quality, warnings=tuple(out))

@@ -34,7 +34,6 @@ MIN_STARS_ESTIMATED = 2
 MAX_FOCAL_PLANE = 3.0
 
 
-
 # ----------------------------------------------------------------------------- records
 @dataclass(frozen=True)
 class PixelGeometry:
@@ -217,7 +216,8 @@ class FocalPlaneCalibration:
         Global parameters at the solution, frames marginalised.
     observability_words : tuple of str
     exclusions : tuple of str
-        Rows and frames left out before the fit, with the reason.
+        Rows and frames left out before the fit, with the reason, one per row
+        (calibration.json ``exclusions``).
     notes : tuple of str
         Other remarks (attitude-file frames without stars...).
     sigma_source : str
@@ -241,12 +241,16 @@ class FocalPlaneCalibration:
         Magnitude limit of the candidates (None without identification).
     mag_limit_source : str
         How it was chosen.
-    quality : FitQuality
-        The judgement of the final fit (converged, chi-square against its band).
+    quality : FitQuality or None
+        The judgement of the final fit (converged, chi-square against its band);
+        :func:`calibrate_focal_plane` always sets it (None only for a record built by
+        hand: its JSON then has no fit-quality keys).
     warnings : tuple of str
         Everything the user must see (``alignest: warning: ...``): the fit's
-        quality, parameters not determined in practice, ``exclusions`` and
-        ``notes``.
+        quality, parameters not determined in practice, ``exclusions`` (the
+        unidentified blips in one line, or as a note in an extracted list) and
+        ``notes``. Remarks that are not warnings are ``quality.notes``
+        (``alignest: note: ...``; calibration.json ``notes``).
     held : str
         With ``--calibration FILE``: which parameters were held at its values
         (empty otherwise).
@@ -291,6 +295,10 @@ class FocalPlaneCalibration:
     intrinsics: Intrinsics | None = None
     noise: NoiseModel | None = None
 
+    quality: FitQuality | None = None
+    warnings: tuple[str, ...] = ()
+    held: str = ""
+
     @property
     def sensor(self) -> SensorModel:
         """The measurement model (distortion, order, constraint set)."""
@@ -299,9 +307,6 @@ class FocalPlaneCalibration:
     @property
     def _unit_scale(self) -> float:
         return 1.0 if self.pixels is None else self.pixels.focal_px
-    quality: FitQuality | None = None
-    warnings: tuple[str, ...] = ()
-    held: str = ""
 
     @property
     def condition_number(self) -> float | None:
@@ -357,11 +362,13 @@ class FocalPlaneCalibration:
             "n_used": int(self.n_used),
             "n_discarded": int(self.n_discarded),
             "n_frames": len(self.frames),
-            **self.quality.to_json(),
+            **({} if self.quality is None else self.quality.to_json()),
             "sigma_scale": float(self.scale),
             **({} if self.noise is None else self.noise.to_json(self._unit_scale,
                                                                  self.pixels is not None)),
             "warnings": list(self.warnings),
+            "notes": [] if self.quality is None else list(self.quality.notes),
+            "exclusions": list(self.exclusions),
             "held": self.held or None,
             "residuals": [
                 {"frame": r.frame, "star": r.star, "x": r.x, "y": r.y, "x_model": r.x_model,
@@ -386,8 +393,6 @@ class FocalPlaneCalibration:
                 "mag_limit": None if self.mag_limit is None else float(self.mag_limit),
                 "mag_limit_source": self.mag_limit_source, "counts": counts,
                 "blips": [m.to_json() for m in self.identifications]}
-
-
 
 
 def coefficient_values(cal: FocalPlaneCalibration) -> dict[str, float]:

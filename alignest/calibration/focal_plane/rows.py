@@ -27,7 +27,11 @@ from .screening import position_exclusions
 from .where import frame_lines as _frame_lines
 from .where import row_where as _row_where
 
-__all__ = ["Rows", "select_rows", "drop_sparse_frames", "check_match_options"]
+__all__ = ["Rows", "select_rows", "drop_sparse_frames", "check_match_options",
+           "unidentified_summary", "BLIP_EXAMPLES"]
+
+#: unidentified blips named in the one-line summary (the rest: calibration.json, report)
+BLIP_EXAMPLES = 3
 
 
 @dataclass
@@ -61,6 +65,10 @@ class Rows:
         Rows that go on to the next step.
     exclusions, notes : list of str
         Rows and frames left out, with the reason; other remarks.
+    unidentified, unidentified_lines : list of int, list of str
+        The unidentified blips left out (star-list rows) and their lines in
+        ``exclusions``: the warnings name them in one line instead
+        (:func:`unidentified_summary`).
     identifications : list of FocalPlaneIdentification
     mag_used : float or None
     mag_source : str
@@ -81,6 +89,8 @@ class Rows:
     exclusions: list = field(default_factory=list)
     notes: list = field(default_factory=list)
     identifications: list = field(default_factory=list)
+    unidentified: list = field(default_factory=list)
+    unidentified_lines: list = field(default_factory=list)
     mag_used: float | None = None
     mag_source: str = ""
 
@@ -163,12 +173,68 @@ def select_rows(starlist: StarList, cat: Catalog, ep: float, *, pixels: PixelGeo
     for i in np.flatnonzero(cat_index == -1):
         m = why_left.get(int(i))
         extra = "" if m is None else f"; identification: {_short(m, pixels)}"
-        rows.exclusions.append(f"{_row_where(starlist, int(i))}: unidentified blip: not used "
-                               f"(give its catalog identifier in the star column{extra})")
+        line = (f"{_row_where(starlist, int(i))}: unidentified blip: not used (give its "
+                f"catalog identifier in the star column{extra})")
+        rows.exclusions.append(line)
+        rows.unidentified.append(int(i))
+        rows.unidentified_lines.append(line)
     rows.sel = np.flatnonzero(cat_index >= 0)
     if rows.sel.size == 0:
         raise InsufficientDataError(f"{starlist.path or 'the star list'}: no identified star")
     return rows
+
+
+def unidentified_summary(rows: Rows, matching: bool) -> tuple[str | None, bool]:
+    """The unidentified blips left out, in one line (not one line per blip: 740 on the ESA
+    images), and whether it is a warning or a note.
+
+    Decision: in a star list from ``alignest extract`` (it has the extraction's
+    ``sigma_x, sigma_y, rho_xy`` columns; then ``identify``, or the image pipeline)
+    detections that match no catalog star are expected -- faint stars below the
+    catalog's limit, noise, hot pixels -- so they are a **note**; in any other star
+    list (made by hand or by another tool) an empty star column is a row the user
+    meant to identify and did not, so they are a **warning** (``--strict`` exits 3).
+    Each blip keeps its own line in the report's "Rows and frames not used" and in
+    calibration.json's ``exclusions``.
+
+    Parameters
+    ----------
+    rows : Rows
+    matching : bool
+        The blips went through ``--match-radius`` identification.
+
+    Returns
+    -------
+    (str or None, bool)
+        The line (None without unidentified blips) and True for a note.
+    """
+    blips = rows.unidentified
+    if not blips:
+        return None, False
+    sl = rows.starlist
+    extracted = sl.covariance is not None
+    shown = "; ".join(sl.where(i) + f" (frame {sl.frame[i]!r})" for i in blips[:BLIP_EXAMPLES])
+    more = f"; and {len(blips) - BLIP_EXAMPLES} more" if len(blips) > BLIP_EXAMPLES else ""
+    text = (f"{rows.source}: {len(blips)} unidentified blip(s) (empty star column) not used: "
+            f"{shown}{more} (each with its reason in report.txt and calibration.json's "
+            "\"exclusions\")")
+    if matching:
+        counts: dict[str, int] = {}
+        left = set(blips)
+        for m in rows.identifications:
+            if m.row in left:
+                counts[m.status] = counts.get(m.status, 0) + 1
+        text += "; --match-radius left them: " + ", ".join(
+            f"{n} {s}" for s, n in sorted(counts.items(), key=lambda t: -t[1]))
+    if extracted:
+        text += ("; expected in an extracted star list (detections that match no catalog "
+                 "star: fainter stars, noise, hot pixels)")
+        if not matching:
+            text += "; --match-radius R identifies them against the catalog"
+    else:
+        text += ("; give their catalog identifiers in the star column"
+                 + ("" if matching else ", or --match-radius R to identify them"))
+    return text, extracted
 
 
 def drop_sparse_frames(rows: Rows, sel: np.ndarray, why: str, *, drop: bool) -> np.ndarray:

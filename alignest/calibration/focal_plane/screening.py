@@ -62,19 +62,20 @@ _BATCH_PAIRS = 1_000_000
 
 
 def check_detector(detector, pixels: PixelGeometry | None) -> tuple[float, float] | None:
-    """``--detector-px W,H`` checked: two positive finite numbers, and pixels given."""
+    """``--detector-size W,H`` (alias ``--detector-px``) checked: two positive finite numbers, and
+    pixels given."""
     if detector is None:
         return None
     try:
         w, h = (float(v) for v in detector)
     except (TypeError, ValueError):
-        raise InputError(f"--detector-px must be two numbers W,H (px), got {detector!r}") \
+        raise InputError(f"--detector-size must be two numbers W,H (px), got {detector!r}") \
             from None
     if not (np.isfinite(w) and np.isfinite(h) and w > 0 and h > 0):
-        raise InputError(f"--detector-px must be two positive numbers W,H (px), got "
+        raise InputError(f"--detector-size must be two positive numbers W,H (px), got "
                          f"{detector!r}")
     if pixels is None:
-        raise InputError("--detector-px W,H needs pixel coordinates: give --focal-px F and "
+        raise InputError("--detector-size W,H needs pixel coordinates: give --focal-px F and "
                          "--centre CX,CY")
     return w, h
 
@@ -103,7 +104,7 @@ def position_exclusions(starlist: StarList, xy_fp: np.ndarray, pixels: PixelGeom
         out = (x < -0.5) | (x > w - 0.5) | (y < -0.5) | (y > h - 0.5)
         for i in np.flatnonzero(out):
             msgs.append(f"{row_where(starlist, int(i))}: ({x[i]:g}, {y[i]:g}) px is outside the "
-                        f"{w:g} x {h:g} px detector (--detector-px): excluded before the fit")
+                        f"{w:g} x {h:g} px detector (--detector-size): excluded before the fit")
         return out, msgs
     r = np.hypot(xy_fp[:, 0], xy_fp[:, 1])
     if fov_deg is not None:
@@ -114,7 +115,7 @@ def position_exclusions(starlist: StarList, xy_fp: np.ndarray, pixels: PixelGeom
         limit = MAX_FOCAL_PLANE
         field = (f"far outside any field (beyond {MAX_FOCAL_PLANE:g} focal-plane units, "
                  f"{np.degrees(np.arctan(MAX_FOCAL_PLANE)):.0f} deg; --fov-deg or "
-                 "--detector-px sets a tighter limit)")
+                 "--detector-size sets a tighter limit)")
     out = ~(r <= limit)
     for i in np.flatnonzero(out):
         msgs.append(f"{row_where(starlist, int(i))}: ({starlist.x[i]:g}, {starlist.y[i]:g}) "
