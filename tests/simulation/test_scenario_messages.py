@@ -51,7 +51,7 @@ def test_plain_names():
 def test_misspelt_required_key_is_missing_and_unknown_with_did_you_mean():
     """The issue's reproduction: `experimnts` was reported as the missing key only."""
     with pytest.raises(InputError) as info:
-        parse_scenario(_paper("experiments = 10", "experimnts = 10"), "x.toml")
+        parse_scenario(_paper("experiments = 2000", "experimnts = 2000"), "x.toml")
     assert str(info.value) == ("x.toml: [scenario] experiments is required; [scenario] has "
                                "an unknown key 'experimnts' (did you mean 'experiments'?)")
 
@@ -96,7 +96,7 @@ def test_byte_order_mark_is_accepted_everywhere(tmp_path):
     scen = tmp_path / "bom.toml"
     scen.write_bytes(b"\xef\xbb\xbf" + PAPER.read_bytes())
     assert load_scenario(scen).name == "shuster-lopes-1994"
-    assert parse_scenario("\ufeff" + PAPER.read_text(), "x.toml").experiments == 10
+    assert parse_scenario("\ufeff" + PAPER.read_text(), "x.toml").experiments == 2000
     st = tmp_path / "s.toml"
     st.write_bytes(b"\xef\xbb\xbf" + SETTINGS.read_bytes())
     assert load_settings(st).config.subframes == 40
