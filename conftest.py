@@ -2,8 +2,11 @@
 (pytest puts the directory of a root conftest.py on ``sys.path``), whatever
 editable install the environment has.
 
-On several cores (``pytest -n auto``, pytest-xdist, with ``--dist loadgroup`` from
-pyproject.toml) every test module is one xdist group, so a module's fixtures are
+On several cores (``pytest -n auto``, pytest-xdist) the tests are distributed with
+``--dist loadgroup`` (set here, by :func:`pytest_cmdline_main`, whenever ``-n``
+starts workers and no ``--dist`` was given; not in pyproject.toml's ``addopts``,
+where ``pytest -p no:xdist`` would refuse the option): every test module is one
+xdist group, so a module's fixtures are
 computed once, by the one worker that runs the module; and the tests that start
 their own worker processes, marked ``pool``, form one group of their own (their
 shared session fixtures, the 2000-experiment runs, are computed once) and run
@@ -12,6 +15,12 @@ alone: every test holds a shared lock while it runs (setup, call and teardown), 
 test does and the cores are not oversubscribed. A turnstile lock in front keeps a
 waiting ``pool`` test from being starved by the other worker's stream of short
 tests. Outside xdist nothing is locked.
+
+With the environment variable ``ALIGNEST_HYPOTHESIS_PROFILE=ci`` (``.ci/run`` sets it)
+the property tests run hypothesis's ``ci`` profile (:func:`_hypothesis_profiles`):
+the same examples every run, no deadline, no "too slow" health check, so that
+CI cannot fail on an unlucky draw or a busy machine; elsewhere each run draws
+new examples.
 
 A serial run (the fast subset, ``pytest -m "not slow"``) ends with the tests that
 are not marked ``slow`` but used more than :data:`SLOW_CPU_S` of CPU (this process
@@ -30,6 +39,54 @@ POOL_GROUP = "pool"
 SLOW_CPU_S = 1.5  # CPU seconds above which a test belongs to the slow ones
 
 _unmarked_slow: list[tuple[str, float]] = []
+
+
+def _hypothesis_profiles() -> None:
+    """Register the ``ci`` profile and load the one ``ALIGNEST_HYPOTHESIS_PROFILE`` names."""
+    try:
+        from hypothesis import HealthCheck, settings
+    except ImportError:  # the test extra is not installed: no property tests run
+        return
+    settings.register_profile("ci", derandomize=True, deadline=None, database=None,
+                              suppress_health_check=[HealthCheck.too_slow])
+    name = os.environ.get("ALIGNEST_HYPOTHESIS_PROFILE")
+    if name:
+        settings.load_profile(name)
+
+
+_hypothesis_profiles()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_cmdline_main(config):
+    """``-n N`` or ``-n auto`` without a ``--dist``: ``--dist loadgroup``.
+
+    A hook wrapper, so that it runs before pytest-xdist's own ``pytest_cmdline_main``
+    (which turns ``-n`` with the default ``--dist no`` into ``--dist load``, and
+    ``-n 0`` back into ``no``). Without pytest-xdist (``-p no:xdist``) there is no
+    ``numprocesses`` option and nothing changes; in a worker it is None.
+    """
+    if getattr(config.option, "numprocesses", None) and config.option.dist == "no":
+        config.option.dist = "loadgroup"
+    yield
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node):
+    """Tell each xdist worker the controller's ``--dist``: a worker parses the command
+    line again, so it does not see the ``loadgroup`` set by :func:`pytest_cmdline_main`,
+    and without it the worker would not put the groups in the test ids."""
+    node.workerinput["alignest_dist"] = node.config.option.dist
+
+
+def pytest_configure(config):
+    workerinput = getattr(config, "workerinput", None)
+    if workerinput is not None and workerinput.get("alignest_dist") == "loadgroup":
+        config.option.loadgroup = True  # what pytest-xdist sets in a worker of --dist loadgroup
+    # the marker is pytest-xdist's; registered here too so that a run without it
+    # (``-p no:xdist``) does not warn about an unknown mark
+    config.addinivalue_line("markers", "xdist_group(name): the tests of one name run on one "
+                            "xdist worker (set by conftest.py)")
 
 
 @pytest.hookimpl(tryfirst=True)

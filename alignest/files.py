@@ -77,7 +77,11 @@ Locking a directory (:class:`DirectoryLock`)
 
 Temporaries left by a process killed with SIGKILL (which no program can clean
 up after) match :data:`TEMPORARY_GLOB`; :func:`remove_stale_temporaries` removes
-those of processes that are no longer alive.
+those of processes that are no longer alive from a directory (an
+:class:`OutputDirectory` and a run directory call it on entering), and every
+atomic or staged write first removes the dead processes' temporaries of its own
+destinations (the same name pattern, nothing else), so the next writer of a file
+cleans up after a killed one.
 """
 
 from __future__ import annotations
@@ -86,6 +90,7 @@ import contextlib
 import errno
 import json
 import os
+import re
 import secrets
 import shutil
 import stat
@@ -270,10 +275,53 @@ def _destination(path: Path) -> Path:
     return Path(os.path.realpath(path)) if path.is_symlink() else path
 
 
-def _temporary_name(dest: Path) -> Path:
+def _temporary_parts(dest: Path) -> tuple[str, str]:
+    """``(".STEM.tmp-", SUFFIX)``: a temporary of ``dest`` is the first, the PID, ``-``,
+    8 hexadecimal digits, then the second."""
     suffix = dest.suffix if len(dest.suffix) <= 16 else ""
     stem = dest.name[:len(dest.name) - len(suffix)] if suffix else dest.name
-    return dest.with_name(f".{stem}.tmp-{os.getpid()}-{secrets.token_hex(4)}{suffix}")
+    return f".{stem}.tmp-", suffix
+
+
+def _temporary_name(dest: Path) -> Path:
+    prefix, suffix = _temporary_parts(dest)
+    return dest.with_name(f"{prefix}{os.getpid()}-{secrets.token_hex(4)}{suffix}")
+
+
+def _remove_stale_temporaries_of(dests: Sequence[Path]) -> None:
+    """Remove the temporaries of ``dests`` left by processes killed while writing them
+    (SIGKILL, a power cut), so that the next writer of a file cleans up after it.
+
+    Only regular files named exactly as :func:`_temporary_name` names a temporary of
+    one of ``dests``, and only of a PID that is no longer alive (never this
+    process's: another thread may be writing); one directory listing per directory.
+    Errors are ignored: this is tidying, never a reason to fail the write.
+    """
+    by_directory: dict[Path, list[re.Pattern]] = {}
+    for dest in dests:
+        prefix, suffix = _temporary_parts(dest)
+        by_directory.setdefault(dest.parent, []).append(re.compile(
+            re.escape(prefix) + r"([0-9]+)-[0-9a-f]{8}" + re.escape(suffix)))
+    for directory, patterns in by_directory.items():
+        stale = []
+        try:
+            with os.scandir(directory) as entries:
+                for entry in entries:
+                    if not entry.name.startswith("."):
+                        continue
+                    for pattern in patterns:
+                        match = pattern.fullmatch(entry.name)
+                        if match is not None:
+                            pid = int(match.group(1))
+                            if (pid != os.getpid() and entry.is_file(follow_symlinks=False)
+                                    and not _pid_alive(pid)):
+                                stale.append(entry.name)
+                            break
+        except OSError:
+            continue
+        for name in stale:
+            with contextlib.suppress(OSError):
+                os.unlink(directory / name)
 
 
 def _create_temporary(dest: Path) -> Path:
@@ -341,11 +389,14 @@ def staged_paths(paths: Sequence[PathLike]) -> Iterator[list[Path]]:
     then renamed over its destination (:func:`os.replace`); if anything fails
     before the first rename, every temporary is removed and no destination
     changes. OSErrors become :class:`OutputError` naming the destination.
+    Temporaries of these destinations left by dead processes (a writer killed
+    by SIGKILL) are removed first.
 
     Writers that change the name they are given (``numpy.savez`` adds ``.npz``
     to a name without it) must be handed a file object instead.
     """
     dests = [_destination(Path(p)) for p in paths]
+    _remove_stale_temporaries_of(dests)
     temps: list[Path] = []
     try:
         for dest in dests:

@@ -239,6 +239,64 @@ def test_remove_stale_temporaries_only_of_dead_processes(tmp_path):
     assert _listing(tmp_path) == [live.name]
 
 
+def _dead_pid():
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    return dead.pid
+
+
+def test_a_write_removes_dead_writers_temporaries_of_its_own_file_only(tmp_path):
+    dead = _dead_pid()
+    stale = tmp_path / f".a.tmp-{dead}-deadbeef.csv"
+    kept = [
+        f".a.tmp-{os.getppid()}-cafe0000.csv",   # a live writer of a.csv
+        f".a.tmp-{os.getpid()}-cafe0001.csv",    # this process (another thread)
+        f".b.tmp-{dead}-deadbeef.csv",           # another file's
+        f".a.tmp-{dead}-deadbeef.txt",           # a.txt's
+        f".a.tmp-{dead}-deadbeef",               # a's
+        f".a.tmp-{dead}-DEADBEEF.csv",           # not a name this module makes
+        f".a.tmp-{dead}-deadbeef0.csv",
+        f"a.tmp-{dead}-deadbeef.csv",
+    ]
+    stale.write_text("half")
+    for name in kept:
+        (tmp_path / name).write_text("x")
+    (tmp_path / f".a.tmp-{dead}-0badf00d.csv").mkdir()  # a directory is not a temporary
+    kept.append(f".a.tmp-{dead}-0badf00d.csv")
+    atomic_write_text(tmp_path / "a.csv", "new\n")
+    assert (tmp_path / "a.csv").read_text() == "new\n"
+    assert _listing(tmp_path) == sorted(kept + ["a.csv"])
+
+
+def test_the_next_writer_removes_the_temporaries_of_a_sigkilled_one(tmp_path):
+    """A writer killed inside atomic_open (or staged_paths) leaves its temporaries;
+    the next write of the same files removes them, in every directory involved."""
+    (tmp_path / "sub").mkdir()
+    one, two = tmp_path / "list.csv", tmp_path / "sub" / "truth.json"
+    code = textwrap.dedent(f"""
+        import time
+        from alignest.files import staged_paths
+        with staged_paths([{str(one)!r}, {str(two)!r}]) as (a, b):
+            a.write_text("half a list")
+            print("writing", flush=True)
+            time.sleep(60)
+    """)
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "writing"
+    finally:
+        child.kill()
+        child.wait()
+    left = sorted(p.name for p in tmp_path.rglob(".*.tmp-*"))
+    assert len(left) == 2 and all(f".tmp-{child.pid}-" in n for n in left)
+    assert not one.exists() and not two.exists()
+    with staged_paths([one, two]) as (a, b):
+        a.write_text("list\n")
+        b.write_text("{}\n")
+    assert _listing(tmp_path) == ["list.csv", "sub"]
+    assert _listing(tmp_path / "sub") == ["truth.json"]
+
+
 # ---------------------------------------------------------------- lock
 def test_lock_refuses_second_holder_naming_pid(tmp_path):
     code = textwrap.dedent(f"""

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import re
-import time
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from alignest.errors import InputError
+from alignest.stars import readers
 from alignest.stars.catalog import ARCSEC_PER_RAD, MAS_PER_RAD, Catalog, angular_separation
 from alignest.stars.identify import cross_match
 from alignest.stars.readers import (
@@ -48,14 +49,41 @@ def test_hipparcos_shape_epoch_and_units(hipparcos):
     assert 10.2 < total.max() < 10.5
 
 
+def _python_work(fn, *args, lines_in: str):
+    """``fn(*args)``, the number of Python function calls it made, and the number of
+    lines it ran in the source file ``lines_in``."""
+    calls = lines = 0
+
+    def local(frame, event, arg):
+        nonlocal lines
+        if event == "line":
+            lines += 1
+        return local
+
+    def on_call(frame, event, arg):
+        nonlocal calls
+        calls += 1
+        return local if frame.f_code.co_filename == lines_in else None
+
+    before = sys.gettrace()
+    sys.settrace(on_call)
+    try:
+        result = fn(*args)
+    finally:
+        sys.settrace(before)
+    return result, calls, lines
+
+
 def test_hipparcos_reads_fast_uncached():
+    """The reader parses hip2.dat with whole-array operations: it runs no Python per
+    record, and the whole read (the Catalog's identifier normalisation included) a
+    few Python calls per record. Work counted, not timed (timings flake under load)."""
     key = _file_key(hipparcos_path())
-    # CPU time of this process: other tests running beside it (pytest -n) do not count
-    start = time.process_time()
-    cat = _read_hipparcos_cached.__wrapped__(*key)
-    elapsed = time.process_time() - start
+    cat, calls, lines = _python_work(_read_hipparcos_cached.__wrapped__, *key,
+                                     lines_in=readers.__file__)
     assert len(cat) == 117955
-    assert elapsed < 3.0, f"reading hip2.dat took {elapsed:.2f} s"
+    assert lines < 1000, f"the reader ran {lines} lines of readers.py for 117955 records"
+    assert calls < 10 * len(cat), f"{calls / len(cat):.1f} Python calls per record"
     assert read_hipparcos() is read_hipparcos()  # cached in-process
 
 
