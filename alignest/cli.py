@@ -70,17 +70,36 @@ class AlignestArgumentParser(argparse.ArgumentParser):
         super().error(message)
 
     def parse_args(self, args=None, namespace=None):
-        ns, extras = self.parse_known_args(args, namespace)
+        argv = list(sys.argv[1:] if args is None else args)
+        ns, extras = self.parse_known_args(argv, namespace)
         if extras:
             commands = getattr(self, "commands", {})
+            before = _before_command(argv, commands)
+            top = [t for t in extras if t in before]
+            if top:  # given to alignest itself (``alignest --verison run X``)
+                self.error(unrecognized_message(self, top, before_command=True))
             parser = commands.get(getattr(ns, "command", None), self)
             parser.error(unrecognized_message(parser, extras))
         return ns
 
 
-def unrecognized_message(parser: argparse.ArgumentParser, extras: Sequence[str]) -> str:
+def _before_command(argv: Sequence[str], commands) -> list[str]:
+    """The arguments before the sub-command's name (the top-level parser's own; it has
+    no option that takes a value)."""
+    for i, token in enumerate(argv):
+        if token in commands:
+            return list(argv[:i])
+    return list(argv) if commands else []
+
+
+def unrecognized_message(parser: argparse.ArgumentParser, extras: Sequence[str],
+                         before_command: bool = False) -> str:
     """argparse's "unrecognized arguments" message, with the nearest known option of
-    ``parser`` for each unknown one (``--ordr`` -> ``--order``)."""
+    ``parser`` for each unknown one (``--ordr`` -> ``--order``).
+
+    ``before_command``: the arguments were given to ``alignest`` itself, before the
+    sub-command (``alignest --verison run X``); the message says so, so that they are not
+    taken for the sub-command's."""
     known = [s for a in parser._actions for s in a.option_strings]
     hints: dict[str, str] = {}
     for token in extras:
@@ -90,6 +109,9 @@ def unrecognized_message(parser: argparse.ArgumentParser, extras: Sequence[str])
             if near is not None:
                 hints[name] = near
     msg = "unrecognized arguments: " + " ".join(extras)
+    if before_command:
+        msg = ("unrecognized option" + ("s" if len(extras) > 1 else "") + " of alignest itself "
+               "(before the command): " + " ".join(extras))
     if len(hints) == 1:
         msg += f" (did you mean {next(iter(hints.values()))}?)"
     elif hints:
@@ -139,7 +161,32 @@ def _on_sigterm(signum, frame):
     raise Terminated()
 
 
+#: exit status when the reader of stdout went away (``alignest ... | head -1``): 128 +
+#: SIGPIPE, as a shell reports a program killed by it
+BROKEN_PIPE_STATUS = 141
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``alignest ARGS`` (``argv``: default ``sys.argv[1:]``); returns the exit status.
+
+    A closed stdout (``alignest ... | head -1``) ends the command quietly with status
+    141 (128 + SIGPIPE): no traceback, and devnull takes the place of stdout so that the
+    interpreter's final flush does not raise again."""
+    try:
+        return _main(argv)
+    except BrokenPipeError:
+        import os
+
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            os.close(devnull)
+        except (OSError, ValueError, AttributeError):
+            pass  # stdout is not a file descriptor (a test's StringIO): nothing to redirect
+        return BROKEN_PIPE_STATUS
+
+
+def _main(argv: Sequence[str] | None) -> int:
     import signal
     import threading
 

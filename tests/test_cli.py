@@ -52,6 +52,37 @@ def test_misspelt_command_and_choice(capsys):
     assert "invalid choice: 'junocm'" in err and "did you mean 'junocam'?" in err
 
 
+def test_misspelt_top_level_option_is_blamed_on_alignest_itself(capsys):
+    """``alignest --verison run X``: the option was given to alignest, not to ``run``."""
+    err = _error(capsys, ["--verison", "run", "x.toml"])
+    assert err.startswith("usage: alignest [-h] [--version] COMMAND")
+    assert "alignest: error: unrecognized option of alignest itself (before the command): " \
+           "--verison (did you mean --version?)" in err
+    assert "alignest run" not in err
+    # after the command it is the command's
+    err = _error(capsys, ["run", "x.toml", "--verison"])
+    assert err.startswith("usage: alignest run ")
+
+
+def test_a_closed_stdout_ends_quietly_with_status_141():
+    """``alignest ... | head -1``: no BrokenPipeError traceback (the reader is gone before
+    the first line is written: a pipe whose read end is closed)."""
+    import os
+    import subprocess
+    import sys
+
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "alignest", "observability", "--order",
+                               "2"], stdout=write, stderr=subprocess.PIPE, text=True,
+                              cwd=ROOT, timeout=120)
+    finally:
+        os.close(write)
+    assert proc.returncode == 141, proc.stderr
+    assert "Traceback" not in proc.stderr and "BrokenPipeError" not in proc.stderr
+
+
 def test_closest():
     assert closest("--ordr", ["--order", "--out", "--model"]) == "--order"
     assert closest("--qqqq", ["--order", "--out"]) is None

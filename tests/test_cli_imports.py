@@ -62,6 +62,14 @@ def test_help_imports_nothing_heavy(argv):
     assert _forbidden(modules) == []
 
 
+def test_top_level_help_imports_no_numpy():
+    """``alignest --help`` builds every parser without NumPy (the export options of
+    ``alignest/calibration/exports.py`` import it only where an export is written)."""
+    modules = _modules_after(_help(["--help"]))
+    assert "alignest.calibration.exports" in modules  # the module was imported
+    assert [m for m in modules if m == "numpy" or m.startswith("numpy.")] == []
+
+
 @pytest.mark.slow  # one interpreter per command
 def test_every_subcommand_help_imports_nothing_heavy():
     bad = {}

@@ -52,10 +52,12 @@ import argparse
 import os
 import sys
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from ..errors import InputError
+
+if TYPE_CHECKING:  # NumPy is imported where it is used: building the parser needs none
+    import numpy as np
 
 __all__ = ["EXPORTS", "add_arguments", "check_exports", "write_exports", "JUNOCAM_FILTERS",
            "ik_filters", "detector_size"]
@@ -350,6 +352,8 @@ def _frames_table_size(args) -> tuple[int, int]:
 def _parameter_covariance(cal, names) -> np.ndarray:
     """The covariance of the global parameters ``names`` of a focal-plane calibration (as
     reported: scaled like its sigmas; 0 for a held parameter)."""
+    import numpy as np
+
     lay = cal.layout
     t = lay.T_global
     full = t @ (np.asarray(cal.estimate.covariance, dtype=float) * cal.scale**2) @ t.T
@@ -359,6 +363,8 @@ def _parameter_covariance(cal, names) -> np.ndarray:
 
 def _focal_plane_opencv(cal, d: Path, args) -> Path:
     """``DIR/opencv_camera.yaml`` of a Brown-Conrady calibration."""
+    import numpy as np
+
     from ..export.opencv import OpenCVCamera, opencv_yaml, rotation_vector_opencv
 
     size = (detector_size(args.detector_size) if getattr(args, "detector_size", None)

@@ -252,7 +252,7 @@ def _matrix(value: Any, where: str) -> np.ndarray:
 def _chi2(params: list[ParameterComparison], correlation: dict | None
           ) -> tuple[float, int, float, bool]:
     """(chi2, dof, p_value, correlated) of the estimated parameters."""
-    from scipy.stats import chi2 as chi2_dist
+    from scipy.special import chdtrc  # P(chi2_dof > x); scipy.stats costs ~0.5 s to import
 
     est = [p for p in params if p.status == "free" and p.z is not None]
     if not est:
@@ -270,7 +270,7 @@ def _chi2(params: list[ParameterComparison], correlation: dict | None
                 correlated = True
             except np.linalg.LinAlgError:
                 pass
-    return stat, len(est), float(chi2_dist.sf(stat, len(est))), correlated
+    return stat, len(est), float(chdtrc(len(est), stat)), correlated
 
 
 # ---- JunoCam ----------------------------------------------------------------------------

@@ -191,3 +191,23 @@ def test_mismatched_and_malformed_files(tmp_path):
         compare_files(cal, [empty])
     with pytest.raises(InputError, match="not a calibration.json of alignest calibrate"):
         compare_files(truth, [truth])
+
+
+def test_the_p_value_does_not_import_scipy_stats(tmp_path):
+    """``alignest compare`` takes its p-value from ``scipy.special.chdtrc``: importing
+    ``scipy.stats`` (half a second) for one survival function is not needed."""
+    import subprocess
+    import sys
+
+    cal = tmp_path / "calibration.json"
+    cal.write_text(json.dumps(_focal_plane({"theta1": 1.0, "a10": 0.0},
+                                           {"theta1": 1.0, "a10": 1.0})))
+    truth = tmp_path / "t.json"
+    truth.write_text('{"parameters": {"theta1": 0.5, "a10": 3.0}}')
+    code = ("import sys\nfrom alignest.calibration.truth_comparison import compare_files\n"
+            f"res = compare_files({str(cal)!r}, [{str(truth)!r}])\n"
+            "print(repr(res.p_value), 'scipy.stats' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True).stdout.split()
+    assert float(out[0]) == pytest.approx(chi2_dist.sf(0.25 + 9.0, 2))
+    assert out[1] == "False"
