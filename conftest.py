@@ -16,6 +16,13 @@ test does and the cores are not oversubscribed. A turnstile lock in front keeps 
 waiting ``pool`` test from being starved by the other worker's stream of short
 tests. Outside xdist nothing is locked.
 
+A ``pool`` test that starts worker processes in only some of its steps is marked
+``pool(whole_test=False)``: it stays in the ``pool`` group (it shares their
+fixtures) but holds the shared lock like any other test, and takes the exclusive
+one only around those steps, with the session fixture :func:`exclusive_cores`
+(``with exclusive_cores(): ...``), so that the other worker's tests run beside
+its serial steps.
+
 With the environment variable ``ALIGNEST_HYPOTHESIS_PROFILE=ci`` (``.ci/run`` sets it)
 the property tests run hypothesis's ``ci`` profile (:func:`_hypothesis_profiles`):
 the same examples every run, no deadline, no "too slow" health check, so that
@@ -111,15 +118,24 @@ def _flock(path: Path, exclusive: bool):
     try:
         import fcntl
     except ImportError:  # not POSIX: no locking (the pool tests may then overlap)
-        yield
+        yield None
         return
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
-        yield
+        yield fd
     finally:
         fcntl.flock(fd, fcntl.LOCK_UN)
         os.close(fd)
+
+
+#: the lock the running test holds in this process: {"directory", "exclusive"}
+_held: dict = {}
+
+
+def _whole_test_exclusive(item) -> bool:
+    mark = item.get_closest_marker("pool")
+    return mark is not None and bool(mark.kwargs.get("whole_test", True))
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -134,14 +150,50 @@ def pytest_runtest_protocol(item, nextitem):
         return
     directory.mkdir(exist_ok=True)
     turnstile, shared = directory / "turnstile", directory / "tests"
-    if item.get_closest_marker("pool") is not None:
-        with _flock(turnstile, True), _flock(shared, True):
+    try:
+        if _whole_test_exclusive(item):
+            with _flock(turnstile, True), _flock(shared, True):
+                _held.update(directory=directory, exclusive=True)
+                yield
+        else:
+            with _flock(turnstile, True):
+                pass  # wait here while a pool test waits for, or holds, the exclusive lock
+            with _flock(shared, False) as fd:
+                _held.update(directory=directory, exclusive=False, fd=fd)
+                yield
+    finally:
+        _held.clear()
+
+
+@contextmanager
+def _exclusive_cores():
+    """Hold the exclusive lock for a step that starts worker processes, within a test
+    that holds the shared one (``pool(whole_test=False)``); nothing outside xdist or
+    when the exclusive lock is held already."""
+    fd = _held.get("fd")
+    if not _held or _held.get("exclusive") or fd is None:
+        yield
+        return
+    import fcntl
+
+    directory = _held["directory"]
+    fcntl.flock(fd, fcntl.LOCK_UN)  # flock does not upgrade: give the shared lock up first
+    try:
+        with _flock(directory / "turnstile", True), _flock(directory / "tests", True):
+            _held["exclusive"] = True
             yield
-    else:
-        with _flock(turnstile, True):
-            pass  # wait here while a pool test waits for, or holds, the exclusive lock
-        with _flock(shared, False):
-            yield
+    finally:
+        _held["exclusive"] = False
+        with _flock(directory / "turnstile", True):
+            pass
+        fcntl.flock(fd, fcntl.LOCK_SH)
+
+
+@pytest.fixture(scope="session")
+def exclusive_cores():
+    """``with exclusive_cores(): ...``: the steps of a ``pool(whole_test=False)`` test
+    that start worker processes run alone (conftest.py's docstring)."""
+    return _exclusive_cores
 
 
 def _cpu_seconds() -> float:

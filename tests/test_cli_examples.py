@@ -191,11 +191,27 @@ def _scratch(path: Path) -> Path:
     return path
 
 
+def starts_pool(example: str) -> bool:
+    """Whether an example starts worker processes (``--workers`` other than 1, or
+    ``--scheduler``): under ``pytest -n`` it runs alone (conftest.py)."""
+    argv = _argv(example)
+    for i, a in enumerate(argv):
+        name, _, value = a.partition("=")
+        if name == "--scheduler":
+            return True
+        if name == "--workers":
+            value = value or (argv[i + 1] if i + 1 < len(argv) else "")
+            if value.strip().lower() != "1":
+                return True
+    return False
+
+
 @pytest.fixture(scope="module")
-def main_job(tmp_path_factory):
+def main_job(tmp_path_factory, exclusive_cores):
     """The README's main job, run as the README says, in a scratch directory."""
     cwd = _scratch(tmp_path_factory.mktemp("first-hour"))
-    proc = _run(readme_main_job(), cwd)
+    with exclusive_cores():  # --workers auto
+        proc = _run(readme_main_job(), cwd)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return cwd, proc
 
@@ -236,12 +252,22 @@ def test_readme_main_job_shows_the_paper(main_job):
     assert not (cwd / "runs" / "reproduce").exists()
 
 
+def test_examples_that_start_pools_are_told_apart():
+    assert starts_pool("alignest run scenarios/shuster_lopes_1994.toml --workers auto")
+    assert starts_pool("alignest run x.toml --workers=2")
+    assert not starts_pool("alignest run x.toml --workers 1 --experiments 10")
+    assert not starts_pool("alignest calibrate st.csv --model focal-plane --order 3")
+    pools = [ex for ex in all_examples() if starts_pool(ex)]
+    assert readme_main_job() in pools and len(pools) < len(all_examples()) // 4
+
+
 @pytest.mark.slow
-@pytest.mark.pool  # the main job, and examples with --workers auto
-def test_every_help_example_runs(main_job):
+@pytest.mark.pool(whole_test=False)  # in the pool group (the main job); alone only for
+def test_every_help_example_runs(main_job, exclusive_cores):  # the examples with workers
     """Each example, run in the main job's directory (the README's command itself has
     run there already), exits 0; an example whose input another example writes waits
-    for it."""
+    for it. Under ``pytest -n`` only the examples that start worker processes hold the
+    cores alone (:func:`starts_pool`); the others run beside the other worker's tests."""
     cwd, _ = main_job
     examples = [ex for ex in all_examples() if ex != readme_main_job()]
     if not (cwd.parent / "shared").is_dir():
@@ -249,29 +275,35 @@ def test_every_help_example_runs(main_job):
         examples = [ex for ex in examples if not _needs_shared(ex)]
         if skipped:
             print(f"not run ({len(skipped)}, ../shared absent): {skipped}")
-    _run_all(examples, cwd)
+    _run_all(examples, cwd, exclusive_cores)
 
 
 @pytest.mark.slow
-def test_readme_commands_run(tmp_path):
+def test_readme_commands_run(tmp_path, exclusive_cores):
     """The README's commands (but the main job, run above, and those on the user's own
     files) run as written, in a fresh directory."""
     _scratch(tmp_path)
     todo = [c for c in readme_commands()
             if c != readme_main_job() and not any(f in c for f in USER_FILES)]
     assert len(todo) >= 3
-    _run_all(todo, tmp_path)
+    _run_all(todo, tmp_path, exclusive_cores)
 
 
-def _run_all(pending: list[str], cwd: Path) -> None:
+def _run_all(pending: list[str], cwd: Path, exclusive_cores=None) -> None:
     """Run every command in ``cwd``; a command that fails is retried after the others
-    (its input may be another's output) until none succeeds any more."""
+    (its input may be another's output) until none succeeds any more. With
+    ``exclusive_cores`` (the conftest fixture) a command that starts worker processes
+    runs inside it."""
     pending = list(pending)
     failures: dict[str, str] = {}
     while pending:
         progressed = False
         for ex in list(pending):
-            proc = _run(ex, cwd)
+            if exclusive_cores is not None and starts_pool(ex):
+                with exclusive_cores():
+                    proc = _run(ex, cwd)
+            else:
+                proc = _run(ex, cwd)
             if proc.returncode == 0:
                 pending.remove(ex)
                 failures.pop(ex, None)

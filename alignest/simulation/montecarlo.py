@@ -643,6 +643,9 @@ def check_size(scenario: Scenario, quantities: Quantities, out: Path, chunk_size
     """
     from ..resources import check_disk, check_memory, format_bytes
 
+    # no more processes run chunks at once than there are chunks (--workers auto on a
+    # small run)
+    concurrency = max(1, min(int(concurrency), -(-int(scenario.experiments) // chunk_size)))
     kind = get_kind(scenario.kind)
     estimate = getattr(kind, "memory_per_experiment", None)
     per = estimate(scenario) if estimate is not None else None
@@ -1022,7 +1025,8 @@ def _run_locked(scenario: Scenario, quantities: Quantities, out: Path, manifest:
             if scheduler is not None:
                 _execute_dask(scenario, todo, bounds, on_done, scheduler)
             elif workers is not None and workers > 1:
-                _execute_processes(scenario, todo, bounds, on_done, int(workers), progress)
+                _execute_processes(scenario, todo, bounds, on_done,
+                                   min(int(workers), len(todo)), progress)  # <= chunks
             else:
                 _execute_serial(scenario, todo, bounds, on_done, progress)
     finally:

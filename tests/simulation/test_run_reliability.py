@@ -415,3 +415,20 @@ def test_compile_notice_from_the_listener_wherever_the_compile_happens(tmp_path)
     assert len(notices) == 1
     assert notices[0].startswith("alignest: compiling kernels (first run on this machine, "
                                  "about ")
+
+
+def test_memory_check_counts_no_more_workers_than_chunks(monkeypatch, tmp_path):
+    """``--workers auto`` on a 64-core machine and a one-chunk run: one process runs it,
+    so the memory check must not count 64 (it refused runs that fit)."""
+    import alignest.resources as resources
+
+    sc = load_scenario(PAPER).with_overrides(experiments=mc.CHUNK_SIZE)  # one chunk
+    q = reported_quantities(sc)
+    per = mc.get_kind(sc.kind).memory_per_experiment(sc)
+    one = size_estimate(sc, q, mc.CHUNK_SIZE, 1, per)["memory"]
+    assert size_estimate(sc, q, mc.CHUNK_SIZE, 64, per)["memory"] > 2 * one
+    monkeypatch.setattr(resources, "available_memory", lambda: int(1.5 * one))
+    mc.check_size(sc, q, tmp_path / "x", mc.CHUNK_SIZE, 64)  # fits: no error
+    two = sc.with_overrides(experiments=2 * mc.CHUNK_SIZE)  # two chunks: two processes
+    with pytest.raises(InputError, match="2 processes at once"):
+        mc.check_size(two, q, tmp_path / "x", mc.CHUNK_SIZE, 64)
