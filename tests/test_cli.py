@@ -219,6 +219,31 @@ def test_figure_verdicts_flag_a_monte_carlo_far_from_its_prediction():
     assert "DIFFERS from the prediction" not in lines[1]
 
 
+def test_figure4_verdict_says_where_its_miss_is_explained():
+    """Figure 4 misses its 5 % with the exact model at 2000 experiments: the verdict
+    line names the documentation section that explains why, and that section exists."""
+    from alignest.commands.reproduce import FIGURE4_EXPLAINED, TARGETS
+    from alignest.commands.run import figure_verdicts
+    from alignest.simulation.scenario import load_scenario
+
+    scen = load_scenario(PAPER)
+    summary = _flat_summary(scen, 2000)
+    summary["methods"]["Method 1"]["std"]["a10"][14] = 1.065  # the spread at frame 15
+    summary["methods"]["Method 1"]["predicted_std"]["a10"][14] = 1.065
+    line = figure_verdicts(summary, scen, "runs/x")[4]
+    assert line.startswith("  figure4_a10.png: Figure 4 DIFFERS, 0 of 1 statements")
+    assert line.endswith("; why: " + FIGURE4_EXPLAINED)
+    (fig4,) = [c for c in TARGETS["shuster-lopes-1994"].claims(summary)
+               if c.figure == "Figure 4"]
+    assert fig4.explained == FIGURE4_EXPLAINED and not fig4.agrees
+    page, _, sections = FIGURE4_EXPLAINED.partition(", ")
+    headings = (ROOT / page).read_text(encoding="utf-8")
+    for title in re.findall(r'"([^"]+)"', sections):
+        assert re.search(rf"^#+ {re.escape(title)}$", headings, flags=re.M), title
+    # a figure that agrees points nowhere
+    assert "why:" not in figure_verdicts(_flat_summary(scen, 2000), scen, "runs/x")[4]
+
+
 @pytest.mark.slow  # a Monte Carlo run (and the kernels' first load in this process)
 def test_run_prints_a_verdict_per_figure(tmp_path, capsys):
     toml = tmp_path / "tiny.toml"

@@ -256,13 +256,28 @@ def _image_remark(ex) -> str:
     return f" ({'; '.join(parts)})" if parts else ""
 
 
+def _lower_threshold_advice(threshold: float) -> str:
+    """``try a lower --threshold-sigma ...``, as ``alignest extract`` advises it: the
+    threshold it suggests (4) when above it, else the floor (2)."""
+    from ..images.detection import MIN_THRESHOLD_SIGMA
+    from ..images.extraction import LOWER_THRESHOLD_ADVICE
+
+    if threshold > LOWER_THRESHOLD_ADVICE:
+        return f"try a lower --threshold-sigma (e.g. {LOWER_THRESHOLD_ADVICE:g}), or "
+    if threshold > MIN_THRESHOLD_SIGMA:
+        return (f"try a lower --threshold-sigma (at least {MIN_THRESHOLD_SIGMA:g}; more noise "
+                "peaks pass), or ")
+    return ""
+
+
 def _no_image_identified(paths, extractions, ident, fov, err) -> InputError:
     lines = [f"{path}: {sol.reason}{_image_remark(ex)}"
              for path, ex, sol in zip(paths, extractions, ident.frames, strict=True)]
     statuses = {f.status for f in ident.frames}
     if statuses <= {"no_blips", "too_few_blips"}:
-        hint = (" Too few stars were found: try a lower --threshold-sigma (e.g. 3), or check "
-                "the images (exposure, focus, lens cap)")
+        threshold = min((ex.threshold for ex in extractions), default=5.0)
+        hint = (" Too few stars were found: " + _lower_threshold_advice(threshold)
+                + "check the images (exposure, focus, lens cap)")
     elif any("--fov-max-error-deg" in line for line in lines):
         hint = ""  # the solver's reasons already say what to try
     else:
@@ -401,8 +416,9 @@ def calibrate_images(
                      None)
         raise InputError(f"no stars found in any of the {len(paths)} image(s) (threshold "
                          f"{settings.threshold_sigma:g} sigma"
-                         + (f"; {other}" if other else "") + "); try a lower --threshold-sigma "
-                         "(e.g. 3), or check the images (exposure, focus, lens cap)")
+                         + (f"; {other}" if other else "") + "); "
+                         + _lower_threshold_advice(settings.threshold_sigma)
+                         + "check the images (exposure, focus, lens cap)")
     starlist = extraction_starlist(extractions)
     warnings, notes = [], []
     # a centroid fitted beyond the image's edge (a star cut by the edge) is not a position

@@ -43,6 +43,12 @@ HELP = "reproduce a paper's numerical results (e.g. shuster-lopes-1994) beside i
 SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
 
 
+#: where Figure 4's miss with the exact model is explained (docs/reproductions)
+FIGURE4_EXPLAINED = ("docs/reproductions/shuster_lopes_1994.md, section \"Paper versus ours "
+                     "(2000 experiments)\", the Figure 4 item, and section \"Figure 4 under "
+                     "the paper's linearised model\"")
+
+
 @dataclass(frozen=True)
 class Claim:
     """One statement of the paper and our figures for it.
@@ -64,6 +70,10 @@ class Claim:
     note : str
         What to bear in mind when reading the figures (printed under them; ``""``:
         nothing).
+    explained : str
+        Where a measurement that misses the criterion is explained (a documentation
+        page and section; ``""``: nowhere). ``alignest reproduce`` and the figure
+        verdicts of ``alignest run`` print it beside a DIFFERS.
     """
 
     figure: str
@@ -74,6 +84,7 @@ class Claim:
     agrees: bool
     test: str
     note: str = ""
+    explained: str = ""
 
 
 @dataclass(frozen=True)
@@ -125,8 +136,8 @@ def _shuster_lopes_claims(summary: dict) -> list[Claim]:
                      f"the largest of {k} frames' ratios; on odd frames Method 1 reports its "
                      "previous frame's estimate, so a ratio compares stds from independent "
                      f"data (sampling error about {100 / n_exp ** 0.5:.1f} % at {n_exp} "
-                     "experiments); the prediction is the expected spread "
-                     "(docs/reproductions/shuster_lopes_1994.md)"))
+                     "experiments); the prediction is the expected spread",
+                     FIGURE4_EXPLAINED))
     r, p = both(lambda key: s("Method 1", "b00", k, key) / s("Method 1", "b00", 1, key))
     out.append(Claim("Figure 5", "obvious random walk in b00 (Method 1)",
                      f"b00 std, Method 1, frame {k + 1} / frame 2", r, p, r >= 1.9, ">= 1.9"))
@@ -294,6 +305,8 @@ def run(args: argparse.Namespace) -> int:
               f"criterion {c.test}: {mark}")
         if c.note:
             print(f"    note: {c.note}")
+        if c.explained and not c.agrees:
+            print(f"    why it differs: {c.explained}")
     print(f"\n{sum(c.agrees for c in claims)} of {len(claims)} statements supported.")
     mark = "agrees" if check["agrees"] else "DIFFERS"
     print(f"Monte Carlo std against the analytic prediction: {check['comparisons']} "

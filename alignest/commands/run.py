@@ -209,6 +209,9 @@ def figure_verdicts(summary: dict, scenario, out) -> list[str]:
                                 for c in mine if not c.agrees)
                 verdict = (f"{name} DIFFERS, {ok} of {len(mine)} statements supported "
                            f"({bad}); {pred}")
+                why = sorted({c.explained for c in mine if not c.agrees and c.explained})
+                if why:
+                    verdict += "; why: " + "; ".join(why)
         lines.append(f"  {spec.file}.png: {verdict}")
     if target is not None:
         lines.append(f"the paper's statements one by one: alignest reproduce {target.name} "

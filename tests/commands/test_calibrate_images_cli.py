@@ -170,6 +170,12 @@ def test_no_stars_in_any_image(tmp_path, capsys):
                           _noise_tiff(tmp_path / "b.tif", seed=1), *BASE, "--order", "3",
                           "--out", tmp_path / "o"])
     assert "no stars found in any of the 2 image(s)" in err and "--threshold-sigma" in err
+    # the threshold extract suggests (4; 2 is the floor), not one below what it advises
+    assert "try a lower --threshold-sigma (e.g. 4), or check the images" in err
+    from alignest.calibration.image_pipeline import _lower_threshold_advice
+
+    assert "(at least 2; more noise peaks pass)" in _lower_threshold_advice(3.0)
+    assert _lower_threshold_advice(2.0) == ""  # the floor: nothing lower to suggest
 
 
 def test_a_field_the_database_cannot_serve(esa, tmp_path, capsys):

@@ -143,7 +143,7 @@ def test_reproduce_prints_paper_beside_ours(tmp_path, capsys):
     assert figs == {"Figure 1", "Figure 2", "Figure 3", "Figure 4", "Figure 5"}
     for c in rep["claims"]:
         assert set(c) == {"figure", "paper", "quantity", "measured", "predicted", "agrees",
-                          "test", "note"}
+                          "test", "note", "explained"}
         assert c["predicted"] > 0
     fig4 = next(c for c in rep["claims"] if c["figure"] == "Figure 4")
     assert "sampling error about 15.8 % at 40 experiments" in fig4["note"]
