@@ -21,10 +21,12 @@ every ``step``-th row, ``step = box_size // 32`` (2 for the default boxes of
 2 % of the noise, against 0.125 and 5 % with ``step`` 4): the background and
 the noise of independent pixels are the same on that lattice, and the
 estimate is ``step^2`` times faster (21 ms instead of 69 ms for a 1024 x 768
-image). The
-full-resolution maps are float32 and interpolated by a gather (photutils's
-own spline zoom to full resolution costs several times more than everything
-else here).
+image). Only the lattice is converted to float64 (photutils takes its
+nan-ignoring statistics from bottleneck, a dependency for this, when the data
+are float64: the box medians and standard deviations 2-4 times faster than
+NumPy's). The full-resolution maps are float32 and interpolated band by band
+(:func:`_upsample`; photutils's own spline zoom to full resolution costs
+several times more than everything else here).
 """
 
 from __future__ import annotations
@@ -89,28 +91,45 @@ def _interpolation(n: int, n_boxes: int, box: int, step: int):
     """Bilinear interpolation from box centres to the ``n`` full-resolution pixels,
     for boxes of ``box`` pixels of a lattice of every ``step``-th pixel: for each
     pixel the lower box ``k`` (int, shape (n,)) and the weight ``t`` of box ``k + 1``
-    (float32; constant beyond the outermost centres)."""
-    centres = np.minimum(((np.arange(n_boxes) + 0.5) * box - 0.5) * step, n - 1.0)
+    (float32, shape (n,); constant beyond the outermost centres)."""
     if n_boxes == 1:
-        return np.zeros(n, dtype=np.intp), np.zeros(n, dtype=np.float32), 1
+        return np.zeros(n, dtype=np.intp), np.zeros(n, dtype=np.float32)
+    centres = np.minimum(((np.arange(n_boxes) + 0.5) * box - 0.5) * step, n - 1.0)
     pos = np.clip(np.arange(n, dtype=float), centres[0], centres[-1])
     k = np.clip(np.searchsorted(centres, pos, side="right") - 1, 0, n_boxes - 2)
     t = (pos - centres[k]) / (centres[k + 1] - centres[k])
-    return k.astype(np.intp), t.astype(np.float32), 0
+    return k.astype(np.intp), t.astype(np.float32)
 
 
 def _upsample(mesh: np.ndarray, rows, cols) -> np.ndarray:
-    """The ``(ny, nx)`` box values at every pixel (float32)."""
-    kr, tr, single_r = rows
-    kc, tc, single_c = cols
+    """The ``(ny, nx)`` box values at every pixel (float32): along the columns first,
+    on the few box rows, then along the rows, one band of rows between two box
+    centres at a time, written straight into the output (``a + t (b - a)``, an outer
+    product per band). Every full-size temporary array costs a page fault per 4 kB
+    page when it is first written (5 ms for a 1024 x 768 float32 map on the shared
+    machine, against 0.3 ms to write memory already mapped): a gather along the
+    last axis and the temporaries of ``a (1 - t) + b t`` took 8 ms per map, this
+    about 1 ms."""
+    kr, tr = rows
+    kc, tc = cols
     m = mesh.astype(np.float32)
-    if single_r:
-        col = np.repeat(m[:1], kr.size, axis=0)
+    if m.shape[1] == 1:
+        across = np.repeat(m, kc.size, axis=1)
     else:
-        col = m[kr] * (1 - tr)[:, None] + m[kr + 1] * tr[:, None]
-    if single_c:
-        return np.ascontiguousarray(np.repeat(col[:, :1], kc.size, axis=1))
-    return col[:, kc] * (1 - tc) + col[:, kc + 1] * tc
+        across = m[:, kc] + tc * (m[:, kc + 1] - m[:, kc])  # (ny, width)
+    out = np.empty((kr.size, kc.size), dtype=np.float32)
+    if m.shape[0] == 1:
+        out[:] = across[0]
+        return out
+    step = np.diff(across, axis=0)
+    bounds = np.flatnonzero(np.diff(kr)) + 1
+    for lo, hi in zip(np.concatenate([[0], bounds]), np.concatenate([bounds, [kr.size]]),
+                      strict=True):
+        k = kr[lo]
+        band = out[lo:hi]
+        np.multiply.outer(tr[lo:hi], step[k], out=band)
+        band += across[k]
+    return out
 
 
 def estimate_background(data: np.ndarray, *, box_size: int | None = None,
@@ -138,12 +157,13 @@ def estimate_background(data: np.ndarray, *, box_size: int | None = None,
     from astropy.stats import SigmaClip
     from photutils.background import Background2D, SExtractorBackground, StdBackgroundRMS
 
-    data = np.asarray(data, dtype=float)
+    data = np.asarray(data)
     h, w = data.shape
     box = _box_size(data.shape, box_size)
     box = max(1, min(box, h, w))
     step = max(1, int(lattice_step) if lattice_step else box // LATTICE_DIVISOR)
-    sub = data[::step, ::step]
+    # only the lattice as float64 (photutils's statistics use bottleneck on float64)
+    sub = np.asarray(data[::step, ::step], dtype=float)
     sub_mask = None if mask is None else np.asarray(mask, dtype=bool)[::step, ::step]
     sub_box = max(1, box // step)
     # boxes that tile the lattice with little padding (photutils pads the top and right)

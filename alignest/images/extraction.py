@@ -573,7 +573,8 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None,
         raise InputError(f"{name}: the background has no noise in places (a constant or "
                          "noiseless synthetic image?); cannot set a detection threshold")
     noise = bkg.noise
-    residual = data.astype(np.float32) - bkg.level
+    residual = data.astype(np.float32)  # one full-size array: subtracted in place
+    residual -= bkg.level
     det = detect_stars(residual, noise, threshold_sigma=settings.threshold_sigma,
                        saturated_mask=sat_mask, filter_sigma=settings.filter_sigma,
                        min_pixels=settings.min_pixels, max_pixels=settings.max_pixels,

@@ -45,3 +45,32 @@ def test_small_image_and_mask():
     assert b.box_size == 15  # a quarter of the smaller side
     assert b.median_level == pytest.approx(50.0, abs=0.3)
     assert np.abs(b.level - 50.0).max() < 1.0
+
+
+@pytest.mark.parametrize("shape, boxes", [((768, 1024), (12, 16)), ((100, 70), (1, 3)),
+                                          ((50, 90), (4, 1)), ((33, 47), (1, 1))])
+def test_upsample_is_bilinear_between_box_centres(shape, boxes):
+    """The band-by-band interpolation equals a bilinear interpolation between the box
+    centres (constant beyond the outermost ones), computed independently."""
+    from scipy.interpolate import RegularGridInterpolator
+
+    from alignest.images.background import _interpolation, _upsample
+
+    h, w = shape
+    ny, nx = boxes
+    rng = np.random.default_rng(3)
+    mesh = rng.normal(100.0, 10.0, boxes)
+    by, bx, step = -(-h // (2 * ny)), -(-w // (2 * nx)), 2
+    got = _upsample(mesh, _interpolation(h, ny, by, step), _interpolation(w, nx, bx, step))
+    assert got.shape == shape and got.dtype == np.float32
+    cy = np.minimum(((np.arange(ny) + 0.5) * by - 0.5) * step, h - 1.0)
+    cx = np.minimum(((np.arange(nx) + 0.5) * bx - 0.5) * step, w - 1.0)
+    yy = np.clip(np.arange(h, dtype=float), cy[0], cy[-1])
+    xx = np.clip(np.arange(w, dtype=float), cx[0], cx[-1])
+    if ny == 1 or nx == 1:  # interpolation along the other axis alone
+        line = np.interp(xx, cx, mesh[0]) if ny == 1 else np.interp(yy, cy, mesh[:, 0])
+        want = np.broadcast_to(line[None, :] if ny == 1 else line[:, None], shape)
+    else:
+        grid = RegularGridInterpolator((cy, cx), mesh)
+        want = grid(np.stack(np.meshgrid(yy, xx, indexing="ij"), axis=-1))
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-3)
