@@ -57,6 +57,10 @@ def dumps_indented(obj: Any, known: Sequence[tuple[Sequence[float], Sequence[str
     token = _KNOWN.set(index)
     try:
         return _value(obj, 0)
+    except RecursionError:
+        # a circular (or absurdly deep) object: json.dumps says which, in its own words
+        # (ValueError "Circular reference detected", or its own RecursionError)
+        return json.dumps(obj, indent=2)
     finally:
         _KNOWN.reset(token)
 
@@ -147,7 +151,10 @@ def _column(vals: list, level: int) -> list[str]:
             return fast(vals)
         if t is dict:
             keys = tuple(vals[0])
-            if keys and set(map(len, vals)) == {len(keys)} and \
+            # string keys only: 1, 1.0 and True are equal as keys but json writes
+            # them "1", "1.0" and "true"
+            if keys and all(type(k) is str for k in keys) and \
+                    set(map(len, vals)) == {len(keys)} and \
                     all(map(keys.__eq__, map(tuple, vals))):
                 return _records(vals, keys, level)
         elif t is list or t is tuple:

@@ -73,3 +73,14 @@ def test_known_texts_are_used_for_the_same_objects_only():
     nan = [math.nan, 1.0]  # texts made by repr for a CSV ('nan') become JSON's NaN
     assert dumps_indented([{"v": v} for v in nan], known=[(nan, ["nan", "1.0"])]) == \
         json.dumps([{"v": v} for v in nan], indent=2)
+
+
+def test_records_with_equal_but_unlike_keys_and_circular_objects():
+    # 1, True and 1.0 are one key to Python's equality, three to json
+    obj = [{1: 0}, {True: 0}, {1.0: 0}]
+    assert dumps_indented(obj) == json.dumps(obj, indent=2)
+    assert dumps_indented({"r": obj * 3}) == json.dumps({"r": obj * 3}, indent=2)
+    loop: list = [1]
+    loop.append(loop)
+    with pytest.raises(ValueError, match="Circular"):
+        dumps_indented({"a": loop})
