@@ -3,7 +3,7 @@
 :func:`calibrate_images` runs the stages of ``alignest calibrate IMAGE... --model
 focal-plane``, each one a public piece of alignest:
 
-1. **extract** (:func:`alignest.images.extract_stars`): every image's stars, with
+1. **extract** (:func:`alignest.images.extract_images`, in threads): every image's stars, with
    the formal 2x2 covariance of each centroid; frame ``k`` is the ``k``-th image.
 2. **identify** (:func:`alignest.stars.lost_in_space.identify_lost_in_space`): each
    image solved on its own by tetra3rs with a database of alignest's catalog; a
@@ -361,9 +361,8 @@ def calibrate_images(
         stars in any image, no image identified (each image's reason and what to
         try).
     """
-    from ..images.extraction import ExtractionSettings, extract_stars
+    from ..images.extraction import ExtractionSettings, extract_images
     from ..images.output import extraction_starlist
-    from ..images.reading import read_image
     from ..stars.lost_in_space import (
         DEFAULT_FOV_TOLERANCE,
         DEFAULT_MAX_FALSE_POSITIVE,
@@ -404,12 +403,7 @@ def calibrate_images(
 
     # -- 1. extract ------------------------------------------------------------------------
     t0 = time.perf_counter()
-    extractions = []
-    for k, path in enumerate(paths):
-        ex = extract_stars(read_image(path), settings)
-        extractions.append(ex)
-        if progress is not None:
-            progress(k, ex)
+    extractions = extract_images(paths, settings, progress=progress)  # threads over images
     w, h = _size(extractions, paths)
     if not any(len(ex) for ex in extractions):
         other = next((w for ex in extractions for w in ex.warnings if "no stars found" not in w),
@@ -422,14 +416,14 @@ def calibrate_images(
     starlist = extraction_starlist(extractions)
     warnings, notes = [], []
     # a centroid fitted beyond the image's edge (a star cut by the edge) is not a position
-    # on the image: left out, said per image
+    # on the image: the extraction leaves it out (its cut outside_image), said per image
+    for k, ex in enumerate(extractions):
+        n_out = int(ex.rejected.get("outside_image", 0))
+        if n_out:
+            notes.append(f"{paths[k]}: {n_out} star(s) centred outside the image (a star cut "
+                         "by the edge): left out")
     x, y = starlist.x, starlist.y
     outside = (x < -0.5) | (x > w - 0.5) | (y < -0.5) | (y > h - 0.5)
-    frames_all = np.asarray(starlist.frame, dtype=object)
-    for k in sorted(set(frames_all[outside].tolist())):
-        n_out = int(np.sum(outside & (frames_all == k)))
-        notes.append(f"{paths[k]}: {n_out} star(s) centred outside the image (a star cut by "
-                     "the edge): left out")
     # the stars on the images, with their lines in a stage file of every star
     inside = np.flatnonzero(~outside)
     files = dict(stage_files or {})

@@ -36,6 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._locks import WARNING_FILTERS
+
 __all__ = ["Background", "estimate_background", "DEFAULT_BOX_SIZE"]
 
 DEFAULT_BOX_SIZE = 64
@@ -170,7 +172,9 @@ def estimate_background(data: np.ndarray, *, box_size: int | None = None,
     hs, ws = sub.shape
     ny, nx = max(1, round(hs / sub_box)), max(1, round(ws / sub_box))
     by, bx = -(-hs // ny), -(-ws // nx)
-    with warnings.catch_warnings():
+    # photutils (and this) change the process's warning filters while it runs
+    # (catch_warnings): one thread at a time (:mod:`._locks`)
+    with WARNING_FILTERS, warnings.catch_warnings():
         warnings.simplefilter("ignore")  # photutils warns about boxes it had to drop
         bkg = Background2D(sub, (by, bx), mask=sub_mask, filter_size=1, exclude_percentile=50.0,
                            sigma_clip=SigmaClip(sigma=3.0, maxiters=10),

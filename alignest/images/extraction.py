@@ -18,10 +18,17 @@
 5. cuts on the fit, each counted under its name: ``fit_failed`` (no
    convergence, flux <= 0, singular normal matrix), ``off_centre`` (the
    fitted centre more than 2 px from the candidate's peak: a blend or a
-   fit that ran off), ``hot_pixel`` (a width below 0.3 px), ``too_wide``
+   fit that ran off), ``outside_image`` (the fitted centre beyond the image's
+   edge, outside ``[-0.5, W - 0.5] x [-0.5, H - 0.5]``: a star cut by the edge,
+   whose centre is not a position on the image), ``hot_pixel`` (a width below
+   0.3 px), ``too_wide``
    (a width above a quarter of the window: enlarge ``window``),
    ``elongated`` (width ratio above ``max_elongation``), ``duplicate``
    (within 1.5 px of a brighter star: one star found twice).
+6. a warning when the stars kept are wide: the median PSF width of the
+   unsaturated ones (``sqrt(sx sy)``) above :data:`DEFOCUS_PSF_SIGMA_PX`
+   (2 px) says the image looks defocused, or trailed when the median axis
+   ratio is above :data:`TRAIL_AXIS_RATIO` (1.5).
 
 Noise model and covariance
     The variance of pixel ``i`` is ``v_i = n_i^2 + s_i / g``, with ``n_i``
@@ -69,10 +76,27 @@ from .detection import MIN_THRESHOLD_SIGMA, detect_stars, expected_noise_peaks
 from .psf import fit_gaussians
 from .reading import StarImage
 
-__all__ = ["ExtractionSettings", "Extraction", "extract_stars", "extract_images", "FIT_CUTS"]
+__all__ = ["ExtractionSettings", "Extraction", "extract_stars", "extract_images", "FIT_CUTS",
+           "default_threads"]
 
-FIT_CUTS = ("fit_failed", "off_centre", "hot_pixel", "too_wide", "elongated", "duplicate")
-"""Names of the cuts applied after the fit."""
+FIT_CUTS = ("fit_failed", "off_centre", "outside_image", "hot_pixel", "too_wide", "elongated",
+            "duplicate")
+"""Names of the cuts applied after the fit, in order."""
+
+DEFOCUS_PSF_SIGMA_PX = 2.0
+"""A warning that the image looks defocused (or trailed) when the median fitted PSF
+width ``sqrt(sx sy)`` of the unsaturated stars kept is above this (px). In focus, star
+cameras' PSFs are 0.5-1.5 px (defocused on purpose a little, so that a star covers a few
+pixels: 0.6 px on the ESA images). Wider, a star's centroid error at a given flux grows
+as the square of the width (background-limited: the noise of ``~4 pi s^2`` pixels over a
+peak that falls as ``1/s^2``), twice the width is four times the error, and the 9-px
+default window holds less of the star (95 % at 2 px). The same 2 px as the pipeline's
+``WIDE_PSF_PX``, which names a wide PSF among the reasons an image is not identified."""
+
+TRAIL_AXIS_RATIO = 1.5
+"""The wide-star warning says "trailed" rather than "defocused" when the median ratio of
+the larger to the smaller fitted width is above this (a defocused star is round; the
+elongation cut removes stars above 3)."""
 
 _MIN_WIDTH_PX = 0.3
 _MAX_OFFSET_PX = 2.0
@@ -417,6 +441,29 @@ def _passes_cuts(fit, centre: float, window: int, max_elongation: float) -> np.n
     return keep
 
 
+def _wide_psf_warning(name: str, width_x: np.ndarray, width_y: np.ndarray,
+                      saturated: np.ndarray) -> str | None:
+    """The warning of a defocused or trailed image (:data:`DEFOCUS_PSF_SIGMA_PX`), from
+    the fitted widths of the stars kept (the unsaturated ones, if there are 3), or None."""
+    use = ~saturated if np.count_nonzero(~saturated) >= 3 else np.ones(width_x.shape, bool)
+    if np.count_nonzero(use) < 3:
+        return None
+    wx, wy = width_x[use], width_y[use]
+    psf = float(np.median(np.sqrt(wx * wy)))
+    if not psf > DEFOCUS_PSF_SIGMA_PX:
+        return None
+    ratio = float(np.median(np.maximum(wx, wy) / np.minimum(wx, wy)))
+    trailed = ratio > TRAIL_AXIS_RATIO
+    what = (f"trailed (the stars are drawn out, median axis ratio {ratio:.2g}: the camera "
+            "moved during the exposure); a shorter exposure or steadier pointing"
+            if trailed else "defocused; refocus")
+    return (f"{name}: the star images are wide (median PSF sigma {psf:.2g} px over "
+            f"{int(use.sum())} stars; x {np.median(wx):.2g}, y {np.median(wy):.2g} px; in "
+            f"focus a star camera's is 0.5-1.5 px, above {DEFOCUS_PSF_SIGMA_PX:g} px the "
+            f"centroids lose precision as the square of the width): the image looks {what} "
+            "gives better centroids")
+
+
 def _gain_terms(fit, usable: np.ndarray, noise2: np.ndarray, select: np.ndarray) -> np.ndarray:
     """Per-star sums for :func:`_inverse_gain` from the first fit: rows ``(S, Q, sum n^4,
     sum n^2 s, sum s^2)`` over each star's pixels with ``s > n``, for the stars
@@ -645,8 +692,12 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None,
             y[sel] = row0 + fit.params[:, 1]
         sx, sy = np.exp(par[:, 4]), np.exp(par[:, 5])
         pos_cov = cov[:, :2, :2]
-        cuts = _fit_cuts(par, pos_cov, converged, centre, settings.window,
-                         settings.max_elongation)
+        cuts = list(_fit_cuts(par, pos_cov, converged, centre, settings.window,
+                              settings.max_elongation))
+        h_img, w_img = data.shape[:2]
+        with np.errstate(invalid="ignore"):
+            on_image = (x >= -0.5) & (x <= w_img - 0.5) & (y >= -0.5) & (y <= h_img - 0.5)
+        cuts.insert(2, ("outside_image", ~on_image))
         keep = np.ones(n, dtype=bool)
         for cut, bad in cuts:
             bad = bad & keep
@@ -666,6 +717,11 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None,
             warnings.append(f"{name}: {too_wide} star image(s) are wider than the fitting "
                             f"window of {settings.window} px allows (defocused?); refocus, "
                             "or give a larger window")
+        else:
+            wide = _wide_psf_warning(name, result["width_x"], result["width_y"],
+                                     result["saturated"])
+            if wide:
+                warnings.append(wide)
     else:
         empty = np.zeros(0)
         result = dict(x=empty, y=empty, covariance=np.zeros((0, 2, 2)), flux=empty,
@@ -709,17 +765,43 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None,
     return out
 
 
+def default_threads() -> int:
+    """Threads :func:`extract_images` uses by default: the cores this process may run
+    on, at most :data:`MAX_THREADS`."""
+    import os
+
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    return max(1, min(MAX_THREADS, cores))
+
+
+MAX_THREADS = 4
+"""The most threads :func:`extract_images` starts by default (one image each)."""
+
+
 def extract_images(paths, settings: ExtractionSettings | None = None, *,
-                   progress=None, **overrides) -> list[Extraction]:
+                   progress=None, threads: int | None = None,
+                   **overrides) -> list[Extraction]:
     """Read and extract several images, in order (frame ``k`` is ``paths[k]``).
+
+    The images are read and extracted by ``threads`` threads, one image each (the
+    filter, the labelling, the statistics and the compiled fits release the GIL;
+    photutils's background, which changes the process's warning filters while it
+    runs, one thread at a time). The results are those of one thread, in the order of
+    ``paths``.
 
     Parameters
     ----------
     paths : iterable of path-like
     settings : ExtractionSettings, optional
     progress : callable, optional
-        Called as ``progress(k, extraction)`` after each image (a progress bar,
-        messages).
+        Called as ``progress(k, extraction)`` after each image, in order (a
+        progress bar, messages).
+    threads : int, optional
+        Images extracted at once; default :func:`default_threads` (the cores
+        available, at most 4); 1: one after the other in this thread.
     **overrides
         Fields of :class:`ExtractionSettings`.
 
@@ -730,10 +812,12 @@ def extract_images(paths, settings: ExtractionSettings | None = None, *,
     Raises
     ------
     InputError
-        The first image that cannot be read or has no usable background,
-        naming the file. An image without stars is not an error (its
-        extraction is empty and carries a warning).
+        The first image (in the order of ``paths``) that cannot be read or has no
+        usable background, naming the file. An image without stars is not an
+        error (its extraction is empty and carries a warning).
     """
+    from collections import deque
+    from concurrent.futures import ThreadPoolExecutor
     from dataclasses import replace
 
     from .reading import read_image
@@ -741,12 +825,44 @@ def extract_images(paths, settings: ExtractionSettings | None = None, *,
     settings = settings or ExtractionSettings()
     if overrides:
         settings = replace(settings, **overrides)
-    out = []
-    for k, path in enumerate(paths):
-        ex = extract_stars(read_image(path), settings)
-        out.append(ex)
-        if progress is not None:
-            progress(k, ex)
+    paths = list(paths)
+    n_threads = default_threads() if threads is None else int(threads)
+    if n_threads < 1:
+        raise InputError(f"threads must be at least 1, got {threads!r}")
+    n_threads = min(n_threads, len(paths))
+
+    def one(path):
+        return extract_stars(read_image(path), settings)
+
+    out: list[Extraction] = []
+    if n_threads <= 1:
+        for k, path in enumerate(paths):
+            out.append(one(path))
+            if progress is not None:
+                progress(k, out[-1])
+        return out
+    _load_libraries()  # imports and the compiled fit's load, once, before the threads
+    pool = ThreadPoolExecutor(max_workers=n_threads, thread_name_prefix="alignest-extract")
+    try:
+        pending: deque = deque()
+        queue = iter(paths)
+        end = object()
+
+        def submit_next():
+            path = next(queue, end)
+            if path is not end:
+                pending.append(pool.submit(one, path))
+
+        for _ in range(2 * n_threads):  # a bounded window of images in flight
+            submit_next()
+        while pending:
+            ex = pending.popleft().result()
+            out.append(ex)
+            if progress is not None:
+                progress(len(out) - 1, ex)
+            submit_next()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
     return out
 
 

@@ -417,7 +417,10 @@ def _iso(text: str) -> str | None:
 def _read_fits(path: Path):
     from astropy.io import fits
 
-    with warnings.catch_warnings(record=True) as caught:
+    from ._locks import WARNING_FILTERS
+
+    # one thread at a time in catch_warnings (:mod:`._locks`)
+    with WARNING_FILTERS, warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")  # astropy's warnings would go to stderr
         try:
             with fits.open(path, memmap=False, lazy_load_hdus=False) as hdul:

@@ -239,9 +239,60 @@ def test_image_without_stars_warns_and_says_what_to_try():
 def test_defocused_image_warns():
     r = _field(8, n=40, flux=(5e4, 1e5), sigma=4.0)
     ex = extract_stars(_image(r.data, name="blurred.png"))
-    assert any("blurred.png" in w and "defocused" in w for w in ex.warnings)
-    wide = extract_stars(_image(r.data), window=35)
-    assert len(wide) >= 35 and not any("defocused" in w for w in wide.warnings)
+    assert any("blurred.png" in w and "wider than the fitting window" in w
+               and "defocused" in w for w in ex.warnings)
+    # a window that holds them: the stars are kept, and their width still says defocused
+    wide = extract_stars(_image(r.data, name="blurred.png"), window=35)
+    assert len(wide) >= 35 and not any("fitting window" in w for w in wide.warnings)
+    (w,) = wide.warnings
+    assert w.startswith("blurred.png: the star images are wide (median PSF sigma 4")
+    assert "looks defocused" in w and "trailed" not in w
+
+
+@pytest.mark.parametrize("sigma, window, expect", [
+    (0.8, 9, None), (1.8, 15, None), (2.6, 15, "defocused"), ((3.0, 1.6), 15, "trailed"),
+    ((1.9, 1.9), 15, None)])
+def test_wide_stars_warn_defocused_or_trailed(sigma, window, expect):
+    """The median fitted PSF width of the stars kept above 2 px warns: round stars say
+    defocused, drawn-out ones (median axis ratio above 1.5) trailed; 1.8-1.9 px and in
+    focus do not."""
+    from alignest.images.extraction import DEFOCUS_PSF_SIGMA_PX
+
+    r = _field(21, n=50, flux=(2e4, 1e5), sigma=sigma)
+    ex = extract_stars(_image(r.data, name="sky.fits"), window=window)
+    ok, _, _ = _match(ex, r)
+    assert ok.sum() >= 40
+    psf = ex.summary()["psf_sigma_px"]
+    wide = [w for w in ex.warnings if "star images are wide" in w]
+    if expect is None:
+        assert psf <= DEFOCUS_PSF_SIGMA_PX and wide == []
+    else:
+        assert psf > DEFOCUS_PSF_SIGMA_PX
+        (w,) = wide
+        assert w.startswith("sky.fits: ") and f"looks {expect}" in w
+        assert f"median PSF sigma {psf:.2g} px" in w
+
+
+def test_centroids_outside_the_image_are_rejected():
+    """A star centred beyond the edge (cut by it) is fitted there and rejected as
+    ``outside_image``; one just inside the edge is kept."""
+    h, w = SHAPE
+    rng = np.random.default_rng(13)
+    xy = star_field_positions(SHAPE, 20, rng=rng, margin=20.0, min_separation=25.0)
+    edge_x = np.array([-1.2, w - 0.5 + 1.0, 40.0, 0.3, 200.0])
+    edge_y = np.array([150.0, 260.0, -1.1, 100.0, h - 0.8])
+    x = np.concatenate([xy[:, 0], edge_x])
+    y = np.concatenate([xy[:, 1], edge_y])
+    r = render_stars(SHAPE, x, y, 2e5, sigma=1.0, background=200.0, read_noise=5.0,
+                     gain=1.0, rng=rng)
+    ex = extract_stars(_image(r.data))
+    inside = (ex.x >= -0.5) & (ex.x <= w - 0.5) & (ex.y >= -0.5) & (ex.y <= h - 0.5)
+    assert inside.all()
+    assert ex.rejected["outside_image"] == 3
+    d, i = cKDTree(np.column_stack([x, y])).query(np.column_stack([ex.x, ex.y]))
+    assert np.all(d < 0.3)
+    assert set(range(20)) | {23, 24} == set(i.tolist())
+    assert ex.summary()["rejected"]["outside_image"] == 3
 
 
 def test_saturated_and_constant_images_are_errors():
@@ -286,3 +337,40 @@ def test_threshold_sets_the_depth():
     deep = extract_stars(_image(r.data), threshold_sigma=4.0)
     assert len(deep) > len(shallow)
     assert shallow.snr.min() >= 8.0 and deep.snr.min() >= 4.0
+
+
+def test_images_in_threads_are_those_of_one_thread_in_order(tmp_path):
+    """extract_images with 3 threads: the same extractions as one after the other, in
+    the order of the paths, progress called in that order; the first unreadable image
+    (in that order) is the error; the warning filters are left as they were (photutils
+    changes them while it runs)."""
+    import warnings
+
+    import tifffile
+
+    from alignest.images.extraction import extract_images
+
+    paths = []
+    for k in range(5):
+        r = _field(30 + k, n=40 + 10 * k)
+        paths.append(tmp_path / f"im{k}.tif")
+        tifffile.imwrite(paths[-1], r.data.astype(np.float32))
+    one = extract_images(paths, threads=1)
+    filters = list(warnings.filters)  # after the first extraction's imports (astropy's)
+    seen = []
+    many = extract_images(paths, threads=3, progress=lambda k, ex: seen.append((k, ex)))
+    assert warnings.filters == filters
+    assert [k for k, _ in seen] == list(range(5))
+    assert [ex.image.path for _, ex in seen] == paths
+    for a, b in zip(one, many, strict=True):
+        assert a.image.path == b.image.path and len(a) == len(b) > 30
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.covariance, b.covariance)
+        assert a.gain == b.gain and a.rejected == b.rejected
+    (tmp_path / "bad1.tif").write_bytes(b"not an image")
+    (tmp_path / "bad2.tif").write_bytes(b"")
+    with pytest.raises(InputError, match="bad1.tif"):
+        extract_images([paths[0], tmp_path / "bad1.tif", paths[1], tmp_path / "bad2.tif"],
+                       threads=2)
+    with pytest.raises(InputError, match="threads must be at least 1"):
+        extract_images(paths, threads=0)
