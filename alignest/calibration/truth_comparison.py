@@ -45,10 +45,14 @@ import numpy as np
 from ..errors import InputError
 
 __all__ = ["ParameterComparison", "TruthComparison", "compare_with_truth", "compare_files",
-           "read_json_file", "CONSISTENT_P"]
+           "read_json_file", "CONSISTENT_P", "FRAME_Z_LIMIT"]
 
 #: p-value below which the comparison says the calibration differs from the truth
 CONSISTENT_P = 0.01
+
+#: a frame attitude whose error about a sensor axis exceeds this many of its sigmas makes
+#: the calibration differ from the truth (whatever the parameters' chi2 says)
+FRAME_Z_LIMIT = 5.0
 
 ARCSEC = math.degrees(1.0) * 3600.0
 
@@ -123,9 +127,24 @@ class TruthComparison:
     rotations : tuple of dict
         JunoCam: per swath ``{"swath", "starlist", "angle_arcsec"}``, the angle
         between the calibrated and the true R0. Focal-plane: one
-        ``{"frames", "median_arcsec", "max_arcsec", "max_frame", "max_abs_z"}``
-        summary of the frame attitudes (when both files have them).
+        ``{"frames", "median_arcsec", "max_arcsec", "max_frame", "max_abs_z",
+        "max_z_frame", "frames_beyond"}`` summary of the frame attitudes (when both
+        files have them; ``frames_beyond``: the frames whose ``|z|`` exceeds
+        :data:`FRAME_Z_LIMIT`).
     notes : tuple of str
+    camera : dict or None
+        Focal-plane in pixels: the calibrated camera against the true one over the
+        detector, ``{"max_px", "median_px", "region", "mapped", "mapping_residual_px",
+        "focal_px", "centre", "truth_focal_px", "truth_centre"}``
+        (:mod:`.truth_mapping`; ``mapped``: the truth was written in the
+        calibration's F and centre).
+    warnings : tuple of str
+        Reasons to doubt that the truth is the calibration's (a truth of another star
+        list); printed as ``alignest: warning: ...`` by ``alignest compare``.
+    discrepancies : tuple of str
+        Differences that make the calibration differ from the truth whatever chi2 says
+        (a frame attitude beyond :data:`FRAME_Z_LIMIT` sigmas; a true camera the
+        calibration's model cannot be).
     """
 
     model: str
@@ -136,23 +155,27 @@ class TruthComparison:
     correlated: bool
     rotations: tuple[dict, ...] = ()
     notes: tuple[str, ...] = field(default_factory=tuple)
+    camera: dict | None = None
+    warnings: tuple[str, ...] = ()
+    discrepancies: tuple[str, ...] = ()
 
     @property
     def consistent(self) -> bool:
-        """Whether ``p_value >= CONSISTENT_P`` (the calibration agrees with the truth within
-        its sigmas)."""
-        return self.p_value >= CONSISTENT_P
+        """Whether ``p_value >= CONSISTENT_P`` and there is no discrepancy (the calibration
+        agrees with the truth within its sigmas)."""
+        return self.p_value >= CONSISTENT_P and not self.discrepancies
 
     def to_json(self) -> dict:
         """``{"parameters": {NAME: {"value", "truth", "difference", "sigma", "z", "unit",
         "status", "note"}}, "chi2", "dof", "p_value", "model", "correlated",
-        "consistent", "rotations", "notes"}``."""
+        "consistent", "rotations", "notes", "camera", "warnings", "discrepancies"}``."""
         return {
             "parameters": {p.name: p.to_json() for p in self.parameters},
             "chi2": self.chi2, "dof": self.dof, "p_value": self.p_value,
             "model": self.model, "correlated": self.correlated,
             "consistent": self.consistent, "rotations": list(self.rotations),
-            "notes": list(self.notes),
+            "notes": list(self.notes), "camera": self.camera,
+            "warnings": list(self.warnings), "discrepancies": list(self.discrepancies),
         }
 
     def format(self, calibration: str = "", truth: str = "") -> str:
@@ -175,14 +198,27 @@ class TruthComparison:
                 lines.append(f"R0 of {r['swath']}: calibrated and true differ by "
                              f"{r['angle_arcsec']:.3g} arcsec")
             else:
+                at = f" (frame {r['max_z_frame']})" if r.get("max_z_frame") is not None else ""
                 lines.append(f"frame attitudes ({r['frames']} frames): error median "
                              f"{r['median_arcsec']:.3g} arcsec, largest {r['max_arcsec']:.3g} "
                              f"arcsec (frame {r['max_frame']}); largest |error / sigma| about "
-                             f"a sensor axis {r['max_abs_z']:.2f}")
+                             f"a sensor axis {r['max_abs_z']:.2f}{at}")
+        if self.camera is not None:
+            c = self.camera
+            lines.append(f"camera: the calibrated and the true pixel of a direction differ by "
+                         f"{c['median_px']:.3g} px (median), {c['max_px']:.3g} px at most over "
+                         f"{c['region']}")
         lines += [f"note: {n}" for n in self.notes]
+        lines += [f"warning: {w}" for w in self.warnings]
         how = "with the fit's correlations" if self.correlated else "sum of z^2"
-        verdict = ("is consistent with the truth within its sigmas" if self.consistent else
-                   f"DIFFERS from the truth beyond its sigmas (p < {CONSISTENT_P:g})")
+        if self.p_value >= CONSISTENT_P:
+            verdict = "is consistent with the truth within its sigmas"
+        else:
+            verdict = f"DIFFERS from the truth beyond its sigmas (p < {CONSISTENT_P:g})"
+        if self.discrepancies:
+            verdict = ("DIFFERS from the truth: " + "; ".join(self.discrepancies)
+                       + (" (the parameters alone are consistent)" if self.p_value
+                          >= CONSISTENT_P else f"; and the parameters' p < {CONSISTENT_P:g}"))
         lines.append(f"chi2 = {self.chi2:.4g} for {self.dof} degrees of freedom (the estimated "
                      f"parameters, {how}), p-value {self.p_value:.3g}: the calibration "
                      f"{verdict}")
@@ -395,12 +431,15 @@ def _junocam(cal: dict, truths: list[tuple[str, dict]], cal_name: str) -> TruthC
 
 # ---- focal plane ------------------------------------------------------------------------
 
-def _frame_attitudes(cal: dict, truth: dict) -> dict | None:
+def _frame_attitudes(cal: dict, truth: dict, rotation: np.ndarray | None = None
+                     ) -> dict | None:
+    """Each frame's calibrated attitude against the true one (``rotation @ true``: the
+    true attitude in the calibration's sensor axes, :mod:`.truth_mapping`)."""
     cf, tf = cal.get("frames"), truth.get("frames")
     if not isinstance(cf, list) or not isinstance(tf, list):
         return None
     true_by_label = {str(f.get("frame")): f for f in tf if isinstance(f, dict)}
-    angles, zmax, labels = [], 0.0, []
+    angles, labels, zs = [], [], []
     for f in cf:
         if not isinstance(f, dict) or str(f.get("frame")) not in true_by_label:
             continue
@@ -409,6 +448,8 @@ def _frame_attitudes(cal: dict, truth: dict) -> dict | None:
             continue
         a = _matrix(f["matrix"], f"calibration frame {f.get('frame')}")
         b = _matrix(t["matrix"], f"truth frame {t.get('frame')}")
+        if rotation is not None:
+            b = rotation @ b
         e = a @ b.T
         vec = 0.5 * np.array([e[2, 1] - e[1, 2], e[0, 2] - e[2, 0], e[1, 0] - e[0, 1]])
         angles.append(_rotation_angle(a, b) * ARCSEC)
@@ -416,28 +457,102 @@ def _frame_attitudes(cal: dict, truth: dict) -> dict | None:
         sig = f.get("theta_sigma")
         if isinstance(sig, list) and len(sig) == 3 and all(
                 isinstance(s, int | float) and s > 0 for s in sig):
-            zmax = max(zmax, float(np.max(np.abs(vec) / np.asarray(sig, dtype=float))))
+            zs.append(float(np.max(np.abs(vec) / np.asarray(sig, dtype=float))))
+        else:
+            zs.append(None)
     if not angles:
         return None
     k = int(np.argmax(angles))
+    known = [(z, lab) for z, lab in zip(zs, labels, strict=True) if z is not None]
+    zmax, zframe = max(known, key=lambda t: t[0]) if known else (0.0, None)
+    beyond = [{"frame": lab, "z": z} for z, lab in known if z > FRAME_Z_LIMIT]
     return {"frames": len(angles), "median_arcsec": float(np.median(angles)),
-            "max_arcsec": float(angles[k]), "max_frame": labels[k], "max_abs_z": zmax}
+            "max_arcsec": float(angles[k]), "max_frame": labels[k], "max_abs_z": zmax,
+            "max_z_frame": zframe, "frames_beyond": beyond}
+
+
+def _frames_discrepancy(frames: dict | None) -> list[str]:
+    if not frames or not frames["frames_beyond"]:
+        return []
+    worst = sorted(frames["frames_beyond"], key=lambda b: -b["z"])
+    shown = ", ".join(f"frame {b['frame']} ({b['z']:.1f} sigma)" for b in worst[:5])
+    more = f" and {len(worst) - 5} more" if len(worst) > 5 else ""
+    return [f"{len(worst)} frame attitude(s) beyond {FRAME_Z_LIMIT:g} sigma of the truth about "
+            f"a sensor axis: {shown}{more}"]
+
+
+def _starlist_warnings(cal: dict, truth: dict, cal_name: str, truth_name: str) -> list[str]:
+    """A truth file of another star list than the calibration's (its file name, or its
+    bytes when the truth's star list is found beside the truth file)."""
+    sl = cal.get("starlist")
+    truth_sl = truth.get("starlist")
+    if not isinstance(sl, dict) or not isinstance(truth_sl, str) or not truth_sl:
+        return []
+    name = str(sl.get("name") or Path(str(sl.get("path", ""))).name)
+    if name and Path(truth_sl).name != name:
+        return [f"{truth_name} is the truth of the star list {truth_sl!r}, {cal_name} a "
+                f"calibration of {sl.get('path', name)!r}: is it the right truth file?"]
+    digest = sl.get("sha256")
+    if not digest:
+        return []
+    import hashlib
+
+    for candidate in (Path(truth_name).parent / Path(truth_sl).name, Path(truth_sl)):
+        try:
+            found = hashlib.sha256(candidate.read_bytes()).hexdigest()
+        except OSError:
+            continue
+        if found != digest:
+            return [f"{candidate} (the star list of {truth_name}) is not the star list "
+                    f"{cal_name} calibrated: its content differs (SHA-256 {found[:12]}... "
+                    f"against {digest[:12]}...); is it the right truth file?"]
+        return []
+    return []
 
 
 def _focal_plane(cal: dict, truth: dict, cal_name: str, truth_name: str) -> TruthComparison:
+    from .truth_mapping import map_truth, needs_mapping, pixel_geometry
+
     tv = _truth_values(truth, truth_name)
     params = cal.get("parameters")
     if not isinstance(params, dict):
         raise InputError(f"{cal_name}: no 'parameters' object")
+    in_pixels = pixel_geometry(cal) is not None and pixel_geometry(truth) is not None
+    mapped = needs_mapping(cal, truth)
+    mapping = map_truth(cal, truth) if in_pixels else None
     out = []
     for name, entry in params.items():
-        if name not in tv:
+        if mapped and name in mapping.values:
+            truth_value, note = mapping.values[name], "truth mapped to the calibration's F, C"
+        elif name in tv:
+            truth_value, note = tv[name], ""
+        else:
             continue
         value, sigma, unit, status = _calibrated(entry, f"{cal_name}: {name}")
-        out.append(ParameterComparison(name, value, tv[name], sigma, unit, status))
+        out.append(ParameterComparison(name, value, truth_value, sigma, unit, status, note))
     if not out:
         raise InputError(f"{cal_name} and {truth_name} have no parameter in common")
-    notes = []
+    notes, discrepancies, camera = [], [], None
+    if mapping is not None:
+        (f_c, c_c), (f_t, c_t) = pixel_geometry(cal), pixel_geometry(truth)
+        camera = {"max_px": mapping.camera_max_px, "median_px": mapping.camera_median_px,
+                  "region": mapping.region, "mapped": mapped,
+                  "mapping_residual_px": mapping.residual_px if mapped else 0.0,
+                  "focal_px": f_c, "centre": [float(v) for v in c_c],
+                  "truth_focal_px": f_t, "truth_centre": [float(v) for v in c_t]}
+    if mapped:
+        notes.append(
+            f"the calibration was run with --focal-px {f_c:g} --centre {c_c[0]:g},{c_c[1]:g}, "
+            f"the simulation with {f_t:g} and {c_t[0]:g},{c_t[1]:g}: the truth is given in the "
+            "calibration's terms (the parameters of the calibration's model that reproduce "
+            f"the true camera over {mapping.region}, to {mapping.residual_px:.2g} px), and the "
+            "true frame attitudes in the calibration's sensor axes")
+        noise = truth.get("sigma") if truth.get("units") == "px" else None
+        if isinstance(noise, int | float) and noise > 0 and mapping.residual_px > noise:
+            discrepancies.append(
+                f"with F = {f_c:g} px and centre {c_c[0]:g},{c_c[1]:g} the calibration's model "
+                f"cannot be the true camera: it misses it by up to {mapping.residual_px:.3g} px "
+                f"over {mapping.region}, more than the star list's noise ({noise:.3g} px)")
     cu, tu = cal.get("units"), truth.get("units")
     if cu and tu and cu != tu:
         notes.append(f"the calibration's star list is in {cu}, the truth's in {tu}: the "
@@ -446,9 +561,12 @@ def _focal_plane(cal: dict, truth: dict, cal_name: str, truth_name: str) -> Trut
         notes.append("with an estimated attitude the alignment theta is part of each "
                      "frame's attitude (compared below), not a parameter of its own")
     stat, dof, p, correlated = _chi2(out, cal.get("correlation"))
-    frames = _frame_attitudes(cal, truth)
+    frames = _frame_attitudes(cal, truth, mapping.rotation if mapped else None)
+    discrepancies += _frames_discrepancy(frames)
     return TruthComparison("focal-plane", tuple(out), stat, dof, p, correlated,
-                           (frames,) if frames else (), tuple(notes))
+                           (frames,) if frames else (), tuple(notes), camera,
+                           tuple(_starlist_warnings(cal, truth, cal_name, truth_name)),
+                           tuple(discrepancies))
 
 
 # ---- entry points -----------------------------------------------------------------------

@@ -12,9 +12,15 @@ the truth's are mapped to that B1 before they are compared, and the angle
 between the calibrated and the true R0 is printed too. A joint calibration of
 several swaths takes one truth file per swath (matched by star list).
 Focal-plane sensors: each frame's calibrated attitude is compared with the true
-one as well. ``--json`` prints ``{"parameters": {NAME: {"value", "truth",
-"difference", "sigma", "z", ...}}, "chi2", "dof", "p_value", ...}``
-(docs/star_tracker_calibration.md, "Comparing with the truth").
+one as well (a frame beyond 5 sigma about a sensor axis makes the calibration
+differ, naming the frame), and the calibrated camera with the true one in pixels
+over the detector. A calibration run with another --focal-px or --centre than the
+simulation is compared with the truth written in its own terms (the parameters of
+its model that reproduce the true camera). A truth file of another star list than
+the one calibrated (by file name, or by content when the truth's star list is
+found beside it) is warned about. ``--json`` prints ``{"parameters": {NAME:
+{"value", "truth", "difference", "sigma", "z", ...}}, "chi2", "dof", "p_value",
+...}`` (docs/star_tracker_calibration.md, "Comparing with the truth").
 
 Examples (after the examples of ``alignest simulate-starlist --help`` and
 ``alignest simulate-swath --help``)::
@@ -29,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 NAME = "compare"
@@ -48,6 +55,8 @@ def run(args: argparse.Namespace) -> int:
     from ..calibration.truth_comparison import compare_files
 
     result = compare_files(args.calibration, args.truth)
+    for warning in result.warnings:
+        print(f"alignest: warning: {warning}", file=sys.stderr)
     if args.json:
         print(json.dumps(result.to_json(), indent=2))
     else:

@@ -88,6 +88,78 @@ def test_frame_attitudes_are_compared():
     assert frames["frames"] == 1 and frames["max_frame"] == 7
     assert frames["max_arcsec"] == pytest.approx(np.degrees(1e-5) * 3600, rel=1e-6)
     assert frames["max_abs_z"] == pytest.approx(1.0, rel=1e-6)
+    assert frames["frames_beyond"] == [] and res.consistent
+
+
+def test_a_frame_attitude_beyond_five_sigma_differs_naming_the_frame():
+    """A wrong truth file (another simulation of the same scenario) has the same
+    parameters; its frame attitudes tell it apart."""
+    rng = np.random.default_rng(4)
+    a, b = _rotation(rng), _rotation(rng)
+    sig = [1e-5, 1e-5, 1e-4]
+    frames = [{"frame": 1, "matrix": (elementary_matrix("y", 2e-5) @ a).tolist(),
+               "theta_sigma": sig},                                   # 2 sigma: fine
+              {"frame": "f2", "matrix": (elementary_matrix("x", 6e-5) @ b).tolist(),
+               "theta_sigma": sig}]                                   # 6 sigma
+    cal = _focal_plane({"theta1": 0.0}, {"theta1": 1.0}, frames=frames)
+    truth = {"parameters": {"theta1": 0.0},
+             "frames": [{"frame": 1, "matrix": a.tolist()}, {"frame": "f2", "matrix": b.tolist()}]}
+    res = compare_with_truth(cal, [("t", truth)])
+    assert res.p_value > 0.5  # the parameters agree
+    assert not res.consistent
+    (frames_summary,) = res.rotations
+    assert frames_summary["max_z_frame"] == "f2"
+    assert [f["frame"] for f in frames_summary["frames_beyond"]] == ["f2"]
+    assert res.discrepancies == ("1 frame attitude(s) beyond 5 sigma of the truth about a "
+                                 "sensor axis: frame f2 (6.0 sigma)",)
+    text = res.format()
+    assert "the calibration DIFFERS from the truth: 1 frame attitude(s) beyond 5 sigma" in text
+    assert "(the parameters alone are consistent)" in text
+    assert res.to_json()["consistent"] is False
+
+
+def _starlist_cal(tmp_path, content: bytes = b"frame,star,x,y\n0,HIP 1,1,2\n") -> dict:
+    import hashlib
+
+    (tmp_path / "st.csv").write_bytes(content)
+    return _focal_plane({"theta1": 0.0}, {"theta1": 1.0}, starlist={
+        "path": "st.csv", "name": "st.csv", "sha256": hashlib.sha256(content).hexdigest(),
+        "rows": 1})
+
+
+def test_a_truth_of_another_star_list_is_warned_about(tmp_path):
+    cal = _starlist_cal(tmp_path)
+    truth = {"parameters": {"theta1": 0.0}, "starlist": "st.csv"}
+    tname = str(tmp_path / "st.truth.json")
+    assert compare_with_truth(cal, [(tname, truth)], "c.json").warnings == ()  # its own
+    other = {"parameters": {"theta1": 0.0}, "starlist": "runs/st_b.csv"}
+    (w,) = compare_with_truth(cal, [("st_b.truth.json", other)], "c.json").warnings
+    assert w == ("st_b.truth.json is the truth of the star list 'runs/st_b.csv', c.json a "
+                 "calibration of 'st.csv': is it the right truth file?")
+    # the same file name, other bytes (a re-simulated st.csv beside the truth)
+    sub = tmp_path / "again"
+    sub.mkdir()
+    (sub / "st.csv").write_bytes(b"frame,star,x,y\n0,HIP 1,1,3\n")
+    (w,) = compare_with_truth(cal, [(str(sub / "st.truth.json"), truth)], "c.json").warnings
+    assert w.startswith(f"{sub / 'st.csv'} (the star list of {sub / 'st.truth.json'}) is not "
+                        "the star list c.json calibrated: its content differs (SHA-256 ")
+    # an older calibration.json without the key: nothing to check
+    del cal["starlist"]
+    assert compare_with_truth(cal, [("st_b.truth.json", other)]).warnings == ()
+
+
+def test_compare_prints_the_warning_on_stderr(tmp_path, capsys):
+    from alignest.cli import main
+
+    cal = _starlist_cal(tmp_path)
+    (tmp_path / "c.json").write_text(json.dumps(cal))
+    (tmp_path / "t.json").write_text(json.dumps({"parameters": {"theta1": 0.5},
+                                                 "starlist": "other.csv"}))
+    assert main(["compare", str(tmp_path / "c.json"), str(tmp_path / "t.json")]) == 0
+    captured = capsys.readouterr()
+    assert captured.err.startswith(f"alignest: warning: {tmp_path / 't.json'} is the truth of "
+                                   "the star list 'other.csv'")
+    assert "\nwarning: " in captured.out  # and in the printed comparison
 
 
 def test_angles_for_rotation_inverts_b4_b3_b2():

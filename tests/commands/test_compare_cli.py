@@ -107,3 +107,42 @@ def test_compare_errors_name_the_file(tmp_path, capsys):
     bad.write_text('{"parameters": [1, 2]}')
     assert main(["compare", str(cal), str(bad)]) == 2
     assert "t.json: no 'parameters' object" in capsys.readouterr().err
+
+
+@pytest.mark.slow  # two simulations and a calibration
+def test_a_fit_with_another_focal_length_and_centre_is_consistent(tmp_path, monkeypatch,
+                                                                  capsys):
+    """A correct calibration run with --focal-px / --centre other than the simulation's
+    compares like for like (it was 'DIFFERS', chi2 5e7); a truth of another simulation
+    is warned about and differs, naming frames."""
+    import hashlib
+
+    monkeypatch.chdir(tmp_path)
+    small = tmp_path / "small.toml"
+    small.write_text(EXAMPLE.read_text().replace("count = 30", "count = 8"))
+    assert main(["simulate-starlist", str(small), "--out", "st.csv",
+                 "--attitude-out", "att.csv"]) == 0
+    assert main(["simulate-starlist", str(small), "--out", "st_b.csv", "--seed", "7"]) == 0
+    capsys.readouterr()
+    assert main(["calibrate", "st.csv", "--model", "focal-plane", "--order", "3", "--epoch",
+                 "2025-01-01", "--attitude-file", "att.csv", "--focal-px", "5790",
+                 "--centre", "1030,1015", "--detector-size", "2048,2048", "--out", "fc"]) == 0
+    cal = json.loads((tmp_path / "fc" / "calibration.json").read_text())
+    digest = hashlib.sha256((tmp_path / "st.csv").read_bytes()).hexdigest()
+    assert cal["starlist"] == {"path": "st.csv", "name": "st.csv", "sha256": digest,
+                               "rows": cal["n_used"]}  # no row excluded here
+    capsys.readouterr()
+    assert main(["compare", "fc/calibration.json", "st.truth.json", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    free = [e for e in out["parameters"].values() if e["status"] == "free"]
+    assert max(abs(e["z"]) for e in free) < 5.0 and out["consistent"], out
+    assert out["camera"]["mapped"] and out["camera"]["mapping_residual_px"] < 0.01
+    assert out["camera"]["max_px"] < 0.2 and out["warnings"] == []
+    assert out["rotations"][0]["max_abs_z"] < 5.0
+    # the truth of another simulation (same scenario, another seed)
+    assert main(["compare", "fc/calibration.json", "st_b.truth.json"]) == 0
+    captured = capsys.readouterr()
+    assert "alignest: warning: st_b.truth.json is the truth of the star list 'st_b.csv'" \
+        in captured.err
+    assert "the calibration DIFFERS from the truth: 8 frame attitude(s) beyond 5 sigma" \
+        in captured.out

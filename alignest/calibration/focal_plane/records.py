@@ -339,11 +339,30 @@ class FocalPlaneCalibration:
         """``{"names", "matrix"}``: the correlation of the free parameters at the solution."""
         return self.observability.correlation_json()
 
+    def starlist_json(self) -> dict | None:
+        """``{"path", "name", "sha256", "rows"}`` of the star list calibrated: the path as
+        given, its file name, the SHA-256 of its bytes (None when it cannot be read) and
+        its number of rows; None when the rows were not read from a file. ``alignest
+        compare`` checks a truth file against it."""
+        path = self.starlist.path
+        if path is None:
+            return None
+        import hashlib
+        from pathlib import Path
+
+        try:
+            digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+        except OSError:
+            digest = None
+        return {"path": str(path), "name": Path(path).name, "sha256": digest,
+                "rows": int(len(self.starlist.x))}
+
     def to_json(self) -> dict:
         """The ``calibration.json`` object (keys in docs/star_tracker_calibration.md)."""
         est = self.estimate
         return {
             "model": "focal-plane",
+            "starlist": self.starlist_json(),
             "distortion": self.distortion,
             "order": None if self.order is None else int(self.order),
             "constraints": self.constraints_json(),
