@@ -80,6 +80,28 @@ def readme_commands() -> list[str]:
     return out
 
 
+def readme_directories() -> list[str]:
+    """The directories the README's code blocks create (``mkdir -p DIR`` lines) before
+    their commands write into them."""
+    text = README.read_text(encoding="utf-8")
+    out = []
+    for block in re.findall(r"```[^\n]*\n(.*?)```", text, flags=re.S):
+        for line in block.splitlines():
+            words = shlex.split(line, comments=True) if line.startswith("mkdir ") else []
+            if words[:2] == ["mkdir", "-p"]:
+                out += [w for w in words[2:] if w not in out]
+    return out
+
+
+def readme_table_rows() -> list[str]:
+    """The parameter-table rows the README's quick start shows (from the simulated
+    example's report)."""
+    text = README.read_text(encoding="utf-8")
+    block = re.search(r"```\n(param +value +1-sigma .*?)```", text, flags=re.S)
+    assert block, "README: no parameter table"
+    return [ln for ln in block.group(1).splitlines() if ln.strip()]
+
+
 def _argv(example: str, cwd: Path = ROOT) -> list[str]:
     """The example's arguments as a shell passes them: split, comments dropped, and
     wildcards expanded relative to ``cwd`` (a pattern matching nothing stays, as in
@@ -128,6 +150,30 @@ def test_the_examples_are_found():
     assert readme[0] == readme_main_job()
     assert any(c.startswith("alignest compare ") for c in readme)
     assert any("mystars.csv" in c for c in readme)
+
+
+def test_the_readme_quick_start_writes_under_an_ignored_directory():
+    """The README's commands write nothing into the repository's root (every output is
+    under a directory the README creates and ``.gitignore`` covers), and the table it
+    shows is labelled with the run it comes from."""
+    parser = build_parser()
+    dirs = readme_directories()
+    assert "runs/quickstart" in dirs
+    ignored = [ln.strip().rstrip("/") for ln in (ROOT / ".gitignore").read_text()
+               .splitlines() if ln.strip() and not ln.startswith("#")]
+    for d in dirs:
+        assert any(d == g or d.startswith(g + "/") for g in ignored), d
+    for cmd in readme_commands():
+        if cmd == readme_main_job():
+            continue  # runs/shuster-lopes-1994, by the scenario's name
+        for dest, vals in _values(parser.parse_args(_argv(cmd))).items():
+            if _is_output(dest):
+                for v in vals:
+                    assert "/" in v and any(
+                        v.startswith(g + "/") for g in ignored), f"{v} (in: {cmd})"
+    text = README.read_text(encoding="utf-8")
+    assert "runs/quickstart/fit/report.txt" in text
+    assert readme_table_rows()[0].startswith("param ")
 
 
 def test_every_example_parses_and_names_files_that_exist_or_are_written():
@@ -283,10 +329,17 @@ def test_readme_commands_run(tmp_path, exclusive_cores):
     """The README's commands (but the main job, run above, and those on the user's own
     files) run as written, in a fresh directory."""
     _scratch(tmp_path)
+    for d in readme_directories():
+        (tmp_path / d).mkdir(parents=True, exist_ok=True)
     todo = [c for c in readme_commands()
             if c != readme_main_job() and not any(f in c for f in USER_FILES)]
     assert len(todo) >= 3
     _run_all(todo, tmp_path, exclusive_cores)
+    # the README's parameter table is what its simulated example prints, row for row
+    report = (tmp_path / "runs" / "quickstart" / "fit" / "report.txt").read_text()
+    lines = report.splitlines()
+    for row in readme_table_rows():
+        assert row in lines, row
 
 
 def _run_all(pending: list[str], cwd: Path, exclusive_cores=None) -> None:
