@@ -173,7 +173,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     141 (128 + SIGPIPE): no traceback, and devnull takes the place of stdout so that the
     interpreter's final flush does not raise again."""
     try:
-        return _main(argv)
+        status = _main(argv)
+        sys.stdout.flush()  # a reader gone while the last lines were buffered: caught here
+        return status
     except BrokenPipeError:
         import os
 

@@ -122,3 +122,35 @@ def test_a_model_that_cannot_be_the_true_camera_differs():
     assert res.camera["mapping_residual_px"] > 1.0
     assert not res.consistent
     assert "cannot be the true camera" in res.discrepancies[0]
+
+
+def _bc(values: dict, focal: float, centre, held=("ppx", "ppy")) -> tuple[dict, dict]:
+    names = ("theta1", "theta2", "theta3", "k1", "k2", "k3", "p1", "p2", "dfocal", "ppx", "ppy")
+    truth = {"distortion_model": "brown-conrady", "units": "px", "sigma": 0.05,
+             "focal_px": 5807.6, "centre_px": [1023.5, 1023.5], "detector_px": [2048, 2048],
+             "parameters": {n: values.get(n, 0.0) for n in names}}
+    params = {n: {"value": values.get(n, 0.0), "sigma": None if n in held else 1e-6,
+                  "fixed": n in held, "tied": False, "unit": ""} for n in names}
+    cal = {"model": "focal-plane", "distortion": "brown-conrady", "order": None,
+           "constraints": {"fixed": {n: 0.0 for n in held}, "ties": {}}, "attitude": "known",
+           "units": "px", "focal_px": focal, "centre": list(centre), "parameters": params}
+    return truth, cal
+
+
+def test_brown_conrady_focal_length_is_dfocal_and_a_held_principal_point_is_not_a_shift():
+    values = {"theta1": 1e-4, "k1": -0.5, "k2": 0.2, "p1": 1e-4, "dfocal": 1e-3}
+    truth, cal = _bc(values, 5790.0, (1023.5, 1023.5))
+    m = map_truth(cal, truth)
+    # f' (1 + dfocal') = f (1 + dfocal): the same camera, exactly
+    assert m.values["dfocal"] == pytest.approx(5807.6 / 5790.0 * 1.001 - 1, abs=1e-12)
+    assert m.values["k1"] == pytest.approx(-0.5, abs=1e-10) and m.residual_px < 1e-8
+    # another centre with the principal point held there: no rotation makes it the lens
+    truth, cal = _bc(values, 5807.6, (1030.0, 1015.0))
+    res = compare_with_truth(cal, [("t", truth)])
+    assert res.camera["mapping_residual_px"] > 0.05 and not res.consistent
+    assert "cannot be the true camera" in res.discrepancies[0]
+    # freed (--free ppx,ppy), the principal point takes the shift
+    truth, cal = _bc(values, 5807.6, (1030.0, 1015.0), held=())
+    m = map_truth(cal, truth)
+    assert m.residual_px < 1e-6
+    assert m.values["ppx"] == pytest.approx((1023.5 - 1030.0) / 5807.6, rel=1e-3)
