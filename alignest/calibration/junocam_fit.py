@@ -12,12 +12,14 @@ T^T J^T J T`` and ``b = T^T J^T r`` directly (eq 1's sum of squared pixel
 errors; analytic Jacobian of T1-T9), and the steps, the damping and the
 convergence tests are those of :func:`alignest.estimation._iterate.iterate`
 (Marquardt scaling, Nielsen's rule, the step / predicted-decrease / cost-change
-tests in that order). The data and observability checks are solve_batch's, and
-the covariance ``N^-1`` and the
-:class:`~alignest.estimation.result.EstimationResult` come from its ``finish``
-(``extra`` keys, residuals, ``raise_on_failure``), with the messages worded as
-its iteration words them, so the two agree to rounding (tested on the Appendix
-A list). The observability pre-check
+tests in that order, with the constants of
+:func:`~alignest.estimation._iterate.lm_constants`). The data and observability
+checks are solve_batch's, the covariance ``N^-1`` is
+:func:`~alignest.estimation._iterate.information_inverse` (solve_batch's too), the
+:class:`~alignest.estimation.result.EstimationResult` comes from its ``finish``
+(``extra`` keys, residuals, ``raise_on_failure``) and the messages from the
+iteration's ``message_*`` functions, so the two agree to rounding (tested on the
+Appendix A list). The observability pre-check
 (:func:`~alignest.estimation.checks.information_full_rank` of the start's
 information matrix, then :func:`~alignest.estimation.checks.check_observability`
 where it is not certain) is skipped where the kernel's own eigenvalue ratio of the
@@ -27,7 +29,9 @@ certainly passes.
 Any other problem (frame parameters, priors, a full covariance, a robust loss,
 another method or model) is passed to :func:`~alignest.estimation.batch.solve_batch`
 unchanged, as is a start where the model is undefined (solve_batch names the
-rows).
+rows). With ``check=False`` a singular information matrix raises
+:class:`~alignest.estimation._iterate.SingularInformationError` naming the
+parameter, as solve_batch does.
 
 Why: with the chain evaluated in NumPy a linearisation of the 76 Appendix A rows
 cost about 0.2-0.8 ms and the Python of the solver loop as much again, for about
@@ -38,8 +42,8 @@ microseconds and the result object dominates (``benchmarks/bench_junocam.py``).
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
+from ..estimation import _iterate as it
 from ..estimation._common import linearize_checked, priors_of, start_values
 from ..estimation._iterate import METHODS, NonFinite, Outcome, State, check_options
 from ..estimation.batch import (
@@ -63,10 +67,7 @@ from ..instruments.junocam_compiled import CompiledJunoCamModel
 
 __all__ = ["solve_junocam", "compiled_fit_applies"]
 
-_potrf, _potrs = scipy.linalg.lapack.dpotrf, scipy.linalg.lapack.dpotrs
 _METHOD = "levenberg-marquardt"
-_KIND = "Gauss-Newton"  # the undamped step of Levenberg-Marquardt, as iterate names it
-_TINY = np.finfo(float).tiny
 #: the kernel's scaled eigenvalue ratio of the start's information matrix above which
 #: :func:`~alignest.estimation.checks.information_full_rank` certainly passes too (twice
 #: its threshold; the two eigen-solvers agree to a few eps): the check is then skipped
@@ -75,7 +76,9 @@ _SURE_FULL_RANK = 2.0 * FULL_RANK_MARGIN * DEFAULT_TOLERANCE
 
 def compiled_fit_applies(problem: MeasurementProblem, method: str = _METHOD,
                          loss: str = "linear") -> bool:
-    """Whether :func:`solve_junocam` runs ``problem`` compiled (else solve_batch runs it)."""
+    """Whether :func:`solve_junocam` can run ``problem`` compiled (else solve_batch runs
+    it): the model, method, loss, noise and layout allow it. Priors in the layout, or a
+    start where the model is undefined, still send it to solve_batch."""
     model = problem.model
     lay = problem.layout
     if method != _METHOD or loss != "linear" or type(model) is not CompiledJunoCamModel:
@@ -90,16 +93,6 @@ def compiled_fit_applies(problem: MeasurementProblem, method: str = _METHOD,
     return problem._whiten_scalar is not None or np.ndim(problem._whiten) == 2
 
 
-_IDENTITY: dict[int, np.ndarray] = {}
-
-
-def _identity(n: int) -> np.ndarray:
-    if n not in _IDENTITY:
-        _IDENTITY[n] = np.eye(n)
-        _IDENTITY[n].setflags(write=False)
-    return _IDENTITY[n]
-
-
 def _whitening(problem: MeasurementProblem) -> np.ndarray:
     """``1 / sigma`` of every row and axis, (n_rows, n_out)."""
     if problem._whiten_scalar is not None:
@@ -109,57 +102,41 @@ def _whitening(problem: MeasurementProblem) -> np.ndarray:
 
 def _message(out: dict, max_iterations: int, step_tolerance: float,
              cost_tolerance: float, why: str) -> tuple[bool, str, str]:
-    """``(converged, status, message)`` as :func:`alignest.estimation._iterate.iterate`
-    words them (tests/calibration/test_junocam_fit.py compares the words)."""
-    code, it = out["code"], out["iterations"]
-    head = f"after {it} iteration(s)"
+    """``(converged, status, message)`` of the kernel's outcome, in the words of
+    :func:`alignest.estimation._iterate.iterate` (its ``message_*`` functions)."""
+    code, n = out["code"], out["iterations"]
+    kind = it.STEP_NAMES[_METHOD]
     if code == _k.LM_STEP:
-        return True, "converged", (
-            f"converged {head}: the {_KIND} step (largest component "
-            f"{out['step_sigma']:.3g} sigma) is below step_tolerance = {step_tolerance:g}")
+        return True, "converged", it.message_step(n, kind, out["step_sigma"], step_tolerance)
     if code == _k.LM_PREDICTED:
-        return True, "converged", (
-            f"converged {head}: the {_KIND} step predicts a relative cost decrease of "
-            f"{out['pred0'] / max(out['cost'], _TINY):.3g} <= cost_tolerance = "
-            f"{cost_tolerance:g}")
+        return True, "converged", it.message_predicted(n, kind, out["pred0"], out["cost"],
+                                                       cost_tolerance)
     if code == _k.LM_MAX_ITERATIONS:
-        return False, "max-iterations", (
-            f"stopped after max_iterations = {max_iterations} iteration(s) without meeting "
-            f"the convergence tests: the next step would move a parameter by "
-            f"{out['step_sigma']:.3g} sigma (step_tolerance {step_tolerance:g}); last relative "
-            f"cost change {out['last_rel']:.3g} (cost_tolerance {cost_tolerance:g})")
+        return False, "max-iterations", it.message_max_iterations(
+            max_iterations, out["step_sigma"], step_tolerance, out["last_rel"], cost_tolerance)
     if code == _k.LM_NO_DECREASE:
-        return True, "converged", (
-            f"converged {head}: the quadratic model predicts no further decrease (predicted "
-            f"{out['pred']:.3g})")
+        return True, "converged", it.message_no_decrease(n, out["pred"])
     if code == _k.LM_STALLED:
-        return False, "stalled", (f"stalled {head}: no step decreases the cost even with "
-                                  f"damping mu = {out['mu']:.3g}" + (f" ({why})" if why else ""))
+        return False, "stalled", it.message_stalled_damping(n, out["mu"], why)
     if code == _k.LM_COST:
-        return True, "converged", (
-            f"converged {head}: relative cost change {out['last_rel']:.3g} <= cost_tolerance "
-            f"= {cost_tolerance:g}")
+        return True, "converged", it.message_cost(n, out["last_rel"], cost_tolerance)
     raise AssertionError(f"unexpected outcome code {code}")  # pragma: no cover
 
 
 class _Solved:
     """What :func:`alignest.estimation.batch.finish` asks of a backend: the sizes and the
-    covariance ``N^-1`` of the final information matrix (LAPACK Cholesky, symmetrised,
-    as the dense backend)."""
+    covariance ``N^-1`` of the final information matrix
+    (:func:`alignest.estimation._iterate.information_inverse`, as solve_batch's)."""
 
     nf = 0
 
-    def __init__(self, n: int, k: int):
+    def __init__(self, n: int, k: int, names):
         self.ng = self.n = n
         self.k = k
+        self.names = names
 
     def covariance(self, state: State):
-        chol, info = _potrf(state.data["N"], lower=1, clean=0)
-        if info > 0:
-            raise np.linalg.LinAlgError(f"{info}-th leading minor of the array is not "
-                                        "positive definite")
-        cov, _ = _potrs(chol, _identity(self.n), lower=1)
-        return 0.5 * (cov + cov.T), np.zeros((self.k, 0, 0))
+        return it.information_inverse(state.data["N"], self.names), np.zeros((self.k, 0, 0))
 
 
 def solve_junocam(
@@ -180,7 +157,8 @@ def solve_junocam(
 
     Same arguments, checks, result and errors as
     :func:`alignest.estimation.batch.solve_batch` (see the module docstring for
-    the problems it runs compiled; the others go to solve_batch).
+    the problems it runs compiled; the others go to solve_batch). ``max_iterations``
+    is an integer >= 0 (``InputError`` naming it otherwise) and sizes no buffer.
 
     Returns
     -------
@@ -217,9 +195,8 @@ def solve_junocam(
     if check and not (out["scaled_ratio"] > _SURE_FULL_RANK
                       or information_full_rank(out["N0"])):
         check_observability(problem, g0, f0)  # the dense report decides and names
-    if out["code"] == _k.LM_NOT_PD:
-        raise np.linalg.LinAlgError(f"{int(out['minor'])}-th leading minor of the array is "
-                                    "not positive definite")
+    if out["code"] == _k.LM_NOT_PD:  # the undamped step's Cholesky factorisation failed
+        raise it.not_positive_definite(int(out["minor"]) - 1, lay.free_global)
     why = ""
     if out["code"] == _k.LM_STALLED and out["trial_bad"]:
         try:
@@ -234,6 +211,7 @@ def solve_junocam(
                       status=status, message=message, evaluations=out["evaluations"],
                       cost_history=out["history"], final_step_sigma=out["step_sigma"],
                       damping=out["mu"])
-    return finish(problem, _Solved(len(g0), problem.n_frames), outcome, method=method,
+    return finish(problem, _Solved(len(g0), problem.n_frames, lay.free_global), outcome,
+                  method=method,
                   priors=priors, loss=loss, loss_scale=loss_scale,
                   raise_on_failure=raise_on_failure)

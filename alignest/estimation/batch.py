@@ -60,7 +60,15 @@ from ._common import (
     start_values,
     unstack,
 )
-from ._iterate import METHODS, State, check_options, iterate
+from ._iterate import (
+    METHODS,
+    State,
+    check_options,
+    information_inverse,
+    iterate,
+    not_positive_definite,
+    parameter_namer,
+)
 from .checks import check_data, check_observability, information_full_rank
 from .problem import MeasurementProblem
 from .result import EstimationResult, build_result
@@ -223,10 +231,7 @@ class _DenseBackend:
     def covariance(self, state: State):
         if not self.n:  # every parameter held
             return np.zeros((0, 0)), np.zeros((self.k, 0, 0))
-        N = state.data["N"]
-        c = scipy.linalg.cho_factor(N, lower=True, check_finite=False)
-        cov = scipy.linalg.cho_solve(c, np.eye(self.n), check_finite=False)
-        cov = 0.5 * (cov + cov.T)
+        cov = information_inverse(state.data["N"], parameter_namer(self.p.layout, self.k))
         ng, nf, k = self.ng, self.nf, self.k
         idx = ng + np.arange(k)[:, None] * nf + np.arange(nf)
         cov_f = cov[idx[:, :, None], idx[:, None, :]] if nf else np.zeros((k, 0, 0))
@@ -327,21 +332,16 @@ class _SmallDenseBackend(_DenseBackend):
         m = state.hessian if hessian else state.data["N"]
         a = m + np.diag(mu * state.diag) if mu else m
         c, info = _potrf(a, lower=1, clean=0)
-        if info > 0:
-            raise np.linalg.LinAlgError(f"{info}-th leading minor of the array is not "
-                                        "positive definite")
+        if info > 0:  # a LinAlgError too (the Newton methods then damp)
+            raise not_positive_definite(int(info) - 1, parameter_namer(self.p.layout, self.k),
+                                        "the Hessian" if hessian else "the information matrix")
         x, info = _potrs(c, state.b, lower=1)
         return x
 
     def covariance(self, state: State):
         if not self.n:  # every parameter held
             return np.zeros((0, 0)), np.zeros((self.k, 0, 0))
-        c, info = _potrf(state.data["N"], lower=1, clean=0)
-        if info > 0:
-            raise np.linalg.LinAlgError(f"{info}-th leading minor of the array is not "
-                                        "positive definite")
-        cov, info = _potrs(c, np.eye(self.n), lower=1)
-        cov = 0.5 * (cov + cov.T)
+        cov = information_inverse(state.data["N"], parameter_namer(self.p.layout, self.k))
         ng, nf, k = self.ng, self.nf, self.k
         if not nf:
             return cov[:ng, :ng], np.zeros((k, 0, 0))

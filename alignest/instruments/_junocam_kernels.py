@@ -11,10 +11,11 @@ temporaries (numba):
   respect to the parameters and to the input direction, and all three blocks of
   second derivatives (the Newton method's, eqs 39 and 49);
 * :func:`levenberg_marquardt`: the Levenberg-Marquardt loop of
-  :func:`alignest.estimation.batch.solve_batch` compiled whole, every
-  linearisation forming only the whitened sums ``J^T J`` and ``J^T r`` over the
-  rows (the rows themselves are never stored; used by
-  :mod:`alignest.calibration.junocam_fit`);
+  :func:`alignest.estimation.batch.solve_batch` compiled whole (its constants
+  passed in from :mod:`alignest.estimation._iterate`), every linearisation
+  writing the whitened Jacobian columns and residuals of the rows into one work
+  array of ``(n_p + 1, 2 n)`` allocated once per fit and summing them into
+  ``J^T J`` and ``J^T r`` (used by :mod:`alignest.calibration.junocam_fit`);
 * :func:`normal_stack`: the normal equations of a stack of problems (Monte
   Carlo experiments), one parameter vector and geometry each;
 * :func:`gauss_newton_fit`: the Monte Carlo engine's Gauss-Newton update of a
@@ -60,10 +61,15 @@ once per run of rows with equal ``p1, p2, p3`` and ``B1``.
 The wrappers check shapes and dtypes before calling the loops, which do no
 bounds checking, and refuse non-finite inputs naming the argument. The
 compiled functions are cached on disk (``cache=True``): the first run on a
-machine compiles them (about 20-40 s of CPU for all of them on the shared
-development machine; each is compiled when first used), later runs load them;
-:func:`warm_up` loads a group of them (the Monte Carlo engine loads its own
-before a process pool forks).
+machine compiles them, each group when first used, later runs load them. A
+cold compile measured by ``benchmarks/bench_compile.py`` on the shared 2-core
+development machine (CPU seconds, each group in a fresh interpreter): the model
+(:func:`evaluate_rows`) 12-13 s, the fit (:func:`levenberg_marquardt`) 12-16 s,
+the Monte Carlo update (:func:`normal_stack`, :func:`gauss_newton_fit`)
+15-17 s; the wall time is that times the machine's load per core when above 1
+(:mod:`alignest.jit_cache` says so before it starts). :func:`warm_up` loads a
+group of them (the Monte Carlo engine loads its own before a process pool
+forks).
 """
 
 from __future__ import annotations
@@ -71,6 +77,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from ..estimation import _iterate
 from ..jit_cache import watch_compiles
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
@@ -86,10 +93,10 @@ LM_NOT_PD = 6
 LM_BAD_START = 7
 #: entries of the ``info`` array
 _INFO_SIZE = 13
-#: Levenberg-Marquardt constants of alignest.estimation._iterate (same values)
-LM_INITIAL_DAMPING = 1e-3
-MAX_DAMPING = 1e16
-ROUNDING = 16 * np.finfo(float).eps
+#: accepted costs the fit's history holds before it grows (doubling; at least 1)
+_HISTORY_START = 64
+#: iteration limits above this are the same as no limit (int64 in the compiled loop)
+_MAX_ITERATIONS_CAP = 2**62
 TINY = np.finfo(float).tiny
 
 
@@ -667,12 +674,20 @@ def _scaled_min_ratio(a, s):  # pragma: no cover - compiled
 
 @numba.njit(**_JIT)
 def _lm(x, z, wt, s, off, b1, powers, tmap, offset, g0, max_iter, step_tol, cost_tol,
-        g_out, n_out, n_init, r_out, g_trial, history, info):  # pragma: no cover - compiled
+        lmc, history_start, g_out, n_out, n_init, r_out, g_trial,
+        info):  # pragma: no cover - compiled
     """Levenberg-Marquardt of alignest.estimation._iterate.iterate (Marquardt scaling,
     Nielsen's damping rule, its three convergence tests in its order) on the normal
     equations of :func:`_free_state`. See :func:`levenberg_marquardt`; the rows are one
     problem's: ``x`` (1, n, 3), ``z``, ``wt`` (1, n, 2), ``s``, ``off`` (1, n), ``b1``
-    (3, 3)."""
+    (3, 3); ``lmc`` the constants of :func:`alignest.estimation._iterate.lm_constants`
+    (arguments, not globals: numba freezes globals into its disk cache, which is not
+    invalidated when another module changes). Returns the accepted costs: an array of
+    ``min(max_iter, history_start) + 1`` entries, doubled whenever it is full (its size
+    follows the steps accepted, never ``max_iter``); the first ``info[9]`` are used."""
+    lm_mu0, lm_mu_max, lm_gain, lm_shrink = lmc[0], lmc[1], lmc[2], lmc[3]
+    lm_nu0, lm_nu_factor, rounding = lmc[4], lmc[5], lmc[6]
+    history = np.empty(min(max_iter, history_start) + 1)
     nf_, ng = tmap.shape
     npar = nf_
     n = x.shape[1]
@@ -704,7 +719,7 @@ def _lm(x, z, wt, s, off, b1, powers, tmap, offset, g0, max_iter, step_tol, cost
                                nmat, bvec, r_out, rows, ct, st, rot, drot, d2rot, work)
     if status:
         info[0] = LM_BAD_START
-        return
+        return history
     for j in range(ng):
         diag[j] = nmat[j, j]
         for m in range(ng):
@@ -713,8 +728,8 @@ def _lm(x, z, wt, s, off, b1, powers, tmap, offset, g0, max_iter, step_tol, cost
     evaluations = 1
     n_hist = 1
     history[0] = cost
-    mu = LM_INITIAL_DAMPING
-    nu = 2.0
+    mu = lm_mu0
+    nu = lm_nu0
     iterations = 0
     last_rel = np.nan
     step_sigma = np.nan
@@ -739,7 +754,7 @@ def _lm(x, z, wt, s, off, b1, powers, tmap, offset, g0, max_iter, step_tol, cost
             pred0 += step0[j] * bvec[j]
         pred0 *= 0.5
         info[4] = pred0
-        if pred0 <= max(cost_tol, ROUNDING) * cost:
+        if pred0 <= max(cost_tol, rounding) * cost:
             code = LM_PREDICTED
             break
         if iterations >= max_iter:
@@ -776,15 +791,15 @@ def _lm(x, z, wt, s, off, b1, powers, tmap, offset, g0, max_iter, step_tol, cost
             actual = cost - cost_t
             trial_bad = 0.0
         rho = actual / pred
-        accepted = rho > 1e-4
+        accepted = rho > lm_gain
         if accepted:
             t = 2.0 * rho - 1.0
-            mu *= max(1.0 / 3.0, 1.0 - t * t * t)
-            nu = 2.0
+            mu *= max(lm_shrink, 1.0 - t * t * t)
+            nu = lm_nu0
         else:
             mu *= nu
-            nu *= 2.0
-        if not accepted and mu > MAX_DAMPING:
+            nu *= lm_nu_factor
+        if not accepted and mu > lm_mu_max:
             code = LM_STALLED
             break
         if not accepted:
@@ -800,6 +815,10 @@ def _lm(x, z, wt, s, off, b1, powers, tmap, offset, g0, max_iter, step_tol, cost
         for i in range(n):
             r_out[i, 0] = r_t[i, 0]
             r_out[i, 1] = r_t[i, 1]
+        if n_hist == history.shape[0]:
+            grown = np.empty(2 * n_hist)
+            grown[:n_hist] = history
+            history = grown
         history[n_hist] = cost
         n_hist += 1
         if last_rel <= cost_tol:
@@ -818,6 +837,7 @@ def _lm(x, z, wt, s, off, b1, powers, tmap, offset, g0, max_iter, step_tol, cost
     info[8] = cost
     info[9] = n_hist
     info[11] = trial_bad
+    return history
 
 
 @numba.njit(fastmath={"reassoc"}, **_JIT)
@@ -1321,15 +1341,28 @@ _EMPTY3 = np.empty((0, 2, 0))
 
 
 
+def _iteration_limit(max_iterations) -> int:
+    """``max_iterations`` as the compiled loops' int64: an integer >= 0 (a bool, a float
+    or a negative number is refused naming the argument); limits beyond int64 are the
+    same as no limit and are capped."""
+    if isinstance(max_iterations, bool | np.bool_) or not isinstance(max_iterations,
+                                                                      int | np.integer) \
+            or max_iterations < 0:
+        raise ValueError(f"max_iterations must be an integer >= 0, got {max_iterations!r}")
+    return int(min(int(max_iterations), _MAX_ITERATIONS_CAP))
+
+
 def levenberg_marquardt(x, z, wt, s, off, b1, powers, tmap, offset, g0, *,
                         max_iterations: int, step_tolerance: float, cost_tolerance: float,
                         checked: bool = False):
     """Levenberg-Marquardt on the free parameters ``g`` (``full = tmap g + offset``).
 
     The loop of :func:`alignest.estimation._iterate.iterate` for
-    ``method="levenberg-marquardt"`` (damping ``mu`` from 1e-3, Marquardt scaling
-    ``diag(N)``, Nielsen's update, gain-ratio threshold 1e-4; the step, predicted
-    decrease and cost-change tests in that order), compiled whole.
+    ``method="levenberg-marquardt"`` (Marquardt scaling ``diag(N)``, Nielsen's
+    damping update; the step, predicted decrease and cost-change tests in that
+    order), compiled whole, with the constants of
+    :func:`~alignest.estimation._iterate.lm_constants` (initial damping, its bound,
+    gain-ratio threshold, Nielsen's factors, rounding floor) read at each call.
 
     Parameters
     ----------
@@ -1344,7 +1377,11 @@ def levenberg_marquardt(x, z, wt, s, off, b1, powers, tmap, offset, g0, *,
         The layout's affine map from the free to the full parameters.
     g0 : ndarray, shape (n_free,)
         Start.
-    max_iterations, step_tolerance, cost_tolerance
+    max_iterations : int
+        As :func:`alignest.estimation.batch.solve_batch`: an integer >= 0
+        (``ValueError`` naming it otherwise); nothing is sized by it (the cost
+        history grows with the accepted steps) and limits beyond int64 are capped.
+    step_tolerance, cost_tolerance : float
         As :func:`alignest.estimation.batch.solve_batch`.
     checked : bool
         The caller guarantees finite C-contiguous float64 / int64 arrays (a
@@ -1389,15 +1426,15 @@ def levenberg_marquardt(x, z, wt, s, off, b1, powers, tmap, offset, g0, *,
         raise ValueError(f"levenberg_marquardt: measurements {z.shape}, whitening "
                          f"{wt.shape}, layout map {tmap.shape}, offset {offset.shape} and "
                          f"start {g0.shape} do not fit {n} rows of {npar} parameters")
-    max_iterations = int(max_iterations)
+    max_iterations = _iteration_limit(max_iterations)
     g_out, n_out, n_init, r = np.empty(ng), np.empty((ng, ng)), np.empty((ng, ng)), \
         np.empty((n, 2))
     g_trial = np.full(ng, np.nan)
-    history = np.empty(max_iterations + 2)
     info = np.empty(_INFO_SIZE)
-    _lm(x[None], z[None], wt[None], s[None], off[None], b1, powers, tmap, offset, g0,
-        max_iterations, float(step_tolerance), float(cost_tolerance), g_out, n_out, n_init, r,
-        g_trial, history, info)
+    history = _lm(x[None], z[None], wt[None], s[None], off[None], b1, powers, tmap, offset, g0,
+                  max_iterations, float(step_tolerance), float(cost_tolerance),
+                  np.array(_iterate.lm_constants()), _HISTORY_START, g_out, n_out, n_init, r,
+                  g_trial, info)
     nh = 0 if not np.isfinite(info[9]) else int(info[9])
     keys = ("code", "iterations", "evaluations", "step_sigma", "pred0", "pred", "last_rel",
             "mu", "cost", None, "minor", "trial_bad", "scaled_ratio")
@@ -1565,7 +1602,7 @@ def gauss_newton_fit(v, s, off, b1, w, z, starts, fit, truth, fixed, free_g, fre
     status = np.zeros(3, dtype=np.int64)
     wt = np.ascontiguousarray(np.repeat(w[..., None], 2, axis=-1))
     _gn(v, s, off, b1, wt, z, starts, fit, truth, fix_idx, fix_val, free_g, free_f, powers, lam,
-        g0, has_prior, int(max_iterations), float(tolerance), g, f, nmat, status)
+        g0, has_prior, _iteration_limit(max_iterations), float(tolerance), g, f, nmat, status)
     return int(status[1]), int(status[2]), nmat, int(status[0])
 
 

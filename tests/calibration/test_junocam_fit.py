@@ -9,7 +9,13 @@ import pytest
 from alignest.calibration.junocam import build_layout, calibrate_junocam
 from alignest.calibration.junocam_fit import compiled_fit_applies, solve_junocam
 from alignest.calibration.junocam_settings import load_settings
-from alignest.errors import BehindSensorError, ConvergenceError, InsufficientDataError
+from alignest.errors import (
+    BehindSensorError,
+    ConvergenceError,
+    InsufficientDataError,
+    UnobservableError,
+)
+from alignest.estimation._iterate import SingularInformationError
 from alignest.estimation.batch import solve_batch
 from alignest.estimation.problem import MeasurementProblem
 from alignest.estimation.robust import reject_outliers
@@ -176,25 +182,72 @@ def test_calibration_uses_the_compiled_fit(rows):
     assert seen and all(seen)
 
 
-def test_observability_check_as_solve_batch(rows):
-    """A weakly determined problem (5 stars of one region): the compiled pre-check defers
-    to solve_batch's checks, which decide and word the outcome."""
-    from alignest.errors import UnobservableError
+def synthetic(rows, subframes, sigma=None):
+    """12 stars spread across the field of subframe 0's camera, seen in ``subframes``,
+    their pixels the model's at the Appendix A estimate (noise free): the same problem
+    with the NumPy and the compiled model."""
+    cfg, B1 = rows["settings"].config, rows["B1"]
+    rng = np.random.default_rng(1)
+    c = np.column_stack([rng.uniform(-0.15, 0.15, 12), rng.uniform(-0.02, 0.02, 12),
+                         -np.ones(12)])
+    v = (c / np.linalg.norm(c, axis=1)[:, None]) @ B1  # B1^T c: in front of the camera
+    lay = build_layout(rows["settings"].initial)
+    x = solve_junocam(problems(rows)[1]).x
+    s = np.asarray(subframes)
+    xy = CompiledJunoCamModel(cfg, s, B1).evaluate(v, lay.full(x)).y
+    return [MeasurementProblem(m, lay, v, xy, sigma=sigma)
+            for m in (JunoCamModel(cfg, s, B1), CompiledJunoCamModel(cfg, s, B1))], x
+
+
+def spy_on_check(monkeypatch):
+    from alignest.calibration import junocam_fit
+
+    calls = []
+    real = junocam_fit.check_observability
+
+    def spy(*a, **kw):
+        calls.append(1)
+        return real(*a, **kw)
+
+    monkeypatch.setattr(junocam_fit, "check_observability", spy)
+    return calls
+
+
+def test_observability_check_as_solve_batch(rows, monkeypatch):
+    """The compiled pre-check skips the dense check only where it certainly passes:
+    a well-determined problem runs without it, a weakly determined one is checked
+    (and fitted as solve_batch fits it), an undetermined one is refused with
+    solve_batch's message and null direction."""
     from alignest.instruments import _junocam_kernels as kernels
 
-    order = np.argsort(rows["xy"][:, 1])[:5]
-    sub = {**rows, "v": rows["v"][order], "xy": rows["xy"][order], "s": rows["s"][order]}
-    numpy_problem, compiled = problems(sub)
-    try:
-        ref = solve_batch(numpy_problem, method=LM)
-    except UnobservableError as exc:
-        with pytest.raises(UnobservableError) as got:
-            solve_junocam(compiled)
-        assert str(got.value) == str(exc)
-    else:  # determined, weakly: the same outcome (rounding decides the damping's digits)
-        got = solve_junocam(compiled)
-        assert (got.status, got.iterations) == (ref.status, ref.iterations)
-        np.testing.assert_array_less(np.abs(got.x - ref.x) / ref.x_sigma, 1e-6)
+    calls = spy_on_check(monkeypatch)
+    solve_junocam(problems(rows)[1])  # the Appendix A rows: certainly full rank
+    assert calls == []
+    # p4 (the subframe rotation, eq 72) seen only through three rows of subframe 2 whose
+    # sigma is 1e5 px: the other rows (subframe 1) confuse it with p1 .. p3
+    s = np.ones(12, dtype=int)
+    s[:3] = 2
+    for sig, determined in ((1e5, True), (1e7, False)):
+        sigma = np.ones((12, 2))
+        sigma[:3] = sig
+        (numpy_problem, compiled), _ = synthetic(rows, s, sigma)
+        for p in (numpy_problem, compiled):
+            calls.clear()
+            if determined:
+                ref = solve_batch(p, method=LM)
+                got = solve_junocam(p)
+                assert (got.status, got.iterations) == (ref.status, ref.iterations)
+                assert got.converged
+                np.testing.assert_array_less(np.abs(got.x - ref.x) / ref.x_sigma, 1e-6)
+            else:
+                with pytest.raises(UnobservableError) as ref:
+                    solve_batch(p, method=LM)
+                with pytest.raises(UnobservableError) as got:
+                    solve_junocam(p)
+                assert str(got.value) == str(ref.value)
+                assert got.value.combinations == ref.value.combinations
+                assert "p4" in got.value.combinations[0]
+            assert calls == ([1] if p is compiled else [])  # the NumPy model: solve_batch
     # the kernel's eigenvalue ratio equals numpy's (the pre-check's premise)
     rng = np.random.default_rng(4)
     for n in (1, 3, 8, 12):
@@ -207,3 +260,98 @@ def test_observability_check_as_solve_batch(rows):
         got = kernels._scaled_min_ratio(info, np.empty((n, n)))
         assert abs(got - lam[0] / lam[-1]) < 1e-14
     assert kernels._scaled_min_ratio(np.diag([1.0, 0.0]), np.empty((2, 2))) == -1.0
+
+
+def test_every_outcome_of_the_compiled_loop(rows):
+    """Each way the compiled loop ends: the status, the words (iterate's), and
+    raise_on_failure for those that did not converge."""
+    from alignest.instruments import _junocam_kernels as kernels
+
+    numpy_problem, compiled = problems(rows)
+    ends = {  # options -> (status, the words the message starts with)
+        (("step_tolerance", 1e-2),): ("converged", "the Gauss-Newton step (largest component"),
+        (): ("converged", "the Gauss-Newton step predicts a relative cost decrease"),
+        (("cost_tolerance", 1e-3),): ("converged", "relative cost change"),
+        (("max_iterations", 2),): ("max-iterations", "stopped after max_iterations = 2"),
+    }
+    for opts, (status, words) in ends.items():
+        got = solve_junocam(compiled, **dict(opts))
+        ref = solve_batch(numpy_problem, method=LM, **dict(opts))
+        assert got.status == ref.status == status and words in got.message
+        assert got.converged == (status == "converged")
+    # diverged: noise-free pixels and no tolerance: at the rounding floor no step
+    # decreases the cost and the damping grows past its bound
+    (numpy_problem, compiled), x = synthetic(rows, np.arange(12) % 5 + 1)
+    for p, solve in ((compiled, solve_junocam),
+                     (numpy_problem, lambda p, **kw: solve_batch(p, method=LM, **kw))):
+        got = solve(p, step_tolerance=0.0, cost_tolerance=0.0, max_iterations=500)
+        assert got.status == "stalled" and not got.converged
+        assert re.fullmatch(r"stalled after \d+ iteration\(s\): no step decreases the cost "
+                            r"even with damping mu = \S+", got.message)
+        assert float(got.message.split("= ")[-1]) > 1e16
+        np.testing.assert_allclose(got.x, x, rtol=1e-9)
+        with pytest.raises(ConvergenceError, match="levenberg-marquardt: stalled after"):
+            solve(p, step_tolerance=0.0, cost_tolerance=0.0, max_iterations=500,
+                  raise_on_failure=True)
+    # singular: every row in subframe 0, where p4 (eq 72) changes nothing: the Cholesky
+    # factorisation breaks down at p4, in the kernel as in LAPACK
+    (numpy_problem, compiled), x = synthetic(rows, np.zeros(12, dtype=int))
+    lay = compiled.layout
+    out = kernels.levenberg_marquardt(
+        compiled.inputs, compiled.measurements, np.ones((12, 2)),
+        *compiled.model.kernel_rows(12)[:3], compiled.model.kernel_rows(12)[4],
+        lay.T_global, lay.offset, x, max_iterations=5, step_tolerance=1e-6,
+        cost_tolerance=1e-10)
+    assert out["code"] == kernels.LM_NOT_PD and out["minor"] == 4
+    msgs = set()
+    for p, solve in ((compiled, solve_junocam),
+                     (compiled, lambda p, **kw: solve_batch(p, method=LM, **kw))):
+        with pytest.raises(SingularInformationError) as err:
+            solve(p, check=False)
+        assert isinstance(err.value, UnobservableError) and err.value.index == 3
+        msgs.add(str(err.value))
+    assert msgs == {"the information matrix is not positive definite (leading minor 4): "
+                    "free parameter 'p4' is not determined by the data given the "
+                    "parameters before it (fix it, or add measurements that constrain it)"}
+    with pytest.raises(UnobservableError, match=r"\(p4\)"):  # checked: the null direction
+        solve_junocam(compiled)
+
+
+def test_iteration_limit_sizes_nothing(rows, monkeypatch):
+    """A huge max_iterations allocates nothing by it (the history grows with the
+    accepted steps); a limit that is not an integer >= 0 is refused by name."""
+    from alignest.errors import InputError
+    from alignest.instruments import _junocam_kernels as kernels
+
+    numpy_problem, compiled = problems(rows)
+    ref = solve_junocam(compiled)
+    for big in (10**12, 2**63 - 1, 10**30):  # an empty history of 10^12 costs is 8 TB
+        got = solve_junocam(compiled, max_iterations=big)
+        assert got.extra["cost_history"] == ref.extra["cost_history"]
+        assert got.iterations == ref.iterations == 8
+    for bad in (-1, 2.5, True, "50", None):
+        with pytest.raises(InputError, match="max_iterations must be an integer >= 0"):
+            solve_junocam(compiled, max_iterations=bad)
+        with pytest.raises(ValueError, match="max_iterations must be an integer >= 0"):
+            kernels._iteration_limit(bad)
+    assert kernels._iteration_limit(10**30) == 2**62
+    # a history that starts with one entry grows on every accepted step: same costs
+    monkeypatch.setattr(kernels, "_HISTORY_START", 1)
+    tiny = solve_junocam(compiled, max_iterations=10**12)
+    assert tiny.extra["cost_history"] == ref.extra["cost_history"]
+    assert len(ref.extra["cost_history"]) == 9
+
+
+def test_one_set_of_levenberg_marquardt_constants(rows, monkeypatch):
+    """The compiled loop takes its constants from alignest.estimation._iterate (one
+    definition): changing them there changes both solvers alike."""
+    from alignest.estimation import _iterate
+
+    numpy_problem, compiled = problems(rows)
+    default = solve_junocam(compiled)
+    monkeypatch.setattr(_iterate, "LM_INITIAL_DAMPING", 30.0)
+    monkeypatch.setattr(_iterate, "LM_SHRINK_LIMIT", 0.9)
+    got, ref = solve_junocam(compiled), solve_batch(numpy_problem, method=LM)
+    assert_same_result(got, ref)
+    assert got.iterations > default.iterations + 3
+    assert got.extra["damping"] != pytest.approx(default.extra["damping"])
