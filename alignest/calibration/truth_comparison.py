@@ -481,32 +481,69 @@ def _frames_discrepancy(frames: dict | None) -> list[str]:
             f"a sensor axis: {shown}{more}"]
 
 
+#: share of the calibrated rows that must be rows of the truth's star list (an identified
+#: copy of it, ``alignest identify``, keeps the positions of the blips it names)
+SAME_ROWS = 0.9
+
+
+def _positions(path: Path) -> set[tuple[float, float]] | None:
+    """The ``(x, y)`` of every row of a star-list CSV (None when it cannot be read)."""
+    import csv
+
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            rows = csv.DictReader(ln for ln in fh if not ln.lstrip().startswith("#"))
+            out = set()
+            for row in rows:
+                try:
+                    out.add((float(row["x"]), float(row["y"])))
+                except (KeyError, TypeError, ValueError):
+                    continue
+            return out
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return None
+
+
 def _starlist_warnings(cal: dict, truth: dict, cal_name: str, truth_name: str) -> list[str]:
-    """A truth file of another star list than the calibration's (its file name, or its
-    bytes when the truth's star list is found beside the truth file)."""
+    """Whether the truth is of the star list calibrated (``calibration.json["starlist"]``).
+
+    When the truth's star list is found (beside the truth file, or where it names it):
+    the same bytes (SHA-256) agree; otherwise the calibrated rows' positions
+    (``residuals``) must be rows of it (:data:`SAME_ROWS`; an identified copy of a
+    list of blips is its rows). When it is not found: the file names must agree.
+    """
     sl = cal.get("starlist")
     truth_sl = truth.get("starlist")
     if not isinstance(sl, dict) or not isinstance(truth_sl, str) or not truth_sl:
         return []
-    name = str(sl.get("name") or Path(str(sl.get("path", ""))).name)
-    if name and Path(truth_sl).name != name:
-        return [f"{truth_name} is the truth of the star list {truth_sl!r}, {cal_name} a "
-                f"calibration of {sl.get('path', name)!r}: is it the right truth file?"]
-    digest = sl.get("sha256")
-    if not digest:
-        return []
     import hashlib
 
+    digest = sl.get("sha256")
+    cal_path = sl.get("path", sl.get("name"))
     for candidate in (Path(truth_name).parent / Path(truth_sl).name, Path(truth_sl)):
         try:
-            found = hashlib.sha256(candidate.read_bytes()).hexdigest()
+            data = candidate.read_bytes()
         except OSError:
             continue
-        if found != digest:
-            return [f"{candidate} (the star list of {truth_name}) is not the star list "
-                    f"{cal_name} calibrated: its content differs (SHA-256 {found[:12]}... "
-                    f"against {digest[:12]}...); is it the right truth file?"]
-        return []
+        if digest and hashlib.sha256(data).hexdigest() == digest:
+            return []
+        mine = {(float(r["x"]), float(r["y"])) for r in cal.get("residuals") or []
+                if isinstance(r, dict) and isinstance(r.get("x"), int | float)
+                and isinstance(r.get("y"), int | float)}
+        theirs = _positions(candidate)
+        if mine and theirs is not None:
+            share = len(mine & theirs) / len(mine)
+            if share >= SAME_ROWS:
+                return []
+            return [f"{truth_name} is the truth of {candidate}, but only {100 * share:.0f} % of "
+                    f"the rows {cal_name} calibrated ({cal_path}) are rows of it: is it the "
+                    "right truth file?"]
+        break
+    name = str(sl.get("name") or Path(str(cal_path or "")).name)
+    if name and Path(truth_sl).name != name:
+        return [f"{truth_name} is the truth of the star list {truth_sl!r}, {cal_name} a "
+                f"calibration of {cal_path!r} (the truth's star list is not at hand to compare "
+                "their rows): is it the right truth file?"]
     return []
 
 

@@ -17,8 +17,8 @@ differ, naming the frame), and the calibrated camera with the true one in pixels
 over the detector. A calibration run with another --focal-px or --centre than the
 simulation is compared with the truth written in its own terms (the parameters of
 its model that reproduce the true camera). A truth file of another star list than
-the one calibrated (by file name, or by content when the truth's star list is
-found beside it) is warned about. ``--json`` prints ``{"parameters": {NAME:
+the one calibrated (by its rows when the truth's star list is found beside it,
+else by file name) is warned about. ``--json`` prints ``{"parameters": {NAME:
 {"value", "truth", "difference", "sigma", "z", ...}}, "chi2", "dof", "p_value",
 ...}`` (docs/star_tracker_calibration.md, "Comparing with the truth").
 

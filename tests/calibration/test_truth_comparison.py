@@ -118,13 +118,13 @@ def test_a_frame_attitude_beyond_five_sigma_differs_naming_the_frame():
     assert res.to_json()["consistent"] is False
 
 
-def _starlist_cal(tmp_path, content: bytes = b"frame,star,x,y\n0,HIP 1,1,2\n") -> dict:
+def _starlist_cal(tmp_path, content: bytes = b"frame,star,x,y\n0,HIP 1,1.5,2.25\n") -> dict:
     import hashlib
 
     (tmp_path / "st.csv").write_bytes(content)
     return _focal_plane({"theta1": 0.0}, {"theta1": 1.0}, starlist={
         "path": "st.csv", "name": "st.csv", "sha256": hashlib.sha256(content).hexdigest(),
-        "rows": 1})
+        "rows": 1}, residuals=[{"frame": 0, "star": "HIP 1", "x": 1.5, "y": 2.25}])
 
 
 def test_a_truth_of_another_star_list_is_warned_about(tmp_path):
@@ -132,17 +132,25 @@ def test_a_truth_of_another_star_list_is_warned_about(tmp_path):
     truth = {"parameters": {"theta1": 0.0}, "starlist": "st.csv"}
     tname = str(tmp_path / "st.truth.json")
     assert compare_with_truth(cal, [(tname, truth)], "c.json").warnings == ()  # its own
+    # another star list, not at hand: the names differ
     other = {"parameters": {"theta1": 0.0}, "starlist": "runs/st_b.csv"}
     (w,) = compare_with_truth(cal, [("st_b.truth.json", other)], "c.json").warnings
     assert w == ("st_b.truth.json is the truth of the star list 'runs/st_b.csv', c.json a "
-                 "calibration of 'st.csv': is it the right truth file?")
-    # the same file name, other bytes (a re-simulated st.csv beside the truth)
+                 "calibration of 'st.csv' (the truth's star list is not at hand to compare "
+                 "their rows): is it the right truth file?")
+    # the same file name beside the truth, other rows (a re-simulated st.csv)
     sub = tmp_path / "again"
     sub.mkdir()
-    (sub / "st.csv").write_bytes(b"frame,star,x,y\n0,HIP 1,1,3\n")
+    (sub / "st.csv").write_bytes(b"frame,star,x,y\n0,HIP 1,1.5,3\n")
     (w,) = compare_with_truth(cal, [(str(sub / "st.truth.json"), truth)], "c.json").warnings
-    assert w.startswith(f"{sub / 'st.csv'} (the star list of {sub / 'st.truth.json'}) is not "
-                        "the star list c.json calibrated: its content differs (SHA-256 ")
+    assert w == (f"{sub / 'st.truth.json'} is the truth of {sub / 'st.csv'}, but only 0 % of "
+                 "the rows c.json calibrated (st.csv) are rows of it: is it the right truth "
+                 "file?")
+    # an identified copy of the truth's list of blips (alignest identify): its rows are
+    # the blips' rows, under another name and with other bytes: no warning
+    (sub / "blips.csv").write_bytes(b"# simulated\nstar,x,y,frame\n,1.5,2.25,0\n,7,8,0\n")
+    blips = {"parameters": {"theta1": 0.0}, "starlist": "blips.csv"}
+    assert compare_with_truth(cal, [(str(sub / "blips.truth.json"), blips)]).warnings == ()
     # an older calibration.json without the key: nothing to check
     del cal["starlist"]
     assert compare_with_truth(cal, [("st_b.truth.json", other)]).warnings == ()

@@ -142,7 +142,7 @@ def test_a_fit_with_another_focal_length_and_centre_is_consistent(tmp_path, monk
     # the truth of another simulation (same scenario, another seed)
     assert main(["compare", "fc/calibration.json", "st_b.truth.json"]) == 0
     captured = capsys.readouterr()
-    assert "alignest: warning: st_b.truth.json is the truth of the star list 'st_b.csv'" \
-        in captured.err
+    assert ("alignest: warning: st_b.truth.json is the truth of st_b.csv, but only 0 % of "
+            "the rows fc/calibration.json calibrated (st.csv) are rows of it") in captured.err
     assert "the calibration DIFFERS from the truth: 8 frame attitude(s) beyond 5 sigma" \
         in captured.out
