@@ -556,7 +556,14 @@ def _focal_plane(cal: dict, truth: dict, cal_name: str, truth_name: str) -> Trut
         raise InputError(f"{cal_name}: no 'parameters' object")
     in_pixels = pixel_geometry(cal) is not None and pixel_geometry(truth) is not None
     mapped = needs_mapping(cal, truth)
-    mapping = map_truth(cal, truth) if in_pixels else None
+    mapping = None
+    if mapped:
+        mapping = map_truth(cal, truth)
+    elif in_pixels:  # the same geometry: the mapping only gives the camera line
+        try:
+            mapping = map_truth(cal, truth)
+        except InputError:
+            mapping = None
     out = []
     for name, entry in params.items():
         if mapped and name in mapping.values:

@@ -154,3 +154,15 @@ def test_brown_conrady_focal_length_is_dfocal_and_a_held_principal_point_is_not_
     m = map_truth(cal, truth)
     assert m.residual_px < 1e-6
     assert m.values["ppx"] == pytest.approx((1023.5 - 1030.0) / 5807.6, rel=1e-3)
+
+
+def test_the_same_geometry_compares_without_a_camera_line_when_the_field_is_unknown():
+    """Nothing to map, and nowhere to compare the cameras: the parameters are compared
+    as before (no error)."""
+    cal = {"model": "focal-plane", "attitude": "known", "units": "px", "focal_px": 100.0,
+           "centre": [1.0, 1.0], "order": 1,
+           "parameters": {"theta1": {"value": 0.0, "sigma": 1.0}}}
+    truth = {"parameters": {"theta1": 0.5}, "focal_px": 100.0, "centre_px": [1.0, 1.0],
+             "order": 1}
+    res = compare_with_truth(cal, [("t", truth)])
+    assert res.camera is None and res.consistent and res.parameters[0].z == -0.5
