@@ -298,3 +298,34 @@ def test_a_floor_iteration_at_its_limit_is_a_warning(floored, hipparcos, monkeyp
     assert len(w) == 1 and "after 2 fit/floor iterations" in w[0] and "--noise-floor" in w[0]
     assert "the last iteration asked for" in w[0]
     assert cal.to_json()["noise_model"]["converged"] is False
+
+
+def test_floor_estimated_at_zero_is_judged_as_stated_noise(floored, hipparcos):
+    """Review 4 item 1: sigmas five times too large with ``--noise-floor auto``. The floor
+    is then at its lower bound 0, chi2 < dof is not "1 by construction", and the lower
+    side of the band catches the overstated noise (as --noise-floor 0 does)."""
+    _, sl, _, _ = floored
+    big = StarList(x=sl.x, y=sl.y, star=sl.star, frame=sl.frame, sigma_x=5 * sl.sigma_x,
+                   sigma_y=5 * sl.sigma_y, rho_xy=sl.rho_xy)
+    kw = dict(order=3, attitude="estimated", catalog=hipparcos, epoch=EPOCH,
+              pixels=PixelGeometry(F, C))
+    auto = calibrate_focal_plane(big, **kw)
+    assert auto.noise.source == "estimated" and auto.noise.floor == 0.0
+    q = auto.quality
+    assert q.noise == "stated" and q.noise_checked and q.band is not None
+    assert q.reduced_chi2 < q.band[0] < 1.0 < q.band[1]
+    assert not any("by construction" in n for n in q.notes)
+    assert any("is below the" in w and "lower bound 0" in w for w in auto.warnings)
+    js = auto.to_json()
+    assert js["noise_checked"] is True and js["chi2_band"] == [pytest.approx(v)
+                                                                for v in q.band]
+    assert "OUTSIDE" in q.summary()
+    # the same verdict as with the floor held at 0
+    none = calibrate_focal_plane(big, noise_floor=0.0, **kw)
+    assert none.quality.reduced_chi2 == pytest.approx(q.reduced_chi2, rel=1e-9)
+    assert none.quality.band == pytest.approx(q.band)
+    # a floor estimated above 0 still makes chi2 = dof: not checked, said so
+    fitted = calibrate_focal_plane(sl, **kw)
+    assert fitted.noise.floor > 0 and fitted.quality.noise == "fitted"
+    assert not fitted.quality.noise_checked
+    assert any("by construction" in n for n in fitted.quality.notes)

@@ -264,15 +264,22 @@ def judge(result, noise, *, scale: float) -> FitQuality:
     ``noise`` (:class:`~.noise.NoiseModel`) says how the rows were weighted: by the
     star list's sigma or covariance columns (with a given floor, if any: the noise is
     then checked), by the scatter of the fit, or with a floor estimated so that
-    chi2 = dof (neither checked); ``scale`` is the factor of the 1-sigmas."""
+    chi2 = dof (neither checked); ``scale`` is the factor of the 1-sigmas.
+
+    An estimated floor at its lower bound 0 did not make chi2 = dof: the stated
+    covariances alone already gave ``chi2 <= dof``, so the fit is judged as one with
+    stated noise (the two-sided band; its lower side is then a real check: sigmas
+    that are too large fall below it)."""
     if noise is None or noise.weights == "scatter":
         return result.quality("scatter", scale=scale)
-    if noise.fitted:
+    if noise.fitted and noise.floor > 0:
         return result.quality("fitted")
     source = {"sigma": "the star list's sigma column",
               "covariance": "the star list's sigma_x, sigma_y, rho_xy columns"}[noise.weights]
     if noise.source == "given":
         source += " plus the given error floor"
+    elif noise.fitted:
+        source += " (the estimated error floor is at its lower bound 0)"
     return result.quality("stated", sigma_source=source)
 
 
