@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._locks import WARNING_FILTERS
+from .constant_area import fill_noiseless_boxes
 
 __all__ = ["Background", "estimate_background", "DEFAULT_BOX_SIZE"]
 
@@ -182,6 +183,9 @@ def estimate_background(data: np.ndarray, *, box_size: int | None = None,
                            bkg_rms_estimator=StdBackgroundRMS())
         level_mesh = np.asarray(bkg.background_mesh, dtype=float)
         noise_mesh = np.asarray(bkg.background_rms_mesh, dtype=float)
+    # a box without noise (a constant area that is under half of it) takes its nearest
+    # noisy box's noise (:mod:`.constant_area`)
+    noise_mesh = fill_noiseless_boxes(noise_mesh)
     rows = _interpolation(h, level_mesh.shape[0], by, step)
     cols = _interpolation(w, level_mesh.shape[1], bx, step)
     return Background(level=_upsample(level_mesh, rows, cols),

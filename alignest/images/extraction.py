@@ -72,6 +72,7 @@ import numpy as np
 
 from ..errors import InputError
 from .background import estimate_background
+from .constant_area import CONSTANT_WARNING_FRACTION, constant_area
 from .detection import MIN_THRESHOLD_SIGMA, detect_stars, expected_noise_peaks
 from .psf import fit_gaussians
 from .reading import StarImage
@@ -612,16 +613,33 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None,
     if sat_fraction > 0.5:
         raise InputError(f"{name}: {100 * sat_fraction:.0f} % of the pixels are saturated "
                          f"(at or above {saturation:g}); take a shorter exposure")
+    warnings: list[str] = []
+    # a constant area (a blanked margin, black corners): no noise, left out of the
+    # background, the detection and the star windows (:mod:`.constant_area`)
+    constant = constant_area(data, sat_mask)
+    const_fraction = 0.0 if constant is None else float(constant.mean())
+    bad_mask = sat_mask if constant is None else (
+        constant if sat_mask is None else sat_mask | constant)
+    constant_text = f"{100 * const_fraction:.3g} % of the pixels are a constant area"
     try:
-        bkg = estimate_background(data, box_size=settings.box_size, mask=sat_mask)
+        bkg = estimate_background(data, box_size=settings.box_size, mask=bad_mask)
     except ValueError as exc:
+        if const_fraction:  # too little of the image outside the constant area
+            raise InputError(f"{name}: the background has no noise ({constant_text}: equal "
+                             "pixels; a constant or noiseless synthetic image?); cannot set a "
+                             "detection threshold") from None
         raise InputError(f"{name}: cannot estimate the background ({exc})") from None
     if not np.all(bkg.noise_boxes > 0):
-        raise InputError(f"{name}: the background has no noise in places (a constant or "
-                         "noiseless synthetic image?); cannot set a detection threshold")
+        raise InputError(f"{name}: the background has no noise (a constant or noiseless "
+                         "synthetic image?); cannot set a detection threshold")
+    if const_fraction > CONSTANT_WARNING_FRACTION:
+        warnings.append(f"{name}: {constant_text} (equal pixels, no noise: a blanked "
+                        "margin or mask?), left out of the background and the detection")
     noise = bkg.noise
     residual = data.astype(np.float32)  # one full-size array: subtracted in place
     residual -= bkg.level
+    if constant is not None:
+        residual[constant] = 0.0
     det = detect_stars(residual, noise, threshold_sigma=settings.threshold_sigma,
                        saturated_mask=sat_mask, filter_sigma=settings.filter_sigma,
                        min_pixels=settings.min_pixels, max_pixels=settings.max_pixels,
@@ -632,7 +650,6 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None,
         rejected.setdefault(cut, 0)
     half = settings.window // 2
     n = len(det)
-    warnings: list[str] = []
     gain, gain_estimated = (float(settings.gain) if settings.gain else np.inf,
                             settings.gain is None)
     if n:
@@ -648,7 +665,7 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None,
             if sel.size == 0:
                 continue
             values, usable, row0, col0, isolated = _stamps(
-                residual, det.labels, det.row[sel], det.col[sel], det.label[sel], hw, sat_mask)
+                residual, det.labels, det.row[sel], det.col[sel], det.label[sel], hw, bad_mask)
             n2 = noise[det.row[sel], det.col[sel]].astype(float) ** 2
             noise2 = np.broadcast_to(n2[:, None, None], values.shape)
             p0 = _initial(values, usable, hw)

@@ -1,0 +1,74 @@
+"""Constant areas of a star image: pixels without noise, left out of the background
+and the detection.
+
+A blanked or cropped margin (columns set to 0), a mask painted over part of the
+field, or the black corners of an 8-bit image of a faint vignetted sky (every pixel
+0 there) carry no noise: their background boxes have a noise of 0, so no detection
+threshold can be set there, and the star windows that reach into them see a
+background step of the whole sky level. Such an area is found as the union of the
+``size x size`` windows (default 5 x 5) whose pixels are all equal, and that are
+not saturated (a saturated star's flat top is the saturation mask's business): a
+pixel is in it when some such window holds it. On a noisy sky a 5 x 5 window of 25
+equal values does not happen (on the eight ESA images: no pixel; on a sky of 3 ADU
+with 0.5 ADU of noise in an 8-bit image: 0.06 % of the pixels).
+
+:func:`alignest.images.extraction.extract_stars` masks the area in the background
+estimate (its boxes are then filled from their neighbours) and in the star windows,
+and sets the background-subtracted image to 0 there (nothing is detected in it); a
+background box left with no noise at all is given the noise of its nearest box
+that has some (:func:`fill_noiseless_boxes`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["constant_area", "fill_noiseless_boxes", "CONSTANT_WINDOW",
+           "CONSTANT_WARNING_FRACTION"]
+
+CONSTANT_WINDOW = 5
+"""Side (px) of the windows of equal pixels that make a constant area."""
+
+CONSTANT_WARNING_FRACTION = 0.01
+"""A constant area larger than this fraction of the image is a warning (a blanked
+margin, a mask); smaller ones (quantised faint sky) are only masked."""
+
+
+def constant_area(data: np.ndarray, saturated: np.ndarray | None = None,
+                  size: int = CONSTANT_WINDOW) -> np.ndarray | None:
+    """The constant area of ``data`` (module docstring): a bool mask of its shape, or
+    None when there is none.
+
+    Parameters
+    ----------
+    data : ndarray, shape (height, width)
+    saturated : ndarray of bool, optional
+        Saturated pixels (not part of a constant area).
+    size : int
+        Window side (px), odd.
+    """
+    import cv2
+
+    img = np.ascontiguousarray(data, dtype=np.float32)
+    kernel = np.ones((size, size), np.uint8)
+    # window max == window min: the window about this pixel is constant
+    core = cv2.dilate(img, kernel, borderType=cv2.BORDER_REPLICATE) == cv2.erode(
+        img, kernel, borderType=cv2.BORDER_REPLICATE)
+    if saturated is not None:
+        core &= ~np.asarray(saturated, dtype=bool)
+    if not core.any():
+        return None
+    # every pixel of those windows
+    return cv2.dilate(core.view(np.uint8), kernel).astype(bool)
+
+
+def fill_noiseless_boxes(noise_boxes: np.ndarray) -> np.ndarray:
+    """The box noise with every box of noise <= 0 given the noise of the nearest box
+    above 0 (unchanged when none or all are at 0)."""
+    from scipy import ndimage
+
+    bad = ~(np.asarray(noise_boxes) > 0)
+    if not bad.any() or bad.all():
+        return noise_boxes
+    idx = ndimage.distance_transform_edt(bad, return_distances=False, return_indices=True)
+    return np.asarray(noise_boxes)[tuple(idx)]

@@ -1,0 +1,85 @@
+"""Constant areas (a blanked margin, black corners) are masked, not refused (review 4,
+item 2): the stars elsewhere are found as in the whole image."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from alignest.errors import InputError
+from alignest.images.constant_area import constant_area, fill_noiseless_boxes
+from alignest.images.extraction import extract_stars
+from alignest.images.reading import StarImage
+from alignest.images.render import render_stars, star_field_positions
+
+SHAPE = (384, 512)
+
+
+def _image(data, name="synthetic.tif"):
+    return StarImage(data=np.asarray(data, dtype=float), path=Path(name), format="tiff",
+                     dtype="uint16", saturation=None)
+
+
+def _field(seed, n=120):
+    rng = np.random.default_rng(seed)
+    xy = star_field_positions(SHAPE, n, rng=rng)
+    f = np.exp(rng.uniform(np.log(2000.0), np.log(3e4), len(xy)))
+    return render_stars(SHAPE, xy[:, 0], xy[:, 1], f, rng=rng, sigma=0.8, background=200.0,
+                        read_noise=5.0, gain=1.0)
+
+
+def test_constant_area_is_the_windows_of_equal_pixels():
+    rng = np.random.default_rng(3)
+    data = 100 + rng.normal(0, 5, SHAPE)
+    assert constant_area(data) is None  # noise: no 5 x 5 window of equal pixels
+    data[:, :60] = 0.0
+    data[200:210, 300:320] = 4000.0  # a flat patch, saturated: not constant
+    sat = data >= 4000.0
+    area = constant_area(data, sat)
+    assert area[:, :60].all() and not area[:, 60:].any()
+    # 3 x 3 of equal values inside noise is not an area
+    data[100:103, 400:403] = 7.0
+    assert not constant_area(data, sat)[100:103, 400:403].any()
+
+
+def test_fill_noiseless_boxes_takes_the_nearest_noisy_box():
+    boxes = np.array([[0.0, 0.0, 2.0], [0.0, 3.0, 2.0]])
+    out = fill_noiseless_boxes(boxes)
+    assert out[1, 0] == 3.0 and out[0, 1] in (2.0, 3.0) and np.all(out > 0)
+    assert np.array_equal(out[boxes > 0], boxes[boxes > 0])
+    zero = np.zeros((2, 2))
+    assert np.array_equal(fill_noiseless_boxes(zero), zero)
+
+
+@pytest.mark.parametrize("level", [0.0, 200.0])
+def test_a_blanked_margin_is_masked_and_said(level):
+    """The first 100 columns set to 0 (or to the sky level, without noise): a warning
+    naming the file, no star in the margin, the stars elsewhere as in the whole image
+    (was: "the background has no noise in places", an error)."""
+    r = _field(5)
+    whole = extract_stars(_image(r.data))
+    cut = r.data.copy()
+    cut[:, :100] = level
+    ex = extract_stars(_image(cut, name="half.tif"))
+    (w,) = ex.warnings
+    assert w.startswith("half.tif: ") and "constant area" in w
+    assert "left out of the background and the detection" in w
+    assert ex.x.min() > 99  # a star cut by the margin may be centred at its edge
+    # the stars away from the margin: the same, within a small fraction of their sigma
+    far = whole.x > 100 + 8
+    d, i = cKDTree(np.column_stack([ex.x, ex.y])).query(
+        np.column_stack([whole.x[far], whole.y[far]]))
+    assert np.mean(d < 0.5) > 0.97
+    ok = d < 0.5
+    sig = np.sqrt(whole.covariance[far][ok][:, 0, 0])
+    assert np.median(np.abs(ex.x[i[ok]] - whole.x[far][ok]) / sig) < 0.1
+    assert ex.noise == pytest.approx(whole.noise, rel=0.05)
+
+
+def test_a_wholly_constant_image_is_still_an_error():
+    with pytest.raises(InputError, match=r"flat\.tif: the background has no noise \(100 % "
+                                         r"of the pixels are a constant area"):
+        extract_stars(_image(np.full(SHAPE, 7.0), name="flat.tif"))
