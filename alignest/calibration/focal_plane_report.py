@@ -82,10 +82,12 @@ def format_frames(cal: FocalPlaneCalibration, limit: int = 50) -> str:
     return "\n".join(lines)
 
 
-def format_report(cal: FocalPlaneCalibration, title: str = "Focal-plane calibration") -> str:
-    """The full text report of a calibration."""
+def format_report(cal: FocalPlaneCalibration, title: str = "Focal-plane calibration",
+                  warnings=None) -> str:
+    """The full text report of a calibration; ``warnings`` (default the calibration's)
+    are the run's when it has more (a calibration from images)."""
     out = [title, "=" * len(title)]
-    out += quality_section(cal.quality, cal.warnings)
+    out += quality_section(cal.quality, cal.warnings if warnings is None else warnings)
     sl = cal.starlist
     out.append(f"star list: {sl.path if sl.path is not None else '(in memory)'}  "
                f"({len(sl)} rows, {len(cal.frames)} frames in the fit)")

@@ -23,10 +23,13 @@ length is ``f = (W / 2) / tan(fov_deg / 2)`` (px) and the centre the image centr
 corrects both (``intrinsics`` of calibration.json). The same ``fov_deg`` is the
 field of ``--constraints orthogonal``.
 
-Images of one run are of one camera: they must have one size. An image without
-stars, or one that cannot be identified, is reported (a warning naming the file
-and why) and left out; the others are calibrated. When no image is identified the
-run fails with each image's reason and what to try.
+Images of one run are of one camera: they must have one size. An image that cannot
+be read or extracted (truncated, more than half of it saturated, no noise at all),
+one without stars, or one that cannot be identified, is reported (a warning naming
+the file and why) and left out; the others are calibrated. When no image can be
+extracted, or none is identified, the run fails with each image's reason and what to
+try. The extraction's own warnings of each image (noise peaks, a constant area, wide
+stars...) are warnings of the run (``--strict``).
 """
 
 from __future__ import annotations
@@ -143,7 +146,12 @@ class ImageCalibration:
         first calibration), ``reidentify`` (the rounds and their calibrations),
         ``total`` (everything, the checks of the inputs included).
     warnings : tuple of str
-        Images not identified, a re-identification that did not settle.
+        Images left out (their extraction failed: named, with why), the extraction's
+        warnings of each image, images not identified, a re-identification that did not
+        settle; :attr:`all_warnings` adds the final calibration's.
+    left_out : tuple of (Path, str)
+        The images whose reading or extraction failed (file, message): not in
+        :attr:`paths`.
     notes : tuple of str
         Remarks that are not warnings (stars centred beyond the image's edge left out).
     """
@@ -164,6 +172,14 @@ class ImageCalibration:
     seconds: Mapping = field(default_factory=dict)
     warnings: tuple = ()
     notes: tuple = ()
+    left_out: tuple = ()
+
+    @property
+    def all_warnings(self) -> list[str]:
+        """Every warning of the run, in the order printed (``alignest: warning: ...``),
+        counted by ``--strict`` and in the report: the images' (:attr:`warnings`), then
+        the final calibration's."""
+        return list(self.warnings) + list(self.calibration.warnings)
 
     def full_starlist(self, stage: str):
         """Every extracted star with ``star`` from a stage: ``"identified"`` (the
@@ -227,7 +243,9 @@ class ImageCalibration:
             "reidentification": self.reidentified.to_json(),
             "stages_seconds": {k: float(v) for k, v in self.seconds.items()},
         })
-        out["warnings"] = list(self.warnings) + list(out.get("warnings") or [])
+        out["images_left_out"] = [{"file": str(p), "reason": _without_name(m, p)}
+                                  for p, m in self.left_out]
+        out["warnings"] = self.all_warnings
         out["notes"] = list(self.notes) + list(out.get("notes") or [])
         return out
 
@@ -242,6 +260,12 @@ def _size(extractions, paths) -> tuple[int, int]:
                          f"{s1[0]} x {s1[1]} px): one calibration is of one camera; calibrate "
                          "each camera's images separately")
     return next(iter(sizes))
+
+
+def _without_name(message: str, path) -> str:
+    """``message`` without its leading ``"PATH: "``."""
+    head = f"{path}: "
+    return message[len(head):] if message.startswith(head) else message
 
 
 def _image_remark(ex) -> str:
@@ -341,7 +365,8 @@ def calibrate_images(
     cache_dir : path-like, optional
         The database cache (default the user cache directory).
     progress : callable, optional
-        ``progress(k, extraction)`` after each image.
+        ``progress(k, extraction)`` after each image (``extraction`` None for an image
+        left out).
     notify : callable, optional
         Receives the one message that a database is being built.
     stage_files : mapping, optional
@@ -403,7 +428,23 @@ def calibrate_images(
 
     # -- 1. extract ------------------------------------------------------------------------
     t0 = time.perf_counter()
-    extractions = extract_images(paths, settings, progress=progress)  # threads over images
+    failed: list[tuple[Path, str]] = []
+
+    def left_out(k, path, exc):  # an image that cannot be extracted: the others go on
+        failed.append((path, str(exc)))
+        if progress is not None:
+            progress(k, None)
+
+    extractions = extract_images(paths, settings, progress=progress,  # threads over images
+                                 on_error=left_out)
+    if failed:
+        if not extractions:
+            if len(failed) == 1:
+                raise InputError(failed[0][1])
+            raise InputError(f"none of the {len(paths)} images could be extracted: "
+                             + "; ".join(m for _, m in failed))
+        gone = {p for p, _ in failed}
+        paths = [p for p in paths if p not in gone]
     w, h = _size(extractions, paths)
     if not any(len(ex) for ex in extractions):
         other = next((w for ex in extractions for w in ex.warnings if "no stars found" not in w),
@@ -414,7 +455,11 @@ def calibrate_images(
                          + _lower_threshold_advice(settings.threshold_sigma)
                          + "check the images (exposure, focus, lens cap)")
     starlist = extraction_starlist(extractions)
-    warnings, notes = [], []
+    notes = []
+    # the images left out, then what the extraction says of each image (counted: --strict)
+    warnings = [f"{path}: left out of the calibration: {_without_name(msg, path)}"
+                for path, msg in failed]
+    warnings += [w_ for ex in extractions for w_ in ex.warnings]
     # a centroid fitted beyond the image's edge (a star cut by the edge) is not a position
     # on the image: the extraction leaves it out (its cut outside_image), said per image
     for k, ex in enumerate(extractions):
@@ -478,4 +523,5 @@ def calibrate_images(
         paths=tuple(paths), extractions=tuple(extractions), starlist=starlist, inside=inside,
         identification=ident, reidentified=reid, fov_deg=fov, fov_max_error_deg=err,
         image_size=(w, h), focal_px=focal, centre=centre, epoch=ep, epoch_source=epoch_source,
-        seconds=seconds, warnings=tuple(warnings), notes=tuple(notes))
+        seconds=seconds, warnings=tuple(warnings), notes=tuple(notes),
+        left_out=tuple(failed))

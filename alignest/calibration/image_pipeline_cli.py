@@ -153,8 +153,9 @@ def _check(args: argparse.Namespace, options: dict) -> None:
                          "F +- --fov-max-error-deg, 10 % by default)")
 
 
-def _stage_outputs(result, stage: Path, args, kinds: list[str]) -> list[Path]:
-    """Write every file of the run into ``stage`` (the staging directory)."""
+def _stage_outputs(result, stage: Path, args, kinds: list[str]) -> tuple[list[Path], dict]:
+    """Write every file of the run into ``stage`` (the staging directory); the files and
+    the calibration.json object."""
     from ..images.output import write_extraction
     from ..stars.attitude_file import write_attitude_file
     from ..stars.starlist import write_starlist
@@ -184,8 +185,9 @@ def _stage_outputs(result, stage: Path, args, kinds: list[str]) -> list[Path]:
         "images from the lost-in-space solve, refined on their stars (pinhole camera)"]))
     first = stage / "first"
     first.mkdir()
-    (first / "calibration.json").write_text(dumps_indented(reid.first.to_json()) + "\n",
-                                            encoding="utf-8")
+    (first / "calibration.json").write_text(
+        dumps_indented(_with_digest(reid.first.to_json(), stage / "identified.csv")) + "\n",
+        encoding="utf-8")
     written.append(first / "calibration.json")
     written.append(write_residuals_csv(reid.first, first / "residuals.csv"))
     (first / "report.txt").write_text(format_stage_report(reid.first) + "\n", encoding="utf-8")
@@ -197,8 +199,8 @@ def _stage_outputs(result, stage: Path, args, kinds: list[str]) -> list[Path]:
         f"{'settled' if reid.converged else 'not settled'}): "
         f"{int(reid.starlist.identified.sum())} stars"]))
     cal = result.calibration
-    (stage / "calibration.json").write_text(dumps_indented(result.to_json()) + "\n",
-                                            encoding="utf-8")
+    js = _with_digest(result.to_json(), stage / "reidentified.csv")
+    (stage / "calibration.json").write_text(dumps_indented(js) + "\n", encoding="utf-8")
     written.append(stage / "calibration.json")
     written.append(write_residuals_csv(cal, stage / "residuals.csv"))
     written.append(plot_residuals(cal, stage / "residuals.png"))
@@ -206,7 +208,18 @@ def _stage_outputs(result, stage: Path, args, kinds: list[str]) -> list[Path]:
     written.append(stage / "report.txt")
     args.detector_size = f"{w},{h}"
     written += _exports.write_exports("focal-plane", cal, stage, args, kinds)
-    return written
+    return written, js
+
+
+def _with_digest(js: dict, staged) -> dict:
+    """``js`` with its ``starlist`` SHA-256 taken from the staged file (the star list's
+    final path does not hold it yet, or holds an earlier run's with ``--force``)."""
+    import hashlib
+
+    if js.get("starlist"):
+        js["starlist"] = {**js["starlist"],
+                          "sha256": hashlib.sha256(Path(staged).read_bytes()).hexdigest()}
+    return js
 
 
 def run_images(args: argparse.Namespace) -> int:
@@ -289,17 +302,13 @@ def run_images(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
-    for ex in result.extractions:
-        for w in ex.warnings:
-            print(f"alignest: warning: {w}", file=sys.stderr)
     with od as stage:
-        staged = _stage_outputs(result, stage, args, kinds)
+        staged, js = _stage_outputs(result, stage, args, kinds)
     written = [od.final(p) for p in staged]
     from .focal_plane_cli import notes as _notes
-    from .focal_plane_cli import warnings as _warnings
 
     cal = result.calibration
-    warnings = list(result.warnings) + list(_warnings(cal))
+    warnings = result.all_warnings  # the images', then the calibration's (as the report)
     for message in list(result.notes) + list(_notes(cal)):
         print(f"alignest: note: {message}", file=sys.stderr)
     for message in warnings:
@@ -307,7 +316,7 @@ def run_images(args: argparse.Namespace) -> int:
     if args.json:
         from .json_text import dumps_indented
 
-        print(dumps_indented(result.to_json()))
+        print(dumps_indented(js))  # the object written to calibration.json
     else:
         from .image_report import format_image_report
 

@@ -53,6 +53,10 @@ def format_images_section(result) -> list[str]:
         else:
             out.append(f"{k:>5} {len(ex):>6} {'-':>7} {'-':>9} {'-':>6} {'-':>7}  {path.name}: "
                        f"not identified: {sol.reason}")
+    for path, why in result.left_out:
+        reason = why[len(f"{path}: "):] if why.startswith(f"{path}: ") else why
+        out.append(f"{'-':>5} {'-':>6} {'-':>7} {'-':>9} {'-':>6} {'-':>7}  {path.name}: not "
+                   f"extracted, left out: {reason}")
     out.append("")
     out.append("re-identification through the fitted camera: "
                + "; ".join(_round_text(r) for r in reid.rounds)
@@ -65,17 +69,18 @@ def format_images_section(result) -> list[str]:
                                       ("database", "extract", "identify", "calibrate", "reidentify",
                                        "total")
                                       if k in s))
-    for w_ in result.warnings:
-        out.append(f"warning: {w_}")
     for n_ in result.notes:
         out.append(f"note: {n_}")
     return out
 
 
 def format_image_report(result) -> str:
-    """The whole report: the images section, then the final calibration's report."""
+    """The whole report: the images section, then the final calibration's report, whose
+    WARNINGS are every warning of the run (the images' and the calibration's: those
+    printed on stderr and counted by ``--strict``)."""
     n = len(result.paths)
     title = f"Camera calibration from {n} image{'s' if n != 1 else ''}"
     head = [title, "=" * len(title), *format_images_section(result), ""]
     return "\n".join(head) + "\n" + format_report(result.calibration,
-                                                   title="Final calibration")
+                                                   title="Final calibration",
+                                                   warnings=result.all_warnings)

@@ -49,6 +49,14 @@ def constant_area(data: np.ndarray, saturated: np.ndarray | None = None,
     """
     import cv2
 
+    data = np.asarray(data)
+    # first a cheap screen (most images have none): a constant window holds a run of
+    # ``size`` equal pixels along a row
+    same = np.ascontiguousarray(data[:, 1:] == data[:, :-1]).view(np.uint8)
+    if same.shape[1] < size - 1 or not cv2.erode(same, np.ones((1, size - 1), np.uint8),
+                                                 borderType=cv2.BORDER_CONSTANT,
+                                                 borderValue=0).any():
+        return None
     img = np.ascontiguousarray(data, dtype=np.float32)
     kernel = np.ones((size, size), np.uint8)
     # window max == window min: the window about this pixel is constant

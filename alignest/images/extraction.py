@@ -799,7 +799,7 @@ MAX_THREADS = 4
 
 
 def extract_images(paths, settings: ExtractionSettings | None = None, *,
-                   progress=None, threads: int | None = None,
+                   progress=None, threads: int | None = None, on_error=None,
                    **overrides) -> list[Extraction]:
     """Read and extract several images, in order (frame ``k`` is ``paths[k]``).
 
@@ -819,6 +819,10 @@ def extract_images(paths, settings: ExtractionSettings | None = None, *,
     threads : int, optional
         Images extracted at once; default :func:`default_threads` (the cores
         available, at most 4); 1: one after the other in this thread.
+    on_error : callable, optional
+        ``on_error(k, path, error)``: an image that cannot be read or extracted
+        (:class:`~alignest.errors.InputError`) is reported to it and left out of the
+        result, and the others go on (without it, the first such image is raised).
     **overrides
         Fields of :class:`ExtractionSettings`.
 
@@ -849,14 +853,29 @@ def extract_images(paths, settings: ExtractionSettings | None = None, *,
     n_threads = min(n_threads, len(paths))
 
     def one(path):
-        return extract_stars(read_image(path), settings)
+        if on_error is None:
+            return extract_stars(read_image(path), settings)
+        try:
+            return extract_stars(read_image(path), settings)
+        except InputError as exc:
+            return exc
 
     out: list[Extraction] = []
+    done = [0]
+
+    def take(ex):
+        k = done[0]
+        done[0] += 1
+        if isinstance(ex, InputError):
+            on_error(k, paths[k], ex)
+            return
+        out.append(ex)
+        if progress is not None:
+            progress(len(out) - 1, ex)
+
     if n_threads <= 1:
-        for k, path in enumerate(paths):
-            out.append(one(path))
-            if progress is not None:
-                progress(k, out[-1])
+        for path in paths:
+            take(one(path))
         return out
     _load_libraries()  # imports and the compiled fit's load, once, before the threads
     pool = ThreadPoolExecutor(max_workers=n_threads, thread_name_prefix="alignest-extract")
@@ -873,10 +892,7 @@ def extract_images(paths, settings: ExtractionSettings | None = None, *,
         for _ in range(2 * n_threads):  # a bounded window of images in flight
             submit_next()
         while pending:
-            ex = pending.popleft().result()
-            out.append(ex)
-            if progress is not None:
-                progress(len(out) - 1, ex)
+            take(pending.popleft().result())
             submit_next()
     finally:
         pool.shutdown(wait=True, cancel_futures=True)

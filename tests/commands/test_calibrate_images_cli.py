@@ -165,6 +165,54 @@ def test_an_unidentified_image_among_identified_ones(esa, tmp_path, capsys):
     assert rc2 == 3 and "--strict" in err2
 
 
+@pytest.mark.slow
+def test_bad_images_are_left_out_and_every_warning_is_counted(esa, tmp_path, capsys):
+    """Review 4, items 2, 3, 11: an image with a blanked margin (100 columns of 0) is
+    calibrated, the constant area masked and said; a saturated one is left out with a
+    warning naming it while the others go on (was: either aborted the run). Every
+    warning -- the extraction's included -- is in calibration.json's ``warnings``, on
+    stderr, in the report's WARNINGS with the same count, and makes --strict exit 3."""
+    import tifffile
+
+    img = tifffile.imread(esa[1])
+    half = tmp_path / "half.tiff"
+    cut = img.copy()
+    cut[:, :100] = 0
+    tifffile.imwrite(half, cut)
+    sat = tmp_path / "saturated.tiff"
+    tifffile.imwrite(sat, np.clip(img.astype(float) * 40, 0, 65535).astype(np.uint16))
+    out = tmp_path / "run"
+    rc, stdout, err = _run(capsys, ["calibrate", esa[0], half, sat, *BASE, "--order", "3",
+                                    "--out", out, "--json", "--strict"])
+    assert rc == 3, err
+    obj = json.loads(stdout)
+    assert [Path(im["file"]).name for im in obj["images"]] == [esa[0].name, "half.tiff"]
+    assert all(im["identified"] for im in obj["images"]) and obj["n_frames"] == 2
+    assert obj["images"][1]["n_stars"] > 100
+    assert obj["images_left_out"] == [{"file": str(sat), "reason": obj["images_left_out"][0][
+        "reason"]}] and "saturated" in obj["images_left_out"][0]["reason"]
+    warnings = obj["warnings"]
+    assert warnings[0].startswith(f"{sat}: left out of the calibration: ")
+    assert "shorter exposure" in warnings[0]
+    assert any(w.startswith(f"{half}: ") and "constant area" in w for w in warnings)
+    printed = [line[len("alignest: warning: "):] for line in err.splitlines()
+               if line.startswith("alignest: warning: ")]
+    assert printed == warnings
+    assert f"alignest: {len(warnings)} warning(s) and --strict: exit status 3" in err
+    report = (out / "report.txt").read_text().splitlines()
+    head = report.index(f"WARNINGS ({len(warnings)}; alignest calibrate --strict exits with "
+                        "status 3):")
+    assert [r[4:] for r in report[head + 1:head + 1 + len(warnings)]] == warnings
+    assert any("saturated.tiff: not extracted, left out: " in r for r in report)
+    # every image bad: an error naming each
+    sat2 = tmp_path / "saturated2.tiff"
+    shutil.copy(sat, sat2)
+    err = _error(capsys, ["calibrate", sat, sat2, *BASE, "--order", "3", "--out",
+                          tmp_path / "all"])
+    assert "none of the 2 images could be extracted" in err
+    assert str(sat) in err and str(sat2) in err and "saturated" in err
+
+
 def test_no_stars_in_any_image(tmp_path, capsys):
     err = _error(capsys, ["calibrate", _noise_tiff(tmp_path / "a.tif"),
                           _noise_tiff(tmp_path / "b.tif", seed=1), *BASE, "--order", "3",
