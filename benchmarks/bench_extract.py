@@ -9,23 +9,24 @@ and extracts its stars:
   matched filter, moment centroids with sub-pixel peak refinement), one thread;
 * **alignest**: :func:`alignest.images.extract_images` (read, photutils
   background, detection, batched pixel-integrated Gaussian fits with
-  covariance; threshold 5 sigma).
+  covariance; threshold 5 sigma), one thread like the baseline (``--threads
+  N``: N images at once, as the one-command pipeline does by default).
 
 Both are timed after one warm-up pass (imports, the compiled kernels), wall
 clock and process CPU time, best of ``--repeat`` (default 3). Prints per-image
 times, the ratio alignest / tetra3rs and the stars found. With ``--json`` the
 last line is one JSON object with keys ``benchmark``, ``n_images``,
 ``alignest_stars``, ``tetra3rs_stars``, ``alignest_s``, ``tetra3rs_s``,
-``alignest_cpu_s``, ``tetra3rs_cpu_s``, ``ratio``, ``alignest_ms_per_image``.
-Target (issue 11): alignest's extraction at most 0.1 s per 1024 x 768 image, so
-that the whole image-to-camera pipeline stays within 10x tetra3rs's.
+``alignest_cpu_s``, ``tetra3rs_cpu_s``, ``ratio``, ``alignest_ms_per_image``,
+``threads``. Target (issue 11): alignest's extraction at most 0.1 s per 1024 x 768
+image, so that the whole image-to-camera pipeline stays within 10x tetra3rs's.
 
 The accuracy of the centroids is not measured here: docs/images.md gives the
 leave-one-image-out camera RMS of both extractors on these images.
 
 Usage::
 
-    python benchmarks/bench_extract.py [--images DIR] [--repeat N] [--json]
+    python benchmarks/bench_extract.py [--images DIR] [--repeat N] [--threads N] [--json]
 """
 
 from __future__ import annotations
@@ -56,6 +57,8 @@ def main(argv=None) -> int:
     ap.add_argument("--images", type=Path, default=REPO / ".." / "shared" / "data" /
                     "esa_tetra3")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=1,
+                    help="images alignest extracts at once (default 1, like the baseline)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
 
@@ -71,7 +74,7 @@ def main(argv=None) -> int:
         return 2
 
     def ours():
-        return extract_images(files, threshold_sigma=5.0)
+        return extract_images(files, threshold_sigma=5.0, threads=args.threads)
 
     def theirs():
         return [tetra3rs.extract_centroids(tifffile.imread(f), sigma_threshold=5.0, threads=1)
@@ -86,7 +89,8 @@ def main(argv=None) -> int:
     print(f"{n} images from {args.images}")
     print(f"tetra3rs (baseline): {t_wall / n * 1e3:7.1f} ms/image wall, "
           f"{t_cpu / n * 1e3:7.1f} ms cpu, {t_stars} centroids")
-    print(f"alignest           : {a_wall / n * 1e3:7.1f} ms/image wall, "
+    print(f"alignest ({args.threads} thread{'s' if args.threads > 1 else ''}): "
+          f"{a_wall / n * 1e3:7.1f} ms/image wall, "
           f"{a_cpu / n * 1e3:7.1f} ms cpu, {a_stars} stars with covariance")
     print(f"ratio alignest / tetra3rs: {a_wall / t_wall:.1f} (wall), {a_cpu / t_cpu:.1f} (cpu); "
           f"target: alignest <= 100 ms per image: "
@@ -96,7 +100,8 @@ def main(argv=None) -> int:
                           "tetra3rs_stars": t_stars, "alignest_s": a_wall, "tetra3rs_s": t_wall,
                           "alignest_cpu_s": a_cpu, "tetra3rs_cpu_s": t_cpu,
                           "ratio": a_wall / t_wall,
-                          "alignest_ms_per_image": a_wall / n * 1e3}))
+                          "alignest_ms_per_image": a_wall / n * 1e3,
+                          "threads": args.threads}))
     return 0
 
 

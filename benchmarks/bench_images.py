@@ -25,9 +25,10 @@ database builds, file writing and the leave-one-out refits excluded. Both sides
 are warm: one untimed run first (imports, the compiled kernels, the catalog read
 once per process), then ``--repeat`` timed runs each, interleaved, the best kept
 (the machine is shared). ``OPENBLAS_NUM_THREADS=1``; tetra3rs extracts with its
-default threads. The process CPU time of each (all threads, best of the runs) is
-reported beside (``alignest_cpu_s``, ``tetra3rs_cpu_s``, ``cpu_ratio``): on a loaded
-machine it varies less than the wall time.
+default threads, alignest extracts the images in threads (``extract_images``'s
+default: one image per core, at most 4). The process CPU time of each (all threads,
+best of the runs) is reported beside (``alignest_cpu_s``, ``tetra3rs_cpu_s``,
+``cpu_ratio``): on a loaded machine it varies less than the wall time.
 
 **Accuracy.** Calibration RMS and stars of both fits; then leave one image out:
 calibrate on the others, fit only the held-out image (alignest: its three

@@ -38,6 +38,7 @@ import numpy as np
 
 from ._locks import WARNING_FILTERS
 from .constant_area import fill_noiseless_boxes
+from ._workspace import Workspace, scratch
 
 __all__ = ["Background", "estimate_background", "DEFAULT_BOX_SIZE"]
 
@@ -104,7 +105,7 @@ def _interpolation(n: int, n_boxes: int, box: int, step: int):
     return k.astype(np.intp), t.astype(np.float32)
 
 
-def _upsample(mesh: np.ndarray, rows, cols) -> np.ndarray:
+def _upsample(mesh: np.ndarray, rows, cols, out: np.ndarray | None = None) -> np.ndarray:
     """The ``(ny, nx)`` box values at every pixel (float32): along the columns first,
     on the few box rows, then along the rows, one band of rows between two box
     centres at a time, written straight into the output (``a + t (b - a)``, an outer
@@ -120,7 +121,8 @@ def _upsample(mesh: np.ndarray, rows, cols) -> np.ndarray:
         across = np.repeat(m, kc.size, axis=1)
     else:
         across = m[:, kc] + tc * (m[:, kc + 1] - m[:, kc])  # (ny, width)
-    out = np.empty((kr.size, kc.size), dtype=np.float32)
+    if out is None:
+        out = np.empty((kr.size, kc.size), dtype=np.float32)
     if m.shape[0] == 1:
         out[:] = across[0]
         return out
@@ -137,7 +139,8 @@ def _upsample(mesh: np.ndarray, rows, cols) -> np.ndarray:
 
 def estimate_background(data: np.ndarray, *, box_size: int | None = None,
                         mask: np.ndarray | None = None,
-                        lattice_step: int | None = None) -> Background:
+                        lattice_step: int | None = None,
+                        workspace: Workspace | None = None) -> Background:
     """Background and noise of ``data`` (see the module docstring).
 
     Parameters
@@ -152,6 +155,9 @@ def estimate_background(data: np.ndarray, *, box_size: int | None = None,
     lattice_step : int, optional
         Statistics from every ``lattice_step``-th pixel and row (default
         ``box_size // LATTICE_DIVISOR``, at least 1).
+    workspace : Workspace, optional
+        Scratch memory for the two full-size maps (:mod:`._workspace`); the
+        returned maps are then that memory, valid until the workspace's next use.
 
     Returns
     -------
@@ -188,6 +194,9 @@ def estimate_background(data: np.ndarray, *, box_size: int | None = None,
     noise_mesh = fill_noiseless_boxes(noise_mesh)
     rows = _interpolation(h, level_mesh.shape[0], by, step)
     cols = _interpolation(w, level_mesh.shape[1], bx, step)
-    return Background(level=_upsample(level_mesh, rows, cols),
-                      noise=_upsample(noise_mesh, rows, cols), level_boxes=level_mesh,
+    level = _upsample(level_mesh, rows, cols,
+                      out=scratch(workspace, "background.level", (h, w), np.float32))
+    noise = _upsample(noise_mesh, rows, cols,
+                      out=scratch(workspace, "background.noise", (h, w), np.float32))
+    return Background(level=level, noise=noise, level_boxes=level_mesh,
                       noise_boxes=noise_mesh, box_size=box)

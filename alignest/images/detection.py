@@ -45,6 +45,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._workspace import scratch
+
 __all__ = ["Detections", "detect_stars", "filter_noise_factor", "expected_noise_peaks",
            "MIN_THRESHOLD_SIGMA"]
 
@@ -171,7 +173,7 @@ def expected_noise_peaks(n_pixels: float, threshold_sigma: float, *, filter_sigm
 def detect_stars(residual: np.ndarray, noise: np.ndarray, *, threshold_sigma: float = 5.0,
                  saturated_mask: np.ndarray | None = None, filter_sigma: float = 1.0,
                  min_pixels: int = 3, max_pixels: int = 2000, max_elongation: float = 3.0,
-                 max_sharpness: float = 0.9) -> Detections:
+                 max_sharpness: float = 0.9, workspace=None) -> Detections:
     """Star candidates in a background-subtracted image (see the module docstring).
 
     Parameters
@@ -186,6 +188,9 @@ def detect_stars(residual: np.ndarray, noise: np.ndarray, *, threshold_sigma: fl
         Pixels at or above the saturation level.
     filter_sigma, min_pixels, max_pixels, max_elongation, max_sharpness
         See the module docstring.
+    workspace : alignest.images._workspace.Workspace, optional
+        Scratch memory for the full-size filtered image, mask and labels; the
+        returned ``labels`` are then that memory, valid until its next use.
 
     Returns
     -------
@@ -202,12 +207,17 @@ def detect_stars(residual: np.ndarray, noise: np.ndarray, *, threshold_sigma: fl
     scale = 1.0 / (float(threshold_sigma) * factor)
     if filter_sigma > 0:
         k1 = (_kernel(filter_sigma) * np.sqrt(scale)).astype(np.float32)
-        scaled = cv2.sepFilter2D(residual, cv2.CV_32F, k1, k1, borderType=cv2.BORDER_REPLICATE)
+        scaled = cv2.sepFilter2D(residual, cv2.CV_32F, k1, k1,
+                                 dst=scratch(workspace, "detection.filtered", residual.shape,
+                                             np.float32),
+                                 borderType=cv2.BORDER_REPLICATE)
     else:
         scaled = residual * np.float32(scale)
-    above = scaled > noise
-    n_labels, labels = cv2.connectedComponents(above.view(np.uint8), connectivity=8,
-                                               ltype=cv2.CV_32S)
+    above = np.greater(scaled, noise, out=scratch(workspace, "detection.above", residual.shape,
+                                                   np.bool_))
+    n_labels, labels = cv2.connectedComponents(
+        above.view(np.uint8), scratch(workspace, "detection.labels", residual.shape, np.int32),
+        connectivity=8, ltype=cv2.CV_32S)
     n = int(n_labels) - 1
     rejected = {"too_small": 0, "too_large": 0, "elongated": 0, "hot_pixel": 0}
     empty = np.zeros(0, dtype=np.int64)

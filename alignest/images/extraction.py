@@ -71,6 +71,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from ._workspace import Workspace, scratch
 from .background import estimate_background
 from .constant_area import CONSTANT_WARNING_FRACTION, constant_area
 from .detection import MIN_THRESHOLD_SIGMA, detect_stars, expected_noise_peaks
@@ -569,8 +570,8 @@ def _inverse_gain(terms: np.ndarray) -> float:
     return a
 
 
-def extract_stars(image: StarImage, settings: ExtractionSettings | None = None,
-                  **overrides) -> Extraction:
+def extract_stars(image: StarImage, settings: ExtractionSettings | None = None, *,
+                  workspace: Workspace | None = None, **overrides) -> Extraction:
     """Extract the stars of one image (see the module docstring).
 
     Parameters
@@ -578,6 +579,11 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None,
     image : StarImage
         From :func:`~alignest.images.reading.read_image`.
     settings : ExtractionSettings, optional
+    workspace : Workspace, optional
+        Scratch memory for the full-size intermediate arrays, reused from one
+        image to the next of a thread (:mod:`alignest.images._workspace`; what is
+        returned never refers to it); :func:`extract_images` gives one to each
+        thread.
     **overrides
         Fields of :class:`ExtractionSettings` (``threshold_sigma=4``...).
 
@@ -622,7 +628,8 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None,
         constant if sat_mask is None else sat_mask | constant)
     constant_text = f"{100 * const_fraction:.3g} % of the pixels are a constant area"
     try:
-        bkg = estimate_background(data, box_size=settings.box_size, mask=bad_mask)
+        bkg = estimate_background(data, box_size=settings.box_size, mask=bad_mask,
+                                  workspace=workspace)
     except ValueError as exc:
         if const_fraction:  # too little of the image outside the constant area
             raise InputError(f"{name}: the background has no noise ({constant_text}: equal "
@@ -636,15 +643,15 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None,
         warnings.append(f"{name}: {constant_text} (equal pixels, no noise: a blanked "
                         "margin or mask?), left out of the background and the detection")
     noise = bkg.noise
-    residual = data.astype(np.float32)  # one full-size array: subtracted in place
-    residual -= bkg.level
+    residual = np.subtract(data, bkg.level, dtype=np.float32,
+                           out=scratch(workspace, "residual", data.shape, np.float32))
     if constant is not None:
         residual[constant] = 0.0
     det = detect_stars(residual, noise, threshold_sigma=settings.threshold_sigma,
                        saturated_mask=sat_mask, filter_sigma=settings.filter_sigma,
                        min_pixels=settings.min_pixels, max_pixels=settings.max_pixels,
                        max_elongation=settings.max_elongation,
-                       max_sharpness=settings.max_sharpness)
+                       max_sharpness=settings.max_sharpness, workspace=workspace)
     rejected = dict(det.rejected)
     for cut in FIT_CUTS:
         rejected.setdefault(cut, 0)
@@ -806,8 +813,9 @@ def extract_images(paths, settings: ExtractionSettings | None = None, *,
     The images are read and extracted by ``threads`` threads, one image each (the
     filter, the labelling, the statistics and the compiled fits release the GIL;
     photutils's background, which changes the process's warning filters while it
-    runs, one thread at a time). The results are those of one thread, in the order of
-    ``paths``.
+    runs, one thread at a time), each thread with its own scratch memory for the
+    full-size arrays (:mod:`._workspace`). The results are those of one thread, in the
+    order of ``paths``.
 
     Parameters
     ----------
@@ -837,6 +845,7 @@ def extract_images(paths, settings: ExtractionSettings | None = None, *,
         usable background, naming the file. An image without stars is not an
         error (its extraction is empty and carries a warning).
     """
+    import threading
     from collections import deque
     from concurrent.futures import ThreadPoolExecutor
     from dataclasses import replace
@@ -852,11 +861,16 @@ def extract_images(paths, settings: ExtractionSettings | None = None, *,
         raise InputError(f"threads must be at least 1, got {threads!r}")
     n_threads = min(n_threads, len(paths))
 
+    local = threading.local()  # one workspace per thread, for this call only
+
     def one(path):
+        workspace = getattr(local, "workspace", None)
+        if workspace is None:
+            workspace = local.workspace = Workspace()
         if on_error is None:
-            return extract_stars(read_image(path), settings)
+            return extract_stars(read_image(path), settings, workspace=workspace)
         try:
-            return extract_stars(read_image(path), settings)
+            return extract_stars(read_image(path), settings, workspace=workspace)
         except InputError as exc:
             return exc
 

@@ -374,3 +374,33 @@ def test_images_in_threads_are_those_of_one_thread_in_order(tmp_path):
                        threads=2)
     with pytest.raises(InputError, match="threads must be at least 1"):
         extract_images(paths, threads=0)
+
+
+def test_a_workspace_gives_the_same_extractions_and_holds_none_of_them():
+    """The scratch memory reused from image to image (alignest.images._workspace): the
+    same stars as without it, for images of two sizes in turn, and no result refers to
+    the reused memory (an extraction is unchanged by the next one)."""
+    from alignest.images._workspace import Workspace
+
+    ws = Workspace()
+    images = [_field(40), _field(41, n=60)]
+    small = render_stars((200, 300), [50.0, 150.0, 240.0], [60.0, 120.0, 150.0], 2e4,
+                         sigma=0.8, background=200.0, read_noise=5.0, gain=1.0,
+                         rng=np.random.default_rng(42))
+    images.insert(1, small)
+    plain = [extract_stars(_image(r.data)) for r in images]
+    first = extract_stars(_image(images[0].data), workspace=ws)
+    kept = (first.x.copy(), first.covariance.copy(), first.flux.copy())
+    reused = [first] + [extract_stars(_image(r.data), workspace=ws) for r in images[1:]]
+    for a, b in zip(plain, reused, strict=True):
+        assert len(a) == len(b) > 0
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.y, b.y)
+        np.testing.assert_array_equal(a.covariance, b.covariance)
+        assert a.rejected == b.rejected and a.background == b.background
+    np.testing.assert_array_equal(first.x, kept[0])
+    np.testing.assert_array_equal(first.covariance, kept[1])
+    np.testing.assert_array_equal(first.flux, kept[2])
+    # the same memory was written again: one array per name and size
+    a1 = ws.array("residual", SHAPE, np.float32)
+    assert a1 is ws.array("residual", SHAPE, np.float32)
