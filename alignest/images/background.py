@@ -37,8 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._locks import WARNING_FILTERS
-from .constant_area import fill_noiseless_boxes
 from ._workspace import Workspace, scratch
+from .constant_area import fill_noiseless_boxes
 
 __all__ = ["Background", "estimate_background", "DEFAULT_BOX_SIZE"]
 
