@@ -223,10 +223,15 @@ class _DenseBackend:
 
     # -- linear algebra --------------------------------------------------------------
     def solve(self, state: State, mu: float, hessian: bool) -> np.ndarray:
+        # the LAPACK calls of scipy.linalg.cho_factor / cho_solve, without their checks
         m = state.hessian if hessian else state.data["N"]
         a = m + np.diag(mu * state.diag) if mu else m
-        c = scipy.linalg.cho_factor(a, lower=True, check_finite=False)
-        return scipy.linalg.cho_solve(c, state.b, check_finite=False)
+        c, info = _potrf(a, lower=1, clean=0)
+        if info > 0:  # a LinAlgError too (the Newton methods then damp)
+            raise not_positive_definite(int(info) - 1, parameter_namer(self.p.layout, self.k),
+                                        "the Hessian" if hessian else "the information matrix")
+        x, info = _potrs(c, state.b, lower=1)
+        return x
 
     def covariance(self, state: State):
         if not self.n:  # every parameter held
@@ -326,17 +331,6 @@ class _SmallDenseBackend(_DenseBackend):
             data["N_check"] = N if unweighted is None else unweighted
         return State(x=np.array(x, dtype=float), cost=cost, b=b, diag=np.diag(N).copy(),
                      data=data)
-
-    def solve(self, state: State, mu: float, hessian: bool) -> np.ndarray:
-        # the LAPACK calls of scipy.linalg.cho_factor / cho_solve, without their checks
-        m = state.hessian if hessian else state.data["N"]
-        a = m + np.diag(mu * state.diag) if mu else m
-        c, info = _potrf(a, lower=1, clean=0)
-        if info > 0:  # a LinAlgError too (the Newton methods then damp)
-            raise not_positive_definite(int(info) - 1, parameter_namer(self.p.layout, self.k),
-                                        "the Hessian" if hessian else "the information matrix")
-        x, info = _potrs(c, state.b, lower=1)
-        return x
 
     def covariance(self, state: State):
         if not self.n:  # every parameter held

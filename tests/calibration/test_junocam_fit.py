@@ -262,7 +262,7 @@ def test_observability_check_as_solve_batch(rows, monkeypatch):
     assert kernels._scaled_min_ratio(np.diag([1.0, 0.0]), np.empty((2, 2))) == -1.0
 
 
-def test_every_outcome_of_the_compiled_loop(rows):
+def test_every_outcome_of_the_compiled_loop(rows, monkeypatch):
     """Each way the compiled loop ends: the status, the words (iterate's), and
     raise_on_failure for those that did not converge."""
     from alignest.instruments import _junocam_kernels as kernels
@@ -310,6 +310,12 @@ def test_every_outcome_of_the_compiled_loop(rows):
             solve(p, check=False)
         assert isinstance(err.value, UnobservableError) and err.value.index == 3
         msgs.add(str(err.value))
+    from alignest.estimation import batch  # solve_batch's other dense backend: the same
+
+    monkeypatch.setattr(batch, "SMALL_PARAMETERS", 0)
+    with pytest.raises(SingularInformationError) as err:
+        solve_batch(compiled, method=LM, check=False)
+    msgs.add(str(err.value))
     assert msgs == {"the information matrix is not positive definite (leading minor 4): "
                     "free parameter 'p4' is not determined by the data given the "
                     "parameters before it (fix it, or add measurements that constrain it)"}
