@@ -35,8 +35,10 @@ parameter, as solve_batch does.
 
 Why: with the chain evaluated in NumPy a linearisation of the 76 Appendix A rows
 cost about 0.2-0.8 ms and the Python of the solver loop as much again, for about
-10^4 flops of arithmetic (issue 14); compiled, the whole fit takes tens of
-microseconds and the result object dominates (``benchmarks/bench_junocam.py``).
+10^4 flops of arithmetic (issue 14); compiled, the loop (9 linearisations, the
+steps and tests) takes about 0.1 ms back to back (0.2 ms timed alternating with
+scipy) and the checks, covariance and result object in Python about as much again
+(``benchmarks/bench_junocam.py``; docs/junocam_calibration.md, "Performance").
 """
 
 from __future__ import annotations

@@ -22,8 +22,9 @@ name them), or with ``on_invalid="mask"`` are NaN in every block with ``valid``
 False, as in the chain.
 
 Cost (Appendix A, 76 rows; ``benchmarks/bench_junocam.py``): the chain's values
-and Jacobians take about a millisecond, this model a few microseconds of
-arithmetic plus the argument checks.
+and both Jacobians take 0.7-1.4 ms, this model 20-40 us, of which the arithmetic
+is a few microseconds (about 34 ns a row for the values) and the rest the argument
+checks and the broadcasting here.
 """
 
 from __future__ import annotations
