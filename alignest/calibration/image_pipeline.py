@@ -11,17 +11,21 @@ focal-plane``, each one a public piece of alignest:
    default) and after the match check against the catalog.
 3. **calibrate**: the focal-plane model (:func:`~alignest.calibration.focal_plane.
    calibrate_focal_plane`, estimated attitude: each image's attitude and the
-   global distortion) on the identified stars, in pixels, with the a priori
-   focal length and centre from the field and the image size (below).
+   global distortion) on the identified stars, in pixels, with the lost-in-space
+   focal length (the median of the solved images') and the image centre (below).
 4. **re-identify** with the fitted model, and **calibrate** again, until the
    matched set settles (:mod:`~alignest.calibration.focal_plane.reidentify`).
 
 The camera's a priori geometry comes from ``fov_deg`` alone: ``fov_deg`` is the
 horizontal field across the image width ``W`` (degrees), so the a priori focal
 length is ``f = (W / 2) / tan(fov_deg / 2)`` (px) and the centre the image centre
-``((W - 1) / 2, (H - 1) / 2)`` (0-based pixel centres, x right, y down); the fit
-corrects both (``intrinsics`` of calibration.json). The same ``fov_deg`` is the
-field of ``--constraints orthogonal``.
+``((W - 1) / 2, (H - 1) / 2)`` (0-based pixel centres, x right, y down). That focal
+length only serves the identification's field range: the calibration's pixel
+geometry takes the lost-in-space focal length (``field.focal_px_start``), and its
+angles (``rms_arcsec``) and the field edge of the "not determined in practice" rule
+come from the fitted focal length, so that a rough ``fov_deg`` changes none of the
+results. The fit corrects both (``intrinsics`` of calibration.json). The same
+``fov_deg`` is the field of ``--constraints orthogonal``.
 
 Images of one run are of one camera: they must have one size. An image that cannot
 be read or extracted (truncated, more than half of it saturated, no noise at all),
@@ -137,7 +141,12 @@ class ImageCalibration:
     image_size : (int, int)
         ``(W, H)`` of every image.
     focal_px, centre : float, (float, float)
-        The a priori camera (:func:`a_priori_camera`).
+        The a priori camera of ``fov_deg`` (:func:`a_priori_camera`).
+    focal_px_start : float
+        The focal length of the calibration's pixel geometry (its focal-plane units,
+        ``x_fp = (x - centre) / focal_px_start``): the lost-in-space focal length (the
+        median of the solved images'), so that the fit's start and its figures do not
+        depend on a rough ``fov_deg``; ``focal_px`` when no solve gave one.
     epoch : float
     epoch_source : str
     seconds : dict of str to float
@@ -173,6 +182,7 @@ class ImageCalibration:
     warnings: tuple = ()
     notes: tuple = ()
     left_out: tuple = ()
+    focal_px_start: float | None = None
 
     @property
     def all_warnings(self) -> list[str]:
@@ -231,6 +241,8 @@ class ImageCalibration:
                       "fov_max_error_deg": float(self.fov_max_error_deg),
                       "image_size": list(self.image_size),
                       "focal_px_apriori": float(self.focal_px),
+                      "focal_px_start": float(self.focal_px_start if self.focal_px_start
+                                              is not None else self.focal_px),
                       "centre_apriori": list(self.centre),
                       "focal_px_lost_in_space": ident.focal_px(),
                       "epoch_source": self.epoch_source},
@@ -499,7 +511,12 @@ def calibrate_images(
     t2 = time.perf_counter()
 
     # -- 3, 4. calibrate, re-identify, calibrate ---------------------------------------------
-    focal, centre = a_priori_camera(fov, w, h)
+    # the pixel geometry of the calibration: the lost-in-space focal length (the solves'
+    # median, refined on their stars), not the rough one of --fov-deg, so that nothing
+    # reported depends on how rough --fov-deg was; the centre the image centre
+    focal_fov, centre = a_priori_camera(fov, w, h)
+    lis = ident.focal_px()
+    focal = float(lis) if lis is not None and np.isfinite(lis) and lis > 0 else focal_fov
     calibrate = functools.partial(
         calibrate_focal_plane, order=order, distortion=distortion, attitude="estimated",
         catalog=cat, epoch=ep, pixels=PixelGeometry(focal, centre), detector_px=(w, h),
@@ -522,6 +539,7 @@ def calibrate_images(
     return ImageCalibration(
         paths=tuple(paths), extractions=tuple(extractions), starlist=starlist, inside=inside,
         identification=ident, reidentified=reid, fov_deg=fov, fov_max_error_deg=err,
-        image_size=(w, h), focal_px=focal, centre=centre, epoch=ep, epoch_source=epoch_source,
+        image_size=(w, h), focal_px=focal_fov, centre=centre, focal_px_start=focal, epoch=ep,
+        epoch_source=epoch_source,
         seconds=seconds, warnings=tuple(warnings), notes=tuple(notes),
         left_out=tuple(failed))

@@ -37,7 +37,8 @@ def format_images_section(result) -> list[str]:
         f"field: --fov-deg {result.fov_deg:g} +- {result.fov_max_error_deg:g} deg (horizontal, "
         f"across the image width); a priori focal length {result.focal_px:.2f} px "
         f"(f = (W/2) / tan(F/2)), centre ({result.centre[0]:g}, {result.centre[1]:g})"
-        + (f"; lost-in-space focal length {lis_focal:.2f} px" if lis_focal else ""),
+        + (f"; lost-in-space focal length {lis_focal:.2f} px (the calibration's pixel "
+           "geometry)" if lis_focal else ""),
         f"epoch: {result.epoch:.4f} ({result.epoch_source})",
         "",
         f"{'frame':>5} {'stars':>6} {'matched':>7} {'P(false)':>9} {'used':>6} {'rms px':>7}  file",

@@ -464,7 +464,7 @@ def test_a_well_spread_brown_conrady_camera_notes_its_correlated_radial_terms(hi
     from alignest.estimation.observability import determined_in_practice
 
     names = list(cal.layout.free_global)
-    edge = _detector_edge()
+    edge = _detector_edge(cal.intrinsics)  # the detector through the fitted camera
     full = cal.layout.full(np.array([cal.values[n] for n in names]))
     jac = cal.sensor.chain().evaluate(edge, full, jacobians=True).dy_dp @ cal.layout.T_global
     noise = float(np.median(bc.starlist.sigma)) / PIXELS.focal_px
@@ -473,10 +473,10 @@ def test_a_well_spread_brown_conrady_camera_notes_its_correlated_radial_terms(hi
     assert judged.worst_sigma * PIXELS.focal_px == pytest.approx(pred, rel=0.01)
 
 
-def _detector_edge():
+def _detector_edge(intrinsics=None):
     from alignest.calibration.focal_plane.quality import field_of
 
-    return field_of(np.zeros((0, 2)), PIXELS, None, (2048, 2048)).edge()
+    return field_of(np.zeros((0, 2)), PIXELS, None, (2048, 2048), intrinsics).edge()
 
 
 def test_a_row_at_1e200_is_named(sim, hipparcos):

@@ -105,3 +105,41 @@ def test_a_single_colour_jpeg_with_a_bayer_mosaic(hip, tmp_path, lis_cache_dir):
     err = np.array([[r.x_model - truth[r.catalog_id][0], r.y_model - truth[r.catalog_id][1]]
                     for r in used])
     assert np.sqrt(np.mean(np.sum(err**2, axis=1))) < 0.1
+
+
+@pytest.mark.slow
+def test_a_rough_fov_changes_no_result(lis_cache_dir):
+    """Review 4, item 4: one ESA image at --fov-deg 10.4, 11.4 and 12.5 (the field is
+    11.42 degrees). The fit was the same but rms_arcsec followed the a priori focal length
+    (5.79 / 6.35 / 6.97 arcsec) and so did the detector edge of the "not determined in
+    practice" rule. Now the calibration starts from the lost-in-space focal length and
+    both come from the fitted one: the same rms_arcsec and the same warnings."""
+    from pathlib import Path
+
+    from alignest.stars.lost_in_space import open_database
+
+    esa = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "esa_tetra3"
+           / "2019-07-29T204726_Alt40_Azi-135_Try1.tiff").resolve()
+    if not esa.is_file():
+        pytest.skip(f"the ESA images are not present ({esa}; ../shared is not shipped)")
+    db = open_database("hipparcos", min_fov_deg=9.3, max_fov_deg=13.8, epoch="2019-07-29",
+                       cache_dir=lis_cache_dir, notify=None)
+    runs = {fov: calibrate_images([esa], fov_deg=fov, epoch="2019-07-29", order=3,
+                                  database=db, cache_dir=lis_cache_dir)
+            for fov in (10.4, 11.4, 12.5)}
+    cals = {fov: r.calibration for fov, r in runs.items()}
+    ref = cals[11.4]
+    f_fit = ref.intrinsics.focal_px
+    assert f_fit == pytest.approx(5114, abs=10)
+    # the angle of the RMS through the fitted focal length
+    assert ref.rms_arcsec == pytest.approx(ref.rms / f_fit * 180 / math.pi * 3600, rel=1e-3)
+    for fov, cal in cals.items():
+        r = runs[fov]
+        assert r.focal_px == pytest.approx(512 / math.tan(math.radians(fov / 2)))
+        assert r.focal_px_start == pytest.approx(r.identification.focal_px())
+        assert cal.pixels.focal_px == pytest.approx(r.focal_px_start)
+        assert cal.rms_arcsec == pytest.approx(ref.rms_arcsec, rel=1e-6), fov
+        assert cal.rms == pytest.approx(ref.rms, rel=1e-6)
+        assert cal.intrinsics.focal_px == pytest.approx(f_fit, rel=1e-6)
+        assert list(cal.warnings) == list(ref.warnings), fov
+        assert r.to_json()["field"]["focal_px_start"] == pytest.approx(r.focal_px_start)

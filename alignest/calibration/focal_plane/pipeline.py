@@ -357,7 +357,7 @@ def _calibration(rows, fr, apr, solved, layout, *, sensor, cs, attitude, attitud
     else:
         axis = np.broadcast_to(np.asarray(sigma, dtype=float), (rows_idx.size,))
     noise_fp = float(np.median(axis[sub])) * scale
-    field = field_of(xy_all[rows_idx][used], pixels, fov_deg, detector)
+    field = field_of(xy_all[rows_idx][used], pixels, fov_deg, detector, intrinsics)
     practical = (undetermined_warnings(report, layout, g, sensor, sig_out, field, noise_fp,
                                        unit_scale, units,
                                        covariance=result.covariance * scale**2, pixels=pixels)
@@ -386,8 +386,8 @@ def _calibration(rows, fr, apr, solved, layout, *, sensor, cs, attitude, attitud
         order=sensor.order, distortion=sensor.distortion, intrinsics=intrinsics,
         noise=solved.noise, constraints=cs, attitude_mode=attitude, estimator=estimator,
         names=names, values=values, sigma=sig_out, status=status, units=units, pixels=pixels,
-        frames=tuple(frames_out), rms=rms, rms_arcsec=rms_fp * ARCSEC_PER_RAD, n_used=n_used,
-        n_discarded=int(rows_idx.size - n_used), residuals=tuple(residuals),
+        frames=tuple(frames_out), rms=rms, rms_arcsec=_rms_arcsec(rms_fp, intrinsics),
+        n_used=n_used, n_discarded=int(rows_idx.size - n_used), residuals=tuple(residuals),
         observability=report, observability_words=tuple(words),
         exclusions=tuple(rows.exclusions), notes=tuple(rows.notes),
         sigma_source=sigma_source, scale=scale, catalog_name=cat.name, epoch=ep,
@@ -396,6 +396,17 @@ def _calibration(rows, fr, apr, solved, layout, *, sensor, cs, attitude, attitud
         identifications=tuple(rows.identifications), match_radius=radius,
         match_ratio=float(match_ratio), mag_limit=rows.mag_used, mag_limit_source=rows.mag_source,
         quality=quality, warnings=warnings, held=held_text)
+
+
+def _rms_arcsec(rms_fp: float, intrinsics) -> float:
+    """The RMS as an angle (arcsec): the focal-plane RMS over the *fitted* focal scale
+    (``f / F``, :mod:`.intrinsics`), so that it is an angle whatever the a priori focal
+    length ``F`` (a rough ``--fov-deg`` of an image run: 10 % off in ``F`` was 10 % off
+    in the arcseconds; review 4, item 4)."""
+    s = float(intrinsics.focal_scale) if intrinsics is not None else 1.0
+    if not (np.isfinite(s) and s > 0):
+        s = 1.0
+    return rms_fp / s * ARCSEC_PER_RAD
 
 
 def _frame_records(rows, fr, apr, solved, layout, *, sensor, cs, attitude, v_all, values,

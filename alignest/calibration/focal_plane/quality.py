@@ -48,9 +48,19 @@ class Field:
         Where it came from, for the messages.
     """
 
-    def __init__(self, box: tuple[float, float, float, float], description: str):
+    def __init__(self, box: tuple[float, float, float, float], description: str,
+                 origin=(0.0, 0.0), scale=(1.0, 1.0)):
         self.box = tuple(float(v) for v in box)
         self.description = description
+        #: the fitted camera's principal point and focal scale that turned the detector
+        #: into directions (:func:`field_of`): a point's focal-plane position is
+        #: ``origin + scale * point``
+        self.origin = np.asarray(origin, dtype=float)
+        self.scale = np.asarray(scale, dtype=float)
+
+    def to_focal(self, points: np.ndarray) -> np.ndarray:
+        """Points of the field (directions) in a priori focal-plane units."""
+        return self.origin + self.scale * np.asarray(points, dtype=float)
 
     def edge(self, n: int = EDGE_POINTS) -> np.ndarray:
         """``4 (n - 1)`` points on the edge of the field, shape (m, 2)."""
@@ -62,8 +72,17 @@ class Field:
 
 
 def field_of(xy_used: np.ndarray, pixels: PixelGeometry | None, fov_deg: float | None,
-             detector: tuple[float, float] | None = None) -> Field:
-    """The field of the sensor (module docstring), focal-plane units.
+             detector: tuple[float, float] | None = None, intrinsics=None) -> Field:
+    """The field of the sensor (module docstring), as the model's input (the directions
+    ``x_m = X/Z, Y/Z`` of calibrated sensor axes).
+
+    The detector's edge is turned into directions through the *fitted* camera, to
+    first order: ``x_m = (z - c) / s`` with ``z = (u - C) / F`` the a priori
+    focal-plane point of a pixel ``u``, ``c`` the fitted principal point and ``s`` the
+    fitted focal scale per axis (``intrinsics``; :mod:`.intrinsics`). The a priori
+    focal length alone put the edge where a rough ``--fov-deg`` said it was: 10 % off
+    in the focal length, 10 % off in the edge's radius, and the rule's verdict moved
+    with it (review 4, item 4).
 
     Parameters
     ----------
@@ -74,11 +93,20 @@ def field_of(xy_used: np.ndarray, pixels: PixelGeometry | None, fov_deg: float |
         Full width of the square field, degrees.
     detector : (width, height) in px, optional
         The detector; pixel centres at 0 .. width - 1.
+    intrinsics : Intrinsics, optional
+        The fitted focal scale and principal point (without: the a priori camera).
     """
     if detector is not None and pixels is not None:
         w, h = detector
         lo = pixels.to_focal(np.array([-0.5, -0.5]))
         hi = pixels.to_focal(np.array([w - 0.5, h - 0.5]))
+        if intrinsics is not None:
+            c = np.asarray(intrinsics.principal_point_fp, dtype=float)
+            s = np.asarray(intrinsics.focal_scale_xy, dtype=float)
+            if np.all(np.isfinite(c)) and np.all(np.isfinite(s)) and np.all(s > 0):
+                lo, hi = (lo - c) / s, (hi - c) / s
+                return Field((lo[0], hi[0], lo[1], hi[1]), f"the {w:g} x {h:g} px detector",
+                             origin=c, scale=s)
         return Field((lo[0], hi[0], lo[1], hi[1]), f"the {w:g} x {h:g} px detector")
     if fov_deg is not None:
         t = float(np.tan(np.radians(fov_deg) / 2))
@@ -166,7 +194,8 @@ def undetermined_warnings(report: ObservabilityReport, layout: Layout, g: np.nda
         where = []
         for o, (i, s_o, _) in enumerate(judged.axes):
             if s_o > judged.noise:
-                pt = pixels.to_pixels(edge[i]) if pixels is not None else edge[i]
+                pt = (pixels.to_pixels(field.to_focal(edge[i])) if pixels is not None
+                      else edge[i])
                 where.append(f"{s_o * unit_scale:.3g} {units} in {'xy'[o]} at ({pt[0]:.4g}, "
                              f"{pt[1]:.4g})")
         who = ", ".join(n for n, _ in lead)

@@ -209,7 +209,9 @@ class FocalPlaneCalibration:
     rms : float
         ``sqrt(sum |r|^2 / n_used)`` in ``units``.
     rms_arcsec : float
-        The same in arcsec (1 focal-plane unit = 1 rad at the centre).
+        The same in arcsec: the focal-plane RMS over the fitted focal scale
+        (``intrinsics.focal_scale``; 1 focal-plane unit of the fitted camera = 1 rad
+        at the centre), independent of the a priori focal length.
     n_used, n_discarded : int
     residuals : tuple of FocalPlaneResidual
     observability : ObservabilityReport
