@@ -67,7 +67,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="hipparcos (default) | bsc5:PATH | csv:PATH")
     p.add_argument("--epoch", metavar="DATE",
                    help="observation epoch (date or Julian year; default the frame times of "
-                        "the frames table, else J2000.0)")
+                        "the frames table, else J2000.0, with a warning)")
     p.add_argument("--out", type=Path, required=True, metavar="IDENTIFIED.csv",
                    help="star list to write, with the star column filled")
     p.add_argument("--attitude-out", type=Path, metavar="ATTITUDE.csv",
@@ -198,16 +198,29 @@ def _frame_list(labels: list, shown: int = 6) -> str:
     return text + (f", ... ({len(labels)} frames)" if len(labels) > shown else "")
 
 
-def _next_commands(args, epoch: float, cameras: list[dict]) -> list[str]:
+#: the ``--epoch`` of the next: command when the epoch is not known: a placeholder
+EPOCH_PLACEHOLDER = "DATE"
+
+
+def _next_commands(args, epoch: float, cameras: list[dict], *,
+                   epoch_known: bool = True) -> list[str]:
     """The ``next:`` lines: the calibration of the identified star list, with the pinhole
     camera of each image size and the attitudes as a priori ones (``--attitude
     estimated``: they come from a pinhole model without distortion, which they have
-    partly absorbed, so calibrate's check refuses them as known attitudes)."""
+    partly absorbed, so calibrate's check refuses them as known attitudes).
+
+    Without a known epoch (no ``--epoch``, no frame times: ``epoch_known`` False) the
+    command says ``--epoch DATE``, a placeholder for the observation date that the user
+    must fill in (a last line says so), not the J2000.0 the identification fell back
+    on."""
     from shlex import quote
 
+    if args.epoch is not None:
+        ep = quote(args.epoch)
+    else:
+        ep = f"{epoch:.4f}" if epoch_known else EPOCH_PLACEHOLDER
     words = ["alignest", "calibrate", quote(str(args.out)), "--model", "focal-plane",
-             "--order", "3", "--epoch",
-             quote(args.epoch) if args.epoch is not None else f"{epoch:.4f}"]
+             "--order", "3", "--epoch", ep]
     if str(args.catalog).strip().lower() != "hipparcos":
         words += ["--catalog", quote(str(args.catalog))]
     words += ["--attitude", "estimated"]
@@ -218,16 +231,20 @@ def _next_commands(args, epoch: float, cameras: list[dict]) -> list[str]:
         return (f"--focal-px {c['focal_px']:.6g} --centre {c['centre_px'][0]:g},"
                 f"{c['centre_px'][1]:g}")
 
+    fill = ([] if ep != EPOCH_PLACEHOLDER else [
+        f"next: {EPOCH_PLACEHOLDER} is a placeholder: put the observation date (or Julian "
+        "year) there; the star list and its frames carry no time"])
     if len(cameras) == 1:
-        return ["next: " + " ".join(words) + " " + camera(cameras[0])]
+        return ["next: " + " ".join(words) + " " + camera(cameras[0])] + fill
     words[2] = "STARLIST.csv"
-    return ([f"next: the identified frames have {len(cameras)} image sizes; alignest "
+    return fill + ([f"next: the identified frames have {len(cameras)} image sizes; alignest "
              "calibrate fits one camera (one --focal-px and --centre) to a star list, so "
              f"calibrate the frames of each size from a star list of their own (the rows of "
              f"{args.out} with those frames):"]
             + [f"next:   {c['image_size'][0]} x {c['image_size'][1]} px (frames "
                f"{_frame_list(c['frames'])}): {camera(c)}" for c in cameras]
-            + ["next: each with: " + " ".join(words) + " --focal-px F --centre CX,CY"])
+            + ["next: each with: " + " ".join(words) + " --focal-px F --centre CX,CY"]
+            + fill)
 
 
 def _camera_comments(cameras: list[dict]) -> list[str]:
@@ -267,8 +284,16 @@ def run(args: argparse.Namespace) -> int:
               ("--catalog", catalog_spec_path(args.catalog))]
     check_outputs(outputs, inputs=inputs, force=args.force)
     epoch, epoch_source = _epoch(args, times)
+    epoch_known = not epoch_source.startswith("J2000.0")
     starlist = read_starlist(starlist_path)
     warnings: list[str] = []
+    # the catalog's J2000.0 positions, no proper motion to the date of the images: a star
+    # moving 1 arcsec/yr is 20 arcsec off two decades later (said after the solve)
+    epoch_warning = [] if epoch_known else [
+        "no --epoch and no frame times: the catalog's J2000.0 positions are used, without "
+        "proper motion to the date of the observations (a star moving 1 arcsec/yr is off by "
+        "20 arcsec after 20 years, and the fit's RMS and error floor grow with it); give "
+        "--epoch DATE, the observation date"]
     prefix = "alignest: warning: "
 
     def notify(message: str) -> None:
@@ -291,7 +316,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(
             f"no frame of {starlist_path} was identified ({len(result.frames)} frame(s): "
             f"{summary})" + (f"; frame {first.frame!r}: {first.reason}" if first else ""))
-    later = list(result.notes) + [f"frame {f.frame!r} not identified: {f.reason}"
+    later = epoch_warning + list(result.notes) + [f"frame {f.frame!r} not identified: {f.reason}"
                                   for f in result.unsolved]
     for message in later:
         print(prefix + message, file=sys.stderr)
@@ -336,7 +361,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"database: {db.info()['num_stars']} stars, {db.info()['num_patterns']} "
               f"patterns, {'built' if db.built else 'loaded'} in {db.seconds:.2f} s"
               + (f" ({db.path})" if db.path is not None else " (not cached)"))
-        print("\n".join(_next_commands(args, epoch, cameras)))
+        print("\n".join(_next_commands(args, epoch, cameras, epoch_known=epoch_known)))
         print("wrote " + ", ".join(str(p) for p in written))
     if strict:
         print(f"alignest: {len(warnings)} warning(s) and --strict: exit status {STRICT_EXIT}",

@@ -399,3 +399,38 @@ def test_next_command_names_the_catalog_and_quotes_paths():
     (line,) = _next_commands(args, 2019.5753, cam)
     assert line.endswith("--epoch 2019-07-29 --attitude estimated --focal-px 5117.49 "
                          "--centre 511.5,383.5")
+
+
+def test_without_epoch_or_frame_times_the_j2000_positions_are_a_warning(sim, capsys):
+    """Review 4, item 7: no --epoch and no frame times silently used J2000.0 (RMS 0.1334
+    px and floor 0.038 on the ESA list against 0.1297 / 0.029 at the real epoch), and the
+    next: line invented --epoch 2000.0000. Now a warning (--strict exits 3) and the next:
+    line says --epoch DATE, a placeholder it says must be filled; the JSON keys stay."""
+    import shlex
+
+    d, _, blank = sim
+    out = d / "noep_ids.csv"
+    argv = ["identify", str(blank), "--fov-deg", "20", "--mag-limit", "7", "--image-size",
+            "2048,2048", "--out", str(out)]
+    rc = main(argv)
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    assert ("alignest: warning: no --epoch and no frame times: the catalog's J2000.0 "
+            "positions are used, without proper motion") in cap.err
+    assert "give --epoch DATE" in cap.err
+    assert "warnings: 1 (on stderr" in cap.out
+    nxt = [line for line in cap.out.splitlines() if line.startswith("next: ")]
+    words = shlex.split(nxt[0].removeprefix("next: "))
+    assert words[words.index("--epoch") + 1] == "DATE" and "2000.0000" not in cap.out
+    assert "DATE is a placeholder: put the observation date" in nxt[1]
+    rc = main([*argv, "--force", "--json"])
+    cap = capsys.readouterr()
+    obj = json.loads(cap.out)
+    assert obj["epoch"] == 2000.0 and obj["epoch_source"].startswith("J2000.0")
+    assert len(obj["warnings"]) == 1 and "J2000.0" in obj["warnings"][0]
+    assert main([*argv, "--force", "--strict"]) == 3
+    cap = capsys.readouterr()
+    # with --epoch: no warning, the date itself in the next: line
+    assert main([*argv, "--force", "--epoch", "2025-01-01"]) == 0
+    cap = capsys.readouterr()
+    assert "J2000.0" not in cap.err and "--epoch 2025-01-01 " in cap.out
