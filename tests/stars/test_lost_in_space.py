@@ -469,3 +469,58 @@ def test_refine_pinhole_recovers_attitude_and_focal_length():
     got, f, rms = lis.refine_pinhole(unit, xy, centre, start, focal * 1.02)
     assert f == pytest.approx(focal, rel=1e-9) and rms < 1e-6
     assert _angle_arcsec(got, att) < 1e-4
+
+
+def test_cache_keyed_by_content_reuses_a_covering_range_and_is_trimmed(tmp_path,
+                                                                       monkeypatch):
+    """Review 4, item 8: the bundled Hipparcos was keyed by its installed path and mtime
+    (every venv built an identical database), the field range had to match exactly
+    (StarDatabase.covers never used) and nothing was ever deleted (306 MB in a day)."""
+    import shutil
+
+    from alignest.stars import readers
+
+    messages = []
+    kw = dict(mag_limit=5.0, epoch=2021.0, cache_dir=tmp_path, notify=messages.append)
+    wide = lis.open_database("hipparcos", min_fov_deg=40.0, max_fov_deg=46.0, **kw)
+    assert wide.built and len(messages) == 1
+    # another installation of the same package (another venv): another path and mtime,
+    # the same contents -- the same database, not built again
+    copy = tmp_path / "venv2" / "hip2.dat"
+    copy.parent.mkdir()
+    shutil.copy(readers.hipparcos_path(), copy)
+    monkeypatch.setattr(readers, "hipparcos_path", lambda: copy)
+    again = lis.open_database("hipparcos", min_fov_deg=40.0, max_fov_deg=46.0, **kw)
+    assert not again.built and again.path == wide.path and len(messages) == 1
+    # a range inside a cached one (and not much narrower): that database, its own range
+    inside = lis.open_database("hipparcos", min_fov_deg=41.0, max_fov_deg=45.5, **kw)
+    assert not inside.built and inside.path == wide.path and len(messages) == 1
+    assert (inside.min_fov_deg, inside.max_fov_deg) == (40.0, 46.0)
+    assert inside.covers(41.0, 45.5)
+    # much narrower than the cached range: a database of its own
+    narrow = lis.open_database("hipparcos", min_fov_deg=42.0, max_fov_deg=43.0, **kw)
+    assert narrow.built and narrow.path != wide.path and len(messages) == 2
+    # a catalog file by its contents: a copy elsewhere shares the database
+    csv = tmp_path / "bright.csv"
+    cat = readers.read_hipparcos()
+    keep = np.flatnonzero(cat.mag < 5.0)
+    csv.write_text("id,ra_deg,dec_deg,mag\n" + "".join(
+        f"{cat.ids[i]},{float(np.degrees(cat.ra[i]))!r},{float(np.degrees(cat.dec[i]))!r},"
+        f"{float(cat.mag[i])!r}\n"
+        for i in keep))
+    a = lis.open_database(f"csv:{csv}", min_fov_deg=40.0, max_fov_deg=46.0, **kw)
+    other = tmp_path / "elsewhere" / "bright.csv"
+    other.parent.mkdir()
+    shutil.copy(csv, other)
+    b = lis.open_database(f"csv:{other}", min_fov_deg=40.0, max_fov_deg=46.0, **kw)
+    assert a.built and not b.built and b.path == a.path
+    # the least recently used entries go first beyond the size limit; the new one stays
+    folder = tmp_path / "tetra3rs"
+    sizes = {k: sum(f.stat().st_size for f in fs) for k, fs in lis._entries(folder).items()}
+    assert len(sizes) == 3
+    lis.open_database("hipparcos", min_fov_deg=40.0, max_fov_deg=46.0, **kw)  # used now
+    newest = narrow.path.name[:-3]
+    lis._evict(folder, keep=newest, max_bytes=sizes[newest] + sizes[wide.path.name[:-3]])
+    left = set(lis._entries(folder))
+    assert left == {newest, wide.path.name[:-3]}  # the csv one, least recently used, went
+    assert not list(folder.glob(a.path.name[:-3] + "*"))
