@@ -50,12 +50,7 @@ def constant_area(data: np.ndarray, saturated: np.ndarray | None = None,
     import cv2
 
     data = np.asarray(data)
-    # first a cheap screen (most images have none): a constant window holds a run of
-    # ``size`` equal pixels along a row
-    same = np.ascontiguousarray(data[:, 1:] == data[:, :-1]).view(np.uint8)
-    if same.shape[1] < size - 1 or not cv2.erode(same, np.ones((1, size - 1), np.uint8),
-                                                 borderType=cv2.BORDER_CONSTANT,
-                                                 borderValue=0).any():
+    if not _may_hold_constant_window(data, size):
         return None
     img = np.ascontiguousarray(data, dtype=np.float32)
     kernel = np.ones((size, size), np.uint8)
@@ -68,6 +63,38 @@ def constant_area(data: np.ndarray, saturated: np.ndarray | None = None,
         return None
     # every pixel of those windows
     return cv2.dilate(core.view(np.uint8), kernel).astype(bool)
+
+
+_MAX_SCREENED_RUNS = 2000  # more runs of equal pixels than this: no screen, the full test
+
+
+def _may_hold_constant_window(data: np.ndarray, size: int) -> bool:
+    """A cheap screen for :func:`constant_area` (most images have no constant area):
+    whether some run of ``size`` equal pixels along a row starts a block of ``size //
+    2 + 1`` rows x ``size`` columns of equal pixels (the part on the image of a
+    constant window that the image's edge cuts at the top or bottom, or of any other;
+    a run alone passed on 6 of the 8 ESA images, whose 12-bit samples scaled by 16
+    repeat along a row by chance, and the full test cost 5 ms per image)."""
+    import cv2
+
+    h, w = data.shape
+    if w < size:
+        return False
+    same = np.ascontiguousarray(data[:, 1:] == data[:, :-1]).view(np.uint8)
+    # run[y, x]: pixels x .. x + size - 1 of row y equal (the kernel anchored at its start)
+    run = cv2.erode(same, np.ones((1, size - 1), np.uint8), anchor=(0, 0),
+                    borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    ys, xs = np.nonzero(run)
+    if ys.size == 0:
+        return False
+    if ys.size > _MAX_SCREENED_RUNS:
+        return True
+    rows = size // 2 + 1
+    for y, x in zip(ys.tolist(), xs.tolist(), strict=True):
+        block = data[y:y + rows, x:x + size]
+        if block.shape[0] == rows and np.all(block == block[0, 0]):
+            return True
+    return False
 
 
 def fill_noiseless_boxes(noise_boxes: np.ndarray) -> np.ndarray:

@@ -83,3 +83,34 @@ def test_a_wholly_constant_image_is_still_an_error():
     with pytest.raises(InputError, match=r"flat\.tif: the background has no noise \(100 % "
                                          r"of the pixels are a constant area"):
         extract_stars(_image(np.full(SHAPE, 7.0), name="flat.tif"))
+
+
+def test_the_screen_never_hides_a_constant_area(monkeypatch):
+    """The cheap screen (a run of 5 equal pixels starting a 3 x 5 block of them) gives
+    the full test's answer: on quantised noise whose rows repeat by chance (the ESA
+    images' 12-bit samples scaled by 16), with blocks of equal pixels planted inside,
+    at the edges (cut by them: 3 rows of a window on the image) and too small to be
+    an area."""
+    import alignest.images.constant_area as ca
+
+    rng = np.random.default_rng(11)
+    base = 16.0 * np.round(rng.normal(200.0, 2.0, (120, 160)))  # equal neighbours often
+    blocks = [None, (slice(50, 55), slice(70, 75)), (slice(0, 3), slice(20, 40)),
+              (slice(117, 120), slice(90, 96)), (slice(40, 44), slice(0, 3)),
+              (slice(60, 64), slice(100, 104)), (slice(10, 13), slice(140, 145))]
+    n_area = 0
+    for block in blocks:
+        data = base.copy()
+        if block is not None:
+            data[block] = 4096.0
+        full = monkeypatch.context()
+        with full as m:
+            m.setattr(ca, "_may_hold_constant_window", lambda d, size: True)
+            want = ca.constant_area(data)
+        got = ca.constant_area(data)
+        assert (got is None) == (want is None or not want.any())
+        if got is not None:
+            assert np.array_equal(got, want)
+            n_area += 1
+    assert n_area >= 3  # the 5 x 5, and the 3-row blocks cut by the top and bottom edges
+    assert ca._may_hold_constant_window(base, 5) is False
