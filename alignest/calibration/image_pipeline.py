@@ -55,6 +55,9 @@ __all__ = ["ImageCalibration", "calibrate_images", "a_priori_camera", "images_ep
 
 #: line of the first star in a stage star list (one comment line, the header)
 STAGE_FILE_FIRST_LINE = 3
+#: solver statuses whose reason says what to try; the field-of-view advice is not added
+OWN_ADVICE = frozenset({"mirrored", "too_few", "too_few_for_threshold", "improbable",
+                        "fov_out_of_range"})
 #: a PSF wider than this (sigma, px) is said to look defocused when an image is not
 #: identified (in focus, star cameras' PSFs are 0.5-1.5 px)
 WIDE_PSF_PX = 2.0
@@ -314,8 +317,11 @@ def _no_image_identified(paths, extractions, ident, fov, err) -> InputError:
         threshold = min((ex.threshold for ex in extractions), default=5.0)
         hint = (" Too few stars were found: " + _lower_threshold_advice(threshold)
                 + "check the images (exposure, focus, lens cap)")
-    elif any("--fov-max-error-deg" in line for line in lines):
-        hint = ""  # the solver's reasons already say what to try
+    elif (any("--fov-max-error-deg" in line for line in lines)
+          or statuses <= OWN_ADVICE | {"no_blips", "too_few_blips"}):
+        # the solver's reasons already say what to try (a mirrored image: flip it; too few
+        # stars for the threshold: more stars), and the field advice would contradict them
+        hint = ""
     else:
         hint = (f" Check --fov-deg {fov:g} (the horizontal field across the image width, "
                 f"degrees) or widen the search with --fov-max-error-deg (now {err:g}; the "

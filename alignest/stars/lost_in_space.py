@@ -814,7 +814,7 @@ class FrameSolution:
         tetra3rs's solve time.
     status : str
         tetra3rs's status (``match_found``, ``no_match``, ``timeout``, ``too_few``...),
-        or ``no_blips``, ``too_few_blips``, ``mirrored``, ``improbable``,
+        or ``no_blips``, ``too_few_blips``, ``too_few_for_threshold``, ``mirrored``, ``improbable``,
         ``fov_out_of_range``, ``check_failed``.
     tetra3rs_fov_deg : float or None
         The field tetra3rs fitted (``fov_deg`` is alignest's refinement).
@@ -858,6 +858,53 @@ _FAIL_REASONS = {
     "too_few": "too few usable blips for a 4-star pattern",
     "invalid_config": "tetra3rs refused the camera geometry",
 }
+
+
+#: a frame of at most this many blips that tetra3rs cannot match is solved once more
+#: without the false-positive threshold, to tell "too few stars for the threshold" from
+#: "no pattern matches" (the result is never accepted, only reported)
+FEW_BLIPS = 8
+
+_MORE_STARS = ("more stars are needed (a lower --threshold-sigma when extracting, a longer "
+               "exposure), or a larger false-positive threshold (alignest identify "
+               "--max-false-positive; a higher risk of a wrong identification)")
+
+
+def _too_few_for_threshold(database, cents, status, n, width, height, fov_deg, err,
+                           pmax) -> tuple[str, float | None, str] | None:
+    """The reason of a frame of few blips (at most :data:`FEW_BLIPS`) that tetra3rs did
+    not match: ``(status, probability, reason)``, or None when it is not a matter of too
+    few stars.
+
+    tetra3rs's ``too_few`` (too few usable centroids for its patterns) is said as such,
+    without the field advice of a failed match; on ``no_match`` the frame is solved again
+    with no threshold: a match found then, above ``pmax``, means the stars are too few
+    for the threshold (tetra3rs's false-positive probability falls steeply with each
+    further matched star), and the reason gives its probability and the number of
+    matched stars, so at least one more is needed."""
+    if n > FEW_BLIPS:
+        return None
+    if status == "too_few":
+        return ("too_few", None,
+                f"too few blips ({n}) for tetra3rs's pattern search and its verification "
+                f"(tetra3rs: too_few): {_MORE_STARS}")
+    if status != "no_match":
+        return None
+    relaxed = database.solver.solve_from_centroids(
+        cents, fov_estimate_deg=float(fov_deg), image_width=width, image_height=height,
+        fov_max_error_deg=float(err), match_radius=MATCH_RADIUS_FRACTION,
+        match_threshold=1.0)
+    if not relaxed or bool(relaxed.parity_flip):
+        return None
+    p, m = float(relaxed.probability), int(relaxed.num_matches)
+    if p <= pmax:  # pragma: no cover - tetra3rs would have returned it
+        return None
+    return ("too_few_for_threshold", p,
+            f"too few blips for the false-positive threshold: the best match tetra3rs finds "
+            f"without it has {m} of the {n} blips matched and false-positive probability "
+            f"{p:.2g}, above the accepted {pmax:g}; at least {m + 1} matched stars are "
+            f"needed (each further matched star lowers that probability by orders of "
+            f"magnitude): {_MORE_STARS}")
 
 
 def _brightness(mag: np.ndarray | None, n: int) -> np.ndarray:
@@ -931,6 +978,11 @@ def solve_frame(database: StarDatabase, xy, *, image_size: tuple[int, int], fov_
     ms = float(result.solve_time_ms)
     if not result:
         status = str(result.status)
+        few = _too_few_for_threshold(database, cents, status, n, width, height, fov_deg,
+                                     fov_max_error_deg, max_false_positive)
+        if few is not None:
+            return FrameSolution(solved=False, status=few[0], solve_time_ms=ms,
+                                 probability=few[1], reason=few[2], **base), *none
         what = _FAIL_REASONS.get(status, f"tetra3rs: {status}")
         return FrameSolution(
             solved=False, status=status, solve_time_ms=ms,

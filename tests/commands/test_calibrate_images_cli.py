@@ -213,6 +213,19 @@ def test_bad_images_are_left_out_and_every_warning_is_counted(esa, tmp_path, cap
     assert str(sat) in err and str(sat2) in err and "saturated" in err
 
 
+@pytest.mark.slow
+def test_a_mirrored_image_is_told_to_flip_without_the_field_advice(esa, tmp_path, capsys):
+    """Review 4, item 9: the mirrored reason ("flip the image") was followed by "Check
+    --fov-deg ... or widen --fov-max-error-deg", which contradicts it."""
+    import tifffile
+
+    flip = tmp_path / "flip.tiff"
+    tifffile.imwrite(flip, tifffile.imread(esa[0])[:, ::-1])
+    err = _error(capsys, ["calibrate", flip, *BASE, "--order", "3", "--out", tmp_path / "m"])
+    assert "the image is mirrored" in err and "flip the image left-right" in err
+    assert "--fov-deg" not in err and "--fov-max-error-deg" not in err
+
+
 def test_no_stars_in_any_image(tmp_path, capsys):
     err = _error(capsys, ["calibrate", _noise_tiff(tmp_path / "a.tif"),
                           _noise_tiff(tmp_path / "b.tif", seed=1), *BASE, "--order", "3",

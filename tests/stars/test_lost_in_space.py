@@ -189,6 +189,20 @@ def test_sparse_frame_needs_the_probability_threshold(sim, sim_db):
                                      epoch=SIM_EPOCH, database=sim_db)
     (f,) = res.frames
     assert not f.solved and f.reason and not res.starlist.identified.any()
+    # the reason is the threshold, not the field (review 4, item 9: it said "no pattern
+    # matches: check --fov-deg ... or widen --fov-max-error-deg")
+    assert f.status == "too_few_for_threshold" and 1e-9 < f.probability < 1e-3
+    assert f.reason.startswith("too few blips for the false-positive threshold: the best "
+                               "match tetra3rs finds without it has 5 of the 5 blips")
+    assert "at least 6 matched stars are needed" in f.reason
+    assert "--fov-deg" not in f.reason and "--fov-max-error-deg" not in f.reason
+    # four blips: tetra3rs's own "too few", said without the field advice either
+    four = lis.identify_lost_in_space(blank(starlist.subset(five[:4])), fov_deg=20.0,
+                                      image_size=(2048, 2048), epoch=SIM_EPOCH,
+                                      database=sim_db)
+    (f4,) = four.frames
+    assert f4.status == "too_few" and f4.reason.startswith("too few blips (4)")
+    assert "more stars are needed" in f4.reason and "--fov-deg" not in f4.reason
     loose = lis.identify_lost_in_space(sub, fov_deg=20.0, image_size=(2048, 2048),
                                        epoch=SIM_EPOCH, database=sim_db,
                                        max_false_positive=1e-3)
