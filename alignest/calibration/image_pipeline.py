@@ -51,7 +51,7 @@ import numpy as np
 from ..errors import InputError
 
 __all__ = ["ImageCalibration", "calibrate_images", "a_priori_camera", "images_epoch",
-           "check_image_files", "STAGE_FILE_FIRST_LINE"]
+           "check_image_files", "header_size", "STAGE_FILE_FIRST_LINE"]
 
 #: line of the first star in a stage star list (one comment line, the header)
 STAGE_FILE_FIRST_LINE = 3
@@ -97,6 +97,50 @@ def check_image_files(paths: Sequence) -> list[Path]:
                              "only")
         out.append(path)
     return out
+
+
+def header_size(path) -> tuple[int, int] | None:
+    """``(W, H)`` of an image from its header alone (no pixels decoded), or None when the
+    header does not tell it plainly (then the size is known once the image is read).
+
+    TIFF: the first page's ``ImageWidth``, ``ImageLength``; PNG, JPEG: Pillow's lazy
+    ``size``; FITS: ``NAXIS1``, ``NAXIS2`` of the first image HDU with data, for a 2-D
+    image or a cube of 1, 3 or 4 planes (as :func:`~alignest.images.reading.read_image`
+    takes them).
+    """
+    from ..images.reading import image_format
+
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            kind = image_format(fh.read(16))
+        if kind == "tiff":
+            import tifffile
+
+            with tifffile.TiffFile(path) as tf:
+                page = tf.pages[0]
+                return int(page.imagewidth), int(page.imagelength)
+        if kind in ("png", "jpeg"):
+            from PIL import Image
+
+            with Image.open(path) as im:
+                return int(im.size[0]), int(im.size[1])
+        if kind == "fits":
+            from astropy.io import fits
+
+            with fits.open(path, memmap=False) as hdul:
+                for hdu in hdul:
+                    hd = hdu.header
+                    n = int(hd.get("NAXIS", 0))
+                    if not hdu.is_image or n < 2 or not hd.get("NAXIS1") or not hd.get(
+                            "NAXIS2"):
+                        continue
+                    if n == 2 or (n == 3 and int(hd.get("NAXIS3", 0)) in (1, 3, 4)):
+                        return int(hd["NAXIS1"]), int(hd["NAXIS2"])
+                    return None
+    except Exception:  # the reading proper names a damaged file
+        return None
+    return None
 
 
 def images_epoch(times: Sequence[str | None], epoch=None) -> tuple[float, str]:
@@ -269,12 +313,17 @@ def _size(extractions, paths) -> tuple[int, int]:
     sizes = {}
     for p, ex in zip(paths, extractions, strict=True):
         sizes.setdefault((ex.image.width, ex.image.height), p)
+    _one_size(sizes)
+    return next(iter(sizes))
+
+
+def _one_size(sizes: dict) -> None:
+    """Refuse images of more than one size (``{(W, H): first path}``), naming two."""
     if len(sizes) > 1:
         (s0, p0), (s1, p1) = list(sizes.items())[:2]
         raise InputError(f"the images are not of one size ({p0}: {s0[0]} x {s0[1]} px, {p1}: "
                          f"{s1[0]} x {s1[1]} px): one calibration is of one camera; calibrate "
                          "each camera's images separately")
-    return next(iter(sizes))
 
 
 def _without_name(message: str, path) -> str:
@@ -439,6 +488,13 @@ def calibrate_images(
     paths = check_image_files(paths)
     if not paths:
         raise InputError("no images given")
+    # images of several sizes refused before any is extracted, from their headers
+    header_sizes: dict = {}
+    for p in paths:
+        size = header_size(p)
+        if size is not None:
+            header_sizes.setdefault(size, p)
+    _one_size(header_sizes)
     settings = settings or ExtractionSettings()
 
     # a field range the catalog cannot serve (too wide, too narrow), before the images

@@ -306,11 +306,41 @@ def test_corrupt_and_wrong_files_are_named(esa, tmp_path, capsys):
     assert "no such file" in _error(capsys, ["calibrate", missing, *BASE, "--order", "3"])
 
 
-def test_images_of_two_sizes_are_refused(esa, tmp_path, capsys):
+def test_images_of_two_sizes_are_refused(esa, tmp_path, capsys, monkeypatch):
+    """From the headers, before any image is extracted (review 4, item 10)."""
+    from alignest.images import extraction
+
+    def no_extraction(*args, **kwargs):
+        raise AssertionError("an image was extracted before the sizes were checked")
+
+    monkeypatch.setattr(extraction, "extract_images", no_extraction)
     small = _noise_tiff(tmp_path / "small.tif", shape=(480, 640))
     err = _error(capsys, ["calibrate", esa[0], small, *BASE, "--order", "3", "--out",
                           tmp_path / "z"])
     assert "not of one size" in err and "640 x 480" in err
+
+
+def test_image_sizes_from_their_headers(tmp_path):
+    import tifffile
+    from astropy.io import fits
+    from PIL import Image
+
+    from alignest.calibration.image_pipeline import header_size
+
+    tifffile.imwrite(tmp_path / "a.tif", np.zeros((30, 40), np.uint16))
+    tifffile.imwrite(tmp_path / "c.tif", np.zeros((30, 40, 3), np.uint8), photometric="rgb")
+    Image.fromarray(np.zeros((31, 41), np.uint8)).save(tmp_path / "b.png")
+    Image.fromarray(np.zeros((32, 42, 3), np.uint8)).save(tmp_path / "b.jpg")
+    fits.PrimaryHDU(np.zeros((33, 43), np.float32)).writeto(tmp_path / "a.fits")
+    fits.PrimaryHDU(np.zeros((3, 34, 44), np.float32)).writeto(tmp_path / "rgb.fits")
+    assert header_size(tmp_path / "a.tif") == (40, 30)
+    assert header_size(tmp_path / "c.tif") == (40, 30)
+    assert header_size(tmp_path / "b.png") == (41, 31)
+    assert header_size(tmp_path / "b.jpg") == (42, 32)
+    assert header_size(tmp_path / "a.fits") == (43, 33)
+    assert header_size(tmp_path / "rgb.fits") == (44, 34)
+    (tmp_path / "bad.tif").write_bytes(b"II*\x00" + b"\x00" * 20)
+    assert header_size(tmp_path / "bad.tif") is None  # the reading names it
 
 
 def test_options_that_do_not_fit_images(tmp_path, capsys):
