@@ -815,7 +815,9 @@ def extract_images(paths, settings: ExtractionSettings | None = None, *,
     photutils's background, which changes the process's warning filters while it
     runs, one thread at a time), each thread with its own scratch memory for the
     full-size arrays (:mod:`._workspace`). The results are those of one thread, in the
-    order of ``paths``.
+    order of ``paths``. Memory: each thread holds 21 bytes per pixel of scratch (four
+    float32 maps, int32 labels, a mask: 17 MB for a 1024 x 768 image, 420 MB for a
+    20 MP one) besides the images themselves, which the results keep.
 
     Parameters
     ----------
