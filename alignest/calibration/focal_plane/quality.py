@@ -308,7 +308,7 @@ def judge(result, noise, *, scale: float) -> FitQuality:
     if noise.source == "given":
         source += " plus the given error floor"
     elif noise.fitted:
-        source += " (the estimated error floor is at its lower bound 0)"
+        source += ", with the estimated error floor at its lower bound 0"
     return result.quality("stated", sigma_source=source)
 
 
