@@ -641,7 +641,8 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None, 
                          "synthetic image?); cannot set a detection threshold")
     if const_fraction > CONSTANT_WARNING_FRACTION:
         warnings.append(f"{name}: {constant_text} (equal pixels, no noise: a blanked "
-                        "margin or mask?), left out of the background and the detection")
+                        "margin, a mask, or a sky too faint for the sample depth?), left out "
+                        "of the background and the detection")
     noise = bkg.noise
     residual = np.subtract(data, bkg.level, dtype=np.float32,
                            out=scratch(workspace, "residual", data.shape, np.float32))
