@@ -124,16 +124,34 @@ def tetra3rs_database(fov_deg: float, err: float, cache: Path):
     return db, path, True
 
 
-def run_tetra3rs(paths, db_path, fov, err, order):
-    """The baseline pipeline; per-stage seconds and its results."""
+#: tetra3rs's extraction settings swept for its best leave-one-out figure (review 4, #5):
+#: its defaults (``sigma_threshold=5``, ``matched_filter_sigma=1.5``), a higher threshold,
+#: and no matched filter (detection on the raw image); each is ``extract_centroids``'s
+#: keyword arguments. The timed baseline uses the first (the defaults).
+TETRA3RS_SWEEP = (
+    ("default", {}),
+    ("sigma_threshold=8", {"sigma_threshold": 8.0}),
+    ("matched_filter_sigma=None", {"matched_filter_sigma": None}),
+)
+
+
+def run_tetra3rs(paths, db_path, fov, err, order, *, db=None, extract=None):
+    """The baseline pipeline; per-stage seconds and its results.
+
+    With ``db`` (an open ``SolverDatabase``) the database is in memory already and its
+    load is not part of the run (``database`` 0 s); else it is loaded from ``db_path``.
+    ``extract``: keyword arguments of ``extract_centroids`` (default its defaults).
+    """
     import tetra3rs
 
     t0 = time.perf_counter()
-    db = tetra3rs.SolverDatabase.load_from_file(str(db_path))
+    if db is None:
+        db = tetra3rs.SolverDatabase.load_from_file(str(db_path))
     td = time.perf_counter()
     images = [_read_plain(p) for p in paths]
     t1 = time.perf_counter()
-    cents = [tetra3rs.extract_centroids(im, sigma_threshold=5.0).centroids for im in images]
+    kw = dict(extract or {})
+    cents = [tetra3rs.extract_centroids(im, **kw).centroids for im in images]
     t2 = time.perf_counter()
     h, w = images[0].shape[:2]
     sols = [db.solve_from_centroids(c, fov_estimate_deg=fov, image_width=w, image_height=h,
@@ -147,6 +165,32 @@ def run_tetra3rs(paths, db_path, fov, err, order):
     seconds = {"database": td - t0, "read": t1 - td, "extract": t2 - t1, "solve": t3 - t2,
                "calibrate": t4 - t3, "total": t4 - t0}
     return seconds, {"db": db, "cents": cents, "sols": sols, "cal": cal, "size": (w, h)}
+
+
+def clear_alignest_caches() -> list[str]:
+    """Forget what alignest keeps in memory between runs, so that a run reads its catalog
+    from disk as a fresh process does (the cold variant of the timing).
+
+    Every :func:`functools.lru_cache` of an imported alignest module (the parsed
+    Hipparcos / BSC5 / CSV catalogs of :mod:`alignest.stars.readers`) and every
+    module-level dict named like a cache (``_TREE_CACHE`` of
+    :mod:`alignest.calibration.focal_plane.reidentify`: the catalog's unit vectors and
+    k-d tree) is emptied. Compiled kernels and imports stay (they are warm on both sides:
+    tetra3rs is compiled ahead of time). Returns the names cleared.
+    """
+    cleared = []
+    for name, mod in sorted(sys.modules.items()):
+        if not (name == "alignest" or name.startswith("alignest.")) or mod is None:
+            continue
+        for attr, value in list(vars(mod).items()):
+            if callable(getattr(value, "cache_clear", None)) and hasattr(value, "cache_info") \
+                    and getattr(value, "__module__", None) == name:
+                value.cache_clear()
+                cleared.append(f"{name}.{attr}")
+            elif isinstance(value, dict) and "CACHE" in attr.upper() and attr.startswith("_"):
+                value.clear()
+                cleared.append(f"{name}.{attr}")
+    return cleared
 
 
 def _tetra3rs_residuals(db, sol, cents):
@@ -204,6 +248,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     import numpy as np
+    import tetra3rs
 
     from alignest.calibration.focal_plane import calibrate_focal_plane
     from alignest.calibration.focal_plane.holdout import leave_one_frame_out
@@ -223,6 +268,7 @@ def main(argv=None) -> int:
     def say(text):
         print(text, file=info, flush=True)
 
+    load_start = os.getloadavg()[0]
     # -- databases: built (or loaded from the caches) before any timing ------------------
     t = time.perf_counter()
     _, t3_db_path, built = tetra3rs_database(fov, err, cache)
@@ -235,20 +281,36 @@ def main(argv=None) -> int:
     run_tetra3rs(paths, t3_db_path, fov, err, args.order)
     ours = calibrate_images(paths, **ours_kw)
     say(f"warm-up run: {time.perf_counter() - t:.1f} s")
-    best_t3, best_ours, cpu_t3, cpu_ours = None, None, math.inf, math.inf
-    for _ in range(max(1, args.repeat)):
+    # the databases and catalog in memory, for the "loaded" variant
+    t3_db = tetra3rs.SolverDatabase.load_from_file(str(t3_db_path))
+    our_db = lis.open_database("hipparcos", min_fov_deg=fov - err, max_fov_deg=fov + err,
+                               epoch=ours.epoch, cache_dir=cache)
+    best = {}  # variant -> (wall seconds by stage, best total), CPU seconds
+    cpu = {}
+    cleared: list[str] = []
+
+    def keep(variant, stages, total, cpu_s):
+        if variant not in best or total < best[variant]["total"]:
+            best[variant] = dict(stages, total=total)
+        cpu[variant] = min(cpu.get(variant, math.inf), cpu_s)
+
+    for _ in range(max(1, args.repeat)):  # interleaved: the load on the machine changes
+        # both sides load their catalog / database from disk (the headline)
         c = time.process_time()
         s3, base = run_tetra3rs(paths, t3_db_path, fov, err, args.order)
-        cpu_t3 = min(cpu_t3, time.process_time() - c)
-        if best_t3 is None or s3["total"] < best_t3["total"]:
-            best_t3 = s3
+        keep("tetra3rs", s3, s3["total"], time.process_time() - c)
+        cleared = clear_alignest_caches()
         t, c = time.perf_counter(), time.process_time()
         ours = calibrate_images(paths, **ours_kw)
-        total = time.perf_counter() - t
-        cpu_ours = min(cpu_ours, time.process_time() - c)
-        s_ours = dict(ours.seconds, total=total)
-        if best_ours is None or total < best_ours["total"]:
-            best_ours = s_ours
+        keep("alignest", ours.seconds, time.perf_counter() - t, time.process_time() - c)
+        # both with their catalog / database in memory already
+        c = time.process_time()
+        s3l, _ = run_tetra3rs(paths, t3_db_path, fov, err, args.order, db=t3_db)
+        keep("tetra3rs_loaded", s3l, s3l["total"], time.process_time() - c)
+        t, c = time.perf_counter(), time.process_time()
+        loaded = calibrate_images(paths, database=our_db, **ours_kw)
+        keep("alignest_loaded", loaded.seconds, time.perf_counter() - t, time.process_time() - c)
+    load_end = os.getloadavg()[0]
 
     # -- accuracy --------------------------------------------------------------------------
     cal = ours.calibration
@@ -265,23 +327,30 @@ def main(argv=None) -> int:
     final = ours.reidentified.starlist
     loo = leave_one_frame_out(final, calibrate) if n_img >= 2 else None
     lis_rows = np.flatnonzero(ours.identification.starlist.identified & final.identified)
-    t3loo = tetra3rs_loo(base, fov, err, args.order) if n_img >= 2 else {}
-    t3_e2 = np.concatenate([np.sum(r ** 2, axis=1) for r, _ in t3loo.values()]) \
-        if t3loo else np.zeros(0)
-    # the stars both identified in the held-out images: centroids within 1 px
-    common_ours, common_t3 = [], []
-    if loo is not None:
-        from scipy.spatial import cKDTree
-
-        for f in loo.frames:
-            if f.label not in t3loo:
-                continue
-            r3, xy3 = t3loo[f.label]
-            xy = final.xy[f.rows]
-            d, j = cKDTree(xy3).query(xy, distance_upper_bound=1.0)
-            ok = np.isfinite(d) & f.used
-            common_ours += np.sum(f.residuals[ok] ** 2, axis=1).tolist()
-            common_t3 += np.sum(r3[j[ok]] ** 2, axis=1).tolist()
+    # tetra3rs at each extraction setting of the sweep: its own solves, camera and LOO
+    sweep = []
+    for name, kw in TETRA3RS_SWEEP:
+        t = time.perf_counter()
+        _, b3 = run_tetra3rs(paths, t3_db_path, fov, err, args.order, db=t3_db, extract=kw)
+        seconds = time.perf_counter() - t
+        t3loo = tetra3rs_loo(b3, fov, err, args.order) if n_img >= 2 else {}
+        e2 = np.concatenate([np.sum(r ** 2, axis=1) for r, _ in t3loo.values()]) \
+            if t3loo else np.zeros(0)
+        c_ours, c_t3 = common_stars(loo, final.xy, t3loo)
+        sweep.append({
+            "setting": name, "extract_centroids": kw,
+            "identified_images": int(sum(bool(s) for s in b3["sols"])),
+            "matched_stars": int(sum(s.num_matches for s in b3["sols"] if s)),
+            "rms_px": None if b3["cal"] is None else float(b3["cal"].rmse_after_px),
+            "loo_rms_px": _rms(e2) if t3loo else None, "loo_n": int(e2.size),
+            "common_stars": len(c_ours),
+            "alignest_common_rms_px": _rms(c_ours) if c_ours else None,
+            "tetra3rs_common_rms_px": _rms(c_t3) if c_t3 else None,
+            "one_run_s": seconds})
+    dflt = sweep[0]
+    top = best_setting(sweep)
+    ta, t3s = best["alignest"], best["tetra3rs"]
+    tal, t3l = best["alignest_loaded"], best["tetra3rs_loaded"]
     out = {
         "benchmark": "images", "n_images": n_img, "images": str(args.images),
         "fov_deg": fov, "order": args.order,
@@ -304,16 +373,42 @@ def main(argv=None) -> int:
         "alignest_loo_chi2_dof": None if loo is None else loo.chi2_dof,
         "alignest_loo_floor_px": None if loo is None else float(
             np.mean([f.floor for f in loo.frames])),
-        "tetra3rs_loo_rms_px": _rms(t3_e2) if t3loo else None,
-        "tetra3rs_loo_n": int(t3_e2.size),
-        "common_n": len(common_ours),
-        "alignest_loo_rms_common_px": _rms(common_ours) if common_ours else None,
-        "tetra3rs_loo_rms_common_px": _rms(common_t3) if common_t3 else None,
-        "alignest_s": best_ours["total"], "tetra3rs_s": best_t3["total"],
-        "ratio": best_ours["total"] / best_t3["total"],
-        "alignest_cpu_s": cpu_ours, "tetra3rs_cpu_s": cpu_t3, "cpu_ratio": cpu_ours / cpu_t3,
-        "alignest_stages_s": {k: v for k, v in best_ours.items() if k != "total"},
-        "tetra3rs_stages_s": {k: v for k, v in best_t3.items() if k != "total"},
+        # tetra3rs's best over the sweep (the default setting's figures beside)
+        "tetra3rs_loo_rms_px": top["loo_rms_px"], "tetra3rs_loo_n": top["loo_n"],
+        "tetra3rs_loo_setting": top["setting"],
+        "tetra3rs_loo_rms_px_default": dflt["loo_rms_px"],
+        "tetra3rs_loo_n_default": dflt["loo_n"],
+        # the stars both identified, at tetra3rs's best setting and at its default
+        "common_stars": top["common_stars"],
+        "alignest_common_rms_px": top["alignest_common_rms_px"],
+        "tetra3rs_common_rms_px": top["tetra3rs_common_rms_px"],
+        "common_stars_default": dflt["common_stars"],
+        "alignest_common_rms_px_default": dflt["alignest_common_rms_px"],
+        "tetra3rs_common_rms_px_default": dflt["tetra3rs_common_rms_px"],
+        # the keys of before the sweep: the default setting (their meaning unchanged)
+        "common_n": dflt["common_stars"],
+        "alignest_loo_rms_common_px": dflt["alignest_common_rms_px"],
+        "tetra3rs_loo_rms_common_px": dflt["tetra3rs_common_rms_px"],
+        "tetra3rs_sweep": sweep,
+        # time: both load their catalog / database from disk (headline) ...
+        "alignest_s": ta["total"], "tetra3rs_s": t3s["total"],
+        "ratio": ta["total"] / t3s["total"],
+        "alignest_cpu_s": cpu["alignest"], "tetra3rs_cpu_s": cpu["tetra3rs"],
+        "cpu_ratio": cpu["alignest"] / cpu["tetra3rs"],
+        "alignest_stages_s": {k: v for k, v in ta.items() if k != "total"},
+        "tetra3rs_stages_s": {k: v for k, v in t3s.items() if k != "total"},
+        "alignest_catalog_read_s": ta["total"] - sum(v for k, v in ta.items() if k != "total"),
+        # ... and both with them in memory already (many image sets in one process)
+        "alignest_loaded_s": tal["total"], "tetra3rs_loaded_s": t3l["total"],
+        "loaded_ratio": tal["total"] / t3l["total"],
+        "alignest_loaded_cpu_s": cpu["alignest_loaded"],
+        "tetra3rs_loaded_cpu_s": cpu["tetra3rs_loaded"],
+        "loaded_cpu_ratio": cpu["alignest_loaded"] / cpu["tetra3rs_loaded"],
+        "alignest_loaded_stages_s": {k: v for k, v in tal.items() if k != "total"},
+        "tetra3rs_loaded_stages_s": {k: v for k, v in t3l.items() if k != "total"},
+        "timed_tetra3rs_setting": dflt["setting"],
+        "alignest_caches_cleared": cleared,
+        "load_average": [load_start, load_end],
         "reidentification_rounds": len(ours.reidentified.rounds),
         "repeat": args.repeat,
     }
@@ -325,46 +420,111 @@ def main(argv=None) -> int:
         "loo_chi2_dof_in_0.8_1.25": chi is not None and 0.8 <= chi <= 1.25,
         "time_ratio_le_10": out["ratio"] <= 10.0,
     }
+    report(out, args, n_img, fov, say)
+    if args.json:
+        print(json.dumps(out))
+    return 0
+
+
+def best_setting(sweep: list[dict]) -> dict:
+    """tetra3rs's best entry of the sweep: the lowest leave-one-out RMS among the settings
+    that identify the most images (a setting that loses an image is not better); the
+    first (default) entry when none has a figure."""
+    most = max(e["identified_images"] for e in sweep)
+    scored = [e for e in sweep if e["identified_images"] == most and e["loo_rms_px"] is not None
+              and math.isfinite(e["loo_rms_px"])]
+    return min(scored, key=lambda e: e["loo_rms_px"]) if scored else sweep[0]
+
+
+def common_stars(loo, xy, t3loo) -> tuple[list, list]:
+    """Squared held-out residuals (px^2) of the stars both pipelines identified in the
+    held-out images: alignest's held-out rows (``loo``, positions ``xy``) whose centroid
+    is within 1 px of a centroid tetra3rs's held-out solve matched (``t3loo``: image ->
+    (residuals, 0-based xy)); each side with its own centroid and camera."""
+    import numpy as np
+
+    ours, theirs = [], []
+    if loo is None:
+        return ours, theirs
+    from scipy.spatial import cKDTree
+
+    for fr in loo.frames:
+        if fr.label not in t3loo:
+            continue
+        r3, xy3 = t3loo[fr.label]
+        if not len(xy3):
+            continue
+        d, j = cKDTree(xy3).query(xy[fr.rows], distance_upper_bound=1.0)
+        ok = np.isfinite(d) & fr.used
+        ours += np.sum(fr.residuals[ok] ** 2, axis=1).tolist()
+        theirs += np.sum(r3[j[ok]] ** 2, axis=1).tolist()
+    return ours, theirs
+
+
+def report(out: dict, args, n_img: int, fov: float, say) -> None:
+    """The printout: alignest beside tetra3rs and the issue's figures, headline first."""
 
     def f(v, fmt=".4f"):
         return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
 
-    say(f"{n_img} images ({args.images}), field {fov:g} deg, polynomial order {args.order}")
-    say(f"{'':24}{'alignest':>12}{'tetra3rs':>12}")
-    say(f"{'images identified':24}{out['alignest_identified_images']:>12}"
-        f"{out['tetra3rs_identified_images']:>12}")
-    say(f"{'stars identified':24}{out['alignest_identified_stars']:>12}"
-        f"{out['tetra3rs_matched_stars']:>12}   (alignest's lost-in-space solve: "
-        f"{out['alignest_identified_stars_lost_in_space']})")
-    say(f"{'stars in the fit':24}{out['alignest_n_used']:>12}"
-        f"{f(out['tetra3rs_n_inliers'], 'd'):>12}")
-    say(f"{'calibration RMS px':24}{f(out['alignest_rms_px']):>12}{f(out['tetra3rs_rms_px']):>12}")
-    say(f"{'focal length px':24}{f(out['alignest_focal_px'], '.2f'):>12}"
-        f"{f(out['tetra3rs_focal_px'], '.2f'):>12}")
-    say(f"{'leave-one-out RMS px':24}{f(out['alignest_loo_rms_px']):>12}"
-        f"{f(out['tetra3rs_loo_rms_px']):>12}   (alignest: {out['alignest_loo_n']} lost-in-space "
-        f"stars; tetra3rs: {out['tetra3rs_loo_n']} stars)")
-    say(f"{'  every star':24}{f(out['alignest_loo_rms_all_px']):>12}{'':>12}   "
+    say(f"{n_img} images ({args.images}), field {fov:g} deg, polynomial order {args.order}; "
+        f"load average {out['load_average'][0]:.1f} -> {out['load_average'][1]:.1f}")
+    say(f"{'':34}{'alignest':>10}{'tetra3rs':>10}   issue 11 (tetra3rs's README / target)")
+    say(f"{'common stars, leave-one-out RMS px':34}{f(out['alignest_common_rms_px']):>10}"
+        f"{f(out['tetra3rs_common_rms_px']):>10}   ({out['common_stars']} stars both "
+        f"identified; tetra3rs at its best setting, {out['tetra3rs_loo_setting']})")
+    say(f"{'  at tetra3rs default setting':34}{f(out['alignest_common_rms_px_default']):>10}"
+        f"{f(out['tetra3rs_common_rms_px_default']):>10}   ({out['common_stars_default']} "
+        "stars)")
+    say(f"{'leave-one-out RMS px':34}{f(out['alignest_loo_rms_px']):>10}"
+        f"{f(out['tetra3rs_loo_rms_px']):>10}   0.192 / <= 0.15   (alignest: "
+        f"{out['alignest_loo_n']} lost-in-space stars; tetra3rs {out['tetra3rs_loo_setting']}: "
+        f"{out['tetra3rs_loo_n']} stars)")
+    say(f"{'  tetra3rs default setting':34}{'':>10}{f(out['tetra3rs_loo_rms_px_default']):>10}"
+        f"   0.192   ({out['tetra3rs_loo_n_default']} stars)")
+    say(f"{'  every star (leaks)':34}{f(out['alignest_loo_rms_all_px']):>10}{'':>10}   "
         f"({out['alignest_loo_n_all']} stars after re-identification)")
-    say(f"{'  common stars':24}{f(out['alignest_loo_rms_common_px']):>12}"
-        f"{f(out['tetra3rs_loo_rms_common_px']):>12}   ({out['common_n']} stars both identified)")
-    say(f"held-out chi2/dof (alignest, every star): {f(chi, '.3f')}; error floor "
-        f"{f(out['alignest_noise_floor_px'])} px (all images), "
+    say(f"{'images identified':34}{out['alignest_identified_images']:>10}"
+        f"{out['tetra3rs_identified_images']:>10}   {n_img} of {n_img}")
+    say(f"{'stars identified':34}{out['alignest_identified_stars']:>10}"
+        f"{out['tetra3rs_matched_stars']:>10}   (alignest's lost-in-space solve: "
+        f"{out['alignest_identified_stars_lost_in_space']})")
+    say(f"{'stars in the fit':34}{out['alignest_n_used']:>10}"
+        f"{f(out['tetra3rs_n_inliers'], 'd'):>10}")
+    say(f"{'calibration RMS px':34}{f(out['alignest_rms_px']):>10}"
+        f"{f(out['tetra3rs_rms_px']):>10}   0.193")
+    say(f"{'focal length px':34}{f(out['alignest_focal_px'], '.2f'):>10}"
+        f"{f(out['tetra3rs_focal_px'], '.2f'):>10}")
+    chi = out["alignest_loo_chi2_dof"]
+    say(f"held-out chi2/dof (alignest, every star): {f(chi, '.3f')} (target [0.8, 1.25]); "
+        f"error floor {f(out['alignest_noise_floor_px'])} px (all images), "
         f"{f(out['alignest_loo_floor_px'])} px (mean of the training fits)")
-    st = out["alignest_stages_s"]
-    s3 = out["tetra3rs_stages_s"]
-    say(f"time, best of {args.repeat} (s): alignest {out['alignest_s']:.3f} (database "
-        f"{st['database']:.3f}, extract {st['extract']:.3f}, identify {st['identify']:.3f}, "
-        f"calibrate {st['calibrate']:.3f}, re-identify {st['reidentify']:.3f}); tetra3rs "
-        f"{out['tetra3rs_s']:.3f} (database {s3['database']:.3f}, read {s3['read']:.3f}, "
+    say("tetra3rs extraction sweep (extract_centroids; default sigma_threshold=5, "
+        "matched_filter_sigma=1.5):")
+    say(f"  {'setting':28}{'images':>7}{'stars':>7}{'cal RMS':>9}{'LOO RMS':>9}{'n':>6}"
+        f"{'common':>8}{'alignest':>10}{'tetra3rs':>10}{'1 run s':>9}")
+    for e in out["tetra3rs_sweep"]:
+        say(f"  {e['setting']:28}{e['identified_images']:>7}{e['matched_stars']:>7}"
+            f"{f(e['rms_px']):>9}{f(e['loo_rms_px']):>9}{e['loo_n']:>6}{e['common_stars']:>8}"
+            f"{f(e['alignest_common_rms_px']):>10}{f(e['tetra3rs_common_rms_px']):>10}"
+            f"{e['one_run_s']:>9.3f}")
+    st, s3 = out["alignest_stages_s"], out["tetra3rs_stages_s"]
+    say(f"time, best of {args.repeat}, both loading their catalog / database from disk "
+        f"(tetra3rs {out['timed_tetra3rs_setting']} setting): alignest {out['alignest_s']:.3f} s "
+        f"(catalog read {out['alignest_catalog_read_s']:.3f}, database {st['database']:.3f}, "
+        f"extract {st['extract']:.3f}, identify {st['identify']:.3f}, calibrate "
+        f"{st['calibrate']:.3f}, re-identify {st['reidentify']:.3f}); tetra3rs "
+        f"{out['tetra3rs_s']:.3f} s (database {s3['database']:.3f}, read {s3['read']:.3f}, "
         f"extract {s3['extract']:.3f}, solve {s3['solve']:.3f}, calibrate "
-        f"{s3['calibrate']:.3f}); ratio {out['ratio']:.2f}; CPU time (all threads) alignest "
-        f"{cpu_ours:.3f}, tetra3rs {cpu_t3:.3f}, ratio {out['cpu_ratio']:.2f}")
+        f"{s3['calibrate']:.3f}); ratio {out['ratio']:.2f} (target <= 10); CPU (all threads) "
+        f"{out['alignest_cpu_s']:.3f} / {out['tetra3rs_cpu_s']:.3f}, ratio "
+        f"{out['cpu_ratio']:.2f}")
+    say(f"time, catalog / database already in memory: alignest {out['alignest_loaded_s']:.3f} s,"
+        f" tetra3rs {out['tetra3rs_loaded_s']:.3f} s, ratio {out['loaded_ratio']:.2f}; CPU "
+        f"{out['alignest_loaded_cpu_s']:.3f} / {out['tetra3rs_loaded_cpu_s']:.3f}, ratio "
+        f"{out['loaded_cpu_ratio']:.2f}")
     say("targets: " + ", ".join(f"{k} {'met' if v else 'NOT met'}"
                                  for k, v in out["targets"].items()))
-    if args.json:
-        print(json.dumps(out))
-    return 0
 
 
 if __name__ == "__main__":
