@@ -201,7 +201,7 @@ def clear_alignest_caches() -> list[str]:
 
     Every :func:`functools.lru_cache` of an imported alignest module (the parsed
     Hipparcos / BSC5 / CSV catalogs of :mod:`alignest.stars.readers`) and every
-    module-level dict named like a cache (``_TREE_CACHE`` of
+    private module-level dict whose name ends in ``CACHE`` (``_TREE_CACHE`` of
     :mod:`alignest.calibration.focal_plane.reidentify`: the catalog's unit vectors and
     k-d tree) is emptied. Compiled kernels and imports stay (they are warm on both sides:
     tetra3rs is compiled ahead of time). Returns the names cleared.
@@ -215,7 +215,8 @@ def clear_alignest_caches() -> list[str]:
                     and getattr(value, "__module__", None) == name:
                 value.cache_clear()
                 cleared.append(f"{name}.{attr}")
-            elif isinstance(value, dict) and "CACHE" in attr.upper() and attr.startswith("_"):
+            elif isinstance(value, dict) and attr.startswith("_") \
+                    and attr.upper().endswith("CACHE"):
                 value.clear()
                 cleared.append(f"{name}.{attr}")
     return cleared

@@ -134,12 +134,13 @@ def test_clearing_alignest_caches_empties_lru_caches_and_cache_dicts(monkeypatch
 
     parse.__module__ = fake.__name__
     fake.parse, fake._SOME_CACHE, fake.PUBLIC = parse, {"k": 1}, {"k": 1}
+    fake._CACHE_FORMAT = {"version": 1}  # a setting about a cache, not a cache
     monkeypatch.setitem(sys.modules, fake.__name__, fake)
     parse(1)
     monkeypatch.setitem(reid._TREE_CACHE, ("probe", 0.0), None)
     cleared = bench.clear_alignest_caches()
     assert parse.cache_info().currsize == 0 and fake._SOME_CACHE == {}
-    assert fake.PUBLIC == {"k": 1}  # not a cache by its name: left alone
+    assert fake.PUBLIC == {"k": 1} and fake._CACHE_FORMAT == {"version": 1}  # left alone
     assert not reid._TREE_CACHE
     assert {"alignest._bench_cache_probe.parse", "alignest._bench_cache_probe._SOME_CACHE",
             "alignest.stars.readers._read_hipparcos_cached",
