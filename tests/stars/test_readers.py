@@ -15,7 +15,6 @@ from alignest.stars.catalog import ARCSEC_PER_RAD, MAS_PER_RAD, Catalog, angular
 from alignest.stars.identify import cross_match
 from alignest.stars.readers import (
     _file_key,
-    _read_hipparcos_cached,
     catalog_spec_path,
     hipparcos_path,
     load_catalog,
@@ -75,11 +74,12 @@ def _python_work(fn, *args, lines_in: str):
 
 
 def test_hipparcos_reads_fast_uncached():
-    """The reader parses hip2.dat with whole-array operations: it runs no Python per
-    record, and the whole read (the Catalog's identifier normalisation included) a
-    few Python calls per record. Work counted, not timed (timings flake under load)."""
-    key = _file_key(hipparcos_path())
-    cat, calls, lines = _python_work(_read_hipparcos_cached.__wrapped__, *key,
+    """The parser (without the disk cache, test_readers_cache.py) reads hip2.dat with
+    whole-array operations: it runs no Python per record, and the whole read (the
+    Catalog's identifier normalisation included) a few Python calls per record. Work
+    counted, not timed (timings flake under load)."""
+    path, _, _ = _file_key(hipparcos_path())
+    cat, calls, lines = _python_work(readers._parse_hipparcos, path,
                                      lines_in=readers.__file__)
     assert len(cat) == 117955
     assert lines < 1000, f"the reader ran {lines} lines of readers.py for 117955 records"
