@@ -112,6 +112,7 @@ def test_trusted_catalog_covers_every_catalog_field():
     assert tuple(f.name for f in dataclasses.fields(Catalog)) == FIELDS == readers._CATALOG_FIELDS
 
 
+@pytest.mark.slow  # two interpreters importing alignest.stars: 1.5-2 s of CPU
 def test_second_process_does_not_parse(tmp_path, hip_file):
     """Two fresh interpreters: the first parses and writes the cache, the second only
     loads it (the parser is wrapped to report whether it ran)."""
