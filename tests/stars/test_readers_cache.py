@@ -97,8 +97,7 @@ def test_bundled_hipparcos_hit_equals_fresh_parse(cache_dir, parses):
     second = read_hip(bundled)
     assert len(parses) == 1, "a cache hit must not parse hip2.dat"
     assert len(second) == 117955
-    assert_same_catalog(second, first)
-    assert_same_catalog(second, readers._parse_hipparcos(readers._file_key(bundled)[0]))
+    assert_same_catalog(second, first)  # first: the parser's own catalog (a miss)
     # the cached catalog works as a parsed one: its identifier index and lookups
     assert second.lookup("HIP 87937") == first.lookup("HIP 87937")
     assert "HIP 1" in second and second.subset([0, 1]).ids.tolist() == ["HIP 1", "HIP 2"]
