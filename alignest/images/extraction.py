@@ -59,6 +59,28 @@ Noise model and covariance
     an error floor for calibration to estimate, not for the extractor to
     guess (docs/images.md gives the figures of the ESA images).
 
+Poor fits (unresolved blends)
+    Two stars closer than about 3 px (at a PSF sigma of 0.8 px) are one candidate,
+    fitted as one Gaussian: its centre is their light's centroid, 0.1-1.5 px from
+    either star, with a formal sigma of 0.01 px. Such a fit is poor: its chi-square
+    ``chi2`` (over the window's pixels with the noise model above, plus the width
+    prior's two terms; ``dof`` = pixels - 6 + 2) is above ``chi2_p``, the point of
+    the chi-square distribution with ``dof`` degrees of freedom that chance exceeds
+    with probability ``p`` (:attr:`ExtractionSettings.poor_fit_probability`, default
+    1e-3; 0.3 % of single rendered stars). A poor fit's star is kept (the brightest
+    stars of real images are poor fits of a Gaussian, and lost-in-space
+    identification needs them: rejecting them left 4 of the 8 ESA images
+    unidentified) and marked :attr:`Extraction.poor_fit`, its covariance inflated
+    (:func:`_inflated_covariance`) to
+
+        C' = C chi2/dof + diag(sx^2 - px^2, sy^2 - py^2),
+
+    the reduced chi-square scaling of the formal covariance, plus the excess of the
+    fitted variances over the image's PSF (``px, py``), which bounds a blend's
+    centroid offset from its brighter star. On rendered pairs 1.5-3 px apart
+    (flux ratios 1-10) the median of the true errors' ``chi^2`` is then 0.1-1.8
+    (2 expected) instead of 50-19,000; saturated stars are not tested.
+
 Pixel convention (:mod:`alignest.images.reading`): pixel ``(x, y) = (column,
 row)`` has its centre at integer coordinates, 0-based, x to the right, y down.
 """
@@ -108,6 +130,12 @@ _WIDTH_PRIOR = 0.25  # standard deviation of the prior on ln(width)
 _MAX_HALF_WINDOW = 25  # largest half-width of a saturated star's window (px)
 
 
+POOR_FIT_PROBABILITY = 1e-3
+"""The default of :attr:`ExtractionSettings.poor_fit_probability`: a star's fit is poor
+when its chi-square is above the 99.9 % point of the chi-square distribution with its
+degrees of freedom (on rendered images of single stars 0.3 % are; docs/images.md)."""
+
+
 NOISE_WARNING_FRACTION = 0.1
 """A warning when the noise peaks expected at the threshold
 (:func:`~alignest.images.detection.expected_noise_peaks`) are at least this fraction of
@@ -151,6 +179,12 @@ class ExtractionSettings:
         FITS ``SATURATE``).
     max_stars : int or None
         Keep only the brightest (by fitted flux); None: all.
+    poor_fit_probability : float or None
+        A star whose fit's chi-square exceeds the point of the chi-square
+        distribution with its degrees of freedom that chance passes with this
+        probability (default :data:`POOR_FIT_PROBABILITY`, 1e-3) is a poor fit: kept,
+        marked :attr:`Extraction.poor_fit`, its covariance inflated (module
+        docstring); None: no star is.
     """
 
     threshold_sigma: float = 5.0
@@ -164,6 +198,7 @@ class ExtractionSettings:
     gain: float | None = None
     saturation: float | None = None
     max_stars: int | None = None
+    poor_fit_probability: float | None = POOR_FIT_PROBABILITY
 
     def __post_init__(self):
         def positive(name, value, integer=False):
@@ -195,6 +230,11 @@ class ExtractionSettings:
             positive("saturation", self.saturation)
         if self.max_stars is not None:
             positive("max_stars", self.max_stars, integer=True)
+        if self.poor_fit_probability is not None:
+            positive("poor_fit_probability", self.poor_fit_probability)
+            if not self.poor_fit_probability < 1:
+                raise InputError("poor_fit_probability must be below 1 (or None: no "
+                                 f"poor-fit test), got {self.poor_fit_probability!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -220,6 +260,11 @@ class Extraction:
         its fit).
     chi2_dof : ndarray, shape (n,)
         Chi-square of each star's fit per degree of freedom.
+    poor_fit : ndarray of bool, shape (n,)
+        The fit is poor (``chi2`` above the ``1 - poor_fit_probability`` point of its
+        chi-square distribution: an unresolved blend, a neighbour's light, a PSF
+        unlike a Gaussian) and ``covariance`` is inflated accordingly (module
+        docstring). Never set for saturated stars.
     background, noise : float
         Median background level and noise over the image (ADU).
     threshold : float
@@ -273,6 +318,11 @@ class Extraction:
     warnings: tuple = ()
     saturation_source: str | None = None
     expected_noise: float = 0.0
+    poor_fit: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.poor_fit is None:
+            object.__setattr__(self, "poor_fit", np.zeros(self.x.shape, dtype=bool))
 
     def __len__(self) -> int:
         return int(self.x.shape[0])
@@ -328,6 +378,7 @@ class Extraction:
             "n_detected": int(self.n_detected),
             "n_kept": len(self),
             "n_flagged": int(np.count_nonzero(self.saturated)),
+            "n_poor_fit": int(np.count_nonzero(self.poor_fit)),
             "n_rejected": self.n_rejected,
             "rejected": {k: int(v) for k, v in self.rejected.items()},
             "psf_sigma_px": num(np.median(np.sqrt(self.width_x * self.width_y)))
@@ -432,6 +483,45 @@ def _fit_cuts(par: np.ndarray, pos_cov: np.ndarray, converged: np.ndarray, centr
             ("too_wide", ~(np.maximum(sx, sy) <= window / 4.0)),
             ("elongated", ~(ratio <= max_elongation)),
         )
+
+
+def _poor_fit(chi2: np.ndarray, dof: np.ndarray, saturated: np.ndarray,
+              probability: float | None) -> np.ndarray:
+    """The stars whose fit is poor: an unsaturated star whose ``chi2`` is above the
+    point of the chi-square distribution with ``dof`` degrees of freedom that chance
+    exceeds with ``probability`` (None: no star). Saturated stars are left out (their
+    fit is to the wings alone, which a Gaussian fits worst)."""
+    if probability is None:
+        return np.zeros(chi2.shape, dtype=bool)
+    from scipy.special import chdtri  # the inverse survival function; scipy.stats is slow
+
+    limit = chdtri(np.maximum(dof, 1.0), float(probability))
+    return ~(chi2 <= limit) & ~saturated
+
+
+def _inflated_covariance(pos_cov: np.ndarray, poor: np.ndarray, chi2_dof: np.ndarray,
+                         ln_widths: np.ndarray, ln_psf: np.ndarray) -> np.ndarray:
+    """Position covariances with the poor fits' inflated (the ``poor_fit`` stars).
+
+    For a star whose fit is poor (:func:`_poor_fit`), ``C' = C chi2/dof + diag(sx^2 -
+    px^2, sy^2 - py^2)`` (negative terms as 0): the formal covariance ``C`` scaled by
+    the reduced chi-square (the misfit taken as noise), plus the excess of the fitted
+    Gaussian's variance over the image's PSF (``px, py``). The second term bounds the
+    error of an unresolved blend: two stars of fluxes ``1 - f`` and ``f <= 1/2`` a
+    distance ``d`` apart have their light's centroid ``f d`` from the brighter and a
+    second moment along their line ``f (1 - f) d^2`` above the PSF's, so the squared
+    offset is ``f / (1 - f)`` times the excess, at most the excess (equal when ``f =
+    1/2``). Other stars' covariances are returned as they are."""
+    if not np.any(poor):
+        return pos_cov
+    excess = np.exp(2.0 * ln_widths) - np.exp(2.0 * np.asarray(ln_psf))[None, :]
+    excess = np.where(np.isfinite(excess), np.maximum(excess, 0.0), 0.0)
+    scale = np.where(np.isfinite(chi2_dof), chi2_dof, 1.0)
+    out = pos_cov.copy()
+    out[poor] *= scale[poor, None, None]
+    out[poor, 0, 0] += excess[poor, 0]
+    out[poor, 1, 1] += excess[poor, 1]
+    return out
 
 
 def _passes_cuts(fit, centre: float, window: int, max_elongation: float) -> np.ndarray:
@@ -700,6 +790,8 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None, 
         cov = np.empty((n, 6, 6))
         converged = np.zeros(n, dtype=bool)
         chi2_dof = np.empty(n)
+        chi2 = np.empty(n)
+        dof = np.empty(n)
         centre = np.empty(n)
         x = np.empty(n)
         y = np.empty(n)
@@ -712,6 +804,8 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None, 
             fit = fit_gaussians(values, weights, p1, width_prior=(ln_psf, _WIDTH_PRIOR))
             par[sel], cov[sel], converged[sel] = fit.params, fit.covariance, fit.converged
             chi2_dof[sel] = fit.chi2 / np.maximum(fit.dof, 1)
+            chi2[sel] = fit.chi2
+            dof[sel] = fit.dof + 2  # the width prior's two pseudo-residuals count too
             centre[sel] = hw
             x[sel] = col0 + fit.params[:, 0]
             y[sel] = row0 + fit.params[:, 1]
@@ -723,6 +817,9 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None, 
         with np.errstate(invalid="ignore"):
             on_image = (x >= -0.5) & (x <= w_img - 0.5) & (y >= -0.5) & (y <= h_img - 0.5)
         cuts.insert(2, ("outside_image", ~on_image))
+        poor = _poor_fit(chi2, dof, det.saturated, settings.poor_fit_probability)
+        pos_cov = _inflated_covariance(pos_cov, poor, chi2 / np.maximum(dof, 1.0), par[:, 4:6],
+                                       ln_psf)
         keep = np.ones(n, dtype=bool)
         for cut, bad in cuts:
             bad = bad & keep
@@ -736,7 +833,7 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None, 
         result = dict(
             x=x[order], y=y[order], covariance=pos_cov[order], flux=par[order, 2],
             width_x=sx[order], width_y=sy[order], snr=det.snr[order],
-            saturated=det.saturated[order], chi2_dof=chi2_dof[order])
+            saturated=det.saturated[order], chi2_dof=chi2_dof[order], poor_fit=poor[order])
         too_wide = rejected["too_wide"]
         if too_wide and too_wide >= max(3, len(order)):
             warnings.append(f"{name}: {too_wide} star image(s) are wider than the fitting "
@@ -751,7 +848,8 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None, 
         empty = np.zeros(0)
         result = dict(x=empty, y=empty, covariance=np.zeros((0, 2, 2)), flux=empty,
                       width_x=empty, width_y=empty, snr=empty,
-                      saturated=np.zeros(0, dtype=bool), chi2_dof=empty)
+                      saturated=np.zeros(0, dtype=bool), chi2_dof=empty,
+                      poor_fit=np.zeros(0, dtype=bool))
     kept = len(result["x"])
     n_pixels = int(data.size)
     expected_noise = expected_noise_peaks(n_pixels, settings.threshold_sigma,

@@ -116,6 +116,64 @@ def test_estimated_gain_is_robust_to_close_pairs():
     assert np.mean(est) / np.mean(given) == pytest.approx(1.0, abs=0.1)
 
 
+def _close_pairs(seed, separation, ratio):
+    """480 x 640 px, bright stars (6.7e3-6e4 ADU, width 0.8 px, sky 200 e-, gain 1 e-/ADU)
+    on a 42-px grid; one in four has a companion ``ratio`` times fainter ``separation``
+    px away at a random angle (one candidate, one Gaussian fit). Returns the image, the
+    grid stars' positions, whether each has a companion, and the companions' positions."""
+    shape = (480, 640)
+    rng = np.random.default_rng(seed)
+    gx, gy = np.meshgrid(np.arange(30, shape[1] - 30, 42), np.arange(30, shape[0] - 30, 42))
+    xy = np.column_stack([gx.ravel(), gy.ravel()]) + rng.uniform(-0.5, 0.5, (gx.size, 2))
+    paired = np.arange(len(xy)) % 4 == 0
+    angle = rng.uniform(0, np.pi, int(paired.sum()))
+    companion = xy[paired] + separation * np.column_stack([np.cos(angle), np.sin(angle)])
+    flux = np.exp(rng.uniform(np.log(2e4 / 3), np.log(6e4), len(xy)))
+    allxy = np.vstack([xy, companion])
+    r = render_stars(shape, allxy[:, 0], allxy[:, 1], np.concatenate([flux, flux[paired] / ratio]),
+                     sigma=0.8, background=200.0, read_noise=5.0, gain=1.0, rng=rng)
+    return r, xy, paired, companion
+
+
+def _pair_pulls(ex, xy, paired, companion):
+    """Per extracted star near a grid star: paired?, poor fit?, chi2 of its error against
+    the nearer of its true stars with its reported covariance."""
+    d, i = cKDTree(xy).query(np.column_stack([ex.x, ex.y]))
+    near = np.flatnonzero(d < 3.0)
+    comp = np.full((len(xy), 2), np.nan)
+    comp[paired] = companion
+    res = np.column_stack([ex.x, ex.y])[near] - xy[i[near]]
+    res2 = np.column_stack([ex.x, ex.y])[near] - comp[i[near]]
+    use2 = np.sum(res2 ** 2, axis=1) < np.sum(res ** 2, axis=1)  # NaN: False
+    res[use2] = res2[use2]
+    chi2 = np.einsum("ni,nij,nj->n", res, np.linalg.inv(ex.covariance[near]), res)
+    return paired[i[near]], ex.poor_fit[near], chi2
+
+
+@pytest.mark.parametrize("separation, ratio", [(1.5, 1.0), (2.0, 3.0), (2.5, 1.0), (3.0, 10.0)])
+def test_unresolved_pairs_are_poor_fits_whose_sigmas_cover_their_errors(separation, ratio):
+    """A pair closer than ~3 px is fitted as one Gaussian, 0.05-1.5 px from either star
+    with a formal sigma of 0.01 px (chi2 of the error in the hundreds or thousands). Its
+    fit's chi-square marks it a poor fit, and the inflated covariance covers the error;
+    the single stars of the same images are (nearly) never poor fits and keep their
+    formal covariances (whose pulls the tests above check)."""
+    r, xy, paired, companion = _close_pairs(int(10 * separation), separation, ratio)
+    ex = extract_stars(_image(r.data))
+    off = extract_stars(_image(r.data), poor_fit_probability=None)
+    assert not off.poor_fit.any()
+    assert ex.summary()["n_poor_fit"] == int(ex.poor_fit.sum())
+    pair, poor, c2 = _pair_pulls(ex, xy, paired, companion)
+    assert pair.sum() >= 30 and (~pair).sum() >= 100
+    assert np.mean(poor[pair]) >= 0.9  # the blends are poor fits (a faint one may pass)
+    assert poor[~pair].sum() <= 2  # 0.1 % of single stars expected (+ the prior's share)
+    # stars that are not poor fits keep their covariances exactly
+    np.testing.assert_array_equal(ex.covariance[~ex.poor_fit], off.covariance[~ex.poor_fit])
+    formal = _pair_pulls(off, xy, paired, companion)[2][pair]
+    assert np.median(formal) > 40  # the formal sigmas do not cover the error
+    assert np.median(c2[pair]) < 2.5  # the inflated ones do (2 expected)
+    assert np.mean(c2[pair] < 13.8) >= 0.9  # 13.8: the 99.9 % point of chi2 with 2 dof
+
+
 def test_flux_and_width_are_recovered():
     r = _field(3, sigma=1.3)
     ex = extract_stars(_image(r.data), gain=1.0)
@@ -314,6 +372,9 @@ def test_settings_are_validated():
     with pytest.raises(InputError, match=r"threshold_sigma \(--threshold-sigma\) must be at "
                        "least 2, got 1.5: below it noise peaks outnumber the stars"):
         ExtractionSettings(threshold_sigma=1.5)
+    for bad in (0.0, 1.0, -1e-3):
+        with pytest.raises(InputError, match="poor_fit_probability must be"):
+            ExtractionSettings(poor_fit_probability=bad)
 
 
 def test_low_threshold_warns_of_noise_peaks():
