@@ -67,7 +67,7 @@ Poor fits (unresolved blends)
     prior's two terms; ``dof`` = pixels - 6 + 2) is above ``chi2_p``, the point of
     the chi-square distribution with ``dof`` degrees of freedom that chance exceeds
     with probability ``p`` (:attr:`ExtractionSettings.poor_fit_probability`, default
-    1e-3; 0.3 % of single rendered stars). A poor fit's star is kept (the brightest
+    1e-3; 0.04-0.13 % of single rendered stars). A poor fit's star is kept (the brightest
     stars of real images are poor fits of a Gaussian, and lost-in-space
     identification needs them: rejecting them left 4 of the 8 ESA images
     unidentified) and marked :attr:`Extraction.poor_fit`, its covariance inflated
@@ -133,7 +133,8 @@ _MAX_HALF_WINDOW = 25  # largest half-width of a saturated star's window (px)
 POOR_FIT_PROBABILITY = 1e-3
 """The default of :attr:`ExtractionSettings.poor_fit_probability`: a star's fit is poor
 when its chi-square is above the 99.9 % point of the chi-square distribution with its
-degrees of freedom (on rendered images of single stars 0.3 % are; docs/images.md)."""
+degrees of freedom (of single rendered stars 0.04-0.13 % are: 1 of 2400 in the test
+fields of tests/images/test_extraction.py, 8 of 6048 brighter ones; docs/images.md)."""
 
 
 NOISE_WARNING_FRACTION = 0.1
