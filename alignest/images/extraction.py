@@ -76,10 +76,21 @@ Poor fits (unresolved blends)
         C' = C chi2/dof + diag(sx^2 - px^2, sy^2 - py^2),
 
     the reduced chi-square scaling of the formal covariance, plus the excess of the
-    fitted variances over the image's PSF (``px, py``), which bounds a blend's
-    centroid offset from its brighter star. On rendered pairs 1.5-3 px apart
-    (flux ratios 1-10) the median of the true errors' ``chi^2`` is then 0.1-1.8
-    (2 expected) instead of 50-19,000; saturated stars are not tested.
+    fitted variances over ``px, py``, the width of single stars of its flux, which
+    bounds a blend's centroid offset from its brighter star. A real PSF is not a
+    Gaussian: the brightest stars of the ESA images are poor fits without being
+    blends, their fitted widths scattered about their image's by 4-17 % (the
+    spread of ``ln s``) and 0-18 % wider at the bright end. So ``px, py`` is a
+    robust line of ``ln s`` against ``ln flux`` over the image's bright unsaturated
+    single stars (:func:`_reference_widths`), and the excess is counted only for a
+    star more than 2 spreads above it on either axis (then on both axes). On
+    rendered pairs 1.5-3 px apart (flux ratios 1-10) the median of the true errors'
+    ``chi^2`` is then 0.1-1.8 (2 expected) instead of 50-19,000; on the ESA images 8
+    of the 36 poor fits keep a width term, the sigmas of the 31 held out in the
+    leave-one-out are 0.019-0.54 px (median 0.031) instead of 0.019-0.55 (median
+    0.26), and their held-out residuals over ``sqrt(sigma^2 + floor^2)`` have
+    ``chi^2/dof`` 1.00 instead of 0.49 (per star, median 1.07 instead of 0.04;
+    docs/images.md). Saturated stars are not tested.
 
 Pixel convention (:mod:`alignest.images.reading`): pixel ``(x, y) = (column,
 row)`` has its centre at integer coordinates, 0-based, x to the right, y down.
@@ -128,6 +139,8 @@ _DUPLICATE_PX = 1.5
 _BRIGHT_SNR = 20.0   # stars whose widths the image's PSF width is taken from
 _WIDTH_PRIOR = 0.25  # standard deviation of the prior on ln(width)
 _MAX_HALF_WINDOW = 25  # largest half-width of a saturated star's window (px)
+_REFERENCE_STARS = 300  # at most the brightest stars of the reference-width line
+_WIDTH_SPREAD_ALLOWANCE = 2.0  # a poor fit is wider than single stars 2 spreads above them
 
 
 POOR_FIT_PROBABILITY = 1e-3
@@ -500,23 +513,113 @@ def _poor_fit(chi2: np.ndarray, dof: np.ndarray, saturated: np.ndarray,
     return ~(chi2 <= limit) & ~saturated
 
 
+def _robust_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """``(a, b)`` of the line ``y = a + b x``: ``b`` the median of the slopes between
+    every two points (the Theil-Sen estimator, which stands up to some 29 % of the points
+    off the line), ``a`` the median of ``y - b x``."""
+    i, j = np.triu_indices(x.size, 1)
+    dx = x[j] - x[i]
+    ok = dx != 0
+    b = float(np.median((y[j] - y[i])[ok] / dx[ok])) if np.any(ok) else 0.0
+    return float(np.median(y - b * x)), b
+
+
+def _reference_widths(ln_widths: np.ndarray, flux: np.ndarray, use: np.ndarray,
+                      ln_psf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The fitted widths of single stars of each star's flux, and their spread.
+
+    A real PSF is not a Gaussian, and the Gaussian fitted to it changes with the
+    star's flux (on the ESA images the brightest unsaturated stars are poor fits whose
+    widths are those of the other stars of their image, within their spread). Per
+    axis, a robust line (:func:`_robust_line`) of ``ln s`` against ``ln flux`` over the
+    ``use`` stars (at most the 300 brightest), and the robust spread of ``ln s`` about
+    it (1.4826 times the median absolute deviation); then both again without the stars
+    more than 2 spreads above the line on either axis (the blends, which are brighter
+    for being two stars and would tilt the line up at the bright end). The line is
+    evaluated at each star's flux clipped to the range of the ``use`` stars (no
+    extrapolation). With fewer than 5 ``use`` stars: ``ln_psf`` for every star and a
+    spread of 0.
+
+    Parameters
+    ----------
+    ln_widths : ndarray, shape (n, 2)
+        ``(ln sx, ln sy)`` of the fits (px).
+    flux : ndarray, shape (n,)
+        Fitted fluxes (ADU).
+    use : ndarray of bool, shape (n,)
+        The stars the line is fitted to (unsaturated, converged, bright, past the cuts).
+    ln_psf : ndarray, shape (2,)
+        The image's PSF width (:func:`_psf_width`).
+
+    Returns
+    -------
+    ln_ref : ndarray, shape (n, 2)
+        ``(ln px, ln py)`` of each star's reference width.
+    spread : ndarray, shape (2,)
+        Spread of ``ln s`` of the ``use`` stars about the line, per axis.
+    """
+    n = ln_widths.shape[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ln_flux = np.log(np.where(flux > 0, flux, np.nan))
+    use = use & np.isfinite(ln_flux) & np.all(np.isfinite(ln_widths), axis=1)
+    if use.sum() < 5:
+        return np.broadcast_to(np.asarray(ln_psf, dtype=float), (n, 2)).copy(), np.zeros(2)
+    stars = np.flatnonzero(use)[np.argsort(-flux[use])[:_REFERENCE_STARS]]
+    lf = ln_flux[stars]
+    lw = ln_widths[stars]
+
+    def line(keep):
+        coef = np.array([_robust_line(lf[keep], lw[keep, axis]) for axis in range(2)])
+        d = lw - (coef[:, 0] + coef[:, 1] * lf[:, None])
+        spread = 1.4826 * np.median(np.abs(d[keep] - np.median(d[keep], axis=0)), axis=0)
+        return coef, d, spread
+
+    coef, d, spread = line(np.ones(lf.size, dtype=bool))
+    # again without the stars wider than single stars (blends: they are brighter, being
+    # two, and would tilt the line up at the bright end)
+    narrow = ~np.any(d > _WIDTH_SPREAD_ALLOWANCE * spread, axis=1)
+    if narrow.sum() >= 5:
+        coef, d, spread = line(narrow)
+    at = np.clip(np.where(np.isfinite(ln_flux), ln_flux, np.median(lf)), lf.min(), lf.max())
+    return coef[:, 0] + coef[:, 1] * at[:, None], spread
+
+
 def _inflated_covariance(pos_cov: np.ndarray, poor: np.ndarray, chi2_dof: np.ndarray,
-                         ln_widths: np.ndarray, ln_psf: np.ndarray) -> np.ndarray:
+                         ln_widths: np.ndarray, ln_ref: np.ndarray,
+                         allowance: np.ndarray) -> np.ndarray:
     """Position covariances with the poor fits' inflated (the ``poor_fit`` stars).
 
     For a star whose fit is poor (:func:`_poor_fit`), ``C' = C chi2/dof + diag(sx^2 -
     px^2, sy^2 - py^2)`` (negative terms as 0): the formal covariance ``C`` scaled by
     the reduced chi-square (the misfit taken as noise), plus the excess of the fitted
-    Gaussian's variance over the image's PSF (``px, py``). The second term bounds the
-    error of an unresolved blend: two stars of fluxes ``1 - f`` and ``f <= 1/2`` a
-    distance ``d`` apart have their light's centroid ``f d`` from the brighter and a
-    second moment along their line ``f (1 - f) d^2`` above the PSF's, so the squared
-    offset is ``f / (1 - f)`` times the excess, at most the excess (equal when ``f =
-    1/2``). Other stars' covariances are returned as they are."""
+    Gaussian's variance over the reference width ``(px, py)`` of single stars of its
+    flux (:func:`_reference_widths`). The second term bounds the error of an unresolved
+    blend: two stars of fluxes ``1 - f`` and ``f <= 1/2`` a distance ``d`` apart have
+    their light's centroid ``f d`` from the brighter and a second moment along their
+    line ``f (1 - f) d^2`` above the PSF's, so the squared offset is ``f / (1 - f)``
+    times the excess, at most the excess (equal when ``f = 1/2``). The term is counted
+    only for a star wider than single stars are: ``ln sx - ln px`` or ``ln sy - ln py``
+    above ``allowance`` (per axis, ln units), and then on both axes (a blend along x
+    widens x alone, and its small y excess still bounds its y offset). Other stars'
+    covariances are returned as they are.
+
+    Parameters
+    ----------
+    pos_cov : ndarray, shape (n, 2, 2)
+        Formal position covariances (px^2).
+    poor : ndarray of bool, shape (n,)
+    chi2_dof : ndarray, shape (n,)
+        ``chi2 / dof`` of each fit.
+    ln_widths, ln_ref : ndarray, shape (n, 2)
+        Fitted and reference ``ln`` widths (px).
+    allowance : array_like, shape (2,)
+        How far (ln units) above ``ln_ref`` a single star's width may be.
+    """
     if not np.any(poor):
         return pos_cov
-    excess = np.exp(2.0 * ln_widths) - np.exp(2.0 * np.asarray(ln_psf))[None, :]
-    excess = np.where(np.isfinite(excess), np.maximum(excess, 0.0), 0.0)
+    excess = np.exp(2.0 * ln_widths) - np.exp(2.0 * ln_ref)
+    wider = np.any(ln_widths - ln_ref > np.asarray(allowance, dtype=float)[None, :], axis=1)
+    excess = np.where(np.isfinite(excess) & wider[:, None], np.maximum(excess, 0.0), 0.0)
     scale = np.where(np.isfinite(chi2_dof), chi2_dof, 1.0)
     out = pos_cov.copy()
     out[poor] *= scale[poor, None, None]
@@ -819,8 +922,13 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None, 
             on_image = (x >= -0.5) & (x <= w_img - 0.5) & (y >= -0.5) & (y <= h_img - 0.5)
         cuts.insert(2, ("outside_image", ~on_image))
         poor = _poor_fit(chi2, dof, det.saturated, settings.poor_fit_probability)
-        pos_cov = _inflated_covariance(pos_cov, poor, chi2 / np.maximum(dof, 1.0), par[:, 4:6],
-                                       ln_psf)
+        if poor.any():
+            single = ~det.saturated & (det.snr >= _BRIGHT_SNR)
+            for _, bad in cuts:
+                single &= ~bad
+            ln_ref, spread = _reference_widths(par[:, 4:6], par[:, 2], single, ln_psf)
+            pos_cov = _inflated_covariance(pos_cov, poor, chi2 / np.maximum(dof, 1.0),
+                                           par[:, 4:6], ln_ref, _WIDTH_SPREAD_ALLOWANCE * spread)
         keep = np.ones(n, dtype=bool)
         for cut, bad in cuts:
             bad = bad & keep

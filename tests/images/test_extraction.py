@@ -174,6 +174,94 @@ def test_unresolved_pairs_are_poor_fits_whose_sigmas_cover_their_errors(separati
     assert np.mean(c2[pair] < 13.8) >= 0.9  # 13.8: the 99.9 % point of chi2 with 2 dof
 
 
+
+def _haloed_field(seed, separation, ratio, halo=0.15):
+    """480 x 640 px, stars of 2e3-2e5 ADU on a 42-px grid whose PSF is not a Gaussian: a
+    core of width 0.8 px with ``halo`` of the light in a wing of width 2 px (sky 200 e-,
+    read noise 5 e-, gain 1 e-/ADU). The brighter a star, the more of its wing stands
+    above the noise: its Gaussian fit is poor and wider than a faint star's, as on the
+    ESA images. One grid star in four has a companion ``ratio`` times fainter
+    ``separation`` px away. Returns the image data and what :func:`_pair_pulls` needs."""
+    shape = (480, 640)
+    rng = np.random.default_rng(seed)
+    gx, gy = np.meshgrid(np.arange(30, shape[1] - 30, 42), np.arange(30, shape[0] - 30, 42))
+    xy = np.column_stack([gx.ravel(), gy.ravel()]) + rng.uniform(-0.5, 0.5, (gx.size, 2))
+    flux = np.exp(rng.uniform(np.log(2e3), np.log(2e5), len(xy)))
+    paired = np.arange(len(xy)) % 4 == 0
+    angle = rng.uniform(0, np.pi, int(paired.sum()))
+    companion = xy[paired] + separation * np.column_stack([np.cos(angle), np.sin(angle)])
+    allxy = np.vstack([xy, companion])
+    f = np.concatenate([flux, flux[paired] / ratio])
+    kw = dict(background=0.0, read_noise=0.0, gain=None)
+    core = render_stars(shape, allxy[:, 0], allxy[:, 1], (1 - halo) * f, sigma=0.8, **kw)
+    wing = render_stars(shape, allxy[:, 0], allxy[:, 1], halo * f, sigma=2.0, **kw)
+    expected = 200.0 + core.expected + wing.expected
+    data = rng.poisson(expected).astype(float) + rng.normal(0.0, 5.0, shape)
+    return data, xy, paired, companion
+
+
+@pytest.mark.parametrize("separation, ratio", [(2.0, 1.0), (2.5, 3.0)])
+def test_bright_single_poor_fits_of_a_non_gaussian_psf_are_not_taken_for_blends(separation,
+                                                                               ratio):
+    """The bright single stars of a non-Gaussian PSF are poor fits and wider than the
+    image's PSF width (the median of the bright stars'), so that a width excess over it
+    would take most for a blend (sigmas of 0.05-0.2 px against errors of 0.005 px).
+    Against the width of single stars of their flux, within their spread, they are not:
+    their covariance is the formal one scaled by chi2/dof, no more; the blends of the
+    same image still are wider, and their sigmas still cover their errors."""
+    data, xy, paired, companion = _haloed_field(int(10 * separation), separation, ratio)
+    ex = extract_stars(_image(data))
+    off = extract_stars(_image(data), poor_fit_probability=None)
+    pair, poor, c2 = _pair_pulls(ex, xy, paired, companion)
+    near = np.flatnonzero(cKDTree(xy).query(np.column_stack([ex.x, ex.y]))[0] < 3.0)
+    single_poor = near[~pair & poor]
+    assert len(single_poor) >= 30  # the bright singles are poor fits
+    # what the image's PSF width as the reference would have added (px^2)
+    bright = ~ex.saturated & (ex.snr >= 20)
+    psf = np.median(np.column_stack([ex.width_x, ex.width_y])[bright], axis=0)
+    excess = np.column_stack([ex.width_x, ex.width_y])[single_poor] ** 2 - psf ** 2
+    assert np.median(np.sqrt(np.maximum(excess.max(axis=1), 0.0))) > 0.05
+    # the width term is not counted: sigma^2 <= formal sigma^2 * chi2/dof
+    diag = np.diagonal(ex.covariance[single_poor], axis1=1, axis2=2)
+    limit = np.diagonal(off.covariance[single_poor], axis1=1, axis2=2) * ex.chi2_dof[
+        single_poor, None]
+    not_blend = np.all(diag <= limit * (1 + 1e-9), axis=1)
+    assert np.mean(not_blend) >= 0.9
+    assert np.median(ex.sigma[single_poor]) < 0.03
+    assert np.mean(c2[~pair & poor]) < 2.0  # still covered (2 expected; the scaling errs high)
+    # the blends: poor fits, wider than the singles, their errors covered
+    assert np.mean(poor[pair]) >= 0.85
+    assert np.median(c2[pair]) < 2.5
+    assert np.mean(c2[pair] < 13.8) >= 0.85
+
+
+def test_reference_widths_follow_flux_and_ignore_the_wider_blends():
+    """The reference width: a line of ln s against ln flux with its spread, from the
+    single stars even when a fifth are blends, wider and twice as bright."""
+    from alignest.images.extraction import _reference_widths
+
+    rng = np.random.default_rng(5)
+    n = 200
+    ln_flux = rng.uniform(np.log(1e3), np.log(1e5), n)
+    ln_w = np.column_stack([np.log(0.6) + 0.05 * (ln_flux - np.log(1e4)),
+                            np.log(0.7) + 0.02 * (ln_flux - np.log(1e4))])
+    ln_w = ln_w + rng.normal(0.0, 0.04, (n, 2))
+    blend = np.arange(n) % 5 == 0
+    ln_flux[blend] += np.log(2.0)
+    ln_w[blend] += rng.uniform(0.2, 0.5, (int(blend.sum()), 2))
+    flux = np.exp(ln_flux)
+    ref, spread = _reference_widths(ln_w, flux, np.ones(n, dtype=bool), np.zeros(2))
+    at_1e4 = np.argmin(np.abs(ln_flux - np.log(1e4)))
+    np.testing.assert_allclose(np.exp(ref[at_1e4]), [0.6, 0.7], rtol=0.03)
+    slope = (ref[:, 0] - ref[at_1e4, 0]) / (ln_flux - ln_flux[at_1e4] + 1e-300)
+    assert np.median(slope[np.abs(ln_flux - ln_flux[at_1e4]) > 1]) == pytest.approx(0.05, abs=0.015)
+    np.testing.assert_allclose(spread, 0.04, rtol=0.3)
+    # fewer than 5 stars to fit: the image's PSF width, no spread
+    few = np.arange(n) < 4
+    ref, spread = _reference_widths(ln_w, flux, few, np.log([0.6, 0.7]))
+    np.testing.assert_allclose(np.exp(ref), np.broadcast_to([0.6, 0.7], (n, 2)))
+    assert np.all(spread == 0)
+
 def test_flux_and_width_are_recovered():
     r = _field(3, sigma=1.3)
     ex = extract_stars(_image(r.data), gain=1.0)
