@@ -28,7 +28,9 @@ refits excluded. Two variants, each side treated alike in each:
   tetra3rs loads its database file (``SolverDatabase.load_from_file``); alignest's
   in-process caches are emptied first (:func:`clear_alignest_caches`: the parsed
   Hipparcos catalog of the readers' ``lru_cache`` and the re-identification's k-d
-  tree), so it parses ``hip2.dat`` and loads its cached pattern database again.
+  tree), so it reads the catalog again (since the readers' disk cache, 8b2db34, that is
+  the parsed catalog's ``.npz`` under the cache directory, 15-25 ms, not a parse of
+  ``hip2.dat``) and loads its cached pattern database again.
   ``alignest_catalog_read_s``: the part of its run outside its stages (the catalog
   parse, with the option and header checks).
 * ``alignest_loaded_s``, ``tetra3rs_loaded_s``, ``loaded_ratio``: **both with their
@@ -272,7 +274,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true",
                     help="the first two images, one timed run (for the tests)")
     ap.add_argument("--cache", type=Path, default=None,
-                    help="database cache (default alignest's user cache directory)")
+                    help="cache directory of the pattern databases and the parsed "
+                         "catalogs (default alignest's user cache directory; given, it "
+                         "is ALIGNEST_CACHE_DIR for the run)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
 
@@ -291,6 +295,8 @@ def main(argv=None) -> int:
     if args.quick:
         paths, args.repeat = paths[:2], 1
     fov, err = args.fov_deg, 0.1 * args.fov_deg
+    if args.cache is not None:  # the catalogs' disk cache too (stars.readers)
+        os.environ[lis.CACHE_ENV] = str(Path(args.cache).expanduser())
     cache = Path(args.cache) if args.cache is not None else lis.cache_directory()
     info = sys.stderr if args.json else sys.stdout
 
