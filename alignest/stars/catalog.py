@@ -41,7 +41,11 @@ An identifier is a catalog prefix of letters and a number, optionally with
 dash-separated groups (``TYC 4617-1044-1``). :func:`normalize_identifier` upper-cases
 the prefix, puts one space before the number and strips leading zeros:
 ``"hip046390"``, ``"HIP46390"``, ``"hip 46390"`` and ``"HIP_46390"`` all become
-``"HIP 46390"``. A bare number is rejected (is it HIP or HR?).
+``"HIP 46390"``. A bare number is rejected (is it HIP or HR?). A :class:`Catalog`
+normalises its identifiers when it is built: those already canonical (all of
+Hipparcos) are recognised by array operations on their characters and kept, only the
+others are normalised one by one, with the same results (building the Hipparcos
+catalog of 117,955 stars takes about 12 ms instead of 0.3-0.5 s).
 """
 
 from __future__ import annotations
@@ -189,6 +193,91 @@ def normalize_identifier(identifier: str) -> str:
     prefix, number = match.groups()
     groups = "-".join(str(int(g)) for g in number.split("-"))
     return f"{prefix.upper()} {groups}"
+
+
+#: above this many characters an identifier takes the per-id path (Python's int() refuses
+#: numbers of more than 4300 digits; the fast path must not accept what it refuses)
+_FAST_ID_WIDTH = 256
+#: rows checked at a time by the fast path (bounds its scratch memory)
+_FAST_ID_ROWS = 1 << 16
+# character classes of the fast path: NUL (the padding of numpy strings), A-Z, blank,
+# the digit 0, the digits 1-9, dash, anything else
+_NUL, _UPPER, _BLANK, _ZERO, _DIGIT, _DASH, _OTHER = range(7)
+_CLASS_OF = np.full(129, _OTHER, dtype=np.uint8)
+_CLASS_OF[0] = _NUL
+_CLASS_OF[ord("A"):ord("Z") + 1] = _UPPER
+_CLASS_OF[ord(" ")] = _BLANK
+_CLASS_OF[ord("0")] = _ZERO
+_CLASS_OF[ord("1"):ord("9") + 1] = _DIGIT
+_CLASS_OF[ord("-")] = _DASH
+# the neighbours (class of a character, class of the next) a canonical identifier has:
+# UPPER+ BLANK digits (DASH digits)* NUL*, where digits is ZERO or DIGIT+ of ZERO/DIGIT
+_NEXT_OK = np.zeros((8, 8), dtype=bool)
+for _this, _nexts in ((_UPPER, (_UPPER, _BLANK)), (_BLANK, (_ZERO, _DIGIT)),
+                      (_ZERO, (_ZERO, _DIGIT, _DASH, _NUL)),
+                      (_DIGIT, (_ZERO, _DIGIT, _DASH, _NUL)),
+                      (_DASH, (_ZERO, _DIGIT)), (_NUL, (_NUL,))):
+    _NEXT_OK[_this, list(_nexts)] = True
+# three neighbours: both pairs allowed, and no group (after the blank or a dash) that
+# starts with 0 followed by a digit
+_THREE_OK = _NEXT_OK[:, :, None] & _NEXT_OK[None, :, :]
+_THREE_OK[[_BLANK, _DASH], _ZERO, _ZERO] = False
+_THREE_OK[[_BLANK, _DASH], _ZERO, _DIGIT] = False
+_THREE_OK = _THREE_OK.ravel()
+del _this, _nexts
+
+
+def _canonical_identifiers(ids: np.ndarray) -> np.ndarray:
+    """Which entries of a unicode array are already canonical (boolean, shape (n,)).
+
+    Canonical is what :func:`normalize_identifier` returns: 1-16 upper-case ASCII
+    letters, one blank, then number groups of ASCII digits separated by single dashes,
+    none with a leading zero unless it is ``0``; nothing else. Checked without a Python
+    loop on the classes of the code points (an ``(n, width)`` view of the array,
+    trailing NULs its padding): every three neighbours must be three a canonical
+    identifier has (which also excludes a group starting with 0 followed by a digit),
+    the first character a letter, the last a digit (or padding) and the 17th not a
+    letter. An entry marked True is returned unchanged by :func:`normalize_identifier`;
+    one marked False may still be canonical (the caller normalises it one by one).
+    """
+    n = ids.shape[0]
+    width = ids.dtype.itemsize // 4
+    if (ids.dtype.kind != "U" or not ids.dtype.isnative or n == 0 or width < 3
+            or width > _FAST_ID_WIDTH):
+        return np.zeros(n, dtype=bool)
+    if n > _FAST_ID_ROWS:
+        return np.concatenate([_canonical_identifiers(ids[i:i + _FAST_ID_ROWS])
+                               for i in range(0, n, _FAST_ID_ROWS)])
+    codes = np.ascontiguousarray(ids).view(np.uint32).reshape(n, width)
+    cls = _CLASS_OF.take(codes, mode="clip").astype(np.uint16)  # above 127: _OTHER
+    three = (cls[:, :-2] << 6) | (cls[:, 1:-1] << 3) | cls[:, 2:]
+    ok = np.all(_THREE_OK[three], axis=1)
+    ok &= cls[:, 0] == _UPPER
+    ok &= (cls[:, -1] == _NUL) | (cls[:, -1] == _ZERO) | (cls[:, -1] == _DIGIT)
+    if width > 16:
+        ok &= cls[:, 16] != _UPPER
+    return ok
+
+
+def _normalize_identifiers(ids: np.ndarray) -> np.ndarray:
+    """:func:`normalize_identifier` of every entry of a 1-D array, as a unicode array.
+
+    Entries already canonical (:func:`_canonical_identifiers`, e.g. all 117,955
+    ``"HIP <n>"`` of Hipparcos) are kept as they are, the others normalised one by
+    one; the result equals ``np.array([normalize_identifier(str(s)) for s in ids])``
+    exactly (values, and the dtype: as wide as the longest identifier), and the first
+    malformed entry raises the same error.
+    """
+    if ids.shape[0] == 0:
+        return np.zeros(0, dtype="<U1")
+    canonical = _canonical_identifiers(ids)
+    if canonical.all():
+        longest = int(np.max(np.char.str_len(ids)))
+        return ids.astype(f"<U{max(longest, 1)}")
+    items = ids.tolist()
+    for i in np.flatnonzero(~canonical).tolist():
+        items[i] = normalize_identifier(str(items[i]))
+    return np.array(items, dtype=str)
 
 
 # -------------------------------------------------------------------------- geometry
@@ -360,13 +449,13 @@ class Catalog:
         if ids.ndim != 1:
             raise InputError(f"catalog {self.name!r}: ids must be 1-D, got shape {ids.shape}")
         n = ids.shape[0]
-        canon = [normalize_identifier(str(s)) for s in ids.tolist()]
-        ids = np.array(canon, dtype=str) if canon else np.zeros(0, dtype="<U1")
-        uniq, counts = np.unique(ids, return_counts=True)
-        if np.any(counts > 1):
-            dup = str(uniq[counts > 1][0])
+        ids = _normalize_identifiers(ids)
+        ordered = np.sort(ids, kind="stable")  # a merge sort: fast on runs (Hipparcos)
+        repeated = ordered[1:] == ordered[:-1]
+        if np.any(repeated):
+            dup = str(ordered[1:][repeated][0])  # the first in sorted order
             raise InputError(f"catalog {self.name!r}: identifier {dup!r} appears "
-                             f"{int(counts[counts > 1][0])} times")
+                             f"{int(np.count_nonzero(ids == dup))} times")
         set_(self, "ids", _readonly(ids))
         for field in ("ra", "dec", "pm_ra_cosdec", "pm_dec"):
             arr = as_finite_array(getattr(self, field), f"catalog {self.name!r} {field}")

@@ -6,8 +6,11 @@ import datetime as dt
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from alignest.errors import InputError
+from alignest.stars import catalog as catalog_module
 from alignest.stars.catalog import (
     ARCSEC_PER_RAD,
     MAS_PER_RAD,
@@ -88,6 +91,102 @@ def test_normalize_identifier(text, expected):
 def test_normalize_identifier_rejects(bad):
     with pytest.raises(InputError, match="malformed star identifier"):
         normalize_identifier(bad)
+
+
+# ------------------------------------------- identifiers: the vectorised fast path
+def per_id(ids) -> np.ndarray:
+    """The per-identifier path the fast one must equal."""
+    canon = [normalize_identifier(str(s)) for s in np.asarray(ids).tolist()]
+    return np.array(canon, dtype=str) if canon else np.zeros(0, dtype="<U1")
+
+
+def outcome(fn, ids):
+    """(dtype, values) of ``fn(ids)``, or the error message it raised."""
+    try:
+        out = fn(np.asarray(ids))
+    except InputError as exc:
+        return str(exc)
+    return out.dtype, out.tolist()
+
+
+def test_bundled_hipparcos_takes_the_fast_path_with_the_same_identifiers(hipparcos,
+                                                                         monkeypatch):
+    ids = hipparcos.ids
+    assert catalog_module._canonical_identifiers(ids).all()
+    expected = per_id(ids)
+    calls = []
+    original = catalog_module.normalize_identifier
+    monkeypatch.setattr(catalog_module, "normalize_identifier",
+                        lambda s: calls.append(s) or original(s))
+    rebuilt = Catalog(ids, hipparcos.ra, hipparcos.dec, hipparcos.mag,
+                      hipparcos.pm_ra_cosdec, hipparcos.pm_dec, hipparcos.epoch)
+    assert calls == [], "canonical identifiers must not be normalised one by one"
+    assert rebuilt.ids.dtype == expected.dtype == np.dtype("<U10")
+    assert rebuilt.ids.tolist() == expected.tolist()
+    # padded wider ("<U20") and with one odd identifier: same result, the odd one by itself
+    wide = ids.astype("<U20")
+    odd = "hip0" + str(ids[17])[4:]  # 'hip018'
+    wide[17] = odd
+    out = catalog_module._normalize_identifiers(wide)
+    assert out.dtype == np.dtype("<U10") and out.tolist() == expected.tolist()
+    assert calls == [odd]
+
+
+ODD_IDS = [
+    "HIP 0", "HIP 00", "HIP 01", "HIP 10", "HIP 100", "HIP 0-0", "TYC 1-2-3", "TYC 0012-00345-1",
+    "TYC 1-05", "TYC 1-0", "TYC 1--2", "TYC -1", "TYC 1-", "HIP  1", "HIP1", " HIP 1", "HIP 1 ",
+    "hip 1", "Hip 1", "HIP\t1", "HIP_1", "HIP\n1", "HIP 1\n", "A 1", "ABCDEFGHIJKLMNOP 1",
+    "ABCDEFGHIJKLMNOPQ 1", "HIP 1A", "HIP", "HIP ", "1", "", "H1P 4", "HIP 4.5", "HIP -3",
+    "HIP \u0663", "\u00c9T 1", "HIP 1\x00", "HIP\x00 1", "HIP 1\x00 2", "HIP 12345678901234567890",
+    "HR 3748", "S 12", "X 9-99-999",
+]
+
+
+@pytest.mark.parametrize("text", ODD_IDS)
+def test_fast_path_equals_per_id_path_on_odd_identifiers(text):
+    # alone, and among canonical ones (the fast path must not mark it wrongly)
+    for ids in ([text], ["HIP 1", text, "HIP 3"], [text, "HR 5"]):
+        assert outcome(catalog_module._normalize_identifiers, ids) == outcome(per_id, ids)
+    stored = np.array(["HIP 1", text])  # (numpy drops trailing NULs)
+    if catalog_module._canonical_identifiers(stored)[1]:
+        assert normalize_identifier(str(stored[1])) == str(stored[1])
+
+
+def test_fast_path_mask_on_known_identifiers():
+    ids = np.array(["HIP 1", "HIP 01", "TYC 12-345-1", "TYC 12-0345-1", "HR 0", "hr 1",
+                    "HIP 1-", "ABCDEFGHIJKLMNOPQ 1"])
+    assert catalog_module._canonical_identifiers(ids).tolist() == [
+        True, False, True, False, True, False, False, False]
+    # rows beyond one block of the fast path: the blocks are joined in order
+    many = np.array([f"HIP {k}" for k in range(catalog_module._FAST_ID_ROWS + 5)])
+    many[-2] = "HIP 007"
+    mask = catalog_module._canonical_identifiers(many)
+    assert mask.shape == many.shape and np.flatnonzero(~mask).tolist() == [len(many) - 2]
+
+
+def test_fast_path_errors_name_the_first_malformed_identifier():
+    ids = ["HIP 1", "HIP 2", "bad one", "HIP 3", "46390"]
+    with pytest.raises(InputError, match="malformed star identifier 'bad one'"):
+        Catalog(ids, *np.zeros((5, 5)), epoch=2000.0)
+    with pytest.raises(InputError, match="identifier 'HIP 2' appears 2 times"):
+        Catalog(["HIP 1", "HIP 2", "hip 02"], *np.zeros((5, 3)), epoch=2000.0)
+    # several repeated: the first in sorted order is named, with its count
+    with pytest.raises(InputError, match="identifier 'S 2' appears 3 times"):
+        Catalog(["S 3", "S 2", "S 3", "S 20", "S 2", "S 2"], *np.zeros((5, 6)), epoch=2000.0)
+
+
+_ID_CHARS = st.sampled_from(list("HIPRTYCa h_-0123456789\t\x00\u0663\u00c9"))
+_CANONICAL = st.builds(
+    lambda p, groups: f"{p} " + "-".join(groups),
+    st.text(alphabet="ABCHIPRSTXYZ", min_size=1, max_size=17),
+    st.lists(st.integers(0, 10**12).map(str), min_size=1, max_size=3))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.one_of(st.text(_ID_CHARS, max_size=12), _CANONICAL), min_size=1,
+                max_size=6))
+def test_fast_path_equals_per_id_path_on_random_identifiers(ids):
+    assert outcome(catalog_module._normalize_identifiers, ids) == outcome(per_id, ids)
 
 
 # ----------------------------------------------------------------- proper motion

@@ -106,9 +106,11 @@ def test_bundled_hipparcos_hit_equals_fresh_parse(cache_dir, parses):
         assert npz["ids"].dtype.kind == "U" and npz["ra"].dtype == np.float64
 
 
-def test_trusted_catalog_covers_every_catalog_field():
-    """The cache rebuilds a Catalog field by field: a new field must be cached too."""
-    assert tuple(f.name for f in dataclasses.fields(Catalog)) == FIELDS == readers._CATALOG_FIELDS
+def test_cache_stores_every_catalog_field():
+    """The cache file holds a Catalog's fields one by one: a new field must be cached too."""
+    assert (tuple(f.name for f in dataclasses.fields(Catalog)) == FIELDS
+            == readers._CACHE_ARRAYS + ("epoch", "name"))
+    assert readers._CACHE_MEMBERS == set(FIELDS) | {"meta"}
 
 
 @pytest.mark.slow  # two interpreters importing alignest.stars: 1.5-2 s of CPU
@@ -214,6 +216,32 @@ def _nan_ra(entry: Path) -> None:
     _rewrite(entry, ra=ra)
 
 
+def _duplicate_id(entry: Path) -> None:
+    """Well-formed arrays whose identifiers are not unique (the Catalog refuses them)."""
+    with np.load(entry) as npz:
+        ids = npz["ids"]
+    ids[1] = ids[0]
+    _rewrite(entry, ids=ids)
+
+
+def _infinite_mag(entry: Path) -> None:
+    with np.load(entry) as npz:
+        mag = npz["mag"]
+    mag[5] = np.inf
+    _rewrite(entry, mag=mag)
+
+
+def _dec_beyond_the_pole(entry: Path) -> None:
+    with np.load(entry) as npz:
+        dec = npz["dec"]
+    dec[7] = 2.0
+    _rewrite(entry, dec=dec)
+
+
+def _nan_epoch(entry: Path) -> None:
+    _rewrite(entry, epoch=np.float64(np.nan))
+
+
 def _other_format(entry: Path) -> None:
     import json
 
@@ -237,8 +265,9 @@ def _pickled_ids(entry: Path) -> None:
 
 
 @pytest.mark.parametrize("damage", [_truncate, _flip_a_byte_of_ra, _garbage, _empty,
-                                    _ra_float32, _short_dec, _nan_ra, _other_format,
-                                    _missing_member, _pickled_ids])
+                                    _ra_float32, _short_dec, _nan_ra, _duplicate_id,
+                                    _infinite_mag, _dec_beyond_the_pole, _nan_epoch,
+                                    _other_format, _missing_member, _pickled_ids])
 def test_damaged_cache_file_is_ignored_and_rebuilt(cache_dir, parses, hip_file, damage,
                                                    caplog):
     fresh = read_hip(hip_file)
