@@ -42,20 +42,20 @@ star list (docs/star_tracker_calibration.md): x, y in pixels with the focal
 length and the boresight pixel given; the attitude of each frame known from a
 file, or estimated from its stars::
 
-    alignest simulate-starlist scenarios/star_tracker/example.toml --out st.csv \
-        --attitude-out st_attitude.csv
-    alignest calibrate st.csv --model focal-plane --order 3 --epoch 2025-01-01 \
-        --attitude known --attitude-file st_attitude.csv \
+    alignest simulate-starlist scenarios/star_tracker/example.toml \
+        --out runs/example/st.csv --attitude-out runs/example/st_attitude.csv
+    alignest calibrate runs/example/st.csv --model focal-plane --order 3 --epoch 2025-01-01 \
+        --attitude known --attitude-file runs/example/st_attitude.csv \
         --focal-px 5807.6 --centre 1023.5,1023.5 --out runs/st-known
-    alignest calibrate st.csv --model focal-plane --order 3 --epoch 2025-01-01 \
+    alignest calibrate runs/example/st.csv --model focal-plane --order 3 --epoch 2025-01-01 \
         --attitude estimated --focal-px 5807.6 --centre 1023.5,1023.5 \
         --out runs/st-estimated
-    alignest calibrate st.csv --model focal-plane --order 3 --epoch 2025-01-01 \
+    alignest calibrate runs/example/st.csv --model focal-plane --order 3 --epoch 2025-01-01 \
         --attitude estimated --kalman --focal-px 5807.6 --centre 1023.5,1023.5 \
         --out runs/st-kalman
-    alignest calibrate st.csv --model focal-plane --order 3 --epoch 2025-01-01 \
-        --attitude-file st_attitude.csv --focal-px 5807.6 --centre 1023.5,1023.5 \
-        --export sip --detector-size 2048,2048 --out runs/st-sip
+    alignest calibrate runs/example/st.csv --model focal-plane --order 3 --epoch 2025-01-01 \
+        --attitude-file runs/example/st_attitude.csv --focal-px 5807.6 \
+        --centre 1023.5,1023.5 --export sip --detector-size 2048,2048 --out runs/st-sip
 
 A camera from its star images, in one run (docs/images.md): extract -> identify
 (lost in space) -> calibrate -> re-identify through the fitted camera -> calibrate;

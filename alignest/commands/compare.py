@@ -25,7 +25,7 @@ else by file name) is warned about. ``--json`` prints ``{"parameters": {NAME:
 Examples (after the examples of ``alignest simulate-starlist --help`` and
 ``alignest simulate-swath --help``)::
 
-    alignest compare runs/st-known/calibration.json st.truth.json
+    alignest compare runs/st-known/calibration.json runs/example/st.truth.json
     alignest compare runs/sim/red-fit/calibration.json runs/sim/red.truth.json --json
     alignest compare runs/sim/rgb-kalman/calibration.json runs/sim/red.truth.json \
         runs/sim/green.truth.json runs/sim/blue.truth.json

@@ -31,14 +31,16 @@ Exit status: 0 (also with warnings); 3 with ``--strict`` when there is any warni
 Example (the blips of a simulated star tracker, without their identifications;
 those of real images come from ``alignest extract``, see its help)::
 
-    alignest simulate-starlist scenarios/star_tracker/example.toml --out blips.csv \\
-        --unidentified
-    alignest identify blips.csv --fov-deg 20 --mag-limit 7 --image-size 2048,2048 \\
-        --epoch 2025-01-01 --out blips_ids.csv --attitude-out blips_attitude.csv
-    alignest calibrate blips_ids.csv --model focal-plane --order 3 --epoch 2025-01-01 \\
-        --attitude estimated --attitude-file blips_attitude.csv \\
+    alignest simulate-starlist scenarios/star_tracker/example.toml \\
+        --out runs/example/blips.csv --unidentified
+    alignest identify runs/example/blips.csv --fov-deg 20 --mag-limit 7 \\
+        --image-size 2048,2048 --epoch 2025-01-01 --out runs/example/blips_ids.csv \\
+        --attitude-out runs/example/blips_attitude.csv
+    alignest calibrate runs/example/blips_ids.csv --model focal-plane --order 3 \\
+        --epoch 2025-01-01 --attitude estimated \\
+        --attitude-file runs/example/blips_attitude.csv \\
         --focal-px 5807.6 --centre 1023.5,1023.5 --out runs/blips
-    alignest compare runs/blips/calibration.json blips.truth.json
+    alignest compare runs/blips/calibration.json runs/example/blips.truth.json
 
 (The solved attitudes absorb part of the distortion -- here the focal length
 comes out 0.2 % short -- so they serve as a priori attitudes, ``--attitude

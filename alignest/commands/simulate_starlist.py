@@ -12,17 +12,20 @@ frame's a priori attitude (inertial -> sensor) in the attitude-file format of
 
 The files are written all or nothing; none may be the scenario (or the catalog
 file) or another of the outputs, and an existing one is replaced only with
-``--force``. A write error (permission, disk full) is one line naming the file.
+``--force``. A missing directory of an output is created, as ``alignest calibrate
+--out`` creates its directory (the example writes under ``runs/example/``, not into
+the working directory). A write error (permission, disk full) is one line naming
+the file.
 
 Example (the worked example of docs/star_tracker_calibration.md: a 2048 x 2048 px
 detector, focal length 5807.6 px, boresight at pixel 1023.5, 1023.5)::
 
-    alignest simulate-starlist scenarios/star_tracker/example.toml --out st.csv \
-        --attitude-out st_attitude.csv
-    alignest calibrate st.csv --model focal-plane --order 3 --epoch 2025-01-01 \
-        --attitude known --attitude-file st_attitude.csv \
+    alignest simulate-starlist scenarios/star_tracker/example.toml \
+        --out runs/example/st.csv --attitude-out runs/example/st_attitude.csv
+    alignest calibrate runs/example/st.csv --model focal-plane --order 3 --epoch 2025-01-01 \
+        --attitude known --attitude-file runs/example/st_attitude.csv \
         --focal-px 5807.6 --centre 1023.5,1023.5 --out runs/st-known
-    alignest compare runs/st-known/calibration.json st.truth.json
+    alignest compare runs/st-known/calibration.json runs/example/st.truth.json
 
 It prints the ``alignest compare`` command that puts a calibration of the star list
 beside the truth.
@@ -43,7 +46,7 @@ HELP = "simulate a framing sensor's star list (and its attitude file) from a sce
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", metavar="SCENARIO.toml", help="star-list scenario file")
     p.add_argument("--out", required=True, type=Path, metavar="STARLIST.csv",
-                   help="star list to write")
+                   help="star list to write (a missing directory is created)")
     p.add_argument("--attitude-out", type=Path, metavar="FILE",
                    help="also write each frame's a priori attitude (inertial -> sensor)")
     p.add_argument("--attitude-format", choices=("quaternion", "matrix"), default="quaternion",
@@ -87,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
     inputs = [("scenario", Path(args.scenario))]
     inputs.append(("catalog", catalog_spec_path(
         args.catalog if args.catalog is not None else scen.catalog)))
-    check_outputs(outputs, inputs, force=args.force)
+    check_outputs(outputs, inputs, force=args.force, create_parents=True)
     sim = simulate_starlist(scen, catalog=args.catalog)
     head = (f"simulated by alignest simulate-starlist from {scen.source} (scenario "
             f"{scen.name!r}, seed {scen.seed}); catalog {sim.catalog_name} at epoch "

@@ -10,7 +10,9 @@ blip noise, seed, duplicate blips in framelet overlaps. Writes
 
 The three are written all or nothing. None may be the configuration itself
 (``simulate-swath red.toml --out red.csv`` would write its settings over
-``red.toml``: refused), and an existing one is replaced only with ``--force``.
+``red.toml``: refused), and an existing one is replaced only with ``--force``. A
+missing directory of ``--out`` is created, as ``alignest calibrate --out`` creates
+its directory (the examples write under ``runs/sim/``).
 It also prints the ``alignest compare`` command that puts a calibration of the
 star list beside that truth.
 
@@ -37,7 +39,8 @@ HELP = "simulate a JunoCam star list (and its settings and truth) from a configu
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", metavar="CONFIG.toml", help="simulation configuration (TOML)")
     p.add_argument("--out", required=True, type=Path, metavar="STARLIST.csv",
-                   help="star list to write; STARLIST.toml and STARLIST.truth.json beside it")
+                   help="star list to write; STARLIST.toml and STARLIST.truth.json beside it "
+                        "(a missing directory is created)")
     p.add_argument("--force", action="store_true",
                    help="replace existing output files (never the configuration)")
     p.add_argument("--seed", type=int, default=None,

@@ -12,10 +12,10 @@ with the truth in units of its own 1-sigma.
 
 The command-line equivalent (docs/star_tracker_calibration.md) is::
 
-    alignest simulate-starlist scenarios/star_tracker/example.toml --out st.csv \\
-        --attitude-out st_attitude.csv
-    alignest calibrate st.csv --model focal-plane --order 3 --epoch 2025-01-01 \\
-        --attitude known --attitude-file st_attitude.csv \\
+    alignest simulate-starlist scenarios/star_tracker/example.toml \\
+        --out runs/example/st.csv --attitude-out runs/example/st_attitude.csv
+    alignest calibrate runs/example/st.csv --model focal-plane --order 3 \\
+        --epoch 2025-01-01 --attitude known --attitude-file runs/example/st_attitude.csv \\
         --focal-px 5807.6 --centre 1023.5,1023.5
 """
 

@@ -127,3 +127,21 @@ def test_simulate_starlist_file_size_limit(tmp_path):
         f"alignest: error: cannot write {out}, {tmp_path / 'st.truth.json'}: File too large "
         "(the file-size limit, see ulimit -f)"]
     assert _names(tmp_path) == []
+
+
+def test_simulate_starlist_creates_the_missing_directories_of_its_outputs(tmp_path, capsys):
+    """As ``calibrate --out`` (and ``simulate-swath --out``) do: the help's example writes
+    ``runs/example/st.csv`` in a directory without ``runs/``."""
+    small = tmp_path / "small.toml"
+    small.write_text(TRACKER.read_text().replace("count = 30", "count = 2"))
+    out, att = tmp_path / "runs" / "example" / "st.csv", tmp_path / "att" / "st_att.csv"
+    assert main(["simulate-starlist", str(small), "--out", str(out), "--attitude-out",
+                 str(att)]) == 0
+    assert _names(out.parent) == ["st.csv", "st.truth.json"]
+    assert _names(att.parent) == ["st_att.csv"]
+    capsys.readouterr()
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert main(["simulate-starlist", str(small), "--out", str(blocker / "st.csv")]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"alignest: error: --out {blocker / 'st.csv'}: {blocker} is not a directory")
