@@ -411,8 +411,12 @@ class JunoCamCalibration:
         return self.observability.correlation_json()
 
     def to_json(self) -> dict:
-        """The ``calibration.json`` object (exactly the keys of the issue)."""
-        return calibration_json(self)
+        """The ``calibration.json`` object: the keys of the issue, and ``starlist``
+        (``{"path", "name", "sha256", "rows"}`` of the star list calibrated, as the
+        focal-plane calibration records it; None for rows not read from a file)."""
+        from .starlist_record import starlist_record
+
+        return {"starlist": starlist_record(self.starlist), **calibration_json(self)}
 
 
 # ------------------------------------------------------------------------------ helpers

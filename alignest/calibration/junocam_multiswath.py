@@ -323,9 +323,14 @@ class MultiSwathCalibration:
         return self.observability.correlation_json()
 
     def to_json(self) -> dict:
-        """``calibration.json``: the single-swath keys (docs/junocam_calibration.md) plus
-        ``"swaths"`` (one entry per swath) and ``"estimator"``."""
-        return {**calibration_json(self), "swaths": [s.to_json() for s in self.swaths],
+        """``calibration.json``: the single-swath keys (docs/junocam_calibration.md),
+        with ``"starlist"`` the list of every swath's star-list record (``{"path",
+        "name", "sha256", "rows"}``, in swath order), plus ``"swaths"`` (one entry per
+        swath) and ``"estimator"``."""
+        from .starlist_record import starlist_record
+
+        return {"starlist": [starlist_record(s.alone.starlist) for s in self.swaths],
+                **calibration_json(self), "swaths": [s.to_json() for s in self.swaths],
                 "estimator": self.estimator}
 
 

@@ -359,6 +359,10 @@ def _junocam(cal: dict, truths: list[tuple[str, dict]], cal_name: str) -> TruthC
             sl = str(truth.get("starlist", ""))
             match = [k for k, s in enumerate(swaths)
                      if sl and Path(str(s.get("starlist", ""))) == Path(sl)]
+            if not match:  # the truth's star list, found beside it, is a swath's (bytes)
+                digest = _truth_starlist_digest(truth, tname)
+                match = [k for k, rec in enumerate(_records(cal, len(swaths)))
+                         if digest and rec and rec.get("sha256") == digest]
             if not match:
                 match = [k for k, s in enumerate(swaths) if s.get("readout_start_line")
                          == (truth.get("camera") or {}).get("readout_start_line")]
@@ -368,12 +372,17 @@ def _junocam(cal: dict, truths: list[tuple[str, dict]], cal_name: str) -> TruthC
             parts.append((match[0], tname, truth))
         entries = [(swaths[k], f"_s{k + 1}", tname, truth) for k, tname, truth in parts]
         shared_params = cal.get("parameters", {})
+        records = _records(cal, len(swaths))
+        warnings = [w for k, tname, truth in parts
+                    for w in _starlist_warnings(_swath_view(cal, swaths[k], records[k]),
+                                                truth, cal_name, tname)]
     else:
         if len(truths) != 1:
             raise InputError(f"{cal_name} is a single-swath calibration: give one truth file, "
                              f"got {len(truths)}")
         entries = [(cal, "", truths[0][0], truths[0][1])]
         shared_params = cal.get("parameters", {})
+        warnings = _starlist_warnings(cal, truths[0][1], cal_name, truths[0][0])
     if not isinstance(shared_params, dict):
         raise InputError(f"{cal_name}: 'parameters' must be an object")
     out: list[ParameterComparison] = []
@@ -426,7 +435,44 @@ def _junocam(cal: dict, truths: list[tuple[str, dict]], cal_name: str) -> TruthC
     notes = ("p1-p3 are relative to each file's own reference rotation (B1 of the "
              "calibration, R0 of the truth); the truth's are given here relative to the "
              "calibration's B1, so value, sigma and z compare like for like",)
-    return TruthComparison(model, tuple(out), stat, dof, p, correlated, tuple(rotations), notes)
+    return TruthComparison(model, tuple(out), stat, dof, p, correlated, tuple(rotations), notes,
+                           warnings=tuple(warnings))
+
+
+def _records(cal: dict, n: int) -> list:
+    """The star-list records (``calibration.json["starlist"]``) of a joint JunoCam
+    calibration's ``n`` swaths, in swath order (None for each when it has none: a
+    calibration.json of an earlier version)."""
+    recs = cal.get("starlist")
+    if isinstance(recs, list) and len(recs) == n:
+        return [r if isinstance(r, dict) else None for r in recs]
+    return [None] * n
+
+
+def _swath_view(cal: dict, swath: dict, record: dict | None) -> dict:
+    """What :func:`_starlist_warnings` reads of one swath of a joint calibration: its
+    star-list record and its rows of ``residuals`` (``residual_range``)."""
+    rows = cal.get("residuals") or []
+    span = swath.get("residual_range")
+    if isinstance(span, list) and len(span) == 2 and all(isinstance(v, int) for v in span):
+        rows = rows[span[0]:span[1]]
+    return {"starlist": record, "residuals": rows}
+
+
+def _truth_starlist_digest(truth: dict, truth_name: str) -> str | None:
+    """SHA-256 of the truth's star list when it is found beside the truth file (or at
+    the path it names), else None."""
+    import hashlib
+
+    sl = truth.get("starlist")
+    if not isinstance(sl, str) or not sl:
+        return None
+    for candidate in (Path(truth_name).parent / Path(sl).name, Path(sl)):
+        try:
+            return hashlib.sha256(candidate.read_bytes()).hexdigest()
+        except OSError:
+            continue
+    return None
 
 
 # ---- focal plane ------------------------------------------------------------------------

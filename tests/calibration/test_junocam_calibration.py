@@ -1,5 +1,6 @@
 """The corrected JunoCam calibration of the Appendix A star list, and its bad-input paths."""
 
+import hashlib
 import re
 from pathlib import Path
 
@@ -21,7 +22,9 @@ JSON_KEYS = {"parameters", "R0", "B1", "rms_px", "n_used", "n_discarded", "resid
              "correlation", "condition_number",
              # issue 12: the fit quality
              "converged", "termination", "chi2", "dof", "reduced_chi2", "warnings",
-             "chi2_band", "noise_checked", "sigma_scale", "held"}
+             "chi2_band", "noise_checked", "sigma_scale", "held",
+             # the star list calibrated, as focal-plane calibrations record it
+             "starlist"}
 RESIDUAL_KEYS = {"star", "x", "y", "x_model", "y_model", "error_px", "discarded", "subframe"}
 
 
@@ -78,6 +81,9 @@ def test_corrected_default_configuration(a3):
 def test_json_has_exactly_the_issue_keys(a3):
     obj = a3.to_json()
     assert set(obj) == JSON_KEYS
+    path = SCENARIO / "JNCE_2014038_00R117_V01.csv"
+    assert obj["starlist"] == {"path": str(path), "name": path.name, "rows": 78,
+                               "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
     assert set(obj["parameters"]) == set(PARAM_NAMES)
     for name, p in obj["parameters"].items():
         assert set(p) == {"value", "sigma", "fixed"}

@@ -1,6 +1,7 @@
 """calibrate_junocam_swaths and `alignest calibrate A.csv B.csv C.csv --model junocam`
 on star lists written by simulate-swath: truth recovered, outputs, bad input."""
 
+import hashlib
 import json
 
 import numpy as np
@@ -66,7 +67,15 @@ def test_joint_calibration_recovers_the_truth_within_4_sigma(lists, joint):
 
 def test_json_keeps_the_single_swath_keys_and_adds_swaths(joint):
     js = joint.to_json()
-    assert SINGLE_KEYS <= set(js) and set(js) - SINGLE_KEYS == {"swaths", "estimator"}
+    assert SINGLE_KEYS <= set(js) and set(js) - SINGLE_KEYS == {"swaths", "estimator",
+                                                                "starlist"}
+    # the single-swath starlist record, one per swath (in swath order)
+    assert [r["name"] for r in js["starlist"]] == ["red.csv", "green.csv", "blue.csv"]
+    for rec, s, sw in zip(js["starlist"], joint.swaths, js["swaths"], strict=True):
+        path = s.alone.starlist.path
+        assert rec == {"path": str(path), "name": path.name, "rows": len(s.alone.starlist),
+                       "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+        assert rec["path"] == sw["starlist"]
     assert set(js["parameters"]) == {"p1", "p2", "p3", "p4", "p5", "p6", "p7", "K1", "K2"}
     assert set(js["residuals"][0]) == {"star", "x", "y", "x_model", "y_model", "error_px",
                                        "discarded", "subframe"}

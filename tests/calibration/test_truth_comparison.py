@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 
 import numpy as np
@@ -291,3 +292,80 @@ def test_the_p_value_does_not_import_scipy_stats(tmp_path):
                          timeout=120, check=True).stdout.split()
     assert float(out[0]) == pytest.approx(chi2_dist.sf(0.25 + 9.0, 2))
     assert out[1] == "False"
+
+
+def _junocam_with_starlist(tmp_path, name: str, rows: list[tuple[float, float]]):
+    """A star-list file of ``rows`` and the single-swath calibration of it (its
+    ``starlist`` record and residuals at those positions)."""
+    path = tmp_path / name
+    path.write_text("star,x,y\n" + "".join(f"HIP {k},{x},{y}\n" for k, (x, y) in
+                                          enumerate(rows)))
+    rng = np.random.default_rng(3)
+    r0 = _rotation(rng)
+    cal = _junocam(r0, np.zeros(3))
+    cal["starlist"] = {"path": str(path), "name": name, "rows": len(rows),
+                       "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+    cal["residuals"] = [{"star": f"HIP {k}", "x": x, "y": y} for k, (x, y) in enumerate(rows)]
+    truth = {"parameters": {"p1": 0.0, "p2": 0.0, "p3": 0.0, "p4": -0.0778, "p5": 1480.0},
+             "R0": r0.tolist(), "starlist": str(path)}
+    return cal, truth
+
+
+def test_a_junocam_truth_of_another_star_list_is_warned_about(tmp_path):
+    """As for focal-plane calibrations: calibration.json's ``starlist`` record against
+    the truth's star list (bytes, else rows, else file names)."""
+    cal, truth = _junocam_with_starlist(tmp_path, "red.csv", [(10.5, 20.0), (30.0, 40.25)])
+    tname = str(tmp_path / "red.truth.json")
+    assert compare_with_truth(cal, [(tname, truth)], "c.json").warnings == ()
+    other = tmp_path / "again"
+    other.mkdir()
+    (other / "red.csv").write_text("star,x,y\nHIP 0,11,20\nHIP 1,30,41\n")  # re-simulated
+    (w,) = compare_with_truth(cal, [(str(other / "red.truth.json"), dict(
+        truth, starlist="red.csv"))], "c.json").warnings
+    assert w == (f"{other / 'red.truth.json'} is the truth of {other / 'red.csv'}, but only "
+                 f"0 % of the rows c.json calibrated ({tmp_path / 'red.csv'}) are rows of it: "
+                 "is it the right truth file?")
+    (w,) = compare_with_truth(cal, [("g.truth.json", dict(truth, starlist="green.csv"))],
+                              "c.json").warnings
+    assert "is the truth of the star list 'green.csv', c.json a calibration of" in w
+
+
+def test_joint_junocam_truths_are_checked_against_their_swaths_star_lists(tmp_path):
+    """A joint calibration's ``starlist`` is the list of its swaths' records; each truth is
+    checked against its swath's record and rows (``residual_range``), and a truth whose
+    star list is found beside it is matched to the swath of the same bytes even when
+    the paths differ."""
+    parts = [_junocam_with_starlist(tmp_path, f"s{k}.csv", [(1.0 + k, 2.0), (3.0, 4.0 + k)])
+             for k in (0, 1)]
+    swaths = []
+    for k, (c, _) in enumerate(parts):
+        sw = {key: c[key] for key in ("parameters", "B1", "R0")}
+        sw["parameters"] = {n: v for n, v in sw["parameters"].items() if n != "p5"}
+        sw["starlist"] = f"elsewhere/s{k}.csv"  # the path calibrate was given
+        sw["residual_range"] = [2 * k, 2 * k + 2]
+        swaths.append(sw)
+    cal = {"parameters": {**swaths[0]["parameters"],
+                          "p5": {"value": 1480.0, "sigma": 0.5, "fixed": False}},
+           "B1": swaths[0]["B1"], "R0": swaths[0]["R0"], "swaths": swaths,
+           "starlist": [c["starlist"] for c, _ in parts],
+           "residuals": parts[0][0]["residuals"] + parts[1][0]["residuals"]}
+    truths = [(str(tmp_path / f"s{k}.truth.json"), dict(t, starlist=f"s{k}.csv"))
+              for k, (_, t) in enumerate(parts)][::-1]
+    res = compare_with_truth(cal, truths, "c.json")
+    assert [p.name for p in res.parameters][:4] == ["p1_s2", "p2_s2", "p3_s2", "p4_s2"]
+    assert res.warnings == ()
+    # swath 2's star list re-simulated beside its truth (other rows): its truth is of
+    # another list, which the comparison says (swath 1's is still right)
+    sub = tmp_path / "again"
+    sub.mkdir()
+    (sub / "s1.csv").write_text("star,x,y\nHIP 0,9,9\nHIP 1,8,8\n")
+    swaths[1]["readout_start_line"] = 3.0
+    wrong = (str(sub / "s1.truth.json"), dict(parts[1][1], starlist="s1.csv",
+                                              camera={"readout_start_line": 3.0}))
+    (w,) = compare_with_truth(cal, [truths[1], wrong], "c.json").warnings
+    assert w == (f"{sub / 's1.truth.json'} is the truth of {sub / 's1.csv'}, but only 0 % of "
+                 f"the rows c.json calibrated ({tmp_path / 's1.csv'}) are rows of it: is it "
+                 "the right truth file?")
+    # a calibration.json of an earlier version (no starlist key): nothing to check
+    del cal["starlist"]
+    assert compare_with_truth(cal, [truths[1], wrong], "c.json").warnings == ()

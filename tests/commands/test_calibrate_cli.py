@@ -9,7 +9,8 @@ REPO = Path(__file__).resolve().parents[2]
 STARLIST = REPO / "scenarios" / "junocam" / "JNCE_2014038_00R117_V01.csv"
 KEYS = {"parameters", "R0", "B1", "rms_px", "n_used", "n_discarded", "residuals",
         "correlation", "condition_number", "converged", "termination", "chi2", "dof",
-        "reduced_chi2", "warnings", "chi2_band", "noise_checked", "sigma_scale", "held"}
+        "reduced_chi2", "warnings", "chi2_band", "noise_checked", "sigma_scale", "held",
+        "starlist"}
 
 
 def test_writes_the_outputs_and_prints_json(capsys, tmp_path):
@@ -19,6 +20,7 @@ def test_writes_the_outputs_and_prints_json(capsys, tmp_path):
     captured = capsys.readouterr()
     obj = json.loads(captured.out)
     assert set(obj) == KEYS and obj["n_used"] == 76
+    assert obj["starlist"]["path"] == str(STARLIST) and obj["starlist"]["rows"] == 78
     assert json.loads((out / "calibration.json").read_text()) == obj
     lines = (out / "residuals.csv").read_text().splitlines()
     assert lines[0] == ("star,line,x,y,x_model,y_model,dx,dy,error_px,discarded,subframe,"
