@@ -358,6 +358,30 @@ def _lower_threshold_advice(threshold: float) -> str:
     return ""
 
 
+#: what ``alignest calibrate IMAGE...`` (no ``--max-false-positive``) advises instead of
+#: :data:`alignest.stars.lost_in_space.THRESHOLD_ADVICE`
+CALIBRATE_THRESHOLD_ADVICE = (
+    "a larger false-positive threshold, at a higher risk of a wrong identification "
+    "(alignest calibrate IMAGE... has no option for it: extract the stars with alignest "
+    "extract IMAGE... --out STARS.csv, identify them with alignest identify STARS.csv "
+    "--fov-deg F --max-false-positive P, and calibrate the identified star list)")
+
+
+def in_calibrate_terms(ident):
+    """``ident`` (a ``LostInSpaceIdentification``) with the reasons of its unsolved frames
+    saying what the user of ``alignest calibrate IMAGE...`` can do: the false-positive
+    advice names ``alignest identify``, whose option it is
+    (:data:`CALIBRATE_THRESHOLD_ADVICE`)."""
+    from ..stars.lost_in_space import THRESHOLD_ADVICE
+
+    frames = tuple(
+        dataclasses.replace(f, reason=f.reason.replace(THRESHOLD_ADVICE,
+                                                       CALIBRATE_THRESHOLD_ADVICE))
+        if not f.solved and f.reason and THRESHOLD_ADVICE in f.reason else f
+        for f in ident.frames)
+    return dataclasses.replace(ident, frames=frames)
+
+
 def _no_image_identified(paths, extractions, ident, fov, err) -> InputError:
     lines = [f"{path}: {sol.reason}{_image_remark(ex)}"
              for path, ex, sol in zip(paths, extractions, ident.frames, strict=True)]
@@ -564,6 +588,7 @@ def calibrate_images(
         blips, fov_deg=fov, fov_max_error_deg=err, image_size=(w, h), catalog=catalog,
         epoch=ep, database=database, max_false_positive=pmax, frames=list(range(len(paths))),
         cache_dir=cache_dir, notify=notify, image_size_source="the images")
+    ident = in_calibrate_terms(ident)
     if not ident.solved:
         raise _no_image_identified(paths, extractions, ident, fov, err)
     for path, ex, sol in zip(paths, extractions, ident.frames, strict=True):

@@ -865,9 +865,13 @@ _FAIL_REASONS = {
 #: "no pattern matches" (the result is never accepted, only reported)
 FEW_BLIPS = 8
 
+#: the false-positive half of the advice to a frame of too few stars; the option is
+#: ``alignest identify``'s, and ``alignest calibrate IMAGE...``, which has none, says
+#: instead what its user can do (``calibration.image_pipeline.in_calibrate_terms``)
+THRESHOLD_ADVICE = ("a larger false-positive threshold (alignest identify "
+                    "--max-false-positive; a higher risk of a wrong identification)")
 _MORE_STARS = ("more stars are needed (a lower --threshold-sigma when extracting, a longer "
-               "exposure), or a larger false-positive threshold (alignest identify "
-               "--max-false-positive; a higher risk of a wrong identification)")
+               "exposure), or " + THRESHOLD_ADVICE)
 
 
 def _too_few_for_threshold(database, cents, status, n, width, height, fov_deg, err,

@@ -143,3 +143,25 @@ def test_a_rough_fov_changes_no_result(lis_cache_dir):
         assert cal.intrinsics.focal_px == pytest.approx(f_fit, rel=1e-6)
         assert list(cal.warnings) == list(ref.warnings), fov
         assert r.to_json()["field"]["focal_px_start"] == pytest.approx(r.focal_px_start)
+
+
+@pytest.mark.slow  # the pattern database of the session (1.7 s of CPU)
+def test_too_few_stars_advice_is_what_a_calibrate_user_can_do(hip, tmp_path, lis_cache_dir):
+    """Four stars (tetra3rs: too few): ``alignest identify``'s reason suggests its own
+    ``--max-false-positive``; ``calibrate IMAGE...`` has no such option, so its message
+    says how to get there (extract, identify with the option, calibrate the list)."""
+    from alignest.calibration.image_pipeline import CALIBRATE_THRESHOLD_ADVICE
+    from alignest.stars.lost_in_space import THRESHOLD_ADVICE
+
+    im = render_sky_image(hip, pointing_attitude(285.0, 5.0, 30.0), TRUE, epoch=EPOCH,
+                          mag_limit=5.5, zero_point_adu=4e7, psf_sigma=0.8, background=500.0,
+                          read_noise=5.0, gain=1.0, n_extra=0, rng=np.random.default_rng(5))
+    path = write_sky_image(tmp_path / "sparse.png", im)
+    with pytest.raises(InputError) as info:
+        calibrate_images([path], fov_deg=FOV, epoch=EPOCH, order=3, cache_dir=lis_cache_dir)
+    text = str(info.value)
+    assert text.startswith(f"none of the 1 image(s) was identified: {path}: too few blips (4) "
+                           "for tetra3rs's pattern search")
+    assert "more stars are needed" in text and CALIBRATE_THRESHOLD_ADVICE in text
+    assert THRESHOLD_ADVICE not in text and "alignest identify STARS.csv" in text
+    assert "--max-false-positive P" in text
