@@ -52,8 +52,10 @@ def test_simulate_writes_list_attitudes_and_truth(simulated, capsys):
     obj = json.loads(capsys.readouterr().out)
     assert obj["seed"] == 3 and (d / "m_att.csv").read_text().splitlines()[1].startswith(
         "frame,m11,m12,m13")
-    err = _err(capsys, ["simulate-starlist", str(EXAMPLE), "--out", str(d / "no" / "x.csv")])
-    assert "does not exist" in err
+    # a missing directory of --out is created (as calibrate --out creates its own)
+    assert main(["simulate-starlist", str(EXAMPLE), "--out", str(d / "no" / "x.csv")]) == 0
+    assert sorted(p.name for p in (d / "no").iterdir()) == ["x.csv", "x.truth.json"]
+    capsys.readouterr()
     bad = d / "bad.toml"
     bad.write_text(EXAMPLE.read_text().replace("mag_limit = 6.0", "mag_limit = 6.0\ncolour = 1"))
     assert "[sensor] unknown key 'colour'" in _err(
