@@ -92,7 +92,8 @@ def test_the_forbidden_check_sees_a_heavy_import():
     """The check is not vacuous: a command that does import the JunoCam model is seen."""
     modules = _modules_after("import alignest.calibration.junocam")
     assert "alignest.calibration.junocam" in _forbidden(modules)
-    assert "scipy.spatial" in _forbidden(modules)
+    # (alignest.stars.identify imports scipy.spatial only where it matches stars)
+    assert "scipy.spatial" in _forbidden(_modules_after("import scipy.spatial"))
 
 
 def test_curated_api_resolves_lazily():

@@ -30,7 +30,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.spatial import cKDTree
 
 from .._validation import as_finite_array
 from ..errors import InputError
@@ -142,6 +141,8 @@ def _group_codes(blip_groups, prediction_groups, n_b: int, n_p: int):
 
 def _nearest_two(blips: np.ndarray, preds: np.ndarray, bcode: np.ndarray, pcode: np.ndarray,
                  active: np.ndarray):
+    from scipy.spatial import cKDTree  # 0.3-0.6 s to import: only where stars are matched
+
     n = blips.shape[0]
     i1 = np.full(n, -1, dtype=np.intp)
     d1 = np.full(n, np.inf)
