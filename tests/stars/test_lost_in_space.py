@@ -532,6 +532,14 @@ def test_cache_keyed_by_content_reuses_a_covering_range_and_is_trimmed(tmp_path,
     folder = tmp_path / "tetra3rs"
     sizes = {k: sum(f.stat().st_size for f in fs) for k, fs in lis._entries(folder).items()}
     assert len(sizes) == 3
+    # every entry last used a minute ago (the builds above fall within one tick of a
+    # coarse file clock: equal times would leave the order to chance), then one used now
+    import os
+    import time
+
+    past = time.time() - 60.0
+    for meta in folder.glob("*.json"):
+        os.utime(meta, (past, past))
     lis.open_database("hipparcos", min_fov_deg=40.0, max_fov_deg=46.0, **kw)  # used now
     newest = narrow.path.name[:-3]
     lis._evict(folder, keep=newest, max_bytes=sizes[newest] + sizes[wide.path.name[:-3]])
