@@ -110,6 +110,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"frame {k}: {images[k].name}: {len(ex)} stars of {ex.n_detected} detected"
               + (f" (rejected: {rej})" if rej else "")
               + (f", {int(ex.saturated.sum())} saturated" if ex.saturated.any() else "")
+              + (f", {n_poor} poor fit{'s' if n_poor != 1 else ''} (sigmas inflated)"
+                 if (n_poor := int(ex.poor_fit.sum())) else "")
               + f"; background {ex.background:.6g}, noise {ex.noise:.4g} ADU"
               + (f", PSF sigma {ex.summary()['psf_sigma_px']:.3f} px" if len(ex) else ""),
               file=info, flush=True)

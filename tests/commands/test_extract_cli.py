@@ -70,6 +70,32 @@ def test_extract_writes_starlist_and_frames(tmp_path, capsys, images):
     assert {(f.width, f.height) for f in frames.values()} == {(320, 240)}
 
 
+def test_per_image_line_counts_the_poor_fits(tmp_path, capsys):
+    """The per-image line names the poor fits (unresolved pairs, sigmas inflated) when
+    there are some, as n_poor_fit of --json does, and says nothing of them otherwise."""
+    rng = np.random.default_rng(3)
+    shape = (240, 320)
+    xy = star_field_positions(shape, 12, min_separation=20.0, rng=rng)
+    pairs = xy[:4] + np.array([2.0, 0.0])  # companions 2 px away: one candidate each
+    allxy = np.vstack([xy, pairs])
+    r = render_stars(shape, allxy[:, 0], allxy[:, 1], np.full(len(allxy), 2e4), sigma=0.8,
+                     background=200.0, read_noise=5.0, gain=1.0, rng=rng)
+    tifffile.imwrite(tmp_path / "pairs.tif", r.data.astype(np.float32))
+    tifffile.imwrite(tmp_path / "single.tif", _render(4).data.astype(np.float32))
+    code, stdout, err = _run(capsys, ["extract", tmp_path / "pairs.tif", tmp_path / "single.tif",
+                                      "--out", tmp_path / "s.csv"])
+    assert code == 0, err
+    lines = [ln for ln in stdout.splitlines() if ln.startswith("frame ")]
+    assert len(lines) == 2
+    code, stdout, _ = _run(capsys, ["extract", tmp_path / "pairs.tif", tmp_path / "single.tif",
+                                    "--out", tmp_path / "j.csv", "--json"])
+    n_poor = [i["n_poor_fit"] for i in json.loads(stdout)["images"]]
+    assert n_poor[0] >= 3 and n_poor[1] == 0
+    word = "poor fits" if n_poor[0] > 1 else "poor fit"
+    assert f", {n_poor[0]} {word} (sigmas inflated)" in lines[0]
+    assert "poor fit" not in lines[1]
+
+
 def test_json_goes_alone_to_stdout(tmp_path, capsys, images):
     paths, _ = images
     code, stdout, err = _run(capsys, ["extract", *paths, "--out", tmp_path / "s.csv",
