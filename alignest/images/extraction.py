@@ -92,6 +92,26 @@ Poor fits (unresolved blends)
     ``chi^2/dof`` 1.00 instead of 0.49 (per star, median 1.07 instead of 0.04;
     docs/images.md). Saturated stars are not tested.
 
+Saturated stars
+    A saturated star is fitted to its wings, its core's pixels left out, and its
+    formal covariance is right only if the Gaussian is right out there: on the ESA
+    images the 9 saturated stars (1-4 saturated pixels each) have formal sigmas of
+    0.009-0.013 px and held-out residuals of 0.07 px per axis (``chi^2/dof`` 7.2;
+    scaling by the fit's reduced chi-square reaches only 6.0). The pixels touching
+    the core, where the star is brightest, fix most of the centre and are where a
+    PSF unlike the model is furthest from it. So each saturated star is fitted again
+    without them, and how far its centre moves beyond what noise moves it adds an
+    isotropic term to its covariance (:func:`_wing_variance`):
+
+        ``C' = C + I max(|d|^2 - tr(C_2 - C_1), 0) / 2``,
+
+    ``d`` the move, ``C_1 = C`` and ``C_2`` the two fits' position covariances (for a
+    right model ``d`` has covariance ``C_2 - C_1``: the Hausman difference of nested
+    estimators). On the ESA images their sigmas become 0.035-0.112 px (median 0.081)
+    and their held-out ``chi^2/dof`` 0.63; on rendered saturated stars of a PSF with
+    a halo the median ``chi^2`` of the true errors is 1.5 instead of 12 (1.39
+    expected), of a Gaussian PSF 0.3-0.8 instead of 1.3-1.4 (docs/images.md).
+
 Pixel convention (:mod:`alignest.images.reading`): pixel ``(x, y) = (column,
 row)`` has its centre at integer coordinates, 0-based, x to the right, y down.
 """
@@ -141,6 +161,8 @@ _WIDTH_PRIOR = 0.25  # standard deviation of the prior on ln(width)
 _MAX_HALF_WINDOW = 25  # largest half-width of a saturated star's window (px)
 _REFERENCE_STARS = 300  # at most the brightest stars of the reference-width line
 _WIDTH_SPREAD_ALLOWANCE = 2.0  # a poor fit is wider than single stars 2 spreads above them
+_REFIT_ITERATIONS = 200  # a saturated star's refit without its core's ring (slow: the far
+# wings leave the widths and the flux loosely tied; 40 iterations converged 60 % of them)
 
 
 POOR_FIT_PROBABILITY = 1e-3
@@ -262,7 +284,8 @@ class Extraction:
     x, y : ndarray, shape (n,)
         Centroids (px; 0-based pixel centres, x right, y down).
     covariance : ndarray, shape (n, 2, 2)
-        Formal covariance of ``(x, y)`` (px^2).
+        Covariance of ``(x, y)`` (px^2): the formal one, inflated for poor fits and
+        with a wing term for saturated stars (module docstring).
     flux : ndarray, shape (n,)
         Fitted flux above background (ADU).
     width_x, width_y : ndarray, shape (n,)
@@ -628,6 +651,77 @@ def _inflated_covariance(pos_cov: np.ndarray, poor: np.ndarray, chi2_dof: np.nda
     return out
 
 
+def _core_ring(sat_mask: np.ndarray, rows: np.ndarray, cols: np.ndarray,
+               half: int) -> np.ndarray:
+    """The ring of pixels about each saturated star's core: on the ``(2 half + 1)^2``
+    windows about ``(rows, cols)`` (as :func:`_stamps`), the unsaturated pixels that
+    touch a saturated one, sideways or diagonally (the 3 x 3 dilation of the saturated
+    pixels, less them). Shape ``(n, 2 half + 1, 2 half + 1)``, bool."""
+    from scipy.ndimage import binary_dilation
+
+    h, w = sat_mask.shape
+    offs = np.arange(-half, half + 1)
+    rci = np.clip(rows[:, None] + offs[None, :], 0, h - 1)[:, :, None]
+    cci = np.clip(cols[:, None] + offs[None, :], 0, w - 1)[:, None, :]
+    core = sat_mask[rci, cci]
+    return binary_dilation(core, structure=np.ones((1, 3, 3), dtype=bool)) & ~core
+
+
+def _wing_variance(fit, values: np.ndarray, weights: np.ndarray, ring: np.ndarray,
+                   ln_psf: np.ndarray) -> np.ndarray:
+    """The variance per axis (px^2) that a saturated star's centroid has beyond its
+    formal covariance, from how far it moves when the ring of pixels about its
+    saturated core is left out.
+
+    A saturated star is centred by its wings, and most of what fixes its centre are the
+    pixels next to the core, where the star is brightest and a PSF unlike the model
+    (a halo, a shape the Gaussian does not follow, a pixel's response near saturation)
+    is furthest from it. The star is fitted again without that ring (``ring``, from
+    :func:`_core_ring`; same weights and width prior otherwise, started from the first
+    solution). With a right model the two centres are nested estimators of one
+    position, the second using fewer pixels, and their difference ``d`` has the
+    covariance ``C_2 - C_1`` (the Hausman difference of an efficient and a consistent
+    estimator); whatever the model's misfit moves beyond that is the misfit's pull on
+    the centroid. One difference gives its size, not its direction, so the term is
+    isotropic:
+
+        ``t = max(|d|^2 - tr(C_2 - C_1), 0) / 2``,
+
+    added to both axes' variances (``max`` keeps it from lowering the formal covariance).
+    Measured on rendered saturated stars of known truth (docs/images.md; 3e3-1e6 ADU
+    at a 4095 ADU saturation): of a PSF with a halo (15 % of the light at 2 px about a
+    0.8 px core) the formal covariance leaves the errors uncovered (median ``chi^2`` of
+    the true errors 12, 2 degrees of freedom: 1.39 expected) and with the term they are
+    covered (1.5); of a Gaussian PSF, where the formal covariance is right (1.3-1.4), the
+    term errs on the large side (0.3-0.8: the clipped difference is noisy where the ring
+    holds most of the information). On the ESA images it takes the 9 saturated stars'
+    held-out ``chi^2/dof`` from 7.2 to 0.63. A refit that does not converge (or gives a
+    non-finite covariance) measures nothing: that star's term is 0.
+
+    Parameters
+    ----------
+    fit : GaussianFit
+        The saturated stars' fit.
+    values, weights : ndarray, shape (n, h, w)
+        Its stamps and weights.
+    ring : ndarray of bool, shape (n, h, w)
+    ln_psf : ndarray, shape (2,)
+        The width prior's centre (:func:`_psf_width`).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+    """
+    refit = fit_gaussians(values, np.where(ring, 0.0, weights), fit.params,
+                          width_prior=(ln_psf, _WIDTH_PRIOR), max_iterations=_REFIT_ITERATIONS)
+    d = refit.params[:, :2] - fit.params[:, :2]
+    expected = np.trace(refit.covariance[:, :2, :2] - fit.covariance[:, :2, :2],
+                        axis1=1, axis2=2)
+    term = 0.5 * np.maximum(np.sum(d * d, axis=1) - expected, 0.0)
+    ok = refit.converged & np.isfinite(term)
+    return np.where(ok, term, 0.0)
+
+
 def _passes_cuts(fit, centre: float, window: int, max_elongation: float) -> np.ndarray:
     """Stars of a fit that pass every cut of :func:`_fit_cuts`."""
     keep = np.ones(fit.params.shape[0], dtype=bool)
@@ -899,6 +993,7 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None, 
         centre = np.empty(n)
         x = np.empty(n)
         y = np.empty(n)
+        wing_term = np.zeros(n)  # the saturated stars' added variance per axis (px^2)
         for sel, hw, values, usable, row0, col0, noise2, p0, first, _ in stages:
             p1 = np.where(np.isfinite(first.params), first.params, p0)
             faint = det.snr[sel] < _BRIGHT_SNR
@@ -907,6 +1002,9 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None, 
             weights = np.where(usable, 1.0 / (noise2 + inv_gain * signal), 0.0)
             fit = fit_gaussians(values, weights, p1, width_prior=(ln_psf, _WIDTH_PRIOR))
             par[sel], cov[sel], converged[sel] = fit.params, fit.covariance, fit.converged
+            if det.saturated[sel[0]]:  # the saturated stars' group (centred by their wings)
+                ring = _core_ring(sat_mask, det.row[sel], det.col[sel], hw)
+                wing_term[sel] = _wing_variance(fit, values, weights, ring, ln_psf)
             chi2_dof[sel] = fit.chi2 / np.maximum(fit.dof, 1)
             chi2[sel] = fit.chi2
             dof[sel] = fit.dof + 2  # the width prior's two pseudo-residuals count too
@@ -914,7 +1012,7 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None, 
             x[sel] = col0 + fit.params[:, 0]
             y[sel] = row0 + fit.params[:, 1]
         sx, sy = np.exp(par[:, 4]), np.exp(par[:, 5])
-        pos_cov = cov[:, :2, :2]
+        pos_cov = cov[:, :2, :2] + wing_term[:, None, None] * np.eye(2)
         cuts = list(_fit_cuts(par, pos_cov, converged, centre, settings.window,
                               settings.max_elongation))
         h_img, w_img = data.shape[:2]

@@ -309,6 +309,61 @@ def test_saturated_stars_are_centred_from_their_wings_and_flagged():
     assert ex.summary()["n_flagged"] == 10
 
 
+def _saturated_field(seed, psf):
+    """480 x 640 px, stars of 3e3-1e6 ADU on a 42-px grid, saturated at 4095 ADU (the
+    brighter half or so, with cores of 1-20 pixels); ``psf`` "halo" is the non-Gaussian
+    PSF of :func:`_haloed_field` (15 % of the light in a 2-px wing about a 0.8-px core),
+    else a Gaussian of that sigma. Sky 200 e-, read noise 5 e-, gain 1 e-/ADU."""
+    shape = (480, 640)
+    rng = np.random.default_rng(seed)
+    gx, gy = np.meshgrid(np.arange(30, shape[1] - 30, 42), np.arange(30, shape[0] - 30, 42))
+    xy = np.column_stack([gx.ravel(), gy.ravel()]) + rng.uniform(-0.5, 0.5, (gx.size, 2))
+    flux = np.exp(rng.uniform(np.log(3e3), np.log(1e6), len(xy)))
+    kw = dict(background=0.0, read_noise=0.0, gain=None)
+    if psf == "halo":
+        e = (render_stars(shape, xy[:, 0], xy[:, 1], 0.85 * flux, sigma=0.8, **kw).expected
+             + render_stars(shape, xy[:, 0], xy[:, 1], 0.15 * flux, sigma=2.0, **kw).expected)
+    else:
+        e = render_stars(shape, xy[:, 0], xy[:, 1], flux, sigma=float(psf), **kw).expected
+    data = rng.poisson(200.0 + e).astype(float) + rng.normal(0.0, 5.0, shape)
+    return np.minimum(data, 4095.0), xy
+
+
+def _saturated_pulls(ex, xy):
+    d, i = cKDTree(xy).query(np.column_stack([ex.x, ex.y]))
+    ok = (d < 1.0) & ex.saturated
+    res = np.column_stack([ex.x, ex.y])[ok] - xy[i[ok]]
+    return np.einsum("ni,nij,nj->n", res, np.linalg.inv(ex.covariance[ok]), res)
+
+
+@pytest.mark.parametrize("psf", ["halo", "0.8"])
+def test_saturated_stars_sigmas_cover_their_errors(psf, monkeypatch):
+    """A saturated star is centred by its wings, where a PSF unlike the Gaussian (a halo)
+    pulls the centre by more than the formal covariance says: the median chi^2 of the true
+    errors 9-16 (1.39 expected). The wing term (how far the centre moves when the ring
+    about the core is left out, beyond noise) covers them; for a Gaussian PSF, where the
+    formal covariance is right, it keeps them covered without blowing the sigmas up. The
+    other stars' covariances are not touched."""
+    import alignest.images.extraction as extraction
+
+    data, xy = _saturated_field(7, psf)
+    ex = extract_stars(_image(data, saturation=4095.0), gain=1.0)
+    c2 = _saturated_pulls(ex, xy)
+    assert c2.size >= 70  # the saturated stars found, matched
+    monkeypatch.setattr(extraction, "_wing_variance", lambda fit, *a: np.zeros(len(fit.dof)))
+    formal = extract_stars(_image(data, saturation=4095.0), gain=1.0)
+    c2_formal = _saturated_pulls(formal, xy)
+    assert np.array_equal(ex.covariance[~ex.saturated], formal.covariance[~formal.saturated])
+    assert np.median(c2) < 2.5
+    if psf == "halo":
+        assert np.median(c2_formal) > 5.0  # uncovered without the term
+        assert np.mean(c2 < 13.8) >= 0.8 and np.mean(c2_formal < 13.8) < 0.7
+    else:
+        assert np.median(c2) > 0.3  # the term errs high, not by much
+        assert np.mean(c2 < 13.8) >= 0.97
+    assert np.all(ex.sigma[ex.saturated] >= formal.sigma[formal.saturated])
+
+
 def test_12_bit_camera_in_16_bit_files_saturates_at_4095(tmp_path):
     """A 12-bit camera's 16-bit TIFF: the saturation level is found from the pile-up at
     4095 (not the type's 65535, which no pixel reaches), so the saturated stars are
