@@ -15,7 +15,11 @@ eliminates the frames, ``S = V - sum_k W_k U_k^-1 W_k^T``,
 ``c = b_g - sum_k W_k U_k^-1 b_fk``; solves ``S delta_g = c`` for the globals; and
 back-substitutes ``delta_fk = U_k^-1 (b_fk - W_k^T delta_g)``. The covariance
 follows from the same blocks: ``cov(g) = S^-1`` and
-``cov(f_k) = U_k^-1 + U_k^-1 W_k^T S^-1 W_k U_k^-1``.
+``cov(f_k) = U_k^-1 + U_k^-1 W_k^T S^-1 W_k U_k^-1``, with ``S^-1`` from
+:func:`~alignest.estimation._iterate.information_inverse` as in the other backends: a
+frame block or ``S`` that is not positive definite, or has lost every digit to
+rounding, is a :class:`~alignest.estimation._iterate.SingularInformationError` naming
+the free parameter (``'theta2 of frame 2'``, ``'b20'``).
 
 Cost and memory are linear in the number of frames. Rows are linearised and
 accumulated a chunk of whole frames at a time (about ``chunk_rows`` rows, so the
@@ -38,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from ..errors import BehindSensorError, UnobservableError
+from ..errors import BehindSensorError
 from ._common import (
     Priors,
     linearize_checked,
@@ -48,7 +52,15 @@ from ._common import (
     stack,
     start_values,
 )
-from ._iterate import NonFinite, State, check_options, iterate
+from ._iterate import (
+    NonFinite,
+    SingularInformationError,
+    State,
+    check_options,
+    information_inverse,
+    iterate,
+    parameter_namer,
+)
 from .batch import (
     DEFAULT_COST_TOLERANCE,
     DEFAULT_MAX_ITERATIONS,
@@ -72,6 +84,10 @@ class _Chunk:
     starts: np.ndarray  # first scalar row of each of those frames within the chunk
     size: int | None  # rows per frame when all equal
     span: slice | None = None  # the rows as a slice, when consecutive
+
+
+#: what the covariance's error messages call the matrix they invert
+_FINAL_INFORMATION = "the final information matrix (frame parameters eliminated first)"
 
 
 def _plan(problem: MeasurementProblem, chunk_rows: int = DEFAULT_CHUNK_ROWS) -> list[_Chunk]:
@@ -395,33 +411,62 @@ class _SchurBackend:
         else:
             fac, dg = None, np.zeros(0)
         if not mu:
-            state.data["elimination"] = (Y, fac)  # reused by covariance()
+            state.data["elimination"] = (Y, S)  # reused by covariance()
         df = z - Y @ dg
         return np.concatenate([dg, df.ravel()])
 
     def covariance(self, state: State):
+        """``(S^-1, cov_f)`` at ``state`` (module docstring), by
+        :func:`~alignest.estimation._iterate.information_inverse` as the other backends.
+
+        Raises
+        ------
+        SingularInformationError
+            Naming the free parameter (``'a of frame 3'`` or a global's name) where a
+            frame block ``U_k``, or then the reduced matrix ``S``, is not positive
+            definite or has lost every digit to rounding. The frame parameters are
+            eliminated first, so "the parameters before it" of a global are all the
+            frames' and the globals before it; ``index`` is the parameter's position in
+            the stacked ``x = (g, f_0, ..., f_{K-1})``.
+        """
         bl = state.data["blocks"]
-        ng, nf, k = self.ng, self.nf, self.k
-        try:
-            if "elimination" in state.data:
-                Y, fac = state.data["elimination"]
-            else:
+        nf, k = self.nf, self.k
+        names = parameter_namer(self.p.layout, k)
+        if "elimination" in state.data:
+            Y, S = state.data["elimination"]
+        else:
+            try:
                 Y, _, S, _ = _eliminate(bl, 0.0)
-                fac = scipy.linalg.cho_factor(S, lower=True, check_finite=False) if ng else None
-            s_inv = scipy.linalg.cho_solve(fac, np.eye(ng), check_finite=False) if ng \
-                else np.zeros((0, 0))
-        except np.linalg.LinAlgError:
-            check_blocks(self.p, bl, *self._split(state.x))
-            raise UnobservableError("the final information matrix is not positive definite "
-                                    "(rank test inconclusive)") from None
-        s_inv = 0.5 * (s_inv + s_inv.T)
+            except np.linalg.LinAlgError:
+                raise self._frame_block_error(bl.U, names) from None
+        s_inv = information_inverse(S, names, what=_FINAL_INFORMATION)
         if not nf:
             return s_inv, np.zeros((k, 0, 0))
-        u_inv = _inverse3(bl.U) if nf == 3 else _cholesky_solve(
-            bl.U, np.broadcast_to(np.eye(nf), bl.U.shape).copy())
+        try:
+            u_inv = _inverse3(bl.U) if nf == 3 else _cholesky_solve(
+                bl.U, np.broadcast_to(np.eye(nf), bl.U.shape).copy())
+        except np.linalg.LinAlgError:  # pragma: no cover - the elimination inverted them
+            raise self._frame_block_error(bl.U, names) from None
         cov_f = u_inv + (Y @ s_inv) @ np.swapaxes(Y, 1, 2)
         cov_f = 0.5 * (cov_f + np.swapaxes(cov_f, 1, 2))
         return s_inv, cov_f
+
+    def _frame_block_error(self, U: np.ndarray, names) -> SingularInformationError:
+        """The error naming the first frame parameter whose block ``U_k`` (frames in
+        order) is not positive definite (a Python loop over the frames: error path only)."""
+        ng, nf = self.ng, self.nf
+        for kk in range(U.shape[0]):
+            offset = ng + kk * nf
+            try:
+                information_inverse(U[kk], lambda a, o=offset: names(o + a),
+                                    what=_FINAL_INFORMATION)
+            except SingularInformationError as exc:
+                exc.index += offset
+                return exc
+        # the stacked solve refused a block that LAPACK factorises (rounding at the edge)
+        return SingularInformationError(
+            f"{_FINAL_INFORMATION} is not positive definite: a frame block is singular to "
+            "working precision", ng)
 
     def _split(self, x):
         return x[:self.ng], x[self.ng:].reshape(self.k, self.nf)

@@ -6,10 +6,17 @@ import numpy as np
 import pytest
 
 from alignest.errors import InputError, UnobservableError
+from alignest.estimation._common import priors_of, stack, start_values
+from alignest.estimation._iterate import ILL_CONDITIONED, SingularInformationError
 from alignest.estimation.batch import solve_batch
 from alignest.estimation.checks import check_observability
 from alignest.estimation.problem import MeasurementProblem
-from alignest.estimation.schur import _cholesky_solve, solve_schur
+from alignest.estimation.schur import (
+    DEFAULT_CHUNK_ROWS,
+    _cholesky_solve,
+    _SchurBackend,
+    solve_schur,
+)
 from alignest.instruments.shuster_lopes import sensor_chain
 from alignest.simulation.synthetic import focal_plane_problem
 
@@ -157,6 +164,88 @@ def test_cholesky_solve_matches_numpy_and_rejects_indefinite():
         a[2, -1, -1] = -1.0  # leading minors positive except the last
         with pytest.raises(np.linalg.LinAlgError):
             _cholesky_solve(a, b)
+
+
+# ------------------------------------------------ the covariance of a singular fit
+def backend_and_state(sp):
+    """The Schur backend of a problem and its state at the true values (as solve_schur
+    builds them, without the observability check)."""
+    p = sp.problem
+    backend = _SchurBackend(p, priors_of(p), "linear", 1.0, DEFAULT_CHUNK_ROWS, False)
+    g0, f0 = start_values(p, None, None)
+    return backend, backend.evaluate(stack(g0, f0), initial=True)
+
+
+def _cut_global(bl, j: int) -> None:
+    """Global j measured by nothing: its rows and columns of V and W^T zeroed."""
+    bl.V[j, :] = 0.0
+    bl.V[:, j] = 0.0
+    bl.WT[:, :, j] = 0.0
+
+
+def test_covariance_names_a_global_not_positive_definite():
+    sp = estimated(11)
+    backend, state = backend_and_state(sp)
+    _cut_global(state.data["blocks"], 4)
+    with pytest.raises(SingularInformationError) as err:
+        backend.covariance(state)
+    assert str(err.value) == (
+        "the final information matrix (frame parameters eliminated first) is not positive "
+        "definite (leading minor 5): free parameter 'a02' is not determined by the data "
+        "given the parameters before it (fix it, or add measurements that constrain it)")
+    assert err.value.index == 4 and isinstance(err.value, UnobservableError)
+
+
+def test_covariance_names_a_global_lost_to_rounding_after_a_solve():
+    """Global b20 made a copy of b01 but for 1e-14 of its information: the step's
+    factorisation succeeds, and the covariance, reusing the elimination, refuses it by
+    name (its variance would have no correct digit)."""
+    sp = estimated(12)
+    backend, state = backend_and_state(sp)
+    bl = state.data["blocks"]
+    i, j = 5, 6
+    bl.V[j, :] = bl.V[i, :]
+    bl.V[:, j] = bl.V[:, i]
+    bl.V[j, j] = bl.V[i, i] * (1.0 + 1e-14)
+    bl.WT[:, :, j] = bl.WT[:, :, i]
+    assert 1e-14 < ILL_CONDITIONED
+    backend.solve(state, 0.0, hessian=False)
+    assert "elimination" in state.data
+    with pytest.raises(SingularInformationError, match=(
+            r"^the final information matrix \(frame parameters eliminated first\) is "
+            r"singular to working precision: free parameter 'b20' keeps \S+ of its "
+            r"information given the parameters before it")) as err:
+        backend.covariance(state)
+    assert err.value.index == 6
+
+
+def test_covariance_names_a_frame_parameter():
+    sp = estimated(13)
+    backend, state = backend_and_state(sp)
+    bl = state.data["blocks"]
+    bl.U[2, 1, :] = 0.0  # theta2 of frame 2 measured by nothing
+    bl.U[2, :, 1] = 0.0
+    bl.WT[2, 1, :] = 0.0
+    with pytest.raises(SingularInformationError) as err:
+        backend.covariance(state)
+    assert str(err.value) == (
+        "the final information matrix (frame parameters eliminated first) is not positive "
+        "definite (leading minor 2): free parameter 'theta2 of frame 2' is not determined "
+        "by the data given the parameters before it (fix it, or add measurements that "
+        "constrain it)")
+    assert err.value.index == 9 + 2 * 3 + 1
+
+
+def test_covariance_through_the_solve_equals_a_fresh_elimination():
+    sp = estimated(14)
+    backend, state = backend_and_state(sp)
+    fresh = backend.covariance(state)
+    backend.solve(state, 0.0, hessian=False)
+    reused = backend.covariance(state)
+    for a, b in zip(fresh, reused, strict=True):
+        assert np.array_equal(a, b)
+    g_inv = np.linalg.inv(state.data["elimination"][1])
+    np.testing.assert_allclose(reused[0], g_inv, rtol=1e-9, atol=1e-12 * np.abs(g_inv).max())
 
 
 def test_newton_is_not_a_schur_method():
