@@ -28,7 +28,11 @@ distortion coefficients) are compared by name, and each frame's calibrated
 attitude with the true one (the angle between them, and the error about each
 sensor axis over the frame's 1-sigma, ``theta_sigma``); frame attitudes are
 reported beside, not counted in chi2 (with a known attitude they follow from
-theta).
+theta). In pixels the truth is written in the calibration's ``F`` and ``C``
+(:mod:`.truth_mapping`), with every held parameter but the constraint set's mapped
+free; a held parameter that alone keeps the model's best camera farther from the
+true one than the calibration's own precision (:data:`HELD_LIMIT_SIGMA`) is a
+discrepancy naming it.
 """
 
 from __future__ import annotations
@@ -45,7 +49,8 @@ import numpy as np
 from ..errors import InputError
 
 __all__ = ["ParameterComparison", "TruthComparison", "compare_with_truth", "compare_files",
-           "read_json_file", "CONSISTENT_P", "FRAME_Z_LIMIT"]
+           "read_json_file", "CONSISTENT_P", "FRAME_Z_LIMIT",
+           "HELD_LIMIT_SIGMA"]
 
 #: p-value below which the comparison says the calibration differs from the truth
 CONSISTENT_P = 0.01
@@ -55,6 +60,12 @@ CONSISTENT_P = 0.01
 FRAME_Z_LIMIT = 5.0
 
 ARCSEC = math.degrees(1.0) * 3600.0
+
+#: a held parameter (``--fix``, ``--calibration``, a Brown-Conrady principal point held at
+#: ``--centre``) whose value alone moves the best camera of the calibration's model farther
+#: from the true one than this many of the calibration's own 1-sigma of a predicted pixel
+#: (its largest over the grid) makes the calibration differ from the truth
+HELD_LIMIT_SIGMA = 1.0
 
 #: units of the JunoCam parameters (as in alignest.calibration.junocam, not imported: the
 #: model is not needed to compare numbers)
@@ -593,6 +604,48 @@ def _starlist_warnings(cal: dict, truth: dict, cal_name: str, truth_name: str) -
     return []
 
 
+def _camera_discrepancies(mapping, cal: dict, truth: dict, mapped: bool) -> list[str]:
+    """A true camera the calibration's model cannot be (with its F and C when ``mapped``),
+    and held parameters the truth refutes, judged against the calibration's own
+    precision (:data:`HELD_LIMIT_SIGMA` times ``mapping.precision_px``, the largest
+    1-sigma of its predicted pixel; the star list's noise when the calibration has no
+    sigmas)."""
+    from .truth_mapping import pixel_geometry
+
+    f_c, c_c = pixel_geometry(cal)
+    if mapping.precision_px is not None:
+        limit = HELD_LIMIT_SIGMA * mapping.precision_px
+        what = f"the calibration's own precision ({limit:.3g} px, its largest 1-sigma there)"
+    else:
+        noise = truth.get("sigma") if truth.get("units") == "px" else None
+        if not (isinstance(noise, int | float) and noise > 0):
+            return []
+        limit, what = float(noise), f"the star list's noise ({noise:.3g} px)"
+    out = []
+    if mapping.residual_px > limit:
+        with_geometry = (f"with F = {f_c:g} px and centre {c_c[0]:g},{c_c[1]:g} " if mapped
+                         else "")
+        out.append(
+            f"{with_geometry}the calibration's model cannot be the true camera: it misses it "
+            f"by up to {mapping.residual_px:.3g} px over {mapping.region}, more than {what}")
+    where = "in the calibration's F, C" if mapped else "in the truth"
+    refuted = [h for h in mapping.held if h["miss_px"] - mapping.residual_px > limit]
+    for h in refuted:
+        out.append(
+            f"{h['name']} is held at {h['value']:.10g} but the true camera's {h['name']} is "
+            f"{h['truth']:.10g} {where}: with it held there the calibration's model cannot be "
+            f"the true camera (it misses it by up to {h['miss_px']:.3g} px over "
+            f"{mapping.region}, more than {what})")
+    if not refuted and len(mapping.held) > 1 and mapping.held_miss_px - mapping.residual_px \
+            > limit:
+        names = ", ".join(h["name"] for h in mapping.held)
+        out.append(
+            f"{names} are held at values the true camera does not have together: with them "
+            f"held the calibration's model cannot be the true camera (it misses it by up to "
+            f"{mapping.held_miss_px:.3g} px over {mapping.region}, more than {what})")
+    return out
+
+
 def _focal_plane(cal: dict, truth: dict, cal_name: str, truth_name: str) -> TruthComparison:
     from .truth_mapping import map_truth, needs_mapping, pixel_geometry
 
@@ -627,7 +680,9 @@ def _focal_plane(cal: dict, truth: dict, cal_name: str, truth_name: str) -> Trut
         (f_c, c_c), (f_t, c_t) = pixel_geometry(cal), pixel_geometry(truth)
         camera = {"max_px": mapping.camera_max_px, "median_px": mapping.camera_median_px,
                   "region": mapping.region, "mapped": mapped,
-                  "mapping_residual_px": mapping.residual_px if mapped else 0.0,
+                  "mapping_residual_px": mapping.residual_px,
+                  "precision_px": mapping.precision_px,
+                  "held": [dict(h) for h in mapping.held],
                   "focal_px": f_c, "centre": [float(v) for v in c_c],
                   "truth_focal_px": f_t, "truth_centre": [float(v) for v in c_t]}
     if mapped:
@@ -637,12 +692,8 @@ def _focal_plane(cal: dict, truth: dict, cal_name: str, truth_name: str) -> Trut
             "calibration's terms (the parameters of the calibration's model that reproduce "
             f"the true camera over {mapping.region}, to {mapping.residual_px:.2g} px), and the "
             "true frame attitudes in the calibration's sensor axes")
-        noise = truth.get("sigma") if truth.get("units") == "px" else None
-        if isinstance(noise, int | float) and noise > 0 and mapping.residual_px > noise:
-            discrepancies.append(
-                f"with F = {f_c:g} px and centre {c_c[0]:g},{c_c[1]:g} the calibration's model "
-                f"cannot be the true camera: it misses it by up to {mapping.residual_px:.3g} px "
-                f"over {mapping.region}, more than the star list's noise ({noise:.3g} px)")
+    if mapping is not None:
+        discrepancies += _camera_discrepancies(mapping, cal, truth, mapped)
     cu, tu = cal.get("units"), truth.get("units")
     if cu and tu and cu != tu:
         notes.append(f"the calibration's star list is in {cu}, the truth's in {tu}: the "

@@ -10,9 +10,8 @@ a shift of ``C`` a rotation (``theta1, theta2``, with the shuster-lopes set's
 compared with the wrong numbers.
 
 :func:`map_truth` therefore writes the true camera in the calibration's terms:
-the parameters ``p'`` of the calibration's own model (its distortion, order,
-constraint set and held values) that reproduce the true pixel of every direction
-over the detector,
+the parameters ``p'`` of the calibration's own model (its distortion, order and
+constraint set) that reproduce the true pixel of every direction over the detector,
 
     C_c + F_c M_c(x; p')  =  C_t + F_t M_t(x; p_t)      for x on a grid,
 
@@ -20,9 +19,18 @@ where ``M(x; p)`` is the sensor chain (rotation ``R(theta)``, eq 15, then the
 distortion, eqs 10 or Brown-Conrady) of the a priori focal-plane point ``x`` and
 ``t``, ``c`` mark the truth and the calibration. ``p'`` is the least-squares
 solution (Gauss-Newton on the chain's analytic parameter Jacobian, eqs 55-60,
-through the calibration's fixed values and ties), and the largest remaining pixel
-difference, ``residual_px``, says how well the calibration's model can be the
-true camera at all (a Brown-Conrady principal point held off the true one cannot).
+through the constraint set's fixed values and ties, :func:`structural`), and the
+largest remaining pixel difference, ``residual_px``, says how well the
+calibration's model can be the true camera at all.
+
+A parameter the user held (``--fix``, ``--calibration``, a Brown-Conrady principal
+point held at ``--centre``) is a claim about the camera, not part of the model, so
+it is mapped free: its true value in the calibration's terms is shown beside the
+held one (holding it at the calibration's value let the mapped truth absorb a wrong
+hold into the other coefficients just as the fit had). Each held parameter is then
+tried alone: the best camera with it held misses the true one by ``miss_px``
+(:attr:`MappedTruth.held`), to be judged against the calibration's own precision,
+:func:`camera_sigma_px`.
 The rotation ``R(theta')`` of the mapped truth against the truth's own
 ``R(theta_t)`` is the common rotation of the two sensor frames,
 ``dR = R(theta') R(theta_t)^T``: with an estimated attitude each true frame
@@ -41,7 +49,8 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["MappedTruth", "pixel_geometry", "needs_mapping", "map_truth", "GRID_POINTS"]
+__all__ = ["MappedTruth", "pixel_geometry", "needs_mapping", "map_truth", "structural",
+           "camera_sigma_px", "GRID_POINTS"]
 
 #: grid points per detector axis on which the true camera is reproduced
 GRID_POINTS = 21
@@ -71,6 +80,15 @@ class MappedTruth:
         ``dR``).
     region : str
         Where the grid lies, in words.
+    held : tuple of dict
+        Per parameter the calibration holds beyond its constraint set, ``{"name",
+        "value", "truth", "miss_px"}``: the held value, the true one (mapped free) and
+        the largest pixel miss of the model's best camera with that value held.
+    held_miss_px : float
+        The same with every such parameter held at once (``residual_px`` without any).
+    precision_px : float or None
+        The calibration's largest 1-sigma of a predicted pixel over the grid
+        (:func:`camera_sigma_px`); None without sigmas.
     """
 
     values: dict
@@ -79,6 +97,9 @@ class MappedTruth:
     camera_max_px: float
     camera_median_px: float
     region: str
+    held: tuple[dict, ...] = ()
+    held_miss_px: float = 0.0
+    precision_px: float | None = None
 
 
 def pixel_geometry(d: dict) -> tuple[float, np.ndarray] | None:
@@ -151,12 +172,11 @@ def _grid(truth: dict, cal: dict, f_t: float, c_t: np.ndarray) -> tuple[np.ndarr
     return (pix - c_t) / f_t, region
 
 
-def _structure(cal: dict, names: tuple[str, ...]):
-    """``p = p0 + T q``: the calibration's fixed values and ties over the chain's names
-    (theta free when the calibration does not list it: an estimated attitude)."""
+def _status(cal: dict, names: tuple[str, ...]) -> dict[str, str]:
+    """``free``, ``fixed`` or ``tied`` of every name in the calibration (theta free when
+    the calibration does not list it: an estimated attitude; other names it lacks are
+    beyond its model and held at 0)."""
     params = cal.get("parameters") or {}
-    ties = ((cal.get("constraints") or {}).get("ties") or {}) if isinstance(
-        cal.get("constraints"), dict) else {}
     status = {}
     for n in names:
         e = params.get(n)
@@ -164,6 +184,33 @@ def _structure(cal: dict, names: tuple[str, ...]):
             status[n] = "fixed" if e.get("fixed") else "tied" if e.get("tied") else "free"
         else:
             status[n] = "free" if n in THETA else "fixed"
+    return status
+
+
+def structural(cal: dict) -> set[str]:
+    """The held parameters that are part of the model's definition, not a claim about the
+    camera: the polynomial constraint set's fixed values (shuster-lopes ``a00 = b00 = 0``,
+    eq 26, which only remove the rotations' null space). Every other held value -- ``--fix``,
+    ``--calibration EARLIER``, a Brown-Conrady principal point held at ``--centre`` -- is a
+    claim the truth can refute."""
+    cs = cal.get("constraints")
+    if cal.get("distortion", "polynomial") not in (None, "polynomial") or not isinstance(
+            cs, dict) or not isinstance(cs.get("fixed"), dict):
+        return set()
+    return {str(n) for n in cs["fixed"]}
+
+
+def _structure(cal: dict, names: tuple[str, ...], held: set[str] | None = None):
+    """``p = p0 + T q``: the calibration's ties over the chain's names, with ``held`` (by
+    default every parameter the calibration holds) at the calibration's values and every
+    other fixed parameter of the calibration free."""
+    params = cal.get("parameters") or {}
+    ties = ((cal.get("constraints") or {}).get("ties") or {}) if isinstance(
+        cal.get("constraints"), dict) else {}
+    status = _status(cal, names)
+    if held is not None:
+        status = {n: "fixed" if st == "fixed" and (n in held or n not in params)
+                  else "free" if st == "fixed" else st for n, st in status.items()}
     free = [n for n in names if status[n] == "free"]
     p0 = np.array([float(params[n]["value"]) if status[n] == "fixed" and n in params else 0.0
                    for n in names])
@@ -184,6 +231,57 @@ def _structure(cal: dict, names: tuple[str, ...]):
             elif other in names:
                 p0[i] += float(coef) * p0[names.index(other)]
     return free, p0, t
+
+
+def _reproduce(chain, x, target, cal, names, held, start: dict, f_c: float
+               ) -> tuple[np.ndarray, float]:
+    """The parameters of ``chain`` (``held`` at the calibration's values) nearest ``target``
+    over ``x`` by Gauss-Newton on the chain's analytic Jacobian (eqs 55-60), and the
+    largest pixel miss."""
+    free, p0, t = _structure(cal, names, held)
+    q = np.array([float(start.get(n, 0.0)) for n in free])
+    for _ in range(50):
+        p = p0 + t @ q
+        ev = chain.evaluate(x, p, jacobians=True, input_jacobian=False)
+        r = (ev.y - target).reshape(-1)
+        jac = (ev.dy_dp @ t).reshape(len(r), len(free))
+        step = np.linalg.lstsq(jac, -r, rcond=None)[0]
+        q = q + step
+        if np.max(np.abs(step), initial=0.0) < 1e-15:
+            break
+    p = p0 + t @ q
+    miss = f_c * np.linalg.norm(chain.evaluate(x, p, jacobians=False).y - target, axis=1)
+    return p, float(np.max(miss))
+
+
+def camera_sigma_px(cal: dict, chain, x: np.ndarray, names: tuple[str, ...],
+                    p_cal: np.ndarray, f_c: float) -> float | None:
+    """The calibration's own precision in pixels: the largest 1-sigma of its predicted
+    pixel, ``F sqrt(J C J^T)`` per axis over ``x``, with ``C`` the covariance of its
+    estimated parameters (``sigma`` and ``correlation`` of calibration.json; uncorrelated
+    when it has no correlation matrix) and ``J`` the chain's analytic Jacobian through the
+    ties. None without sigmas."""
+    params = cal.get("parameters") or {}
+    free, _, t = _structure(cal, names)
+    keep = [i for i, n in enumerate(free) if isinstance(params.get(n), dict)
+            and isinstance(params[n].get("sigma"), int | float) and params[n]["sigma"] > 0]
+    if not keep:
+        return None
+    est = [free[i] for i in keep]
+    sig = np.array([float(params[n]["sigma"]) for n in est])
+    corr = np.eye(len(est))
+    c = cal.get("correlation")
+    cn = list(c.get("names", [])) if isinstance(c, dict) else []
+    if cn and all(n in cn for n in est):
+        m = np.asarray(c.get("matrix"), dtype=float)
+        if m.shape == (len(cn), len(cn)) and np.all(np.isfinite(m)):
+            idx = [cn.index(n) for n in est]
+            corr = m[np.ix_(idx, idx)]
+    cov = corr * np.outer(sig, sig)
+    ev = chain.evaluate(x, p_cal, jacobians=True, input_jacobian=False)
+    jac = ev.dy_dp @ t[:, keep]  # (points, 2, estimated)
+    var = np.einsum("pak,kl,pal->pa", jac, cov, jac)
+    return float(f_c * np.sqrt(np.max(np.clip(var, 0.0, None))))
 
 
 def map_truth(cal: dict, truth: dict) -> MappedTruth:
@@ -221,30 +319,34 @@ def map_truth(cal: dict, truth: dict) -> MappedTruth:
     target = (u_true - c_c) / f_c
 
     names = tuple(chain_c.param_names)
-    free, p0, t = _structure(cal, names)
-    q = np.array([float(tv.get(n, 0.0)) for n in free])
-    for _ in range(50):
-        p = p0 + t @ q
-        ev = chain_c.evaluate(x, p, jacobians=True, input_jacobian=False)
-        r = (ev.y - target).reshape(-1)
-        jac = (ev.dy_dp @ t).reshape(len(r), len(free))
-        step = np.linalg.lstsq(jac, -r, rcond=None)[0]
-        q = q + step
-        if np.max(np.abs(step), initial=0.0) < 1e-15:
-            break
-    p = p0 + t @ q
-    mapped = chain_c.evaluate(x, p, jacobians=False).y
-    residual = float(np.max(np.linalg.norm(f_c * mapped + c_c - u_true, axis=1)))
+    params = cal.get("parameters") or {}
+    gauge = structural(cal)
+    start = {n: tv.get(n, 0.0) for n in names}
+    p, residual = _reproduce(chain_c, x, target, cal, names, gauge, start, f_c)
     values = dict(zip(names, (float(v) for v in p), strict=True))
-
+    status = _status(cal, names)
+    claims = [n for n in names if status[n] == "fixed" and n in params and n not in gauge]
+    held = []
+    for n in claims:
+        value = float(params[n]["value"])
+        if value == values[n]:
+            miss = residual
+        else:
+            miss = _reproduce(chain_c, x, target, cal, names, gauge | {n}, values, f_c)[1]
+        held.append({"name": n, "value": value, "truth": values[n], "miss_px": miss})
+    if len(claims) > 1:
+        held_miss = _reproduce(chain_c, x, target, cal, names, gauge | set(claims), values,
+                               f_c)[1]
+    else:
+        held_miss = held[0]["miss_px"] if held else residual
     theta_t = np.array([float(tv.get(n, 0.0)) for n in THETA])
     rotation = rotation_matrix(np.array([values[n] for n in THETA])) @ rotation_matrix(
         theta_t).T
 
-    params = cal.get("parameters") or {}
     p_cal = np.array([float(params[n]["value"]) if isinstance(params.get(n), dict)
                       else values[n] for n in names])  # theta' with an estimated attitude
     u_cal = c_c + f_c * chain_c.evaluate(x, p_cal, jacobians=False).y
     d = np.linalg.norm(u_cal - u_true, axis=1)
+    precision = camera_sigma_px(cal, chain_c, x, names, p_cal, f_c)
     return MappedTruth(values, rotation, residual, float(np.max(d)), float(np.median(d)),
-                       region)
+                       region, tuple(held), held_miss, precision)

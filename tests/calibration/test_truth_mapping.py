@@ -144,11 +144,21 @@ def test_brown_conrady_focal_length_is_dfocal_and_a_held_principal_point_is_not_
     # f' (1 + dfocal') = f (1 + dfocal): the same camera, exactly
     assert m.values["dfocal"] == pytest.approx(5807.6 / 5790.0 * 1.001 - 1, abs=1e-12)
     assert m.values["k1"] == pytest.approx(-0.5, abs=1e-10) and m.residual_px < 1e-8
-    # another centre with the principal point held there: no rotation makes it the lens
+    # another centre with the principal point held there: the model can be the lens (the
+    # mapping frees the held ppx, ppy), but not with them held -- both are named
     truth, cal = _bc(values, 5807.6, (1030.0, 1015.0))
     res = compare_with_truth(cal, [("t", truth)])
-    assert res.camera["mapping_residual_px"] > 0.05 and not res.consistent
-    assert "cannot be the true camera" in res.discrepancies[0]
+    assert res.camera["mapping_residual_px"] < 1e-6 and not res.consistent
+    assert [d.split()[0] for d in res.discrepancies] == ["ppx", "ppy"]
+    assert all("cannot be the true camera" in d for d in res.discrepancies)
+    shown = {p.name: p for p in res.parameters}
+    assert shown["ppx"].truth == pytest.approx((1023.5 - 1030.0) / 5807.6, rel=1e-3)
+    assert shown["ppx"].status == "fixed" and shown["ppx"].difference != 0.0
+    # held at the true principal point in the calibration's terms: consistent
+    for n in cal["parameters"]:
+        cal["parameters"][n]["value"] = shown[n].truth
+    res = compare_with_truth(cal, [("t", truth)])
+    assert res.consistent and not res.discrepancies
     # freed (--free ppx,ppy), the principal point takes the shift
     truth, cal = _bc(values, 5807.6, (1030.0, 1015.0), held=())
     m = map_truth(cal, truth)
@@ -166,3 +176,49 @@ def test_the_same_geometry_compares_without_a_camera_line_when_the_field_is_unkn
              "order": 1}
     res = compare_with_truth(cal, [("t", truth)])
     assert res.camera is None and res.consistent and res.parameters[0].z == -0.5
+
+
+@pytest.mark.slow  # a simulation and three calibrations of 12 frames
+def test_a_wrong_held_parameter_differs_whatever_the_focal_length(tmp_path, monkeypatch,
+                                                                   capsys):
+    """Review-5 finding 1: ``--fix a30`` held 0.003 off the true a30 differs with the
+    simulation's F and with F = 5900 px alike, naming a30. The mapping used to hold a30 at
+    the calibration's value, so the free coefficients that absorbed it matched a mapped
+    "truth" that had absorbed it too (chi2 18 for 19, consistent); held at the true a30 in
+    F = 5900 terms (``s a30``, ``s = F_t / F_c``) it is consistent."""
+    import json
+    from pathlib import Path
+
+    from alignest.cli import main
+
+    example = Path(__file__).resolve().parents[2] / "scenarios" / "star_tracker" / "example.toml"
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "st.toml").write_text(example.read_text().replace("count = 30", "count = 12"))
+    assert main(["simulate-starlist", "st.toml", "--out", "st.csv", "--attitude-out",
+                 "att.csv"]) == 0
+    true_a30 = json.loads((tmp_path / "st.truth.json").read_text())["parameters"]["a30"]
+    common = ["calibrate", "st.csv", "--model", "focal-plane", "--order", "3", "--epoch",
+              "2025.000684", "--attitude", "known", "--attitude-file", "att.csv",
+              "--detector-size", "2048,2048", "--centre", "1023.5,1023.5"]
+    s = 5807.6 / 5900.0
+    runs = {"same": ("5807.6", true_a30 + 0.003), "other": ("5900", s * true_a30 + 0.003),
+            "right": ("5900", s * true_a30)}
+    verdicts = {}
+    for name, (focal, a30) in runs.items():
+        assert main(common + ["--focal-px", focal, "--fix", f"a30={a30!r}", "--out",
+                              name]) == 0
+        capsys.readouterr()
+        assert main(["compare", f"{name}/calibration.json", "st.truth.json", "--json"]) == 0
+        verdicts[name] = json.loads(capsys.readouterr().out)
+    for name in ("same", "other"):
+        out = verdicts[name]
+        assert not out["consistent"], name
+        assert [d.split()[0] for d in out["discrepancies"]] == ["a30"], out["discrepancies"]
+        row = out["parameters"]["a30"]
+        assert row["status"] == "fixed" and row["difference"] == pytest.approx(0.003, rel=1e-6)
+        (held,) = out["camera"]["held"]
+        assert held["miss_px"] > out["camera"]["precision_px"]
+    assert verdicts["other"]["parameters"]["a30"]["truth"] == pytest.approx(s * true_a30)
+    right = verdicts["right"]
+    assert right["consistent"] and right["discrepancies"] == []
+    assert right["camera"]["held"][0]["miss_px"] < 1e-6
