@@ -9,7 +9,10 @@ frame per image, the frame being the image's 0-based index in the order given,
 top-left pixel is (0, 0); x right, y down), ``sigma`` (px), the full covariance
 ``sigma_x, sigma_y, rho_xy``, the instrumental magnitude ``mag``, ``flag``
 (``saturated``) and ``note`` = the image's file name; and beside it
-``STARLIST.frames.csv`` (frame, file, time, width, height).
+``STARLIST.frames.csv`` (frame, file, time, width, height). An image that cannot
+be read or extracted (not an image, truncated, mostly saturated) is a warning
+naming it: it is left out (its frame number is absent) and the other images'
+stars are written; when no image can be extracted it is an error.
 
 Example::
 
@@ -73,6 +76,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="print a JSON summary on stdout (every other message on stderr)")
     p.add_argument("--force", action="store_true",
                    help="replace existing output files (never an input)")
+    p.add_argument("--strict", action="store_true",
+                   help="exit with status 3 when there was any warning (an image left "
+                        "out, noise peaks, a defocused image...); the files are written")
     p.add_argument("--window", type=_window, default=9, metavar="PX",
                    help="side of the fitting window, odd (default 9 px; larger for "
                         "defocused or wide star images)")
@@ -103,7 +109,20 @@ def run(args: argparse.Namespace) -> int:
     info = sys.stderr if args.json else sys.stdout
     t0 = time.perf_counter()
 
-    def report(k, ex):
+    warned: list[str] = []
+    left_out: list[dict] = []
+
+    def leave_out(k, path, error):
+        message = (f"{error}; left out: no frame {k} in the star list "
+                   "(the other images go on)")
+        warned.append(message)
+        left_out.append({"frame": k, "file": str(path), "reason": str(error)})
+        print(f"alignest: warning: {message}", file=sys.stderr, flush=True)
+
+    def report(j, ex):
+        # j counts the images extracted; the ones left out so far all came before it
+        k = j + len(left_out)
+        warned.extend(ex.warnings)
         for w in ex.warnings:
             print(f"alignest: warning: {w}", file=sys.stderr)
         rej = ", ".join(f"{n.replace('_', ' ')} {v}" for n, v in ex.rejected.items() if v)
@@ -116,7 +135,14 @@ def run(args: argparse.Namespace) -> int:
               + (f", PSF sigma {ex.summary()['psf_sigma_px']:.3f} px" if len(ex) else ""),
               file=info, flush=True)
 
-    extractions = extract_images(images, settings, progress=report)
+    # one image: its error is the command's; several: one that fails is left out
+    extractions = extract_images(images, settings, progress=report,
+                                 on_error=leave_out if len(images) > 1 else None)
+    gone = {d["frame"] for d in left_out}
+    numbers = [k for k in range(len(images)) if k not in gone]
+    if not extractions:
+        raise InputError("no image could be extracted: " + "; ".join(
+            d["reason"] for d in sorted(left_out, key=lambda d: d["frame"])))
     total = sum(len(e) for e in extractions)
     if total == 0:
         lower = (f" (e.g. {LOWER_THRESHOLD_ADVICE:g})"
@@ -131,11 +157,22 @@ def run(args: argparse.Namespace) -> int:
             f"{args.threshold_sigma:g} sigma, window {args.window} px; x, y in px (0-based "
             "pixel centres, x right, y down); frames in "
             f"{frames_path(out).name}")
-    star_path, frames = write_extraction(out, extractions, comments=[head])
+    if left_out:
+        head += "; left out (not extracted): " + ", ".join(
+            f"frame {d['frame']} {Path(d['file']).name}"
+            for d in sorted(left_out, key=lambda d: d["frame"]))
+    star_path, frames = write_extraction(out, extractions, comments=[head], frames=numbers)
     if args.json:
-        print(json.dumps(extraction_summary(extractions, out=star_path, frames=frames,
-                                            seconds=seconds), indent=1))
+        print(json.dumps(extraction_summary(
+            extractions, out=star_path, frames=frames, seconds=seconds,
+            frame_numbers=numbers, left_out=sorted(left_out, key=lambda d: d["frame"])),
+            indent=1))
     else:
-        print(f"{total} stars in {len(images)} image(s) in {seconds:.2f} s; wrote {star_path}, "
-              f"{frames}")
+        print(f"{total} stars in {len(extractions)} image(s) in {seconds:.2f} s; wrote "
+              f"{star_path}, {frames}"
+              + (f" ({len(left_out)} image(s) left out)" if left_out else ""))
+    if args.strict and warned:
+        print(f"alignest: {len(warned)} warning(s) and --strict: exit status 3",
+              file=sys.stderr)
+        return 3
     return 0

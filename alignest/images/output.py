@@ -46,17 +46,32 @@ def frames_path(out: str | os.PathLike) -> Path:
     return frames_table_path(out)
 
 
-def extraction_starlist(extractions: Sequence[Extraction]) -> StarList:
-    """One star list of the stars of all ``extractions`` (frame = index; see the module
-    docstring)."""
+def _frame_numbers(extractions: Sequence[Extraction],
+                   frames: Sequence[int] | None) -> list[int]:
+    """The frame of each extraction: ``frames``, or the index in ``extractions``."""
+    if frames is None:
+        return list(range(len(extractions)))
+    frames = [int(k) for k in frames]
+    if len(frames) != len(extractions) or len(set(frames)) != len(frames):
+        raise ValueError(f"frames: {len(extractions)} distinct frame numbers expected, "
+                         f"got {frames}")
+    return frames
+
+
+def extraction_starlist(extractions: Sequence[Extraction],
+                        frames: Sequence[int] | None = None) -> StarList:
+    """One star list of the stars of all ``extractions`` (frame = index, or ``frames[k]``
+    for the k-th: ``alignest extract`` keeps the image's index in the arguments when an
+    image before it was left out; see the module docstring)."""
     parts = list(extractions)
+    numbers = _frame_numbers(parts, frames)
     n = [len(e) for e in parts]
 
     def cat(f):
         return np.concatenate([f(e) for e in parts]) if parts else np.zeros(0)
 
     frame = np.empty(sum(n), dtype=object)
-    frame[:] = np.repeat(np.arange(len(parts)), n).tolist()
+    frame[:] = np.repeat(np.asarray(numbers, dtype=int), n).tolist()
     note = np.repeat(np.array([e.image.name for e in parts], dtype=object), n) if parts \
         else np.zeros(0, dtype=object)
     mag = cat(lambda e: e.mag)
@@ -71,18 +86,22 @@ def extraction_starlist(extractions: Sequence[Extraction]) -> StarList:
     )
 
 
-def frames_rows(extractions: Sequence[Extraction]) -> list[list[str]]:
-    """The rows of ``STARLIST.frames.csv`` (header first)."""
+def frames_rows(extractions: Sequence[Extraction],
+                frames: Sequence[int] | None = None) -> list[list[str]]:
+    """The rows of ``STARLIST.frames.csv`` (header first); ``frames`` as in
+    :func:`extraction_starlist`."""
     rows = [list(FRAMES_COLUMNS)]
-    for k, e in enumerate(extractions):
+    for k, e in zip(_frame_numbers(extractions, frames), extractions, strict=True):
         rows.append([str(k), str(e.image.path), e.image.time or "", str(e.image.width),
                      str(e.image.height)])
     return rows
 
 
 def write_extraction(out: str | os.PathLike, extractions: Sequence[Extraction], *,
-                     comments: list[str] | None = None) -> tuple[Path, Path]:
-    """Write the star list ``out`` and ``frames_path(out)`` together, atomically.
+                     comments: list[str] | None = None,
+                     frames: Sequence[int] | None = None) -> tuple[Path, Path]:
+    """Write the star list ``out`` and ``frames_path(out)`` together, atomically
+    (``frames``: the frame numbers, as in :func:`extraction_starlist`).
 
     The caller checks the outputs first (:func:`alignest.files.check_outputs`:
     no output over an input, an existing file only with ``--force``).
@@ -95,22 +114,25 @@ def write_extraction(out: str | os.PathLike, extractions: Sequence[Extraction], 
     from ..files import staged_paths
 
     out = Path(out)
-    frames = frames_path(out)
-    starlist = extraction_starlist(extractions)
+    table = frames_path(out)
+    starlist = extraction_starlist(extractions, frames)
     buf = io.StringIO()
-    csv.writer(buf, lineterminator="\n").writerows(frames_rows(extractions))
-    with staged_paths([out, frames]) as (tmp_list, tmp_frames):
+    csv.writer(buf, lineterminator="\n").writerows(frames_rows(extractions, frames))
+    with staged_paths([out, table]) as (tmp_list, tmp_frames):
         write_starlist(tmp_list, starlist, comments=comments)
         tmp_frames.write_text(buf.getvalue(), encoding="utf-8")
-    return out, frames
+    return out, table
 
 
 def extraction_summary(extractions: Sequence[Extraction], *, out: str | os.PathLike | None = None,
                        frames: str | os.PathLike | None = None,
-                       seconds: float | None = None) -> dict:
-    """The ``alignest extract --json`` object (keys in docs/images.md)."""
+                       seconds: float | None = None,
+                       frame_numbers: Sequence[int] | None = None,
+                       left_out: Sequence[dict] = ()) -> dict:
+    """The ``alignest extract --json`` object (keys in docs/images.md); ``left_out``:
+    ``{"frame", "file", "reason"}`` of each image that could not be extracted."""
     images = []
-    for k, e in enumerate(extractions):
+    for k, e in zip(_frame_numbers(extractions, frame_numbers), extractions, strict=True):
         images.append({"frame": k, **e.summary()})
     return {
         "out": None if out is None else str(out),
@@ -120,4 +142,5 @@ def extraction_summary(extractions: Sequence[Extraction], *, out: str | os.PathL
         "threshold_sigma": float(extractions[0].threshold) if extractions else None,
         "seconds": None if seconds is None else round(float(seconds), 4),
         "images": images,
+        "images_left_out": [dict(d) for d in left_out],
     }

@@ -123,9 +123,33 @@ def test_bad_images_are_named(tmp_path, capsys, images):
     paths, _ = images
     bad = tmp_path / "broken.tif"
     bad.write_bytes(paths[0].read_bytes()[:5000])
-    code, _, err = _run(capsys, ["extract", paths[1], bad, "--out", tmp_path / "x.csv"])
+    code, _, err = _run(capsys, ["extract", bad, "--out", tmp_path / "x.csv"])
     assert code == 2 and err.startswith(f"alignest: error: {bad}: cannot read the TIFF image")
     assert "Traceback" not in err and not (tmp_path / "x.csv").exists()
+    # among good images a bad one is left out with a warning naming it; the others'
+    # stars are written under their own frame numbers (review 5, #6: one bad image lost
+    # the finished ones)
+    text = tmp_path / "notes.tif"
+    text.write_text("not an image\n")
+    code, out, err = _run(capsys, ["extract", paths[1], bad, paths[0], text, "--json",
+                                   "--out", tmp_path / "part.csv"])
+    assert code == 0, err
+    assert f"alignest: warning: {bad}: cannot read the TIFF image" in err
+    assert "left out: no frame 1 in the star list" in err and "no frame 3" in err
+    obj = json.loads(out)
+    assert [d["frame"] for d in obj["images_left_out"]] == [1, 3]
+    assert "truncated" in obj["images_left_out"][0]["reason"]
+    assert [im["frame"] for im in obj["images"]] == [0, 2]
+    sl = read_starlist(tmp_path / "part.csv")
+    assert sorted({int(f) for f in sl.frame}) == [0, 2]
+    table = read_frames_table(tmp_path / "part.frames.csv")
+    assert sorted(table) == [0, 2] and table[2].file.endswith("a.tif")
+    code, _, err = _run(capsys, ["extract", paths[1], bad, "--strict", "--force",
+                                 "--out", tmp_path / "part.csv"])
+    assert code == 3 and "--strict: exit status 3" in err
+    code, _, err = _run(capsys, ["extract", bad, text, "--out", tmp_path / "z.csv"])
+    assert code == 2 and "alignest: error: no image could be extracted" in err
+    assert str(bad) in err.splitlines()[-1] and not (tmp_path / "z.csv").exists()
     nan = tmp_path / "nan.fits"
     data = np.ones((50, 50), np.float32)
     data[3, 4] = np.nan
