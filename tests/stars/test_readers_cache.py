@@ -156,6 +156,22 @@ def test_changed_source_is_not_served_from_the_old_cache(cache_dir, parses, hip_
     assert len(read_hip(hip_file)) == HIP_RECORDS - 1 and len(parses) == 3
 
 
+def test_edited_source_with_its_old_mtime_is_not_served(cache_dir, parses, hip_file,
+                                                       hip_lines):
+    """Review 5, #3: same size, and the modification time put back (``touch -r``, ``cp
+    -p``, ``rsync -a``, ``tar x``): the status-change time still tells the edit."""
+    first = read_hip(hip_file)
+    st = hip_file.stat()
+    line = hip_lines[0]
+    changed = line[:129] + b" 1.0000" + line[136:]
+    hip_file.write_bytes(b"".join([changed, *hip_lines[1:]]))
+    os.utime(hip_file, ns=(st.st_atime_ns, st.st_mtime_ns))  # the old mtime again
+    assert (hip_file.stat().st_mtime_ns, hip_file.stat().st_size) == (st.st_mtime_ns,
+                                                                      st.st_size)
+    second = read_hip(hip_file)
+    assert len(parses) == 2 and second.mag[0] == 1.0 and first.mag[0] != 1.0
+
+
 def test_changed_parser_is_not_served_from_the_old_cache(cache_dir, parses, hip_file,
                                                          monkeypatch):
     read_hip(hip_file)
