@@ -268,6 +268,7 @@ def test_a_saturated_image(esa, tmp_path, capsys):
     assert str(sat) in err and "saturated" in err and "shorter exposure" in err
 
 
+@pytest.mark.slow  # 1.5-2 s of CPU each (a full pipeline run on a rendered image)
 @pytest.mark.parametrize("psf", [2.5, 4.0])
 def test_a_defocused_image(psf, tmp_path, capsys):
     """Rendered stars of 2.5 px (a few left, not identified) or 4 px (none left): the error

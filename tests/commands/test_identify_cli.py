@@ -320,6 +320,7 @@ def test_parser_imports_nothing_heavy():
     assert got == "[]"
 
 
+@pytest.mark.slow  # 1.7 s of CPU: eight real images through extract and identify
 def test_identify_esa_images(tmp_path_factory, tmp_path, capsys):
     """The eight ESA images: ``alignest extract`` (once per session), its frames table
     beside the star list, then ``alignest identify``: all eight identified."""
