@@ -15,6 +15,19 @@ vignetted sky that filter pulls the edge and corner boxes towards the middle
 and the corners are where a camera's distortion shows; sigma clipping already
 keeps stars out of the box statistics.
 
+A sky of few counts (an 8-bit image of a dark sky, a Poisson sky of a fraction of an
+ADU per pixel: more than half of the pixels at one value, the data integer multiples
+of a quantisation step ``q``): the median of such data is one of its few values (0
+for a Poisson sky of mean 0.5 ADU, whose pixels are 0 (61 %), 1 (30 %), 2...) and
+3-sigma clipping about it trims the sky's own tail (the values 2 and up: a noise
+of 0.47 instead of 0.71 ADU), so that the SExtractor level and its noise are both
+wrong and the threshold is set in the noise (3173 detections for 60 stars). There
+the level is the mean and the noise the standard deviation of the clipped pixels
+(photutils ``MeanBackground``, ``StdBackgroundRMS``), clipped about their mean at 3
+times their standard deviation but never nearer than ``3 q`` (:func:`_floored_std`):
+the sky's values ``0 .. 3 q`` above the mean are kept, a star's brighter pixels
+clipped (the mean of a Poisson sky of 0.5 ADU 0.4986 and its noise 0.70 ADU).
+
 Speed: the statistics are taken on a lattice of every ``step``-th pixel of
 every ``step``-th row, ``step = box_size // 32`` (2 for the default boxes of
 64 px: 1024 pixels per box, which give the background to 0.06 and the noise to
@@ -31,6 +44,7 @@ several times more than everything else here).
 
 from __future__ import annotations
 
+import functools
 import warnings
 from dataclasses import dataclass
 
@@ -40,7 +54,7 @@ from ._locks import WARNING_FILTERS
 from ._workspace import Workspace, scratch
 from .constant_area import fill_noiseless_boxes
 
-__all__ = ["Background", "estimate_background", "DEFAULT_BOX_SIZE"]
+__all__ = ["Background", "estimate_background", "few_counts_step", "DEFAULT_BOX_SIZE"]
 
 DEFAULT_BOX_SIZE = 64
 """Background box size (px)."""
@@ -65,6 +79,10 @@ class Background:
         The box values.
     box_size : int
         Box size used (px).
+    few_counts_step : float or None
+        The quantisation step ``q`` (ADU) of a sky of few counts, whose level and
+        noise are the clipped mean and standard deviation (module docstring);
+        None for other images.
     """
 
     level: np.ndarray
@@ -72,6 +90,7 @@ class Background:
     level_boxes: np.ndarray
     noise_boxes: np.ndarray
     box_size: int
+    few_counts_step: float | None = None
 
     @property
     def median_level(self) -> float:
@@ -82,6 +101,45 @@ class Background:
     def median_noise(self) -> float:
         """Median noise of the boxes (ADU)."""
         return float(np.median(self.noise_boxes))
+
+
+def quantisation_step(values: np.ndarray) -> float | None:
+    """The step ``q`` of which all ``values`` (finite) are integer multiples above their
+    minimum (the greatest common divisor of the differences of the distinct values; 1
+    for an 8-bit image, 16 for 12-bit samples scaled to 16 bits), or None when they
+    are not integers or take a single value."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0 or not np.all(v == np.round(v)):
+        return None
+    u = np.unique(v)
+    if u.size < 2:
+        return None
+    return float(np.gcd.reduce((u[1:] - u[0]).astype(np.int64)))
+
+
+_FEW_COUNTS_SAMPLE = 20000
+
+
+def few_counts_step(values: np.ndarray, mask: np.ndarray | None = None) -> float | None:
+    """The quantisation step ``q`` of ``values`` if they are a sky of few counts (module
+    docstring: more than half of the unmasked values equal their median, the values
+    integer multiples of ``q``), else None."""
+    v = np.asarray(values).ravel()
+    stride = max(1, v.size // _FEW_COUNTS_SAMPLE)  # the test on a sample: 0.7 ms per ESA image
+    v = v[::stride]
+    if mask is not None:
+        v = v[~np.asarray(mask, dtype=bool).ravel()[::stride]]
+    v = v[np.isfinite(v)]
+    if v.size == 0 or np.count_nonzero(v == np.median(v)) <= 0.5 * v.size:
+        return None
+    return quantisation_step(v)
+
+
+def _floored_std(data, axis=None, *, floor: float = 1.0):
+    """The standard deviation of ``data`` ignoring nan (along ``axis``), at least
+    ``floor``: the clipping scale of a sky of few counts (module docstring)."""
+    return np.maximum(np.nanstd(data, axis=axis), floor)
 
 
 def _box_size(shape: tuple[int, int], box_size: int | None) -> int:
@@ -164,7 +222,12 @@ def estimate_background(data: np.ndarray, *, box_size: int | None = None,
     Background
     """
     from astropy.stats import SigmaClip
-    from photutils.background import Background2D, SExtractorBackground, StdBackgroundRMS
+    from photutils.background import (
+        Background2D,
+        MeanBackground,
+        SExtractorBackground,
+        StdBackgroundRMS,
+    )
 
     data = np.asarray(data)
     h, w = data.shape
@@ -174,6 +237,13 @@ def estimate_background(data: np.ndarray, *, box_size: int | None = None,
     # only the lattice as float64 (photutils's statistics use bottleneck on float64)
     sub = np.asarray(data[::step, ::step], dtype=float)
     sub_mask = None if mask is None else np.asarray(mask, dtype=bool)[::step, ::step]
+    step_q = few_counts_step(sub, sub_mask)
+    if step_q is None:
+        clip, estimator = SigmaClip(sigma=3.0, maxiters=10), SExtractorBackground()
+    else:  # a sky of few counts: mean and standard deviation (module docstring)
+        clip = SigmaClip(sigma=3.0, maxiters=10, cenfunc="mean",
+                         stdfunc=functools.partial(_floored_std, floor=step_q))
+        estimator = MeanBackground()
     sub_box = max(1, box // step)
     # boxes that tile the lattice with little padding (photutils pads the top and right)
     hs, ws = sub.shape
@@ -184,8 +254,7 @@ def estimate_background(data: np.ndarray, *, box_size: int | None = None,
     with WARNING_FILTERS, warnings.catch_warnings():
         warnings.simplefilter("ignore")  # photutils warns about boxes it had to drop
         bkg = Background2D(sub, (by, bx), mask=sub_mask, filter_size=1, exclude_percentile=50.0,
-                           sigma_clip=SigmaClip(sigma=3.0, maxiters=10),
-                           bkg_estimator=SExtractorBackground(),
+                           sigma_clip=clip, bkg_estimator=estimator,
                            bkg_rms_estimator=StdBackgroundRMS())
         level_mesh = np.asarray(bkg.background_mesh, dtype=float)
         noise_mesh = np.asarray(bkg.background_rms_mesh, dtype=float)
@@ -199,4 +268,4 @@ def estimate_background(data: np.ndarray, *, box_size: int | None = None,
     noise = _upsample(noise_mesh, rows, cols,
                       out=scratch(workspace, "background.noise", (h, w), np.float32))
     return Background(level=level, noise=noise, level_boxes=level_mesh,
-                      noise_boxes=noise_mesh, box_size=box)
+                      noise_boxes=noise_mesh, box_size=box, few_counts_step=step_q)

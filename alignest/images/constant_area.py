@@ -17,14 +17,26 @@ estimate (its boxes are then filled from their neighbours) and in the star windo
 and sets the background-subtracted image to 0 there (nothing is detected in it); a
 background box left with no noise at all is given the noise of its nearest box
 that has some (:func:`fill_noiseless_boxes`).
+
+A dark sky quantised to few values is not such an area. In an 8-bit image of a
+Poisson sky of 0.05 ADU per pixel, 95 % of the pixels are 0 and 81 % lie in 5 x 5
+windows of zeros (of 0.15 ADU: 20 %); masking them left the sky's noise to the few
+windows that hold a count (20 % of the sky masked, 164 false detections) or refused
+the image. :func:`without_quantised_sky` takes them out of the constant area: where
+the pixels outside the constant area are themselves a sky of few counts (their
+median within one quantisation step of the image's minimum), the part of the
+constant area at the minimum value that lies within ``reach`` px (default 10) of a
+pixel above it is sky. A blank far from any count (a black corner, a margin wider
+than ``2 reach`` px) stays masked; on a sky of 0.05 ADU the chance that a pixel of
+sky is 10 px from every count is ``0.95^(pi 10^2) = 1e-7``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["constant_area", "fill_noiseless_boxes", "CONSTANT_WINDOW",
-           "CONSTANT_WARNING_FRACTION"]
+__all__ = ["constant_area", "without_quantised_sky", "fill_noiseless_boxes",
+           "CONSTANT_WINDOW", "CONSTANT_WARNING_FRACTION", "QUANTISED_SKY_REACH"]
 
 CONSTANT_WINDOW = 5
 """Side (px) of the windows of equal pixels that make a constant area."""
@@ -95,6 +107,54 @@ def _may_hold_constant_window(data: np.ndarray, size: int) -> bool:
         if block.shape[0] == rows and np.all(block == block[0, 0]):
             return True
     return False
+
+
+QUANTISED_SKY_REACH = 10
+"""Distance (px) from a count within which a constant area of the minimum value of a
+sky of few counts is sky (module docstring)."""
+
+
+def without_quantised_sky(data: np.ndarray, constant: np.ndarray | None,
+                          saturated: np.ndarray | None = None,
+                          reach: float = QUANTISED_SKY_REACH) -> np.ndarray | None:
+    """The constant area ``constant`` of ``data`` less its quantised dark sky (module
+    docstring), or None when nothing is left.
+
+    Parameters
+    ----------
+    data : ndarray, shape (height, width)
+    constant : ndarray of bool or None
+        From :func:`constant_area`.
+    saturated : ndarray of bool, optional
+        Saturated pixels (not counted as sky).
+    reach : float
+        Distance (px) to the nearest pixel above the minimum within which the
+        constant area is sky.
+    """
+    from scipy import ndimage
+
+    from .background import quantisation_step
+
+    if constant is None:
+        return None
+    data = np.asarray(data)
+    outside = ~constant if saturated is None else ~(constant | saturated)
+    rest = data[outside]
+    if rest.size == 0:
+        return constant
+    low = float(data.min())
+    step = quantisation_step(rest[::max(1, rest.size // 20000)])
+    if step is None or float(np.median(rest)) > low + step:
+        return constant  # not a sky of few counts: a blank
+    counts = data > low
+    if saturated is not None:
+        counts &= ~saturated
+    if not counts.any():
+        return constant
+    # distance of every pixel to the nearest count (0 at the counts)
+    far = ndimage.distance_transform_edt(~counts) > reach
+    blank = constant & (far | (data != low))
+    return blank if blank.any() else None
 
 
 def fill_noiseless_boxes(noise_boxes: np.ndarray) -> np.ndarray:

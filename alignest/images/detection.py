@@ -48,7 +48,7 @@ import numpy as np
 from ._workspace import scratch
 
 __all__ = ["Detections", "detect_stars", "filter_noise_factor", "expected_noise_peaks",
-           "MIN_THRESHOLD_SIGMA"]
+           "few_counts_threshold", "MIN_THRESHOLD_SIGMA"]
 
 MIN_THRESHOLD_SIGMA = 2.0
 """The lowest detection threshold accepted (sigma): below it thousands of noise peaks
@@ -168,6 +168,49 @@ def expected_noise_peaks(n_pixels: float, threshold_sigma: float, *, filter_sigm
     density = lam * (2.0 * np.pi) ** -1.5 * u * np.exp(-0.5 * u * u)
     big = np.exp(-(max(int(min_pixels), 1) - 0.5) * lam * u * u / (2.0 * np.pi))
     return float(n_pixels) * density * float(big)
+
+
+def few_counts_threshold(threshold_sigma: float, noise_steps: float, *,
+                         filter_sigma: float = 1.0) -> float:
+    """The threshold (sigma of the filtered noise) at which a sky of few counts gives
+    noise peaks as rarely as Gaussian noise does at ``threshold_sigma``.
+
+    A sky whose pixels are a fraction of a count (an 8-bit image of a dark sky) is
+    far from Gaussian after the matched filter: the filter sums the counts of about
+    ``n = 1 / sum k^2`` pixels (12.6 for the 1-px filter), and two or three counts
+    together, a chance of percents per footprint, reach 5 sigma (26 false detections
+    for 60 stars on a Poisson sky of 0.05 ADU). The counts in the footprint are taken
+    as Poisson of mean ``mu = n (noise / q)^2`` (the variance of the sky in counts of
+    the quantisation step ``q``, a Poisson sky's mean); the threshold is the count
+    ``c`` that ``mu`` exceeds with the one-sided Gaussian probability of
+    ``threshold_sigma``, in sigma: ``(c + 1/2 - mu) / sqrt(mu)`` (``c`` the
+    smallest count with ``P(C > c)`` at most that probability, 1/2 for the step
+    between counts), never below ``threshold_sigma``. For 5 sigma: 9.9 sigma on a
+    Poisson sky of 0.05 ADU per pixel (``mu`` 0.63), 7.7 for 0.15, 6.5 for 0.5; on
+    1 Mpx of such skies 1198, 292 and 70 filtered pixels pass 5 sigma, 0, 1 and 1
+    this threshold (tests/images/test_detection.py).
+
+    Parameters
+    ----------
+    threshold_sigma : float
+        The Gaussian threshold asked for.
+    noise_steps : float
+        The sky noise in quantisation steps (``noise / q``).
+    filter_sigma : float
+        Matched-filter width (px).
+
+    Returns
+    -------
+    float
+    """
+    from scipy.stats import norm, poisson
+
+    factor = filter_noise_factor(filter_sigma)
+    mu = float(noise_steps) ** 2 / (factor * factor)
+    if not mu > 0:
+        return float(threshold_sigma)
+    c = float(poisson.isf(norm.sf(threshold_sigma), mu))
+    return max(float(threshold_sigma), (c + 0.5 - mu) / np.sqrt(mu))
 
 
 def detect_stars(residual: np.ndarray, noise: np.ndarray, *, threshold_sigma: float = 5.0,

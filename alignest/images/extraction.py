@@ -126,8 +126,13 @@ import numpy as np
 from ..errors import InputError
 from ._workspace import Workspace, scratch
 from .background import estimate_background
-from .constant_area import CONSTANT_WARNING_FRACTION, constant_area
-from .detection import MIN_THRESHOLD_SIGMA, detect_stars, expected_noise_peaks
+from .constant_area import CONSTANT_WARNING_FRACTION, constant_area, without_quantised_sky
+from .detection import (
+    MIN_THRESHOLD_SIGMA,
+    detect_stars,
+    expected_noise_peaks,
+    few_counts_threshold,
+)
 from .psf import fit_gaussians
 from .reading import StarImage
 
@@ -910,7 +915,7 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None, 
     warnings: list[str] = []
     # a constant area (a blanked margin, black corners): no noise, left out of the
     # background, the detection and the star windows (:mod:`.constant_area`)
-    constant = constant_area(data, sat_mask)
+    constant = without_quantised_sky(data, constant_area(data, sat_mask), sat_mask)
     const_fraction = 0.0 if constant is None else float(constant.mean())
     bad_mask = sat_mask if constant is None else (
         constant if sat_mask is None else sat_mask | constant)
@@ -921,8 +926,9 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None, 
     except ValueError as exc:
         if const_fraction:  # too little of the image outside the constant area
             raise InputError(f"{name}: the background has no noise ({constant_text}: equal "
-                             "pixels; a constant or noiseless synthetic image?); cannot set a "
-                             "detection threshold") from None
+                             "pixels; a constant or noiseless synthetic image, or a sky below "
+                             "the sample depth, whose counts a longer exposure or a higher "
+                             "gain would show?); cannot set a detection threshold") from None
         raise InputError(f"{name}: cannot estimate the background ({exc})") from None
     if not np.all(bkg.noise_boxes > 0):
         raise InputError(f"{name}: the background has no noise (a constant or noiseless "
@@ -936,7 +942,11 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None, 
                            out=scratch(workspace, "residual", data.shape, np.float32))
     if constant is not None:
         residual[constant] = 0.0
-    det = detect_stars(residual, noise, threshold_sigma=settings.threshold_sigma,
+    threshold = settings.threshold_sigma
+    if bkg.few_counts_step is not None:  # a sky of few counts: its Poisson tail
+        threshold = few_counts_threshold(threshold, bkg.median_noise / bkg.few_counts_step,
+                                         filter_sigma=settings.filter_sigma)
+    det = detect_stars(residual, noise, threshold_sigma=threshold,
                        saturated_mask=sat_mask, filter_sigma=settings.filter_sigma,
                        min_pixels=settings.min_pixels, max_pixels=settings.max_pixels,
                        max_elongation=settings.max_elongation,

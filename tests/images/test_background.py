@@ -74,3 +74,33 @@ def test_upsample_is_bilinear_between_box_centres(shape, boxes):
         grid = RegularGridInterpolator((cy, cx), mesh)
         want = grid(np.stack(np.meshgrid(yy, xx, indexing="ij"), axis=-1))
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-3)
+
+
+@pytest.mark.parametrize("lam", [0.05, 0.15, 0.5])
+def test_a_sky_of_few_counts_has_the_mean_and_std_of_its_counts(lam):
+    """An 8-bit Poisson sky of a fraction of an ADU (review 5, #2): the median is 0 and
+    clipping about it trims the sky's own tail (0 and 0.47 ADU for 0.5 ADU); the
+    clipped mean and std are the sky's (0.5 and 0.707 ADU)."""
+    from alignest.images.background import few_counts_step
+
+    rng = np.random.default_rng(11)
+    data = rng.poisson(lam, (480, 640)).astype(float)
+    assert few_counts_step(data) == 1.0
+    b = estimate_background(data)
+    assert b.few_counts_step == 1.0
+    assert b.median_level == pytest.approx(lam, rel=0.1)
+    assert b.median_noise == pytest.approx(np.sqrt(lam), rel=0.06)
+    assert np.all(b.noise_boxes > 0)
+
+
+def test_a_noisy_sky_keeps_the_sextractor_estimator():
+    """Integer data whose noise spans many values (16-bit, 12-bit samples x 16 as on the
+    ESA images) are not a sky of few counts."""
+    from alignest.images.background import few_counts_step
+
+    rng = np.random.default_rng(12)
+    data = 16.0 * np.round(rng.normal(100.0, 8.0, (256, 256)))
+    assert few_counts_step(data) is None
+    assert estimate_background(data).few_counts_step is None
+    # one value on a few pixels more than others is not a few-counts sky either
+    assert few_counts_step(np.round(rng.normal(3.0, 1.0, (256, 256)))) is None

@@ -114,3 +114,26 @@ def test_the_screen_never_hides_a_constant_area(monkeypatch):
             n_area += 1
     assert n_area >= 3  # the 5 x 5, and the 3-row blocks cut by the top and bottom edges
     assert ca._may_hold_constant_window(base, 5) is False
+
+
+def test_a_quantised_dark_sky_is_not_a_constant_area():
+    """An 8-bit Poisson sky of 0.05 ADU (review 5, #2): 95 % zeros, 80 % of the pixels in
+    5 x 5 windows of zeros, yet sky; a blank margin of zeros on it stays a constant area
+    beyond 10 px of the sky's counts."""
+    from alignest.images.constant_area import QUANTISED_SKY_REACH, without_quantised_sky
+
+    rng = np.random.default_rng(31)
+    data = rng.poisson(0.05, SHAPE).astype(float)
+    area = constant_area(data)
+    assert area.mean() > 0.6
+    assert without_quantised_sky(data, area) is None
+    data[:, :100] = 0.0  # a blanked margin
+    blank = without_quantised_sky(data, constant_area(data))
+    reach = int(QUANTISED_SKY_REACH)
+    assert blank[:, : 100 - reach - 1].all()
+    assert not blank[:, 100 + 1:].any()
+    # a blanked margin next to a sky of many counts stays masked whole
+    bright = np.round(rng.normal(40.0, 3.0, SHAPE))
+    bright[:, :100] = 0.0
+    area = constant_area(bright)
+    assert np.array_equal(without_quantised_sky(bright, area), area)

@@ -68,3 +68,34 @@ def test_expected_noise_peaks_match_pure_noise(filter_sigma, thresholds):
         assert n == pytest.approx(expected_noise_peaks(n_pixels, u, filter_sigma=filter_sigma),
                                   rel=0.2), u
     assert expected_noise_peaks(1e6, 5.0) < 0.01  # the default threshold: none
+
+
+@pytest.mark.parametrize("lam", [0.05, 0.15, 0.5])
+def test_few_counts_threshold_keeps_a_poisson_sky_below_it(lam):
+    """A Poisson sky of a fraction of a count per pixel, matched-filtered: at 5 Gaussian
+    sigma 70 (0.5 ADU) to 1198 (0.05 ADU) of its pixels per Mpx pass (two or three counts
+    together), at the few-counts threshold about as few as Gaussian noise gives at 5
+    sigma (2.9e-7 per pixel)."""
+    import cv2
+
+    from alignest.images.detection import _kernel, few_counts_threshold
+
+    rng = np.random.default_rng(21)
+    sky = rng.poisson(lam, (1000, 1000)).astype(np.float32)
+    k1 = _kernel(1.0).astype(np.float32)
+    filtered = cv2.sepFilter2D(sky - np.float32(lam), cv2.CV_32F, k1, k1,
+                               borderType=cv2.BORDER_REPLICATE)
+    sigma_f = np.sqrt(lam) * filter_noise_factor(1.0)
+    u = few_counts_threshold(5.0, np.sqrt(lam))
+    assert u > 6.0
+    assert np.count_nonzero(filtered > 5.0 * sigma_f) > 30
+    assert np.count_nonzero(filtered > u * sigma_f) <= 5
+
+
+def test_few_counts_threshold_tends_to_the_gaussian_one():
+    from alignest.images.detection import few_counts_threshold
+
+    values = [few_counts_threshold(5.0, s) for s in (0.23, 0.4, 0.7, 2.0, 10.0)]
+    assert all(a > b for a, b in zip(values[:-1], values[1:], strict=True))
+    assert 5.0 <= values[-1] < 5.2
+    assert few_counts_threshold(5.0, 0.0) == 5.0

@@ -608,3 +608,37 @@ def test_a_workspace_gives_the_same_extractions_and_holds_none_of_them():
     # the same memory was written again: one array per name and size
     a1 = ws.array("residual", SHAPE, np.float32)
     assert a1 is ws.array("residual", SHAPE, np.float32)
+
+
+def _dark_sky(lam, seed, n=60, shape=(600, 800)):
+    """The reviewer's dark-sky camera (review 5, #2): an 8-bit image of a Poisson sky of
+    ``lam`` ADU per pixel and ``n`` Gaussian stars of sigma 1.3 px, peaks 8-200 ADU,
+    rounded and clipped to 0..255. Returns the image and the true centres ``(n, 2)``."""
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    img = rng.poisson(lam, shape).astype(float)
+    xs, ys = rng.uniform(20, w - 20, n), rng.uniform(20, h - 20, n)
+    amp = rng.uniform(8.0, 200.0, n)
+    yy, xx = np.mgrid[0:h, 0:w]
+    for x, y, a in zip(xs, ys, amp, strict=True):
+        sl = (slice(int(y) - 8, int(y) + 9), slice(int(x) - 8, int(x) + 9))
+        img[sl] += a * np.exp(-((xx[sl] - x) ** 2 + (yy[sl] - y) ** 2) / (2 * 1.3 ** 2))
+    data = np.clip(np.round(img), 0, 255)
+    image = StarImage(data=data, path=Path(f"dark{lam}.png"), format="png", dtype="uint8",
+                      saturation=255.0)
+    return image, np.c_[xs, ys]
+
+
+@pytest.mark.parametrize("lam", [0.05, 0.15, 0.5])
+def test_a_dark_quantised_sky_gives_its_stars(lam):
+    """Was: 0.05 ADU refused ('the background has no noise (81 % ... constant area'),
+    0.15 ADU 54 stars + 164 false detections, 0.5 ADU 3173 detections for 60 stars."""
+    image, truth = _dark_sky(lam, seed=int(100 * lam))
+    ex = extract_stars(image)
+    d, i = cKDTree(truth).query(np.c_[ex.x, ex.y])
+    found = d < 1.5
+    assert len(set(i[found])) >= 50
+    assert np.count_nonzero(~found) <= 10
+    assert not any("constant area" in w for w in ex.warnings)
+    assert ex.background == pytest.approx(lam, rel=0.15)
+    assert ex.noise == pytest.approx(np.sqrt(lam), rel=0.1)
