@@ -336,6 +336,11 @@ class Extraction:
         threshold in an image of this size
         (:func:`~alignest.images.detection.expected_noise_peaks`); a warning
         when it is a tenth of the stars or more.
+    threshold_applied : float or None
+        The threshold the detection used (sigma of the matched-filtered noise), when
+        it is not ``threshold``: raised on a sky of a fraction of a sample step per
+        pixel, whose Poisson tail Gaussian sigmas understate
+        (:func:`~alignest.images.detection.few_counts_threshold`); None otherwise.
     """
 
     image: StarImage
@@ -361,6 +366,7 @@ class Extraction:
     saturation_source: str | None = None
     expected_noise: float = 0.0
     poor_fit: np.ndarray | None = None
+    threshold_applied: float | None = None
 
     def __post_init__(self):
         if self.poor_fit is None:
@@ -413,6 +419,8 @@ class Extraction:
             "background": num(self.background),
             "noise": num(self.noise),
             "threshold_sigma": num(self.threshold),
+            "threshold_sigma_applied": num(self.threshold if self.threshold_applied is None
+                                           else self.threshold_applied),
             "saturation": None if self.saturation is None else num(self.saturation),
             "saturation_source": self.saturation_source,
             "gain": num(self.gain),
@@ -1098,6 +1106,8 @@ def extract_stars(image: StarImage, settings: ExtractionSettings | None = None, 
                         "better centroids")
     out = Extraction(image=image, background=bkg.median_level, noise=bkg.median_noise,
                      threshold=float(settings.threshold_sigma), gain=float(gain),
+                     threshold_applied=(None if threshold == settings.threshold_sigma
+                                        else float(threshold)),
                      gain_estimated=bool(gain_estimated), n_detected=det.n_components,
                      rejected=rejected, saturation=saturation,
                      saturation_source=saturation_source, expected_noise=expected_noise,

@@ -642,3 +642,7 @@ def test_a_dark_quantised_sky_gives_its_stars(lam):
     assert not any("constant area" in w for w in ex.warnings)
     assert ex.background == pytest.approx(lam, rel=0.15)
     assert ex.noise == pytest.approx(np.sqrt(lam), rel=0.1)
+    # the raised threshold is reported beside the one asked for (5)
+    summary = ex.summary()
+    assert summary["threshold_sigma"] == 5.0 and ex.threshold_applied > 6.0
+    assert summary["threshold_sigma_applied"] == pytest.approx(ex.threshold_applied)

@@ -60,7 +60,8 @@ def test_summary_keys():
     assert s["n_images"] == 1 and s["n_stars"] == len(exs[0])
     img = s["images"][0]
     for key in ("frame", "file", "width", "height", "time", "background", "noise",
-                "threshold_sigma", "saturation", "gain", "gain_estimated", "n_detected",
+                "threshold_sigma", "threshold_sigma_applied", "saturation", "gain",
+                "gain_estimated", "n_detected",
                 "n_kept", "n_flagged", "n_rejected", "rejected", "psf_sigma_px",
                 "median_sigma_px", "seconds", "warnings"):
         assert key in img, key
