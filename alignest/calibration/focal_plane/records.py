@@ -342,22 +342,12 @@ class FocalPlaneCalibration:
         return self.observability.correlation_json()
 
     def starlist_json(self) -> dict | None:
-        """``{"path", "name", "sha256", "rows"}`` of the star list calibrated: the path as
-        given, its file name, the SHA-256 of its bytes (None when it cannot be read) and
-        its number of rows; None when the rows were not read from a file. ``alignest
-        compare`` checks a truth file against it."""
-        path = self.starlist.path
-        if path is None:
-            return None
-        import hashlib
-        from pathlib import Path
+        """``{"path", "name", "sha256", "rows"}`` of the star list calibrated
+        (:func:`alignest.calibration.starlist_record.starlist_record`; None when the rows
+        were not read from a file). ``alignest compare`` checks a truth file against it."""
+        from ..starlist_record import starlist_record
 
-        try:
-            digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
-        except OSError:
-            digest = None
-        return {"path": str(path), "name": Path(path).name, "sha256": digest,
-                "rows": int(len(self.starlist.x))}
+        return starlist_record(self.starlist)
 
     def to_json(self) -> dict:
         """The ``calibration.json`` object (keys in docs/star_tracker_calibration.md)."""
