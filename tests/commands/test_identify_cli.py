@@ -320,18 +320,25 @@ def test_parser_imports_nothing_heavy():
     assert got == "[]"
 
 
-@pytest.mark.slow  # 1.7 s of CPU: eight real images through extract and identify
-def test_identify_esa_images(tmp_path_factory, tmp_path, capsys):
-    """The eight ESA images: ``alignest extract`` (once per session), its frames table
-    beside the star list, then ``alignest identify``: all eight identified."""
+def _esa_starlist(tmp_path_factory) -> Path:
+    """The eight ESA images through ``alignest extract``, once per session (the file is
+    shared with tests/stars/test_lost_in_space.py); skips without ../shared."""
     files = sorted(ESA.glob("*.tiff"))
     if len(files) != 8:
         pytest.skip(f"the ESA images are not present in {ESA} (../shared is not shipped "
                     "with the repository)")
     sl = tmp_path_factory.getbasetemp() / "esa-extract" / "stars.csv"
-    if not sl.is_file():  # shared with tests/stars/test_lost_in_space.py
+    if not sl.is_file():
         sl.parent.mkdir(exist_ok=True)
         assert main(["extract", *map(str, files), "--out", str(sl)]) == 0
+    return sl
+
+
+@pytest.mark.slow  # 1.7 s of CPU: eight real images through extract and identify
+def test_identify_esa_images(tmp_path_factory, tmp_path, capsys):
+    """The eight ESA images: ``alignest extract`` (once per session), its frames table
+    beside the star list, then ``alignest identify``: all eight identified."""
+    sl = _esa_starlist(tmp_path_factory)
     capsys.readouterr()
     out, att = tmp_path / "esa_ids.csv", tmp_path / "esa_att.csv"
     assert main(["identify", str(sl), "--fov-deg", "11.4", "--mag-limit", "8", "--epoch",
@@ -356,14 +363,7 @@ def test_esa_next_command_calibrates_without_an_attitude_warning(tmp_path_factor
     2.07, with today's; as a priori attitudes they are free in the fit.)"""
     import shlex
 
-    files = sorted(ESA.glob("*.tiff"))
-    if len(files) != 8:
-        pytest.skip(f"the ESA images are not present in {ESA} (../shared is not shipped "
-                    "with the repository)")
-    sl = tmp_path_factory.getbasetemp() / "esa-extract" / "stars.csv"
-    if not sl.is_file():  # shared with tests/stars/test_lost_in_space.py
-        sl.parent.mkdir(exist_ok=True)
-        assert main(["extract", *map(str, files), "--out", str(sl)]) == 0
+    sl = _esa_starlist(tmp_path_factory)
     capsys.readouterr()
     out, att = tmp_path / "ids.csv", tmp_path / "att.csv"
     assert main(["identify", str(sl), "--fov-deg", "11.4", "--mag-limit", "8", "--epoch",
